@@ -1,0 +1,67 @@
+"""Residual models: registry of the methods that predict r = d_c - d_u.
+
+``METHODS`` lists every method name. Non-learned methods (``"none"``, ``"lpf"``) are plain
+functions :func:`predict_residual_px`; learned ones are :class:`ResidualModel` subclasses built
+with :func:`build_model` (their modules are imported lazily, so the package imports even when
+optional model files are missing).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError
+from .base import ResidualModel
+from .lpf import lpf_residual, none_residual
+
+#: All method names, in report order.
+METHODS: tuple[str, ...] = ("none", "lpf", "unet", "unet_tablecond", "diffusion", "stereonet")
+#: Methods without training (plain functions of the compressed disparity).
+NON_LEARNED: tuple[str, ...] = ("none", "lpf")
+#: Learned method -> (module, class name), imported on first use.
+LEARNED: dict[str, tuple[str, str]] = {
+    "unet": ("kaguyadem.models.unet", "ResidualUNet"),
+    "unet_tablecond": ("kaguyadem.models.unet", "TableCondUNet"),
+    "diffusion": ("kaguyadem.models.diffusion", "DiffusionResidual"),
+    "stereonet": ("kaguyadem.models.stereonet", "StereoNetResidual"),
+}
+
+
+def model_class(method: str) -> type[ResidualModel]:
+    """The :class:`ResidualModel` subclass of a learned method (imported lazily)."""
+    if method not in LEARNED:
+        known = ", ".join(METHODS)
+        raise ConfigError(f"unknown learned method {method!r} (methods: {known})")
+    module_name, class_name = LEARNED[method]
+    module = importlib.import_module(module_name)
+    return getattr(module, class_name)
+
+
+def build_model(method: str, config: dict[str, Any] | None = None) -> ResidualModel:
+    """Instantiate a learned method from its JSON-serialisable constructor config."""
+    return model_class(method)(**(config or {}))
+
+
+def predict_residual_px(method: str, disp_c: np.ndarray, **kw: Any) -> np.ndarray:
+    """Residual (px) of a non-learned method (``"none"`` or ``"lpf"``; ``sigma`` for lpf)."""
+    if method == "none":
+        return none_residual(disp_c)
+    if method == "lpf":
+        return lpf_residual(disp_c, **kw)
+    raise ConfigError(f"{method!r} is not a non-learned method (use {', '.join(NON_LEARNED)})")
+
+
+__all__ = [
+    "LEARNED",
+    "METHODS",
+    "NON_LEARNED",
+    "ResidualModel",
+    "build_model",
+    "lpf_residual",
+    "model_class",
+    "none_residual",
+    "predict_residual_px",
+]
