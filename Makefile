@@ -1,0 +1,54 @@
+# kaguya-dem: `make demo` (first run on a fresh machine) and `make test`.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+CORES ?= all
+SNAKEMAKE := $(BIN)/snakemake
+
+.PHONY: setup demo test test-fast lint dry-run report benchmarks test-slurm clean
+
+$(BIN)/activate:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --upgrade pip >/dev/null
+	# torch is pinned: 2.13.0 takes the local CPU build; an unpinned torch pulls CUDA (GBs)
+	$(BIN)/pip install "torch==2.13.0"
+	$(BIN)/pip install -e ".[dev]"
+
+## setup: create .venv and install kaguyadem with its dev extras
+setup: $(BIN)/activate
+
+## demo: the whole workflow on the bundled synthetic default, then the HTML report
+demo: setup
+	$(SNAKEMAKE) --cores $(CORES) --rerun-incomplete
+	$(SNAKEMAKE) --cores 1 --report results/report.html
+	@echo
+	@echo "Done. Start with results/summary.md and results/report.html"
+	@cat results/summary.md
+
+## test: the test suite (creates .venv if missing)
+test: setup
+	$(BIN)/pytest -q
+
+## lint: ruff and snakemake --lint
+lint: setup
+	$(BIN)/ruff check kaguyadem tests workflow/scripts benchmarks
+	$(SNAKEMAKE) --lint
+
+## dry-run: print the DAG's jobs without running them
+dry-run: setup
+	$(SNAKEMAKE) -n
+
+## benchmarks: print the speed/accuracy tables of benchmarks/
+benchmarks: setup
+	$(BIN)/python benchmarks/jpeg.py
+	$(BIN)/python benchmarks/stereo.py
+	$(BIN)/python benchmarks/train.py
+	$(BIN)/python benchmarks/models.py
+
+## test-slurm: run config/test.yaml through a local one-node Slurm and compare with a local run
+test-slurm: setup
+	bash tests/slurm/run.sh
+
+clean:
+	rm -rf results logs benchmarks/*/ .snakemake

@@ -1,0 +1,140 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+description: kaguya-dem workflow configuration
+type: object
+additionalProperties: false
+definitions:
+  train_method:
+    type: object
+    properties:
+      epochs: {type: integer, minimum: 1}
+      batch: {type: integer, minimum: 1}
+      lr: {type: number, exclusiveMinimum: 0}
+      crop: {type: integer, minimum: 16, multipleOf: 8}
+      time_budget_min: {type: [number, "null"], exclusiveMinimum: 0}
+      preset: {type: string}
+    additionalProperties: true
+properties:
+  catalog:
+    type: object
+    additionalProperties: false
+    properties:
+      source: {type: string, enum: [synthetic, folder], default: synthetic}
+      folder: {type: [string, "null"], default: null}
+    default: {}
+  synthetic:
+    type: object
+    additionalProperties: false
+    properties:
+      n_pairs: {type: integer, minimum: 1, default: 8}
+      shape:
+        type: array
+        items: {type: integer, minimum: 64}
+        minItems: 2
+        maxItems: 2
+        default: [384, 384]
+      seed: {type: integer, default: 2025}
+      scene: {type: object, default: {}}
+    default: {}
+  pairs:
+    type: object
+    additionalProperties: false
+    properties:
+      max_pairs: {type: integer, minimum: 1, default: 70}
+      min_overlap: {type: number, minimum: 0, maximum: 1, default: 0.5}
+      max_incidence_diff_deg: {type: number, minimum: 0, default: 10.0}
+      max_azimuth_diff_deg: {type: number, minimum: 0, default: 20.0}
+      latitude_range:
+        type: array
+        items: {type: number, minimum: -90, maximum: 90}
+        minItems: 2
+        maxItems: 2
+        default: [-70.0, 70.0]
+      pinned: {type: [string, "null"], default: null}
+    default: {}
+  compression:
+    type: object
+    additionalProperties: false
+    properties:
+      tables:
+        oneOf:
+          - {type: string, enum: [all]}
+          - {type: array, items: {type: string, pattern: "^[A-Za-z0-9_]+$"}, minItems: 1}
+        default: all
+      table_file: {type: [string, "null"], default: null}
+      dn_per_count: {type: [number, "null"], exclusiveMinimum: 0, default: null}
+    default: {}
+  stereo:
+    type: object
+    default: {}
+  shift_experiment:
+    type: object
+    additionalProperties: false
+    properties:
+      shift: {type: integer, minimum: 1, default: 97}
+      fractional_shift: {type: [number, "null"], default: 97.3}
+      scales: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 1, default: [1.0, 0.75, 0.5, 0.25, 0.1, 0.05]}
+      table: {type: string, default: SF008S_A}
+      max_scenes: {type: integer, minimum: 1, default: 3}
+    default: {}
+  tiles:
+    type: object
+    additionalProperties: false
+    properties:
+      size: {type: integer, minimum: 32, multipleOf: 8, default: 256}
+      stride: {type: integer, minimum: 8, multipleOf: 8, default: 128}
+      min_valid_fraction: {type: number, minimum: 0, maximum: 1, default: 0.7}
+    default: {}
+  split:
+    type: object
+    additionalProperties: false
+    properties:
+      by: {type: string, enum: [pair, tile], default: pair}
+      test_fraction: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.1}
+      min_test_pairs: {type: integer, minimum: 1, default: 2}
+      seed: {type: integer, default: 0}
+      holdout_tables: {type: array, items: {type: string}, default: []}
+    default: {}
+  methods:
+    type: array
+    items: {type: string, enum: [none, lpf, unet, unet_tablecond, diffusion, stereonet]}
+    minItems: 1
+    uniqueItems: true
+    default: [none, lpf, unet, unet_tablecond, diffusion, stereonet]
+  train:
+    type: object
+    additionalProperties: false
+    properties:
+      device: {type: string, enum: [auto, cpu, cuda], default: auto}
+      unet: {$ref: "#/definitions/train_method"}
+      unet_tablecond: {$ref: "#/definitions/train_method"}
+      diffusion: {$ref: "#/definitions/train_method"}
+      stereonet: {$ref: "#/definitions/train_method"}
+    default: {}
+  infer:
+    type: object
+    default: {}
+  dem:
+    type: object
+    additionalProperties: false
+    properties:
+      tables: {type: array, items: {type: string}, default: [SF008S_A]}
+      methods: {type: array, items: {type: string, enum: [none, lpf, unet, unet_tablecond, diffusion, stereonet]}, default: [lpf, unet]}
+    default: {}
+  apply:
+    type: object
+    additionalProperties: false
+    properties:
+      model: {type: string, default: unet_tablecond}
+      force: {type: boolean, default: false}
+      pairs:
+        type: array
+        items:
+          type: object
+          required: [name, tc1, tc2]
+          additionalProperties: false
+          properties:
+            name: {type: string, pattern: "^[A-Za-z0-9_\\-]+$"}
+            tc1: {type: string}
+            tc2: {type: string}
+        default: []
+    default: {}

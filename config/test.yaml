@@ -1,0 +1,33 @@
+# Tiny configuration for the test suite: 3 small synthetic pairs, 2 tables, short training.
+catalog:
+  source: synthetic
+synthetic:
+  n_pairs: 3
+  shape: [160, 160]
+  seed: 7
+pairs:
+  max_pairs: 3
+compression:
+  tables: [SF008S_A, DRV_S050]
+shift_experiment:
+  scales: [1.0, 0.1]
+  max_scenes: 1
+tiles:
+  size: 64
+  stride: 48
+  min_valid_fraction: 0.5
+split:
+  by: pair
+  test_fraction: 0.1
+  min_test_pairs: 1
+  seed: 0
+methods: [none, lpf, unet, unet_tablecond]
+train:
+  device: cpu
+  unet: {epochs: 2, batch: 4, lr: 0.002, crop: 48, time_budget_min: 0.5}
+  unet_tablecond: {epochs: 2, batch: 4, lr: 0.002, crop: 48, time_budget_min: 0.5}
+dem:
+  tables: [SF008S_A]
+  methods: [lpf, unet]
+apply:
+  model: unet_tablecond

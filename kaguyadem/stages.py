@@ -1,0 +1,235 @@
+"""One function per workflow stage: read the stage's input files, call the library, write
+the stage's output files (atomically). The Snakemake scripts and the CLI are thin wrappers
+around these, so every stage can be run and tested without Snakemake.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from . import atomic
+from .errors import ImageError, KaguyaDemError, PairError
+
+log = logging.getLogger(__name__)
+
+
+# --- helpers ---------------------------------------------------------------------------
+def _use_tables(table_file: str | None) -> None:
+    from . import jpeg
+
+    if table_file:
+        jpeg.set_registry_file(table_file)
+
+
+def georef(label: Any, shape: tuple[int, int]) -> dict[str, Any]:
+    """``transform`` and ``crs`` for a raster in a product's image geometry (from corners)."""
+    from .dem import geotransform_from_corners, lunar_crs
+
+    if not getattr(label, "corners", None):
+        return {}
+    transform, _ = geotransform_from_corners(label.corners, shape)
+    return {"transform": transform, "crs": lunar_crs()}
+
+
+def _raster(path: str | os.PathLike) -> np.ndarray:
+    from .dem import read_geotiff
+
+    return read_geotiff(path)[0]
+
+
+# --- stage 0: synthetic scenes ------------------------------------------------------------
+def synthesize_stage(
+    scene_json: str | os.PathLike,
+    *,
+    seed: int,
+    index: int,
+    n_scenes: int,
+    shape: Sequence[int],
+    scene_kwargs: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Generate synthetic scene ``index`` of a catalog of ``n_scenes`` into its folder."""
+    from . import synth
+
+    out_dir = Path(scene_json).parent
+    return synth.synthesize_scene(
+        out_dir, seed=seed, index=index, n_scenes=n_scenes, shape=tuple(shape), **dict(scene_kwargs or {})
+    )
+
+
+# --- stage 1: pairs --------------------------------------------------------------------
+def select_pairs_stage(
+    folder: str | os.PathLike,
+    pairs_csv: str | os.PathLike,
+    rejected_csv: str | os.PathLike,
+    *,
+    limits: Mapping[str, Any] | None = None,
+    pinned: str | os.PathLike | None = None,
+) -> pd.DataFrame:
+    """Select pairs (or take the pinned list) and write ``pairs.csv`` / ``rejected.csv``."""
+    from .pairs import PairLimits, read_pairs, select_pairs
+
+    if pinned:
+        pairs = read_pairs(pinned)
+        for col in ("tc1_path", "tc2_path"):
+            for path in pairs[col]:
+                if not Path(path).exists():
+                    raise PairError(f"{col} {path} of the pinned pair list does not exist", pinned)
+        rejected = pd.DataFrame(columns=["product", "reason"])
+    else:
+        keys = PairLimits.__dataclass_fields__
+        kw = {k: v for k, v in dict(limits or {}).items() if k in keys}
+        if "latitude_range" in kw:
+            kw["latitude_range"] = tuple(kw["latitude_range"])
+        pairs, rejected = select_pairs(folder, PairLimits(**kw))
+    atomic.write_csv(rejected_csv, rejected)
+    atomic.write_csv(pairs_csv, pairs)
+    return pairs
+
+
+# --- stage 2: compression ----------------------------------------------------------------
+def compress_product(
+    in_path: str | os.PathLike,
+    table: str,
+    out_lbl: str | os.PathLike,
+    *,
+    dn_per_count: float | None = None,
+) -> None:
+    """Compress one uncompressed product with ``table`` and write it as a compressed product.
+
+    The label says what happened (``Q_TABLE_ID`` = the table, ``COMPRESSION_TYPE =
+    DCT_DECOMPRESSED``), so it reads exactly like a real compressed product.
+    """
+    from dataclasses import replace
+
+    from . import jpeg, pds
+
+    dn, label = pds.read_image(in_path)
+    if label.compressed:
+        raise ImageError(f"already compressed (Q_TABLE_ID={label.q_table_id})", in_path)
+    q = jpeg.table(table)  # unknown name -> TableError listing the known names
+    out = jpeg.compress(dn, q, dn_per_count=dn_per_count)
+    new_label = replace(
+        label,
+        q_table_id=table,
+        compression_type="DCT_DECOMPRESSED",
+        huffman_table_id=label.huffman_table_id or "N/A",
+        data_compression_percent_mean=None,
+        extra={**label.extra, "KAGUYADEM_SIMULATED_FROM": label.product_id,
+               "KAGUYADEM_TABLE_SOURCE": jpeg.table_source(table)},
+    )
+    pds.write_product(out_lbl, out, new_label)
+
+
+def compress_stage(
+    tc1: str, tc2: str, table: str, out_tc1: str, out_tc2: str, *,
+    table_file: str | None = None, dn_per_count: float | None = None,
+) -> None:
+    """Compress both images of a pair, independently, with ``table``."""
+    _use_tables(table_file)
+    compress_product(tc1, table, out_tc1, dn_per_count=dn_per_count)
+    compress_product(tc2, table, out_tc2, dn_per_count=dn_per_count)
+
+
+# --- stage 3: disparity ------------------------------------------------------------------
+def _check_pair_labels(tc1: str, tc2: str, l1: Any, l2: Any) -> None:
+    if l1.instrument_id != "TC1" or l2.instrument_id != "TC2":
+        raise PairError(f"expected a TC1 and a TC2 product, got {l1.instrument_id} and {l2.instrument_id}", tc2)
+    if l1.line_samples != l2.line_samples:
+        raise PairError(
+            f"mismatched pair: {l1.line_samples} samples per line vs {l2.line_samples} in {tc1}", tc2
+        )
+    if (l1.q_table_id or None) != (l2.q_table_id or None):
+        raise PairError(f"mismatched pair: Q_TABLE_ID {l1.q_table_id} vs {l2.q_table_id} in {tc1}", tc2)
+
+
+def disparity_stage(
+    tc1: str, tc2: str, *, disparity: str, quality: str, info: str, preview: str,
+    stereo: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Match a TC1/TC2 pair; write disparity and quality GeoTIFFs, info JSON and a preview."""
+    from . import pds, plots, stereo as st
+    from .dem import write_geotiff
+
+    dn1, l1 = pds.read_image(tc1)
+    dn2, l2 = pds.read_image(tc2)
+    _check_pair_labels(tc1, tc2, l1, l2)
+    result = st.match_pair(dn1, dn2, **dict(stereo or {}))
+    disp = result.disparity_px
+    meta = {"tc1": str(tc1), "tc2": str(tc2), "q_table_id": l1.q_table_id, **result.info}
+    valid = np.isfinite(disp)
+    meta["valid_fraction"] = float(valid.mean())
+    if valid.any():
+        meta["disparity_median_px"] = float(np.median(disp[valid]))
+    if meta["valid_fraction"] < 0.05:
+        raise PairError(
+            f"only {100 * meta['valid_fraction']:.1f}% of pixels matched: texture-less or "
+            "all-shadow scene, or the images do not overlap", tc1
+        )
+    ref = georef(l1, disp.shape)
+    write_geotiff(disparity, disp, **ref, tags={"units": "px", "convention": "tc1[y]=tc2[y-d]"})
+    write_geotiff(quality, result.quality.astype(np.float32), **ref)
+    plots.disparity_preview(preview, dn1, disp, result.quality,
+                            title=f"{l1.product_id} ({l1.q_table_id or 'uncompressed'})")
+    atomic.write_json(info, meta)
+    return meta
+
+
+# --- stage 4: tiles ----------------------------------------------------------------------
+def tile_stage(
+    *, tc1: str, tc2: str, disp_c: str, disp_u: str, shard: str, summary: str,
+    size: int, stride: int, min_valid_fraction: float,
+    truth_dem: str | None = None, truth_disparity: str | None = None,
+    table_file: str | None = None,
+) -> dict[str, Any]:
+    """Cut a (pair, table) into rectified tiles; write the shard and its summary JSON."""
+    from . import jpeg, pds, tiles
+
+    _use_tables(table_file)
+    dn1, l1 = pds.read_image(tc1)
+    dn2, l2 = pds.read_image(tc2)
+    table = l1.q_table_id
+    if table is None:
+        raise ImageError("tile needs a compressed product (Q_TABLE_ID is N/A)", tc1)
+    pair = Path(shard).parent.name
+    arrays, info = tiles.make_tiles(
+        dn1, dn2, _raster(disp_c), _raster(disp_u), size=size, stride=stride,
+        min_valid_fraction=min_valid_fraction, table_q=jpeg.table(table), pair=pair, table=table,
+        disp_true=_raster(truth_disparity) if truth_disparity else None,
+        dem_true=_raster(truth_dem) if truth_dem else None,
+    )
+    tiles.write_shard(shard, arrays)
+    atomic.write_json(summary, info)
+    return info
+
+
+def tile_index_stage(
+    shards: Sequence[str], *, index: str, stats: str, counts: str, split: Mapping[str, Any]
+) -> dict[str, Any]:
+    """Index all shards, assign the split, compute training statistics, count tiles."""
+    from . import tiles
+
+    tiles_dir = Path(index).parent
+    kw = {k: split[k] for k in ("by", "test_fraction", "min_test_pairs", "seed", "holdout_tables") if k in split}
+    frame, stat = tiles.build_index(shards, tiles_dir, **kw)
+    dropped = 0
+    for shard in shards:
+        side = Path(shard).with_suffix(".json")
+        if side.exists():
+            dropped += int(json.loads(side.read_text()).get("n_dropped", 0))
+    stat["n_dropped"] = dropped
+    stat["split_by"] = kw.get("by", "pair")
+    stat["holdout_tables"] = list(kw.get("holdout_tables", []))
+    count = (frame.groupby(["split", "pair"]).agg(tiles=("tile_id", "size"), tables=("table", "nunique"))
+             .reset_index())
+    atomic.write_csv(index, frame)
+    atomic.write_json(stats, stat)
+    atomic.write_csv(counts, count)
+    return stat

@@ -1,0 +1,136 @@
+"""Configuration checks for the Snakemake workflow (beyond the JSON schema).
+
+``config/schema.yaml`` checks types and ranges (Snakemake's ``validate``); this module
+checks what a schema cannot: table names against the registry, a catalog folder that
+exists, DEM tables/methods that are part of the run. Errors are one line naming the
+config file.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from . import jpeg
+from .errors import ConfigError, TableError
+
+#: Methods that need a `train` job.
+LEARNED_METHODS: tuple[str, ...] = ("unet", "unet_tablecond", "diffusion", "stereonet")
+
+
+@dataclass
+class Settings:
+    """Derived settings the rules use."""
+
+    tables: list[str]
+    methods: list[str]
+    learned_methods: list[str]
+    dem_tables: list[str]
+    dem_methods: list[str]
+    scenes: list[str]
+    split_kwargs: dict[str, Any] = field(default_factory=dict)
+
+
+def schema_error_line(config_path: str, exc: BaseException) -> str:
+    """One line for a schema violation: ``<file>: invalid config: <key path>: <message>``."""
+    cause: Any = exc.__cause__ or exc.__context__
+    while cause is not None and not hasattr(cause, "absolute_path"):
+        cause = cause.__cause__ or cause.__context__
+    if cause is not None:
+        where = "/".join(str(p) for p in cause.absolute_path) or "(top level)"
+        message = " ".join(str(cause.message).split())
+        return f"{config_path}: invalid config at {where}: {message}"
+    text = " ".join(str(exc).split())
+    return f"{config_path}: invalid config: {text[:300]}"
+
+
+def _names(value: Any) -> list[str]:
+    return list(value) if isinstance(value, (list, tuple)) else [value]
+
+
+def check_config(config: dict[str, Any], config_path: str | os.PathLike) -> Settings:
+    """Check the cross-field rules of a (schema-valid) config; return derived settings.
+
+    Raises :class:`~kaguyadem.errors.ConfigError` naming ``config_path``.
+    """
+    path = str(config_path)
+    comp = config.get("compression", {})
+    table_file = comp.get("table_file")
+    if table_file:
+        if not Path(table_file).is_file():
+            raise ConfigError(f"compression.table_file {table_file} does not exist", path)
+        try:
+            jpeg.set_registry_file(table_file)
+        except TableError as exc:
+            raise ConfigError(f"compression.table_file: {exc}", path) from exc
+    known = jpeg.table_names()
+    wanted = comp.get("tables", "all")
+    tables = known if wanted == "all" else _names(wanted)
+    unknown = [t for t in tables if t not in known]
+    if unknown:
+        raise ConfigError(
+            f"unknown quantization table {unknown[0]!r} in compression.tables; known tables: "
+            + ", ".join(known),
+            path,
+        )
+    if len(set(tables)) != len(tables):
+        raise ConfigError("compression.tables lists a table twice", path)
+
+    catalog = config.get("catalog", {})
+    if catalog.get("source") == "folder":
+        folder = catalog.get("folder")
+        if not folder:
+            raise ConfigError("catalog.source is 'folder' but catalog.folder is not set", path)
+        if not Path(folder).is_dir():
+            raise ConfigError(f"catalog.folder {folder} is not a folder", path)
+    pinned = config.get("pairs", {}).get("pinned")
+    if pinned and not Path(pinned).is_file():
+        raise ConfigError(f"pairs.pinned {pinned} does not exist", path)
+
+    methods = list(config.get("methods", []))
+    learned = [m for m in methods if m in LEARNED_METHODS]
+    dem = config.get("dem", {})
+    dem_tables = list(dem.get("tables", []))
+    for t in dem_tables:
+        if t not in tables:
+            raise ConfigError(f"dem.tables: table {t!r} is not in compression.tables", path)
+    dem_methods = [m for m in dem.get("methods", []) if m != "none"]
+    for m in dem_methods:
+        if m not in methods:
+            raise ConfigError(f"dem.methods: method {m!r} is not in methods", path)
+    apply_model = config.get("apply", {}).get("model")
+    if apply_model and apply_model not in learned:
+        raise ConfigError(f"apply.model {apply_model!r} is not a learned method of this run", path)
+    if not config.get("apply", {}).get("pairs") and not dem_tables:
+        raise ConfigError("apply.pairs is empty and dem.tables is empty: nothing to apply to", path)
+
+    split = config.get("split", {})
+    for t in split.get("holdout_tables", []):
+        if t not in tables:
+            raise ConfigError(
+                f"split.holdout_tables: table {t!r} is not in compression.tables", path
+            )
+    tile = config.get("tiles", {})
+    if tile.get("stride", 8) > tile.get("size", 256):
+        raise ConfigError("tiles.stride is larger than tiles.size (pixels would be skipped)", path)
+
+    n_pairs = int(config.get("synthetic", {}).get("n_pairs", 0))
+    scenes = (
+        [f"scene{i:02d}" for i in range(n_pairs)] if catalog.get("source") == "synthetic" else []
+    )
+    return Settings(
+        tables=tables,
+        methods=methods,
+        learned_methods=learned,
+        dem_tables=dem_tables,
+        dem_methods=dem_methods,
+        scenes=scenes,
+        split_kwargs={
+            "by": split.get("by", "pair"),
+            "test_fraction": float(split.get("test_fraction", 0.1)),
+            "min_test_pairs": int(split.get("min_test_pairs", 2)),
+            "seed": int(split.get("seed", 0)),
+        },
+    )

@@ -1,0 +1,224 @@
+# Configuration validation, the pair table and every input function of the workflow.
+
+import os
+import sys
+from pathlib import Path
+
+from snakemake.exceptions import WorkflowError
+from snakemake.utils import validate
+
+REPO = Path(workflow.basedir)
+# Jobs import the library from this checkout (also under --use-conda / on cluster nodes).
+os.environ["PYTHONPATH"] = os.pathsep.join(
+    [str(REPO)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+)
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from kaguyadem import jpeg  # noqa: E402
+from kaguyadem.errors import KaguyaDemError  # noqa: E402
+from kaguyadem.workflow import check_config, schema_error_line  # noqa: E402
+
+CONFIG_FILES = [str(p) for p in workflow.configfiles] or ["config/config.yaml"]
+
+try:
+    validate(config, schema=str(REPO / "config" / "schema.yaml"))
+except WorkflowError as exc:
+    raise WorkflowError(schema_error_line(CONFIG_FILES[-1], exc)) from None
+
+try:
+    SETTINGS = check_config(config, CONFIG_FILES[-1])
+except KaguyaDemError as exc:
+    raise WorkflowError(str(exc)) from None
+
+TABLES = SETTINGS.tables
+METHODS = SETTINGS.methods
+LEARNED = SETTINGS.learned_methods
+DEM_TABLES = SETTINGS.dem_tables
+DEM_METHODS = SETTINGS.dem_methods
+SCENES = SETTINGS.scenes
+
+
+wildcard_constraints:
+    pair=r"[A-Za-z0-9_\-]+",
+    scene=r"scene\d+",
+    table=r"[A-Za-z0-9_]+",
+    variant=r"[A-Za-z0-9_]+",
+    method="|".join(METHODS) if METHODS else "none",
+    learned="|".join(LEARNED) if LEARNED else "unet",
+    source=r"raw|" + "|".join(METHODS),
+    name=r"[A-Za-z0-9_\-]+",
+
+
+def rule_log(rule, *wildcards):
+    """logs/<rule>/<wildcards>.log"""
+    stem = "_".join("{%s}" % w for w in wildcards) if wildcards else rule
+    return f"logs/{rule}/{stem}.log"
+
+
+def rule_benchmark(rule, *wildcards):
+    """benchmarks/<rule>/<wildcards>.tsv"""
+    stem = "_".join("{%s}" % w for w in wildcards) if wildcards else rule
+    return f"benchmarks/{rule}/{stem}.tsv"
+
+
+# --- the pair table (checkpoint output) ------------------------------------------------
+def pairs_frame():
+    from kaguyadem.pairs import read_pairs
+
+    return read_pairs(checkpoints.select_pairs.get().output.pairs)
+
+
+def pair_ids(wildcards=None):
+    return list(pairs_frame()["pair_id"])
+
+
+def pair_row(pair):
+    frame = pairs_frame()
+    rows = frame[frame["pair_id"] == pair]
+    if rows.empty:
+        raise WorkflowError(f"results/pairs.csv: no pair {pair!r}")
+    return rows.iloc[0]
+
+
+def test_pair_ids(wildcards=None):
+    from kaguyadem.tiles import test_pairs
+
+    return test_pairs(pair_ids(), **SETTINGS.split_kwargs)
+
+
+# --- input functions ---------------------------------------------------------------------
+def catalog_inputs(wildcards):
+    if config["catalog"]["source"] == "synthetic":
+        return expand("results/synthetic/{scene}/scene.json", scene=SCENES)
+    return []
+
+
+def uncompressed_products(wildcards):
+    row = pair_row(wildcards.pair)
+    return {"tc1": row["tc1_path"], "tc2": row["tc2_path"]}
+
+
+def compressed_products(pair, table):
+    base = f"results/compressed/{pair}/{table}"
+    return {"tc1": f"{base}/TC1.lbl", "tc2": f"{base}/TC2.lbl"}
+
+
+def disparity_inputs(wildcards):
+    if wildcards.variant == "uncompressed":
+        return uncompressed_products(wildcards)
+    return compressed_products(wildcards.pair, wildcards.variant)
+
+
+def disparity_file(pair, variant):
+    return f"results/disparity/{pair}/{variant}/disparity.tif"
+
+
+def truth_inputs(wildcards):
+    row = pair_row(wildcards.pair)
+    return {k: row[f"{k}_path"] for k in ("truth_dem", "truth_disparity") if row[f"{k}_path"]}
+
+
+def tile_inputs(wildcards):
+    return {
+        **compressed_products(wildcards.pair, wildcards.table),
+        "disp_c": disparity_file(wildcards.pair, wildcards.table),
+        "disp_u": disparity_file(wildcards.pair, "uncompressed"),
+        **truth_inputs(wildcards),
+    }
+
+
+def all_synthetic(wildcards=None):
+    return catalog_inputs(wildcards)
+
+
+def all_compressed(wildcards):
+    return [
+        p
+        for pair in pair_ids()
+        for table in TABLES
+        for p in compressed_products(pair, table).values()
+    ]
+
+
+def all_disparities(wildcards):
+    return [disparity_file(pair, v) for pair in pair_ids() for v in ["uncompressed", *TABLES]]
+
+
+def all_shards(wildcards):
+    return [f"results/tiles/shards/{pair}/{table}.npz" for pair in pair_ids() for table in TABLES]
+
+
+def shift_experiment_images(wildcards):
+    frame = pairs_frame()
+    return list(frame["tc1_path"].iloc[: config["shift_experiment"]["max_scenes"]])
+
+
+def model_files(method):
+    if method in LEARNED:
+        return [f"results/models/{method}/model.json"]
+    return []
+
+
+def all_models(wildcards=None):
+    return [f for m in LEARNED for f in model_files(m)]
+
+
+def all_predictions(wildcards=None):
+    return expand("results/predictions/{method}/test_tiles.npz", method=METHODS)
+
+
+def scene_residual(method, pair, table):
+    return f"results/predictions/{method}/scenes/{pair}/{table}.tif"
+
+
+def dem_inputs(wildcards):
+    inputs = {"tc1": uncompressed_products(wildcards)["tc1"]}
+    if wildcards.variant == "uncompressed":
+        inputs["disparity"] = disparity_file(wildcards.pair, "uncompressed")
+        return inputs
+    inputs["disparity"] = disparity_file(wildcards.pair, wildcards.variant)
+    if wildcards.source != "raw":
+        inputs["residual"] = scene_residual(wildcards.source, wildcards.pair, wildcards.variant)
+    return inputs
+
+
+def dem_compare_inputs(wildcards):
+    base = f"results/dem/{wildcards.pair}"
+    inputs = {
+        "reference": f"{base}/uncompressed/raw.tif",
+        "compressed": f"{base}/{wildcards.table}/raw.tif",
+        "tc1": uncompressed_products(wildcards)["tc1"],
+        **{f"dem_{m}": f"{base}/{wildcards.table}/{m}.tif" for m in DEM_METHODS},
+    }
+    truth = truth_inputs(wildcards)
+    if "truth_dem" in truth:
+        inputs["truth_dem"] = truth["truth_dem"]
+    return inputs
+
+
+def all_dem_metrics(wildcards):
+    return [
+        f"results/dem/{pair}/{table}/metrics.csv"
+        for pair in test_pair_ids()
+        for table in DEM_TABLES
+    ]
+
+
+def apply_specs(wildcards=None):
+    """The pairs the `apply` target corrects: config apply.pairs, or the demo's own."""
+    if config["apply"]["pairs"]:
+        return {p["name"]: p for p in config["apply"]["pairs"]}
+    pair = test_pair_ids()[0]
+    table = DEM_TABLES[0]
+    products = compressed_products(pair, table)
+    return {f"{pair}_{table}": {"name": f"{pair}_{table}", **products}}
+
+
+def apply_inputs(wildcards):
+    spec = apply_specs()[wildcards.name]
+    return {"tc1": spec["tc1"], "tc2": spec["tc2"], "model": model_files(config["apply"]["model"])}
+
+
+def all_apply(wildcards):
+    return [f"results/apply/{name}/dem.tif" for name in apply_specs()]

@@ -1,0 +1,134 @@
+# Stage 6: full-scene residuals, DEMs, their quality, and `apply` to a user's pair.
+
+
+rule infer_scene:
+    input:
+        unpack(lambda wc: compressed_products(wc.pair, wc.table)),
+        disparity=lambda wc: disparity_file(wc.pair, wc.table),
+        stats="results/tiles/stats.json",
+        model=lambda wc: model_files(wc.method),
+    output:
+        residual="results/predictions/{method}/scenes/{pair}/{table}.tif",
+    params:
+        infer=lambda wc: config["infer"].get(wc.method, {}),
+        table_file=config["compression"]["table_file"],
+    log:
+        rule_log("infer_scene", "method", "pair", "table"),
+    benchmark:
+        rule_benchmark("infer_scene", "method", "pair", "table")
+    threads: 2
+    resources:
+        mem_mb=6000,
+        runtime=30,
+    script:
+        "../scripts/infer_scene.py"
+
+
+rule dem:
+    input:
+        unpack(dem_inputs),
+    output:
+        dem="results/dem/{pair}/{variant}/{source}.tif",
+    params:
+        pair=lambda wc: pair_row(wc.pair).to_dict(),
+    log:
+        rule_log("dem", "pair", "variant", "source"),
+    benchmark:
+        rule_benchmark("dem", "pair", "variant", "source")
+    threads: 1
+    resources:
+        mem_mb=3000,
+        runtime=10,
+    script:
+        "../scripts/dem.py"
+
+
+rule dem_compare:
+    input:
+        unpack(dem_compare_inputs),
+    output:
+        metrics="results/dem/{pair}/{table}/metrics.csv",
+        hillshade=report(
+            "results/dem/{pair}/{table}/hillshade.png",
+            caption="../report/dem_hillshade.rst",
+            category="7. DEMs",
+            labels={"pair": "{pair}", "table": "{table}", "figure": "hillshade"},
+        ),
+        errors=report(
+            "results/dem/{pair}/{table}/errors.png",
+            caption="../report/dem_errors.rst",
+            category="7. DEMs",
+            labels={"pair": "{pair}", "table": "{table}", "figure": "errors"},
+        ),
+    params:
+        methods=DEM_METHODS,
+    log:
+        rule_log("dem_compare", "pair", "table"),
+    benchmark:
+        rule_benchmark("dem_compare", "pair", "table")
+    threads: 1
+    resources:
+        mem_mb=3000,
+        runtime=10,
+    script:
+        "../scripts/dem_compare.py"
+
+
+rule dem_summary:
+    input:
+        metrics=all_dem_metrics,
+    output:
+        metrics=report(
+            "results/dem/metrics.csv",
+            caption="../report/dem_metrics.rst",
+            category="7. DEMs",
+        ),
+    log:
+        rule_log("dem_summary"),
+    benchmark:
+        rule_benchmark("dem_summary")
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    script:
+        "../scripts/dem_summary.py"
+
+
+rule dem_all:
+    input:
+        "results/dem/metrics.csv",
+
+
+rule apply_pair:
+    input:
+        unpack(apply_inputs),
+    output:
+        disparity="results/apply/{name}/disparity_corrected.tif",
+        dem="results/apply/{name}/dem.tif",
+        hillshade=report(
+            "results/apply/{name}/hillshade.png",
+            caption="../report/apply.rst",
+            category="8. Apply",
+        ),
+        info="results/apply/{name}/info.json",
+    params:
+        model_dir=f"results/models/{config['apply']['model']}",
+        force=config["apply"]["force"],
+        stereo=config["stereo"],
+        table_file=config["compression"]["table_file"],
+    log:
+        rule_log("apply_pair", "name"),
+    benchmark:
+        rule_benchmark("apply_pair", "name")
+    threads: 2
+    resources:
+        mem_mb=6000,
+        runtime=30,
+    script:
+        "../scripts/apply.py"
+
+
+rule apply:
+    input:
+        all_apply,

@@ -1,0 +1,69 @@
+# Stage 3: disparity maps — one rule, the same code and parameters, for uncompressed pairs
+# (variant "uncompressed") and compressed pairs (variant = table name).
+
+
+rule disparity:
+    input:
+        unpack(disparity_inputs),
+    output:
+        disparity="results/disparity/{pair}/{variant}/disparity.tif",
+        quality="results/disparity/{pair}/{variant}/quality.tif",
+        info="results/disparity/{pair}/{variant}/info.json",
+        preview=report(
+            "results/disparity/{pair}/{variant}/preview.png",
+            caption="../report/disparity.rst",
+            category="3. Disparity",
+            subcategory="{pair}",
+            labels={"pair": "{pair}", "variant": "{variant}"},
+        ),
+    params:
+        stereo=config["stereo"],
+    log:
+        rule_log("disparity", "pair", "variant"),
+    benchmark:
+        rule_benchmark("disparity", "pair", "variant")
+    threads: 2
+    resources:
+        mem_mb=6000,
+        runtime=30,
+    script:
+        "../scripts/disparity.py"
+
+
+rule shift_experiment:
+    input:
+        images=shift_experiment_images,
+    output:
+        csv=report(
+            "results/shift_experiment.csv",
+            caption="../report/shift_experiment.rst",
+            category="2. Known-shift experiment (Table II)",
+        ),
+        png=report(
+            "results/shift_experiment.png",
+            caption="../report/shift_experiment.rst",
+            category="2. Known-shift experiment (Table II)",
+        ),
+    params:
+        shift=config["shift_experiment"]["shift"],
+        fractional_shift=config["shift_experiment"]["fractional_shift"],
+        scales=config["shift_experiment"]["scales"],
+        table=config["shift_experiment"]["table"],
+        table_file=config["compression"]["table_file"],
+        stereo=config["stereo"],
+    log:
+        rule_log("shift_experiment"),
+    benchmark:
+        rule_benchmark("shift_experiment")
+    threads: 2
+    resources:
+        mem_mb=4000,
+        runtime=30,
+    script:
+        "../scripts/shift_experiment.py"
+
+
+rule disparity_all:
+    input:
+        all_disparities,
+        "results/shift_experiment.csv",

@@ -1,0 +1,111 @@
+# Stage 5: learn the residual (train), predict it (infer) and score it (evaluate).
+
+
+rule train:
+    input:
+        index="results/tiles/index.csv",
+        stats="results/tiles/stats.json",
+        shards=all_shards,
+    output:
+        model="results/models/{learned}/model.json",
+        weights="results/models/{learned}/model.safetensors",
+        log_csv="results/models/{learned}/train_log.csv",
+        loss=report(
+            "results/models/{learned}/loss.png",
+            caption="../report/loss.rst",
+            category="5. Training",
+            labels={"method": "{learned}"},
+        ),
+    params:
+        train=lambda wc: {"device": config["train"]["device"], **config["train"].get(wc.learned, {})},
+        out_dir=lambda wc: f"results/models/{wc.learned}",
+    log:
+        rule_log("train", "learned"),
+    benchmark:
+        rule_benchmark("train", "learned")
+    threads: 2
+    resources:
+        mem_mb=8000,
+        runtime=240,
+        gpu=1 if config["train"]["device"] == "cuda" else 0,
+    script:
+        "../scripts/train.py"
+
+
+rule train_all:
+    input:
+        all_models,
+
+
+rule infer:
+    input:
+        index="results/tiles/index.csv",
+        stats="results/tiles/stats.json",
+        shards=all_shards,
+        model=lambda wc: model_files(wc.method),
+    output:
+        predictions="results/predictions/{method}/test_tiles.npz",
+    params:
+        infer=lambda wc: config["infer"].get(wc.method, {}),
+    log:
+        rule_log("infer", "method"),
+    benchmark:
+        rule_benchmark("infer", "method")
+    threads: 2
+    resources:
+        mem_mb=6000,
+        runtime=60,
+    script:
+        "../scripts/infer.py"
+
+
+rule infer_all:
+    input:
+        all_predictions,
+
+
+rule evaluate:
+    input:
+        index="results/tiles/index.csv",
+        stats="results/tiles/stats.json",
+        predictions=all_predictions,
+        pairs="results/pairs.csv",
+    output:
+        per_pair=report(
+            "results/metrics/per_pair.csv",
+            caption="../report/metrics.rst",
+            category="6. Evaluation",
+        ),
+        overall=report(
+            "results/metrics/overall.csv",
+            caption="../report/metrics.rst",
+            category="6. Evaluation",
+        ),
+        markdown="results/metrics/metrics.md",
+        residual_maps=report(
+            "results/metrics/residual_maps.png",
+            caption="../report/residual_maps.rst",
+            category="6. Evaluation",
+        ),
+        hist2d=report(
+            "results/metrics/hist2d.png",
+            caption="../report/hist2d.rst",
+            category="6. Evaluation",
+        ),
+    params:
+        methods=METHODS,
+    log:
+        rule_log("evaluate"),
+    benchmark:
+        rule_benchmark("evaluate")
+    threads: 1
+    resources:
+        mem_mb=6000,
+        runtime=30,
+    script:
+        "../scripts/evaluate.py"
+
+
+rule evaluate_all:
+    input:
+        rules.evaluate.output,

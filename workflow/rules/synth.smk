@@ -1,0 +1,26 @@
+# Stage 0 (default data): synthetic TC stereo scenes with truth DEM and disparity.
+
+
+rule synthesize:
+    output:
+        scene="results/synthetic/{scene}/scene.json",
+    params:
+        seed=config["synthetic"]["seed"],
+        shape=config["synthetic"]["shape"],
+        n_scenes=len(SCENES),
+        scene_kwargs=config["synthetic"]["scene"],
+    log:
+        rule_log("synthesize", "scene"),
+    benchmark:
+        rule_benchmark("synthesize", "scene")
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=20,
+    script:
+        "../scripts/synthesize.py"
+
+
+rule synthesize_all:
+    input:
+        all_synthetic,

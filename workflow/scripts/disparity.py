@@ -1,0 +1,18 @@
+"""Rule disparity: match a TC1/TC2 pair (uncompressed or compressed, same code and params)."""
+
+from kaguyadem.runner import run
+from kaguyadem.stages import disparity_stage as main
+
+if "snakemake" in globals():
+    sm = globals()["snakemake"]
+    run(
+        main,
+        sm,
+        tc1=sm.input.tc1,
+        tc2=sm.input.tc2,
+        disparity=sm.output.disparity,
+        quality=sm.output.quality,
+        info=sm.output.info,
+        preview=sm.output.preview,
+        stereo=sm.params.stereo,
+    )

@@ -1,0 +1,19 @@
+"""Rule synthesize: generate one synthetic TC stereo scene (products + truth + figure)."""
+
+import re
+
+from kaguyadem.runner import run
+from kaguyadem.stages import synthesize_stage as main
+
+if "snakemake" in globals():
+    sm = globals()["snakemake"]
+    run(
+        main,
+        sm,
+        scene_json=sm.output.scene,
+        seed=sm.params.seed,
+        index=int(re.sub(r"\D", "", sm.wildcards.scene)),
+        n_scenes=sm.params.n_scenes,
+        shape=sm.params.shape,
+        scene_kwargs=sm.params.scene_kwargs,
+    )
