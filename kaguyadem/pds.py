@@ -122,7 +122,7 @@ class TCLabel:
 # --------------------------------------------------------------------------------------
 # label parsing
 # --------------------------------------------------------------------------------------
-_END_RE = re.compile(rb"(?m)^[ \t]*END[ \t]*\r?$")
+_END_RE = re.compile(rb"(?mi)^[ \t]*END[ \t]*\r?$")
 
 
 def _label_text_from_bytes(raw: bytes, path: Path) -> str:
@@ -374,6 +374,8 @@ def _locate(path: str | os.PathLike) -> _Located:
         raise LabelError("file not found", path)
     head = _open_bytes(path, 1 << 16)
     if not _looks_like_label(head):
+        if path.suffix.lower() == ".lbl":
+            raise LabelError("not a PDS3 label (no PDS_VERSION_ID at the start)", path)
         label_path = _find_detached_label(path)
         if label_path is None:
             raise LabelError("no PDS3 label: not attached and no .lbl beside it", path)

@@ -1,0 +1,201 @@
+"""The ``kaguyadem`` command line.
+
+    kaguyadem label PATH                       # a product's label fields as JSON
+    kaguyadem synth --out DIR --pairs N --size H W --seed S
+    kaguyadem compress IN.lbl --table NAME --out OUT.lbl
+    kaguyadem match TC1.lbl TC2.lbl --out DIR  # disparity + quality GeoTIFFs, preview
+    kaguyadem shift-test IMAGE... --shift 97 --scales 1 0.5 0.1 --table SF008S_A --out t2.csv
+    kaguyadem train --method unet --index results/tiles/index.csv --out DIR [--config F]
+    kaguyadem apply TC1.lbl TC2.lbl --model results/models/unet_tablecond --out DIR
+
+Every error is one line naming the file and the problem, with exit status 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from .errors import KaguyaDemError
+
+
+def _cmd_label(args: argparse.Namespace) -> None:
+    from .pds import read_label
+
+    print(json.dumps(read_label(args.path).to_dict(), indent=2, default=str))
+
+
+def _cmd_synth(args: argparse.Namespace) -> None:
+    from . import synth
+
+    paths = synth.make_catalog(args.out, n_pairs=args.pairs, shape=tuple(args.size), seed=args.seed)
+    for p in paths:
+        print(p)
+
+
+def _cmd_compress(args: argparse.Namespace) -> None:
+    from .stages import _use_tables, compress_product
+
+    _use_tables(args.table_file)
+    compress_product(args.input, args.table, args.out, dn_per_count=args.dn_per_count)
+    print(args.out)
+
+
+def _cmd_match(args: argparse.Namespace) -> None:
+    from .stages import disparity_stage
+
+    out = Path(args.out)
+    meta = disparity_stage(
+        args.tc1,
+        args.tc2,
+        disparity=str(out / "disparity.tif"),
+        quality=str(out / "quality.tif"),
+        info=str(out / "info.json"),
+        preview=str(out / "preview.png"),
+        stereo=_load_yaml(args.params) if args.params else {},
+    )
+    print(json.dumps(meta, indent=2, default=str))
+
+
+def _cmd_shift_test(args: argparse.Namespace) -> None:
+    from .shift import run_shift_test
+    from .stages import _use_tables
+
+    _use_tables(args.table_file)
+    frame = run_shift_test(
+        args.images,
+        shift=args.shift,
+        scales=args.scales,
+        table=args.table,
+        fractional=args.fractional,
+        out_csv=args.out,
+        plot_png=str(Path(args.out).with_suffix(".png")) if args.plot else None,
+    )
+    print(frame.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
+
+
+def _cmd_train(args: argparse.Namespace) -> None:
+    from .stages import train_stage
+
+    cfg = _load_yaml(args.config) if args.config else {}
+    index = Path(args.index)
+    train_stage(
+        method=args.method,
+        index=str(index),
+        stats=str(index.with_name("stats.json")),
+        out_dir=args.out,
+        train_config=cfg,
+        threads=args.threads,
+    )
+
+
+def _cmd_apply(args: argparse.Namespace) -> None:
+    from .stages import apply_stage
+
+    info = apply_stage(
+        tc1=args.tc1,
+        tc2=args.tc2,
+        model_dir=args.model,
+        out_dir=args.out,
+        force=args.force,
+        stereo={},
+        table_file=args.table_file,
+    )
+    print(json.dumps(info, indent=2, default=str))
+
+
+def _load_yaml(path: str) -> dict[str, Any]:
+    import yaml
+
+    try:
+        with open(path) as fh:
+            data = yaml.safe_load(fh) or {}
+    except FileNotFoundError as exc:
+        raise KaguyaDemError("file not found", path) from exc
+    except yaml.YAMLError as exc:
+        raise KaguyaDemError(f"not valid YAML ({str(exc).splitlines()[0]})", path) from exc
+    if not isinstance(data, dict):
+        raise KaguyaDemError("expected a mapping of parameters", path)
+    return data
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``kaguyadem`` command."""
+    parser = argparse.ArgumentParser(prog="kaguyadem", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("label", help="print a TC product's label fields as JSON")
+    p.add_argument("path")
+    p.set_defaults(func=_cmd_label)
+
+    p = sub.add_parser("synth", help="generate synthetic TC stereo pairs (PDS3 + truth)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--pairs", type=int, default=4)
+    p.add_argument("--size", type=int, nargs=2, default=(512, 512), metavar=("H", "W"))
+    p.add_argument("--seed", type=int, default=2025)
+    p.set_defaults(func=_cmd_synth)
+
+    p = sub.add_parser("compress", help="simulate onboard DCT compression of a product")
+    p.add_argument("input")
+    p.add_argument("--table", required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument("--table-file", default=None)
+    p.add_argument("--dn-per-count", type=float, default=None)
+    p.set_defaults(func=_cmd_compress)
+
+    p = sub.add_parser("match", help="disparity of a TC1/TC2 pair")
+    p.add_argument("tc1")
+    p.add_argument("tc2")
+    p.add_argument("--out", required=True)
+    p.add_argument("--params", default=None, help="YAML file of stereo parameters")
+    p.set_defaults(func=_cmd_match)
+
+    p = sub.add_parser("shift-test", help="the known-shift experiment (paper Table II)")
+    p.add_argument("images", nargs="+")
+    p.add_argument("--shift", type=float, default=97)
+    p.add_argument("--scales", type=float, nargs="+", default=[1.0, 0.75, 0.5, 0.25, 0.1, 0.05])
+    p.add_argument("--table", default="SF008S_A", help="a table name or 'all'")
+    p.add_argument("--fractional", action="store_true", help="Fourier (sub-pixel) shift")
+    p.add_argument("--out", required=True)
+    p.add_argument("--plot", action="store_true", help="also write OUT.png")
+    p.add_argument("--table-file", default=None)
+    p.set_defaults(func=_cmd_shift_test)
+
+    p = sub.add_parser("train", help="train a residual model on a tile index")
+    p.add_argument("--method", required=True)
+    p.add_argument("--index", required=True, help="index.csv (stats.json beside it)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--config", default=None, help="YAML file of training options")
+    p.add_argument("--threads", type=int, default=None)
+    p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("apply", help="correct a compressed TC pair with a trained model")
+    p.add_argument("tc1")
+    p.add_argument("tc2")
+    p.add_argument("--model", required=True, help="a trained model folder (model.json)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--force", action="store_true", help="accept a model trained for another table")
+    p.add_argument("--table-file", default=None)
+    p.set_defaults(func=_cmd_apply)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``kaguyadem`` console script."""
+    from .runner import setup_logging
+
+    args = build_parser().parse_args(argv)
+    setup_logging()
+    try:
+        args.func(args)
+    except KaguyaDemError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

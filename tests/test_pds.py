@@ -1,0 +1,259 @@
+"""PDS3 label/image I/O: both label dialects, attached/detached/gzipped, bad inputs."""
+
+from __future__ import annotations
+
+import gzip
+import json
+
+import numpy as np
+import pytest
+
+from kaguyadem import pds
+from kaguyadem.cli import main as cli_main
+from kaguyadem.errors import ImageError, LabelError
+
+JAXA_LABEL = """PDS_VERSION_ID = "PDS3"
+/* JAXA product-search style label (attached) */
+RECORD_TYPE = "UNDEFINED"
+^IMAGE = {offset} <BYTES>
+PRODUCT_ID = "TC1W2B0_01_02936N034E0938"
+INSTRUMENT_ID = "TC1"
+REVOLUTION_NUMBER = 2936
+SWATH_MODE_ID = "NOMINAL"
+FIRST_PIXEL_NUMBER = 1
+SENSOR_ON_OFF = {{"TC1:ON","TC2:ON"}}
+CORRECTED_START_TIME = 2008-05-01T12:34:56.789
+SPACECRAFT_ALTITUDE = 101.2 <km>
+ILLUMINATION_CONDITION = "MORNING"
+SATELLITE_MOVING_DIRECTION = -1
+SCENE_CENTER_LATITUDE = 3.4 <deg>
+SCENE_CENTER_LONGITUDE = 93.8 <deg>
+UPPER_LEFT_LATITUDE = 3.9 <deg>
+UPPER_LEFT_LONGITUDE = 93.6 <deg>
+UPPER_RIGHT_LATITUDE = 3.9 <deg>
+UPPER_RIGHT_LONGITUDE = 94.0 <deg>
+LOWER_LEFT_LATITUDE = 2.9 <deg>
+LOWER_LEFT_LONGITUDE = 93.6 <deg>
+LOWER_RIGHT_LATITUDE = 2.9 <deg>
+LOWER_RIGHT_LONGITUDE = 94.0 <deg>
+INCIDENCE_ANGLE = 62.5 <deg>
+EMISSION_ANGLE = 15.1 <deg>
+PHASE_ANGLE = 70.2 <deg>
+SOLAR_AZIMUTH_ANGLE = 101.0 <deg>
+SCENE_AVERAGE_DN = 812.5
+SCENE_STDEV_DN = 120.25
+OBJECT = IMAGE
+  ENCODING_TYPE = "DCT_DECOMPRESSED"
+  LINES = {lines}
+  LINE_SAMPLES = {samples}
+  SAMPLE_TYPE = {sample_type}
+  SAMPLE_BITS = 16
+  SCALING_FACTOR = 1.0
+  OFFSET = 0.0
+  INVALID_VALUE = (-20000, -21000, -22000, -23000)
+  Q_TABLE_ID = "SF008S_A"
+  HUFFMAN_TABLE_ID = "HF008S_A"
+  DATA_COMPRESSION_PERCENT_MEAN = 28.6
+END_OBJECT = IMAGE
+END
+"""
+
+ARCHIVE_LABEL = """PDS_VERSION_ID = PDS3
+RECORD_TYPE = UNDEFINED
+^IMAGE = ({image}, 1 <BYTES>)
+PRODUCT_ID = TC2S2B0_01_06001S105E3450
+INSTRUMENT_ID = TC2
+REVOLUTION_NUMBER = 6001
+EXPOSURE_DURATION = (3.25 <ms>)
+UPPER_LEFT_LATITUDE = -10.0 <deg>
+UPPER_LEFT_LONGITUDE = 344.8 <deg>
+UPPER_RIGHT_LATITUDE = -10.0 <deg>
+UPPER_RIGHT_LONGITUDE = 345.2 <deg>
+LOWER_LEFT_LATITUDE = -11.0 <deg>
+LOWER_LEFT_LONGITUDE = 344.8 <deg>
+LOWER_RIGHT_LATITUDE = -11.0 <deg>
+LOWER_RIGHT_LONGITUDE = 345.2 <deg>
+INCIDENCE_ANGLE = (45.0 <deg>)
+Object = IMAGE
+  LINES = {lines}
+  LINE_SAMPLES = {samples}
+  SAMPLE_TYPE = MSB_INTEGER
+  SAMPLE_BITS = 16
+  SCALING_FACTOR = 2.0
+  OFFSET = 10.0
+  INVALID_VALUE = (-20000, -21000)
+  COMPRESSION_TYPE = N/A
+  Q_TABLE_ID = N/A
+  DATA_COMPRESSION_PERCENT_MEAN = 100.0
+End_Object
+End
+"""
+
+
+def _counts(lines: int = 12, samples: int = 10) -> np.ndarray:
+    rng = np.random.default_rng(3)
+    counts = rng.integers(0, 3000, size=(lines, samples)).astype(np.int16)
+    counts[1, 2] = -20000
+    counts[5, 7] = -21000
+    return counts
+
+
+def _attached(path, counts, sample_type="MSB_INTEGER", truncate=0):
+    lines, samples = counts.shape
+    offset = 1
+    for _ in range(3):  # the offset's own digits change the label length
+        text = JAXA_LABEL.format(offset=offset, lines=lines, samples=samples, sample_type=sample_type)
+        offset = len(text.encode()) + 1
+    text = JAXA_LABEL.format(offset=offset, lines=lines, samples=samples, sample_type=sample_type)
+    assert len(text.encode()) + 1 == offset
+    dtype = ">i2" if sample_type == "MSB_INTEGER" else "<i2"
+    data = text.encode() + counts.astype(dtype).tobytes()
+    path.write_bytes(data[: len(data) - truncate])
+    return path
+
+
+def _detached(folder, counts, gz=False):
+    img = folder / "tc2.img"
+    raw = counts.astype(">i2").tobytes()
+    if gz:
+        with gzip.open(str(img) + ".gz", "wb") as fh:
+            fh.write(raw)
+    else:
+        img.write_bytes(raw)
+    lbl = folder / "tc2.lbl"
+    lbl.write_text(ARCHIVE_LABEL.format(image="tc2.img", lines=counts.shape[0], samples=counts.shape[1]))
+    return lbl
+
+
+def test_jaxa_dialect_attached_label(tmp_path):
+    counts = _counts()
+    path = _attached(tmp_path / "TC1W2B0_01_02936N034E0938.img", counts)
+    label = pds.read_label(path)
+    assert label.product_id == "TC1W2B0_01_02936N034E0938"
+    assert label.instrument_id == "TC1"
+    assert label.revolution_number == 2936
+    assert label.compressed and label.q_table_id == "SF008S_A"
+    assert label.compression_type == "DCT_DECOMPRESSED"
+    assert label.huffman_table_id == "HF008S_A"
+    assert label.data_compression_percent_mean == pytest.approx(28.6)
+    assert label.satellite_moving_direction == -1
+    assert label.spacecraft_altitude_km == pytest.approx(101.2)
+    assert label.corners[0] == (3.9, 93.6) and label.corners[3] == (2.9, 94.0)
+    assert label.incidence_angle == pytest.approx(62.5)
+    assert label.illumination_condition == "MORNING"
+    assert label.corrected_start_time.startswith("2008-05-01T12:34:56")
+    assert label.extra["SENSOR_ON_OFF"] == ["TC1:ON", "TC2:ON"]
+    assert label.stereo_mode
+
+    dn, label2 = pds.read_image(path)
+    assert dn.dtype == np.float32 and dn.shape == counts.shape
+    assert np.isnan(dn[1, 2]) and np.isnan(dn[5, 7])
+    ok = np.isfinite(dn)
+    np.testing.assert_array_equal(dn[ok], counts[ok].astype(np.float32))
+
+
+def test_archive_dialect_detached_scaling_and_units(tmp_path):
+    counts = _counts(9, 8)
+    lbl = _detached(tmp_path, counts)
+    label = pds.read_label(lbl)
+    assert label.instrument_id == "TC2"
+    assert not label.compressed and label.q_table_id is None
+    assert label.compression_type == "N/A"
+    assert label.data_compression_percent_mean == 100.0
+    assert label.incidence_angle == 45.0  # one-element list with units
+    assert label.extra["EXPOSURE_DURATION"] == 3.25
+    assert not label.stereo_mode
+    for path in (lbl, tmp_path / "tc2.img"):  # the label or the image
+        dn, _ = pds.read_image(path)
+        ok = np.isfinite(dn)
+        assert (~ok).sum() == 2
+        np.testing.assert_allclose(dn[ok], counts[ok] * 2.0 + 10.0)
+
+
+def test_gzipped_detached_image(tmp_path):
+    counts = _counts()
+    lbl = _detached(tmp_path, counts, gz=True)
+    dn, _ = pds.read_image(lbl)
+    dn2, _ = pds.read_image(tmp_path / "tc2.img.gz")
+    np.testing.assert_array_equal(np.nan_to_num(dn), np.nan_to_num(dn2))
+    assert np.nanmax(dn) == counts.max() * 2.0 + 10.0
+
+
+def test_lsb_samples(tmp_path):
+    counts = _counts()
+    path = _attached(tmp_path / "lsb.img", counts, sample_type="LSB_INTEGER")
+    dn, _ = pds.read_image(path)
+    ok = np.isfinite(dn)
+    np.testing.assert_array_equal(dn[ok], counts[ok])
+
+
+def test_write_product_round_trip_and_gdal(tmp_path):
+    import rasterio
+
+    rng = np.random.default_rng(0)
+    dn = rng.uniform(100, 3000, size=(33, 17)).astype(np.float32)
+    dn[4, 4] = np.nan
+    label = pds.TCLabel(
+        product_id="TC1W2B0_01_00100N123E0456", instrument_id="TC1", lines=0, line_samples=0,
+        corners=[(12.4, 45.5), (12.4, 45.7), (12.2, 45.5), (12.2, 45.7)], incidence_angle=55.0,
+        satellite_moving_direction=-1, revolution_number=100,
+    )
+    written = pds.write_product(tmp_path / "p.lbl", dn, label)
+    assert written.lines == 33 and written.line_samples == 17
+    back, lab = pds.read_image(tmp_path / "p.lbl")
+    assert np.isnan(back[4, 4])
+    np.testing.assert_array_equal(back[np.isfinite(dn)], np.round(dn[np.isfinite(dn)]))
+    assert lab.corners == label.corners
+    assert lab.satellite_moving_direction == -1 and lab.revolution_number == 100
+    assert lab.scene_average_dn == pytest.approx(float(np.nanmean(dn)), abs=1e-2)
+    with rasterio.open(tmp_path / "p.lbl") as ds:  # GDAL's PDS driver
+        assert (ds.height, ds.width) == (33, 17)
+        assert ds.read(1)[0, 0] == round(float(dn[0, 0]))
+    assert not list(tmp_path.glob(".*tmp*"))  # no temporary files left behind
+
+
+def test_truncated_image_is_one_line_error(tmp_path):
+    path = _attached(tmp_path / "cut.img", _counts(), truncate=50)
+    with pytest.raises(ImageError) as err:
+        pds.read_image(path)
+    msg = str(err.value)
+    assert "\n" not in msg and str(path) in msg and "truncated" in msg
+
+
+def test_label_without_lines(tmp_path):
+    lbl = _detached(tmp_path, _counts())
+    lbl.write_text("\n".join(l for l in lbl.read_text().splitlines() if "  LINES" not in l))
+    with pytest.raises(LabelError, match="no LINES") as err:
+        pds.read_label(lbl)
+    assert str(lbl) in str(err.value)
+
+
+def test_unknown_sample_type(tmp_path):
+    path = _attached(tmp_path / "x.img", _counts(), sample_type="VAX_REAL")
+    with pytest.raises(LabelError, match="unknown SAMPLE_TYPE VAX_REAL"):
+        pds.read_image(path)
+
+
+def test_garbled_and_missing_label(tmp_path):
+    bad = tmp_path / "bad.lbl"
+    bad.write_text("PDS_VERSION_ID = PDS3\nOBJECT = IMAGE\n  LINES = = 3\nEND\n")
+    with pytest.raises(LabelError) as err:
+        pds.read_label(bad)
+    assert str(bad) in str(err.value) and "\n" not in str(err.value)
+    orphan = tmp_path / "orphan.img"
+    orphan.write_bytes(b"\x00" * 64)
+    with pytest.raises(LabelError, match="no PDS3 label"):
+        pds.read_image(orphan)
+    with pytest.raises(LabelError, match="file not found"):
+        pds.read_label(tmp_path / "nope.lbl")
+
+
+def test_cli_label_prints_json(tmp_path, capsys):
+    lbl = _detached(tmp_path, _counts())
+    assert cli_main(["label", str(lbl)]) == 0
+    fields = json.loads(capsys.readouterr().out)
+    assert fields["product_id"] == "TC2S2B0_01_06001S105E3450"
+    assert fields["compressed"] is False and fields["lines"] == 12
+    assert cli_main(["label", str(tmp_path / "missing.lbl")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "missing.lbl" in err
