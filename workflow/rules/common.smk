@@ -1,6 +1,5 @@
 # Configuration validation, the pair table and every input function of the workflow.
 
-import os
 import sys
 from pathlib import Path
 
@@ -8,14 +7,11 @@ from snakemake.exceptions import WorkflowError
 from snakemake.utils import validate
 
 REPO = Path(workflow.basedir)
-# Jobs import the library from this checkout (also under --use-conda / on cluster nodes).
-os.environ["PYTHONPATH"] = os.pathsep.join(
-    [str(REPO)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
-)
+# The library is imported from this checkout; Snakemake's script preamble hands this
+# sys.path on to every job (also under --use-conda and on cluster nodes).
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from kaguyadem import jpeg  # noqa: E402
 from kaguyadem.errors import KaguyaDemError  # noqa: E402
 from kaguyadem.workflow import check_config, schema_error_line  # noqa: E402
 

@@ -20,6 +20,8 @@ rule compress:
     resources:
         mem_mb=1500,
         runtime=10,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/compress.py"
 

@@ -20,6 +20,8 @@ rule infer_scene:
     resources:
         mem_mb=6000,
         runtime=30,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/infer_scene.py"
 
@@ -39,6 +41,8 @@ rule dem:
     resources:
         mem_mb=3000,
         runtime=10,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/dem.py"
 
@@ -70,6 +74,8 @@ rule dem_compare:
     resources:
         mem_mb=3000,
         runtime=10,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/dem_compare.py"
 
@@ -91,6 +97,8 @@ rule dem_summary:
     resources:
         mem_mb=1000,
         runtime=5,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/dem_summary.py"
 
@@ -125,6 +133,8 @@ rule apply_pair:
     resources:
         mem_mb=6000,
         runtime=30,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/apply.py"
 

@@ -26,6 +26,8 @@ rule disparity:
     resources:
         mem_mb=6000,
         runtime=30,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/disparity.py"
 
@@ -59,6 +61,8 @@ rule shift_experiment:
     resources:
         mem_mb=4000,
         runtime=30,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/shift_experiment.py"
 

@@ -28,6 +28,8 @@ rule train:
         mem_mb=8000,
         runtime=240,
         gpu=1 if config["train"]["device"] == "cuda" else 0,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/train.py"
 
@@ -55,6 +57,8 @@ rule infer:
     resources:
         mem_mb=6000,
         runtime=60,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/infer.py"
 
@@ -102,6 +106,8 @@ rule evaluate:
     resources:
         mem_mb=6000,
         runtime=30,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/evaluate.py"
 

@@ -26,5 +26,7 @@ rule report:
     resources:
         mem_mb=1000,
         runtime=5,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/report.py"

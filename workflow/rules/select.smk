@@ -26,6 +26,8 @@ checkpoint select_pairs:
     resources:
         mem_mb=1000,
         runtime=10,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/select_pairs.py"
 

@@ -17,6 +17,8 @@ rule synthesize:
     resources:
         mem_mb=2000,
         runtime=20,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/synthesize.py"
 

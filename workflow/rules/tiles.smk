@@ -20,6 +20,8 @@ rule tile:
     resources:
         mem_mb=4000,
         runtime=10,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/tile.py"
 
@@ -45,6 +47,8 @@ rule tile_index:
     resources:
         mem_mb=4000,
         runtime=20,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/tile_index.py"
 

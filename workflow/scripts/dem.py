@@ -10,7 +10,7 @@ if "snakemake" in globals():
         sm,
         tc1=sm.input.tc1,
         disparity=sm.input.disparity,
-        residual=sm.input.get('residual'),
+        residual=sm.input.get("residual"),
         pair=sm.params.pair,
         dem=sm.output.dem,
     )

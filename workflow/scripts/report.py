@@ -8,6 +8,6 @@ if "snakemake" in globals():
     run(
         main,
         sm,
-        results_dir='results',
+        results_dir="results",
         summary=sm.output.summary,
     )
