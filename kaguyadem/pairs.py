@@ -44,6 +44,7 @@ PAIR_COLUMNS = [
     "stereo_mode",
     "truth_dem_path",
     "truth_disparity_path",
+    "d0_px",
 ]
 REJECTED_COLUMNS = ["product", "reason"]
 
@@ -210,21 +211,26 @@ def _pair_id(tc1: TCLabel, tc2: TCLabel, used: set[str]) -> str:
     return pair_id
 
 
-def _truth_paths(label: TCLabel) -> tuple[str, str]:
-    """Truth DEM / disparity of a synthetic scene, found through its ``scene.json``."""
+def _truth(label: TCLabel) -> tuple[str, str, float]:
+    """Truth DEM / disparity paths and ``d0_px`` of a synthetic scene (via ``scene.json``)."""
+    none = ("", "", float("nan"))
     if label.path is None:
-        return "", ""
+        return none
     scene = Path(label.path).parent / "scene.json"
     if not scene.exists():
-        return "", ""
+        return none
     try:
         meta = json.loads(scene.read_text())
     except (OSError, ValueError):
-        return "", ""
+        return none
     files = meta.get("files", {})
     dem = files.get("truth_dem", "")
     disp = files.get("truth_disparity", "")
-    return (str(scene.parent / dem) if dem else "", str(scene.parent / disp) if disp else "")
+    return (
+        str(scene.parent / dem) if dem else "",
+        str(scene.parent / disp) if disp else "",
+        float(meta.get("d0_px", float("nan"))),
+    )
 
 
 def spread_select(frame: pd.DataFrame, max_pairs: int) -> pd.DataFrame:
@@ -293,7 +299,7 @@ def select_pairs(
         used1.add(i)
         used2.add(j)
         tc1, tc2 = tc1s[i], tc2s[j]
-        dem, disp = _truth_paths(tc1)
+        dem, disp, d0 = _truth(tc1)
         lat = tc1.scene_center_latitude
         lon = tc1.scene_center_longitude
         rows.append(
@@ -315,6 +321,7 @@ def select_pairs(
                 "stereo_mode": tc1.stereo_mode,
                 "truth_dem_path": dem,
                 "truth_disparity_path": disp,
+                "d0_px": d0,
             }
         )
     for i, tc1 in enumerate(tc1s):

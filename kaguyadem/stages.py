@@ -60,7 +60,12 @@ def synthesize_stage(
 
     out_dir = Path(scene_json).parent
     return synth.synthesize_scene(
-        out_dir, seed=seed, index=index, n_scenes=n_scenes, shape=tuple(shape), **dict(scene_kwargs or {})
+        out_dir,
+        seed=seed,
+        index=index,
+        n_scenes=n_scenes,
+        shape=tuple(shape),
+        **dict(scene_kwargs or {}),
     )
 
 
@@ -122,15 +127,24 @@ def compress_product(
         compression_type="DCT_DECOMPRESSED",
         huffman_table_id=label.huffman_table_id or "N/A",
         data_compression_percent_mean=None,
-        extra={**label.extra, "KAGUYADEM_SIMULATED_FROM": label.product_id,
-               "KAGUYADEM_TABLE_SOURCE": jpeg.table_source(table)},
+        extra={
+            **label.extra,
+            "KAGUYADEM_SIMULATED_FROM": label.product_id,
+            "KAGUYADEM_TABLE_SOURCE": jpeg.table_source(table),
+        },
     )
     pds.write_product(out_lbl, out, new_label)
 
 
 def compress_stage(
-    tc1: str, tc2: str, table: str, out_tc1: str, out_tc2: str, *,
-    table_file: str | None = None, dn_per_count: float | None = None,
+    tc1: str,
+    tc2: str,
+    table: str,
+    out_tc1: str,
+    out_tc2: str,
+    *,
+    table_file: str | None = None,
+    dn_per_count: float | None = None,
 ) -> None:
     """Compress both images of a pair, independently, with ``table``."""
     _use_tables(table_file)
@@ -141,21 +155,33 @@ def compress_stage(
 # --- stage 3: disparity ------------------------------------------------------------------
 def _check_pair_labels(tc1: str, tc2: str, l1: Any, l2: Any) -> None:
     if l1.instrument_id != "TC1" or l2.instrument_id != "TC2":
-        raise PairError(f"expected a TC1 and a TC2 product, got {l1.instrument_id} and {l2.instrument_id}", tc2)
+        raise PairError(
+            f"expected a TC1 and a TC2 product, got {l1.instrument_id} and {l2.instrument_id}", tc2
+        )
     if l1.line_samples != l2.line_samples:
         raise PairError(
-            f"mismatched pair: {l1.line_samples} samples per line vs {l2.line_samples} in {tc1}", tc2
+            f"mismatched pair: {l1.line_samples} samples per line vs {l2.line_samples} in {tc1}",
+            tc2,
         )
     if (l1.q_table_id or None) != (l2.q_table_id or None):
-        raise PairError(f"mismatched pair: Q_TABLE_ID {l1.q_table_id} vs {l2.q_table_id} in {tc1}", tc2)
+        raise PairError(
+            f"mismatched pair: Q_TABLE_ID {l1.q_table_id} vs {l2.q_table_id} in {tc1}", tc2
+        )
 
 
 def disparity_stage(
-    tc1: str, tc2: str, *, disparity: str, quality: str, info: str, preview: str,
+    tc1: str,
+    tc2: str,
+    *,
+    disparity: str,
+    quality: str,
+    info: str,
+    preview: str,
     stereo: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Match a TC1/TC2 pair; write disparity and quality GeoTIFFs, info JSON and a preview."""
-    from . import pds, plots, stereo as st
+    from . import pds, plots
+    from . import stereo as st
     from .dem import write_geotiff
 
     dn1, l1 = pds.read_image(tc1)
@@ -171,22 +197,37 @@ def disparity_stage(
     if meta["valid_fraction"] < 0.05:
         raise PairError(
             f"only {100 * meta['valid_fraction']:.1f}% of pixels matched: texture-less or "
-            "all-shadow scene, or the images do not overlap", tc1
+            "all-shadow scene, or the images do not overlap",
+            tc1,
         )
     ref = georef(l1, disp.shape)
     write_geotiff(disparity, disp, **ref, tags={"units": "px", "convention": "tc1[y]=tc2[y-d]"})
     write_geotiff(quality, result.quality.astype(np.float32), **ref)
-    plots.disparity_preview(preview, dn1, disp, result.quality,
-                            title=f"{l1.product_id} ({l1.q_table_id or 'uncompressed'})")
+    plots.disparity_preview(
+        preview,
+        dn1,
+        disp,
+        result.quality,
+        title=f"{l1.product_id} ({l1.q_table_id or 'uncompressed'})",
+    )
     atomic.write_json(info, meta)
     return meta
 
 
 # --- stage 4: tiles ----------------------------------------------------------------------
 def tile_stage(
-    *, tc1: str, tc2: str, disp_c: str, disp_u: str, shard: str, summary: str,
-    size: int, stride: int, min_valid_fraction: float,
-    truth_dem: str | None = None, truth_disparity: str | None = None,
+    *,
+    tc1: str,
+    tc2: str,
+    disp_c: str,
+    disp_u: str,
+    shard: str,
+    summary: str,
+    size: int,
+    stride: int,
+    min_valid_fraction: float,
+    truth_dem: str | None = None,
+    truth_disparity: str | None = None,
     table_file: str | None = None,
 ) -> dict[str, Any]:
     """Cut a (pair, table) into rectified tiles; write the shard and its summary JSON."""
@@ -200,8 +241,16 @@ def tile_stage(
         raise ImageError("tile needs a compressed product (Q_TABLE_ID is N/A)", tc1)
     pair = Path(shard).parent.name
     arrays, info = tiles.make_tiles(
-        dn1, dn2, _raster(disp_c), _raster(disp_u), size=size, stride=stride,
-        min_valid_fraction=min_valid_fraction, table_q=jpeg.table(table), pair=pair, table=table,
+        dn1,
+        dn2,
+        _raster(disp_c),
+        _raster(disp_u),
+        size=size,
+        stride=stride,
+        min_valid_fraction=min_valid_fraction,
+        table_q=jpeg.table(table),
+        pair=pair,
+        table=table,
         disp_true=_raster(truth_disparity) if truth_disparity else None,
         dem_true=_raster(truth_dem) if truth_dem else None,
     )
@@ -217,7 +266,11 @@ def tile_index_stage(
     from . import tiles
 
     tiles_dir = Path(index).parent
-    kw = {k: split[k] for k in ("by", "test_fraction", "min_test_pairs", "seed", "holdout_tables") if k in split}
+    kw = {
+        k: split[k]
+        for k in ("by", "test_fraction", "min_test_pairs", "seed", "holdout_tables")
+        if k in split
+    }
     frame, stat = tiles.build_index(shards, tiles_dir, **kw)
     dropped = 0
     for shard in shards:
@@ -227,9 +280,160 @@ def tile_index_stage(
     stat["n_dropped"] = dropped
     stat["split_by"] = kw.get("by", "pair")
     stat["holdout_tables"] = list(kw.get("holdout_tables", []))
-    count = (frame.groupby(["split", "pair"]).agg(tiles=("tile_id", "size"), tables=("table", "nunique"))
-             .reset_index())
+    count = (
+        frame.groupby(["split", "pair"])
+        .agg(tiles=("tile_id", "size"), tables=("table", "nunique"))
+        .reset_index()
+    )
     atomic.write_csv(index, frame)
     atomic.write_json(stats, stat)
     atomic.write_csv(counts, count)
     return stat
+
+
+# --- stage 6: DEMs -----------------------------------------------------------------------
+def _altitude_km(label: Any) -> float:
+    from .constants import gsd_m
+
+    alt = label.spacecraft_altitude_km
+    if alt is None or not np.isfinite(alt) or alt <= 0:
+        log.warning(
+            "%s: no SPACECRAFT_ALTITUDE; assuming 100 km (GSD %.2f m)", label.path, gsd_m(100.0)
+        )
+        return 100.0
+    return float(alt)
+
+
+def disparity_to_height(
+    disparity_px: np.ndarray, label: Any, d0_px: float | None = None
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """Height (m) from TC1-geometry disparity, with the label's geometry.
+
+    With a known ``d0_px`` (synthetic pairs) heights are absolute (relative to the datum of
+    the generator). Without it (real pairs) the height is relative: the median disparity is
+    taken as d0 and the best-fit plane is removed — absolute heights need camera models or
+    LOLA control, which this workflow does not do.
+    """
+    from .constants import gsd_m
+    from .dem import height_from_disparity, remove_plane
+
+    gsd = gsd_m(_altitude_km(label))
+    finite = np.isfinite(disparity_px)
+    if not finite.any():
+        raise KaguyaDemError("disparity map has no valid pixel", label.path)
+    relative = d0_px is None or not np.isfinite(d0_px)
+    d0 = float(np.median(disparity_px[finite])) if relative else float(d0_px)
+    height = height_from_disparity(
+        disparity_px, gsd_m=gsd, d0_px=d0, moving_direction=label.satellite_moving_direction
+    )
+    info: dict[str, Any] = {
+        "gsd_m": gsd,
+        "d0_px": d0,
+        "relative": relative,
+        "moving_direction": label.satellite_moving_direction,
+    }
+    if relative:
+        height, plane = remove_plane(height)
+        info["plane_removed"] = [float(c) for c in plane]
+    return height, info
+
+
+def dem_stage(
+    *,
+    tc1: str,
+    disparity: str,
+    dem: str,
+    pair: Mapping[str, Any] | None = None,
+    residual: str | None = None,
+) -> dict[str, Any]:
+    """A DEM GeoTIFF from a disparity map, optionally corrected: ``d_c - r_hat``."""
+    from . import pds
+    from .dem import write_geotiff
+
+    label = pds.read_label(tc1)
+    disp = _raster(disparity)
+    if residual:
+        res = _raster(residual)
+        if res.shape != disp.shape:
+            raise ImageError(
+                f"residual {res.shape} does not match disparity {disp.shape}", residual
+            )
+        disp = disp - res
+    d0 = (pair or {}).get("d0_px")
+    d0 = float(d0) if d0 not in (None, "") else None
+    height, info = disparity_to_height(disp, label, d0)
+    write_geotiff(
+        dem,
+        height,
+        **georef(label, height.shape),
+        tags={
+            "units": "m",
+            "source_disparity": disparity,
+            "residual": residual or "",
+            **{k: v for k, v in info.items() if k != "plane_removed"},
+        },
+    )
+    return info
+
+
+def dem_compare_stage(
+    *,
+    reference: str,
+    compressed: str,
+    tc1: str,
+    corrected: Mapping[str, str],
+    pair: str,
+    table: str,
+    metrics: str,
+    hillshade: str,
+    errors: str,
+    truth_dem: str | None = None,
+) -> pd.DataFrame:
+    """DEM quality (RMSE, NMAD, slope error at 10/30 m, per DN band) and the figures."""
+    from . import pds
+    from .constants import gsd_m
+    from .dem import dem_metrics_by_band, error_maps, plot_error_maps, plot_hillshades
+
+    dn, label = pds.read_image(tc1)
+    spacing = gsd_m(_altitude_km(label))
+    ref = _raster(reference)
+    dems = {"compressed": _raster(compressed), **{m: _raster(p) for m, p in corrected.items()}}
+    refs = {"uncompressed": ref}
+    if truth_dem:
+        refs["truth"] = _raster(truth_dem)
+        dems_for_truth = {**dems, "uncompressed": ref}
+    rows = []
+    for ref_name, ref_dem in refs.items():
+        for name, dem in (dems_for_truth if ref_name == "truth" else dems).items():
+            frame = dem_metrics_by_band(dem, ref_dem, dn, spacing)
+            frame.insert(0, "reference", ref_name)
+            frame.insert(0, "dem", name)
+            rows.append(frame)
+    out = pd.concat(rows, ignore_index=True)
+    out.insert(0, "table", table)
+    out.insert(0, "pair", pair)
+    atomic.write_csv(metrics, out)
+
+    panels = {**dems, "uncompressed (reference)": ref}
+    if truth_dem:
+        panels["truth"] = refs["truth"]
+    plot_hillshades(hillshade, panels, spacing, suptitle=f"{pair} — {table}: hillshades")
+    err_h, err_s = error_maps(dems, ref, spacing, baseline_m=30.0)
+    plot_error_maps(
+        errors,
+        err_h,
+        slope_errors=err_s,
+        slope_baseline_m=30.0,
+        suptitle=f"{pair} — {table}: error vs the uncompressed DEM",
+    )
+    return out
+
+
+def dem_summary_stage(*, metrics: Sequence[str], out: str) -> pd.DataFrame:
+    """Concatenate the per-(pair, table) DEM metrics into one table."""
+    frames = [pd.read_csv(p) for p in metrics]
+    if not frames:
+        raise KaguyaDemError("no DEM metrics to summarise (no test pair?)", out)
+    frame = pd.concat(frames, ignore_index=True)
+    atomic.write_csv(out, frame)
+    return frame
