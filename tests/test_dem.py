@@ -1,0 +1,324 @@
+"""Tests for kaguyadem.dem: geometry, GeoTIFF I/O, slopes, metrics and plots."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+import rasterio
+
+from kaguyadem import dem
+from kaguyadem.constants import gsd_m
+from kaguyadem.errors import ImageError, KaguyaDemError
+
+GSD = gsd_m(100.0)  # 9.66 m/px
+TAN2 = 2 * math.tan(math.radians(15.0))
+
+
+def _terrain(shape=(96, 128), seed=0):
+    rng = np.random.default_rng(seed)
+    from scipy.ndimage import gaussian_filter
+
+    z = gaussian_filter(rng.normal(0.0, 1.0, shape), 4.0)
+    return (z / z.std() * 40.0).astype(np.float32)
+
+
+# ------------------------------------------------------------------------------ geometry
+
+
+def test_height_disparity_round_trip_and_sign():
+    h = _terrain()
+    for direction in (1, -1):
+        d = dem.disparity_from_height(h, gsd_m=GSD, d0_px=3.25, moving_direction=direction)
+        back = dem.height_from_disparity(d, gsd_m=GSD, d0_px=3.25, moving_direction=direction)
+        np.testing.assert_allclose(back, h, atol=1e-3)
+        assert back.dtype == np.float32
+    # +1 (TC1 forward): higher ground -> larger disparity; -1 flips it
+    hi_up = dem.disparity_from_height(100.0, gsd_m=GSD, d0_px=0.0, moving_direction=1)
+    hi_dn = dem.disparity_from_height(100.0, gsd_m=GSD, d0_px=0.0, moving_direction=-1)
+    assert float(hi_up) == pytest.approx(100.0 * TAN2 / GSD, rel=1e-6)
+    assert float(hi_dn) == pytest.approx(-float(hi_up), rel=1e-6)
+    # ~18 m of height per pixel of disparity at 100 km
+    one_px = dem.height_from_disparity(1.0, gsd_m=GSD, d0_px=0.0)
+    assert 17.5 < float(one_px) < 19.0
+    with pytest.raises(KaguyaDemError):
+        dem.height_from_disparity(1.0, gsd_m=GSD, d0_px=0.0, moving_direction=0)
+
+
+def test_synthetic_disparity_of_known_surface():
+    # a cone of height 200 m on a 2 m/px tilt, disparity built by hand from the stereo formula
+    y, x = np.mgrid[0:80, 0:100].astype(np.float64)
+    surface = 200.0 * np.clip(1 - np.hypot(y - 40, x - 50) / 30.0, 0, None) + 2.0 * x
+    d0 = 5.0
+    disparity = (d0 + surface * (2 * math.tan(math.radians(15))) / GSD).astype(np.float32)
+    disparity[0, 0] = np.nan
+    h = dem.height_from_disparity(disparity, gsd_m=GSD, d0_px=d0)
+    assert np.isnan(h[0, 0])
+    np.testing.assert_allclose(h[1:, 1:], surface[1:, 1:], atol=0.01)
+    # asymmetric look angles: the same disparity means a different height
+    h2 = dem.height_from_disparity(disparity, gsd_m=GSD, d0_px=d0, look_angle_deg=(15.0, 25.0))
+    ratio = TAN2 / (math.tan(math.radians(15)) + math.tan(math.radians(25)))
+    np.testing.assert_allclose(h2[40, 50], surface[40, 50] * ratio, rtol=1e-5)
+
+
+def test_remove_plane_recovers_coefficients():
+    y, x = np.mgrid[0:50, 0:70].astype(np.float64)
+    plane = 0.3 * x - 0.7 * y + 12.0
+    plane[5:9, 5:30] = np.nan
+    flat, (a, b, c) = dem.remove_plane(plane)
+    assert np.isnan(flat[6, 10]) and flat.dtype == np.float32
+    assert (a, b, c) == pytest.approx((0.3, -0.7, 12.0), abs=1e-9)
+    assert np.nanmax(np.abs(flat)) < 1e-4
+    # with terrain on top: same coefficients as an independent lstsq on the valid pixels
+    z = plane + _terrain((50, 70), seed=3)
+    flat, coeffs = dem.remove_plane(z)
+    ok = np.isfinite(z)
+    design = np.column_stack([x[ok], y[ok], np.ones(ok.sum())])
+    expected, *_ = np.linalg.lstsq(design, z[ok], rcond=None)
+    assert coeffs == pytest.approx(tuple(expected), abs=1e-6)
+    assert abs(np.nanmean(flat)) < 1e-4
+    with pytest.raises(KaguyaDemError):
+        dem.remove_plane(np.full((5, 5), np.nan))
+    line = np.full((5, 5), np.nan)
+    line[2, :] = 1.0
+    with pytest.raises(KaguyaDemError):
+        dem.remove_plane(line)
+
+
+# ------------------------------------------------------------------------------ GeoTIFF
+
+
+CORNERS = [(10.2, 30.0), (10.1, 30.6), (9.4, 29.9), (9.3, 30.5)]  # UL, UR, LL, LR (lat, lon)
+
+
+def test_geotransform_from_corners_reproduces_corners():
+    shape = (400, 300)
+    transform, residual = dem.geotransform_from_corners(CORNERS, shape)
+    assert residual < 1e-9  # these corners form a parallelogram
+    for (lat, lon), (row, col) in zip(
+        CORNERS, [(0, 0), (0, 300), (400, 0), (400, 300)], strict=True
+    ):
+        x, y = transform @ (col, row)
+        assert x == pytest.approx(lon, abs=1e-9) and y == pytest.approx(lat, abs=1e-9)
+    # a non-parallelogram leaves a residual of the right size
+    skewed = list(CORNERS)
+    skewed[3] = (9.3, 30.54)
+    _, residual = dem.geotransform_from_corners(skewed, shape)
+    assert 0.005 < residual < 0.02
+    # across the 0/360 meridian
+    wrap = [(1.0, 359.9), (1.0, 0.1), (0.0, 359.9), (0.0, 0.1)]
+    t, residual = dem.geotransform_from_corners(wrap, (100, 100))
+    assert residual < 1e-9 and t.a == pytest.approx(0.002)
+
+
+def test_geotiff_round_trip_crs_nodata_overviews(tmp_path):
+    height = _terrain((300, 280))
+    height[10:20, 30:50] = np.nan
+    transform, _ = dem.geotransform_from_corners(CORNERS, height.shape)
+    path = tmp_path / "dem.tif"
+    dem.write_geotiff(path, height, transform=transform, tags={"PRODUCT": "unit-test"})
+    back, profile = dem.read_geotiff(path)
+    assert back.dtype == np.float32 and back.shape == height.shape
+    np.testing.assert_array_equal(np.isnan(back), np.isnan(height))
+    np.testing.assert_array_equal(back[~np.isnan(back)], height[~np.isnan(height)])
+    assert profile["nodata"] == -32768.0
+    assert profile["crs"] == dem.lunar_crs() and profile["crs"].is_geographic
+    assert "1737400" in profile["crs"].to_wkt()
+    assert profile["transform"].almost_equals(transform)
+    assert profile["overviews"] == [2, 4, 8]
+    assert profile["tags"]["PRODUCT"] == "unit-test"
+    with rasterio.open(path) as src:
+        structure = src.tags(ns="IMAGE_STRUCTURE")
+        assert structure["COMPRESSION"] == "DEFLATE" and structure["PREDICTOR"] == "3"
+        assert src.block_shapes == [(256, 256)] and src.dtypes == ("float32",)
+        raw = src.read(1)
+        assert np.sum(raw == -32768.0) == 200
+    assert [p.name for p in tmp_path.iterdir()] == ["dem.tif"]  # no temp or sidecar left
+
+
+def test_geotiff_gcps_small_and_multiband(tmp_path):
+    small = _terrain((12, 30))
+    gcps = dem.gcps_from_corners(CORNERS, small.shape)
+    dem.write_geotiff(tmp_path / "g.tif", small, gcps=gcps)
+    back, profile = dem.read_geotiff(tmp_path / "g.tif")
+    np.testing.assert_array_equal(back, small)
+    assert profile["overviews"] == []  # too small for a 2x overview with >= 8 px
+    assert len(profile["gcps"]) == 4 and profile["gcps_crs"] == dem.lunar_crs()
+    lr = profile["gcps"][3]
+    assert (lr.row, lr.col, lr.x, lr.y) == (12, 30, 30.5, 9.3)
+    stack = np.stack([small, 2 * small])
+    dem.write_geotiff(tmp_path / "m.tif", stack, overviews=False)
+    back, _ = dem.read_geotiff(tmp_path / "m.tif")
+    assert back.shape == (2, 12, 30)
+    np.testing.assert_array_equal(back[1], 2 * small)
+    with pytest.raises(KaguyaDemError):
+        dem.write_geotiff(
+            tmp_path / "x.tif", small, transform=rasterio.Affine.identity(), gcps=gcps
+        )
+
+
+def test_lunar_crs_is_moon_sphere():
+    crs = dem.lunar_crs()
+    assert crs.is_geographic
+    wkt = crs.to_wkt()
+    assert "1737400" in wkt and ("Moon" in wkt)
+
+
+def test_write_into_unwritable_folder_names_folder(tmp_path):
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("I am a file")
+    for target in (blocker / "dem.tif", blocker / "sub" / "dem.tif"):
+        with pytest.raises(KaguyaDemError) as info:
+            dem.write_geotiff(target, np.zeros((16, 16), np.float32))
+        assert str(blocker) in str(info.value) and "\n" not in str(info.value)
+    with pytest.raises(ImageError):
+        dem.read_geotiff(tmp_path / "missing.tif")
+    bad = tmp_path / "bad.tif"
+    bad.write_bytes(b"not a tiff at all")
+    with pytest.raises(ImageError) as info:
+        dem.read_geotiff(bad)
+    assert str(bad) in str(info.value)
+
+
+# ------------------------------------------------------------------------------ terrain
+
+
+@pytest.mark.parametrize("baseline", [None, 10.0, 30.0, 25.0])
+def test_slope_on_analytic_plane(baseline):
+    y, x = np.mgrid[0:40, 0:50].astype(np.float64) * 10.0
+    plane = 0.1 * x
+    s = dem.slope_deg(plane, 10.0, baseline)
+    interior = s[3:-3, 3:-3]
+    np.testing.assert_allclose(interior, math.degrees(math.atan(0.1)), atol=1e-4)
+    tilted = 0.1 * x - 0.2 * y
+    s2 = dem.slope_deg(tilted, 10.0, baseline)[3:-3, 3:-3]
+    np.testing.assert_allclose(s2, math.degrees(math.atan(math.hypot(0.1, 0.2))), atol=1e-4)
+
+
+def test_slope_baselines_differ_on_rough_terrain():
+    z = _terrain((80, 80), seed=5) * 0.5 + np.random.default_rng(1).normal(0, 2, (80, 80))
+    s10 = dem.slope_deg(z, 10.0, 10.0)
+    s30 = dem.slope_deg(z, 10.0, 30.0)
+    # border: 1 px NaN at 10 m, 2 px at 30 m
+    assert np.isnan(s10[0]).all() and np.isfinite(s10[1:-1, 1:-1]).all()
+    assert np.isnan(s30[1]).all() and np.isfinite(s30[2:-2, 2:-2]).all()
+    # the longer baseline averages out pixel-scale roughness
+    assert np.nanmean(s30) < np.nanmean(s10)
+    # 30 m formula by hand at one pixel
+    gy = (z[21, 30] + z[22, 30] - z[19, 30] - z[18, 30]) / 60.0
+    gx = (z[20, 31] + z[20, 32] - z[20, 29] - z[20, 28]) / 60.0
+    assert s30[20, 30] == pytest.approx(math.degrees(math.atan(math.hypot(gx, gy))), abs=1e-4)
+
+
+def test_hillshade_orientation_and_range():
+    y, x = np.mgrid[0:30, 0:30].astype(np.float64) * 10.0
+    flat = dem.hillshade(np.zeros((30, 30)), 10.0, azimuth_deg=315, altitude_deg=45)
+    np.testing.assert_allclose(flat, math.sin(math.radians(45)), atol=1e-6)
+    # ground rising to the east faces west: lit by a western (270 deg) light, dark under an
+    # eastern one (normal (-0.5, 0, 1)/|.| against light (+-cos45, 0, sin45))
+    rising_east = 0.5 * x
+    lit = dem.hillshade(rising_east, 10.0, azimuth_deg=270.0, altitude_deg=45.0)
+    unlit = dem.hillshade(rising_east, 10.0, azimuth_deg=90.0, altitude_deg=45.0)
+    c45 = math.cos(math.radians(45))
+    np.testing.assert_allclose(lit, (0.5 * c45 + c45) / math.sqrt(1.25), atol=1e-6)
+    np.testing.assert_allclose(unlit, (-0.5 * c45 + c45) / math.sqrt(1.25), atol=1e-6)
+    # ground rising to the north (decreasing line index) faces south
+    rising_north = -0.5 * y
+    south = dem.hillshade(rising_north, 10.0, azimuth_deg=180.0).mean()
+    north = dem.hillshade(rising_north, 10.0, azimuth_deg=0.0).mean()
+    assert south > 0.9 > 0.4 > north
+    shade = dem.hillshade(_terrain(), 10.0)
+    assert shade.dtype == np.float32 and 0.0 <= shade.min() and shade.max() <= 1.0
+
+
+# ------------------------------------------------------------------------------ metrics
+
+
+def test_nmad_rmse_on_hand_made_arrays():
+    ref = np.zeros((4, 4), np.float32)
+    height = np.array(
+        [[1, -1, 1, -1], [1, -1, 1, -1], [1, -1, 1, -1], [3, -1, 1, np.nan]], np.float32
+    )
+    m = dem.dem_metrics(height, ref, spacing_m=10.0)
+    e = height[np.isfinite(height)].astype(np.float64)
+    assert m["n_pixels"] == 15
+    # e: seven 1, seven -1, one 3
+    assert m["rmse_m"] == pytest.approx(math.sqrt((7 + 7 + 9) / 15))
+    assert m["mean_m"] == pytest.approx(e.mean()) and m["mean_m"] == pytest.approx(3 / 15)
+    # median 1 (8th of 15 sorted); |e - 1| = 0 x7, 2 x8 -> median 2
+    assert m["median_m"] == 1.0 and m["nmad_m"] == pytest.approx(1.4826 * 2)
+    assert dem.nmad(np.array([1.0, 2.0, 3.0, 4.0, 100.0])) == pytest.approx(1.4826 * 1.0)
+    for key in ("slope_rmse_deg_10m", "slope_medae_deg_10m", "slope_rmse_deg_30m"):
+        assert key in m
+
+
+def test_dem_metrics_slope_error_of_known_tilt():
+    y, x = np.mgrid[0:40, 0:40].astype(np.float64) * 10.0
+    ref = np.zeros_like(x)
+    tilted = 0.05 * x + 1.0
+    m = dem.dem_metrics(tilted, ref, spacing_m=10.0, dn=np.full(x.shape, 500.0))
+    expected = math.degrees(math.atan(0.05))
+    assert m["slope_rmse_deg_10m"] == pytest.approx(expected, abs=1e-6)
+    assert m["slope_medae_deg_30m"] == pytest.approx(expected, abs=1e-6)
+    assert m["mean_m"] == pytest.approx(np.mean(tilted))
+    assert m["dn_band"] == "388-776" and m["mean_dn"] == 500.0
+
+
+def test_dem_metrics_by_band():
+    shape = (64, 256)
+    dn = np.empty(shape, np.float32)
+    dn[:, :64], dn[:, 64:128], dn[:, 128:192], dn[:, 192:] = 100, 250, 600, 900
+    ref = _terrain(shape, seed=7)
+    err = np.zeros(shape, np.float32)
+    err[:, :64], err[:, 64:128], err[:, 128:192], err[:, 192:] = 4.0, 3.0, 2.0, 1.0
+    table = dem.dem_metrics_by_band(ref + err, ref, dn, 10.0)
+    assert isinstance(table, pd.DataFrame)
+    assert list(table["band"]) == ["<155", "155-388", "388-776", ">=776", "all"]
+    rows = table.set_index("band")
+    # box-mean of 32 px blurs band edges by 16 px: centres of each strip are pure
+    for band, value in zip(["<155", "155-388", "388-776", ">=776"], [4, 3, 2, 1], strict=True):
+        assert rows.loc[band, "median_m"] == pytest.approx(value, abs=1e-5)
+        assert rows.loc[band, "n_pixels"] == pytest.approx(64 * 64, rel=0.3)
+    assert rows.loc["all", "n_pixels"] == 64 * 256
+    assert rows.loc["all", "rmse_m"] == pytest.approx(
+        math.sqrt(np.mean(err.astype(float) ** 2)), rel=1e-5
+    )
+    assert rows["n_pixels"].iloc[:4].sum() == 64 * 256
+    dark = dem.dem_metrics_by_band(ref + err, ref, np.full(shape, 50.0), 10.0).set_index("band")
+    assert dark.loc[">=776", "n_pixels"] == 0 and math.isnan(dark.loc[">=776", "rmse_m"])
+
+
+def test_local_mean_dn_is_nan_aware():
+    dn = np.full((40, 40), 200.0)
+    dn[:, :20] = np.nan
+    local = dem.local_mean_dn(dn, 8)
+    assert np.all(local[:, 20:] == pytest.approx(200.0))
+    assert np.isnan(local[:, :15]).all()
+
+
+# ------------------------------------------------------------------------------ plots
+
+
+def _png_size(path):
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+
+
+def test_plots_write_pngs(tmp_path):
+    ref = _terrain((64, 64), seed=2)
+    noisy = ref + np.random.default_rng(0).normal(0, 3, ref.shape).astype(np.float32)
+    corrected = ref + 0.3 * (noisy - ref)
+    dems = {"compressed": noisy, "corrected": corrected, "reference": ref}
+    dem.plot_hillshades(tmp_path / "hs.png", dems, 10.0, suptitle="test")
+    w, h = _png_size(tmp_path / "hs.png")
+    assert w > 2.5 * h
+    errors, slopes = dem.error_maps({"compressed": noisy, "corrected": corrected}, ref, 10.0)
+    assert np.nanstd(errors["corrected"]) < np.nanstd(errors["compressed"])
+    assert np.nanstd(slopes["corrected"]) < np.nanstd(slopes["compressed"])
+    dem.plot_error_maps(tmp_path / "err.png", errors, slope_errors=slopes, slope_baseline_m=30)
+    w2, h2 = _png_size(tmp_path / "err.png")
+    assert w2 > 0 and h2 > 0.5 * w2 / 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["err.png", "hs.png"]
