@@ -1,0 +1,98 @@
+# Snakemake workflow profile: run kaguya-dem on a Slurm cluster, one Slurm job per workflow job.
+#
+#   pip install 'kaguyadem[slurm]'        # snakemake-executor-plugin-slurm 2.8
+#   snakemake --workflow-profile profiles/slurm --configfile config/paper.yaml
+#
+# Sites whose Slurm has accounting (slurmdbd, `sacct` works): use profiles/slurm-dbd instead.
+# That file is this one with a different `slurm-status-command`; keep the two in step
+# (tests/slurm/test_profiles.py checks it).
+#
+# Account and partition: most clusters need both. Either uncomment them under
+# default-resources below, or give them on the command line, e.g.
+#   --default-resources slurm_account=myproject slurm_partition=cpu
+# (the command line replaces the whole default-resources mapping, so repeat mem_mb/runtime
+# there too), and route the GPU rule with e.g. --set-resources train:slurm_partition=gpu
+# (the same caveat holds for set-resources: copy this file instead when you change much).
+
+executor: slurm
+jobs: 100                 # at most this many Slurm jobs queued or running at once
+latency-wait: 60          # seconds to wait for outputs to appear on a shared file system
+rerun-incomplete: true    # a job killed by Slurm (timeout, preemption) is redone, not trusted
+retries: 2                # resubmit a failed job twice (node failures, preemption)
+printshellcmds: true
+
+# Job status: squeue works with or without slurmdbd. It reports finished jobs only for
+# MinJobAge seconds (Slurm's default is 300); the plugin needs MinJobAge >= 3x the first
+# check interval below and falls back to sacct by itself when it is lower.
+slurm-status-command: squeue
+slurm-init-seconds-before-status-checks: 20
+
+# Resources: mem_mb is memory per job (sbatch --mem), runtime is minutes (sbatch -t),
+# threads come from the rules (sbatch --cpus-per-task).
+default-resources:
+  mem_mb: 4000
+  runtime: 60
+  # slurm_account: "myproject"
+  # slurm_partition: "cpu"
+
+# Per-rule sizes at PAPER SCALE (~70 pairs x 32 quantization tables, TC images of
+# 3208 x 4656 px). ALL NUMBERS BELOW ARE ESTIMATES until replaced by measured ones
+# (docs/slurm.md has the table). The rules' own resources are sized for a workstation; these
+# replace them on the cluster. Threads stay as the rules set them (sbatch --cpus-per-task).
+# Basis: one TC image as float32 is 3208 * 4656 * 4 B = 60 MB; a pair with masks, quality and
+# disparity maps ~0.4 GB; a dense matcher's cost volume over ~64 candidates is
+# 15 Mpx * 64 * 2 B = 1.9 GB plus pyramids and buffers, ~8 GB peak per disparity job; each
+# estimate then has ~2x headroom. Runtimes assume ~1-3 min of compute per full-scene job.
+set-resources:
+  synthesize:        # synthetic scenes (the default catalogue; not used with real data)
+    mem_mb: 2000
+    runtime: 20
+  select_pairs:      # label/catalogue tables only
+    mem_mb: 2000
+    runtime: 15
+  compress:          # one pair through one quantization table (DCT, quantize, IDCT)
+    mem_mb: 4000
+    runtime: 20
+  disparity:         # dense matching of one full pair (uncompressed or one table)
+    mem_mb: 16000
+    runtime: 60
+  shift_experiment:  # known-shift experiment on a few scenes
+    mem_mb: 8000
+    runtime: 60
+  tile:              # rectify one compressed pair and cut it into tiles
+    mem_mb: 8000
+    runtime: 30
+  tile_index:        # one table over all shards (~70 x 32 of them)
+    mem_mb: 8000
+    runtime: 30
+  train:             # residual network: one GPU (sbatch --gpus=1)
+    gpu: 1
+    # Sites that want --gres: replace `gpu: 1` by  gres: "gpu:1"  (never both).
+    # A GPU partition:  slurm_partition: "gpu";  a GPU model:  gpu_model: "a100".
+    # Training on CPU on purpose (train.device: cpu)? Delete `gpu: 1` from your copy.
+    mem_mb: 32000
+    runtime: 720
+  infer:             # predict the residual of the test tiles (CPU; add `gpu: 1` to use one)
+    mem_mb: 16000
+    runtime: 60
+  evaluate:          # residual statistics over all test tiles
+    mem_mb: 16000
+    runtime: 60
+  infer_scene:       # residual of one full scene (CPU; add `gpu: 1` to use one)
+    mem_mb: 16000
+    runtime: 120
+  dem:               # disparity -> height grid for one pair
+    mem_mb: 8000
+    runtime: 30
+  dem_compare:       # DEM errors and hillshade of one pair and table
+    mem_mb: 8000
+    runtime: 30
+  dem_summary:       # one table over all pairs
+    mem_mb: 2000
+    runtime: 15
+  apply_pair:        # correct one user-supplied pair end to end (CPU)
+    mem_mb: 16000
+    runtime: 120
+  report:            # summary tables and figures over all pairs
+    mem_mb: 8000
+    runtime: 30

@@ -1,0 +1,99 @@
+"""Tests of the helpers of tests/slurm/run.sh: the profile capping and the output comparison."""
+
+from __future__ import annotations
+
+import importlib.util
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+HERE = Path(__file__).resolve().parent
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(f"slurm_{name}", HERE / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+compare_outputs = _load("compare_outputs")
+make_test_profile = _load("make_test_profile")
+
+
+def test_cap_memory_lowers_only_what_is_too_big(tmp_path):
+    profile = {
+        "executor": "slurm",
+        "default-resources": {"mem_mb": 4000, "runtime": 60},
+        "set-resources": {
+            "disparity": {"mem_mb": 16000, "runtime": 60},
+            "train": {"gpu": 1, "mem_mb": 32000, "runtime": 720},
+            "tile": {"mem_mb": 900},
+        },
+    }
+    capped, changes = make_test_profile.cap_memory(profile, 5000)
+    assert capped["default-resources"] == {"mem_mb": 4000, "runtime": 60}
+    assert capped["set-resources"]["disparity"] == {"mem_mb": 5000, "runtime": 60}
+    assert capped["set-resources"]["train"] == {"gpu": 1, "mem_mb": 5000, "runtime": 720}
+    assert capped["set-resources"]["tile"] == {"mem_mb": 900}
+    assert len(changes) == 2 and "train.mem_mb 32000 -> 5000" in changes[1]
+    assert profile["set-resources"]["train"]["mem_mb"] == 32000  # input left alone
+
+    source = tmp_path / "in"
+    source.mkdir()
+    (source / "config.yaml").write_text(yaml.safe_dump(profile))
+    assert make_test_profile.main([str(source), str(tmp_path / "out"), "--cap-mb", "5000"]) == 0
+    written = yaml.safe_load((tmp_path / "out" / "config.yaml").read_text())
+    assert written == capped
+
+
+def _write_npz_at(path: Path, arrays: dict[str, np.ndarray], when: tuple[int, ...]) -> None:
+    """Write an .npz whose zip members carry the timestamp ``when`` (as separate runs do)."""
+    with zipfile.ZipFile(path, "w") as archive:
+        for key, array in arrays.items():
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=when)
+            with archive.open(info, "w") as member:
+                np.lib.format.write_array(member, np.asanyarray(array))
+
+
+def _make_run(root: Path, disparity: np.ndarray, when: tuple[int, ...], extra: str) -> None:
+    results = root / "results"
+    (results / "logs").mkdir(parents=True)
+    _write_npz_at(results / "shard.npz", {"disparity_px": disparity}, when)
+    (results / "metrics.csv").write_text("pair,rmse_px\np0,0.25\n")
+    (results / "preview.png").write_bytes(extra.encode())  # excluded: differs freely
+    (results / "logs" / "run.log").write_text(extra)  # excluded
+
+
+def test_compare_trees_ignores_timestamps_and_excluded_files(tmp_path):
+    rng = np.random.default_rng(0)
+    disparity = rng.normal(size=(8, 8)).astype(np.float32)
+    disparity[2, 3] = np.nan
+    _make_run(tmp_path / "a", disparity, (2020, 1, 1, 0, 0, 0), "first")
+    _make_run(tmp_path / "b", disparity.copy(), time.localtime()[:6], "second")
+    assert (tmp_path / "a/results/shard.npz").read_bytes() != (
+        tmp_path / "b/results/shard.npz"
+    ).read_bytes()
+    equal, problems = compare_outputs.compare_trees(tmp_path / "a/results", tmp_path / "b/results")
+    assert problems == []
+    assert equal == ["metrics.csv", "shard.npz"]
+
+
+def test_compare_trees_reports_changed_and_missing_files(tmp_path):
+    disparity = np.zeros((4, 4), np.float32)
+    _make_run(tmp_path / "a", disparity, (2020, 1, 1, 0, 0, 0), "x")
+    changed = disparity.copy()
+    changed[0, 0] = 1e-6
+    _make_run(tmp_path / "b", changed, (2020, 1, 1, 0, 0, 0), "x")
+    (tmp_path / "b/results/metrics.csv").write_text("pair,rmse_px\np0,0.26\n")
+    (tmp_path / "b/results/only_b.json").write_text("{}")
+    equal, problems = compare_outputs.compare_trees(tmp_path / "a/results", tmp_path / "b/results")
+    assert equal == []
+    assert any("only in" in p and "only_b.json" in p for p in problems)
+    assert "differs: metrics.csv (bytes differ)" in problems
+    assert "differs: shard.npz (disparity_px: values differ)" in problems
+    assert compare_outputs.main([str(tmp_path / "a"), str(tmp_path / "b")]) == 1
+    assert compare_outputs.main([str(tmp_path / "a"), str(tmp_path / "a")]) == 0
