@@ -1,0 +1,358 @@
+"""Tests of the synthetic TC stereo scenes (kaguyadem.synth, kaguyadem.terrain)."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+
+import cv2
+import numpy as np
+import pytest
+
+from kaguyadem import pds, synth, terrain
+from kaguyadem.constants import MOON_RADIUS_M, TC_LOOK_ANGLE_DEG
+from kaguyadem.errors import KaguyaDemError
+
+SHAPE = (128, 160)
+TAN15 = math.tan(math.radians(TC_LOOK_ANGLE_DEG))
+LIT = {"scene_type": "highland", "incidence_deg": 60.0, "target_mean_dn": 800.0, "d0_px": 12.3}
+
+
+def _warp_tc2(pair: synth.SyntheticPair, extra_lines: float = 0.0, dx: float | None = None):
+    """TC2 resampled into TC1 geometry with the truth disparity (cv2.remap)."""
+    h, w = pair.tc1_dn.shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    dx = pair.offset_samples if dx is None else dx
+    d = np.nan_to_num(pair.disparity_px, nan=-1e4)
+    map_y = (yy - d - extra_lines).astype(np.float32)
+    map_x = (xx - np.float32(dx)).astype(np.float32)
+    return cv2.remap(
+        pair.tc2_dn,
+        map_x,
+        map_y,
+        cv2.INTER_CUBIC,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=float("nan"),
+    )
+
+
+def _rms(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
+    mask = mask & np.isfinite(a) & np.isfinite(b)
+    assert mask.sum() > 1000
+    return float(np.sqrt(np.mean((a[mask] - b[mask]) ** 2)))
+
+
+# --------------------------------------------------------------------------- determinism
+def test_same_seed_identical_different_seed_differs():
+    a = synth.make_pair(7, SHAPE)
+    b = synth.make_pair(7, SHAPE)
+    c = synth.make_pair(8, SHAPE)
+    for name in ("tc1_dn", "tc2_dn", "disparity_px", "dem_m"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        assert getattr(a, name).dtype == np.float32
+        assert getattr(a, name).shape == SHAPE
+    assert a.tc1_label == b.tc1_label and a.params == b.params
+    assert not np.array_equal(a.tc1_dn, c.tc1_dn)
+    assert not np.allclose(a.dem_m, c.dem_m)
+
+
+def test_given_parameter_does_not_shift_other_draws():
+    base = synth.make_pair(3, SHAPE)
+    other = synth.make_pair(3, SHAPE, target_mean_dn=1000.0)
+    assert other.params["incidence_deg"] == base.params["incidence_deg"]
+    assert other.params["latitude"] == base.params["latitude"]
+    np.testing.assert_array_equal(other.dem_m, base.dem_m)
+
+
+def test_unknown_parameter_is_rejected():
+    with pytest.raises(KaguyaDemError, match="unknown synthetic scene parameter"):
+        synth.make_pair(1, SHAPE, incidence=40.0)
+
+
+# --------------------------------------------------------------------------- geometry
+@pytest.mark.parametrize("direction", [1, -1])
+def test_truth_disparity_follows_dem_and_look_angles(direction):
+    pair = synth.make_pair(11, SHAPE, moving_direction=direction, offset_lines=20.5, **LIT)
+    assert pair.d0_px == pytest.approx(12.3 + 20.5)
+    assert pair.tc1_label.satellite_moving_direction == direction
+    assert pair.tc2_label.satellite_moving_direction == direction
+    d, h = pair.disparity_px, pair.dem_m
+    ok = np.isfinite(d)
+    assert ok.mean() > 0.5
+    expected = pair.d0_px + direction * 2.0 * TAN15 / pair.gsd_m * h
+    np.testing.assert_allclose(d[ok], expected[ok], atol=2e-3)
+    # the relief gives a real spread of disparity whose sign follows the direction
+    assert np.ptp(h) > 40.0
+    assert direction * np.corrcoef(d[ok], h[ok])[0, 1] > 0.99
+    # the invalid band is where TC2 lines fall outside the image
+    y2 = np.arange(SHAPE[0])[:, None] - expected
+    assert np.all(~ok[(y2 < -0.01) | (y2 > SHAPE[0] - 0.99)])
+
+
+@pytest.mark.parametrize("direction", [1, -1])
+def test_rendered_pair_agrees_with_truth_disparity(direction):
+    pair = synth.make_pair(5, SHAPE, moving_direction=direction, offset_samples=0.7, **LIT)
+    warped = _warp_tc2(pair)
+    ok = np.isfinite(warped) & np.isfinite(pair.disparity_px)
+    assert ok.mean() > 0.5
+    tc1 = pair.tc1_dn
+    corr = np.corrcoef(tc1[ok], warped[ok])[0, 1]
+    corr_raw = np.corrcoef(tc1[ok], pair.tc2_dn[ok])[0, 1]
+    assert corr > 0.9 and corr > corr_raw + 0.5
+    lit = ok & (tc1 > 0.3 * tc1.mean())
+    resid = _rms(tc1, warped, lit)
+    assert resid < 0.4 * tc1[lit].std()
+    # the truth is the best sub-pixel alignment: half a pixel off either way is worse
+    for extra in (-0.5, 0.5):
+        assert _rms(tc1, _warp_tc2(pair, extra), lit) > 1.15 * resid
+    # and the cross-track shift is real
+    assert _rms(tc1, _warp_tc2(pair, dx=0.0), lit) > 1.05 * resid
+
+
+def test_ground_rows_seen_takes_first_hit_behind_a_wall():
+    gsd = 10.0
+    k = TAN15 / gsd
+    height = np.zeros((200, 3), np.float32)
+    height[50:61] = 400.0  # a 400 m high, 11 rows thick wall (k*h = 10.7 rows)
+    cams = np.array([40.0, 65.0, 75.0])
+    fwd = synth.ground_rows_seen(height, k, +1, cams)[:, 0]
+    # forward (ray toward +row): the wall top hides rows 61..70
+    assert fwd[0] == pytest.approx(40.0)
+    assert fwd[1] == pytest.approx(65.0 - k * 400.0, abs=1e-6)
+    assert fwd[2] == pytest.approx(75.0)
+    hidden = synth._hidden_from(height, k, +1, np.array([[30.0], [65.0], [80.0]]), np.array([0]))
+    assert hidden[:, 0].tolist() == [False, True, False]
+    # looking the other way the shadow zone is in front of the wall (rows 40..49)
+    aft = synth.ground_rows_seen(height, k, -1, np.array([30.0, 45.0, 80.0]))[:, 0]
+    assert aft[0] == pytest.approx(30.0)
+    assert aft[1] == pytest.approx(45.0 + k * 400.0, abs=1e-6)
+    assert aft[2] == pytest.approx(80.0)
+
+
+def test_cast_shadow_length_matches_sun_elevation():
+    gsd = 10.0
+    height = np.zeros((40, 300), np.float32)
+    height[:, 200:204] = 100.0  # a north-south ridge
+    # sun in the east (azimuth 90), 10 deg above the horizon -> shadow to the west
+    lit = synth.cast_shadow_fraction(height, gsd, 80.0, 90.0)
+    row = lit[20]
+    shadow = np.flatnonzero(row[:200] < 0.5)
+    expected = 100.0 / math.tan(math.radians(10.0)) / gsd  # 56.7 px
+    assert shadow.size == pytest.approx(expected, abs=2.0)
+    assert shadow.max() == 199 and np.all(row[204:] > 0.99)
+    assert np.all(synth.cast_shadow_fraction(height, gsd, 80.0, 270.0)[20, :200] > 0.99)
+
+
+# --------------------------------------------------------------------------- terrain
+def test_crater_sfd_follows_equilibrium_power_law():
+    rng = np.random.default_rng(0)
+    area = 4e8  # m^2
+    d = terrain.sample_crater_diameters(rng, area, 20.0, 2000.0)
+    expected = (terrain.equilibrium_cumulative_density(20.0) - 10**-1.1 * 2000.0**-2) * area
+    assert abs(d.size - expected) < 5 * math.sqrt(expected)
+    assert d.min() >= 20.0 and d.max() <= 2000.0
+    for d1, d2 in ((40.0, 20.0), (100.0, 40.0)):
+        ratio = np.sum(d > d1) / np.sum(d > d2)
+        assert ratio == pytest.approx((d1 / d2) ** -2, rel=0.1)
+    # double density -> about twice the craters
+    d2x = terrain.sample_crater_diameters(rng, area, 20.0, 2000.0, density_factor=2.0)
+    assert d2x.size / d.size == pytest.approx(2.0, rel=0.05)
+
+
+def test_crater_population_density_inside_grid():
+    shape, gsd = (600, 600), 10.0
+    pop = terrain.crater_population(np.random.default_rng(1), shape, gsd, 2.5, 200.0)
+    inside = (pop.row_px >= 0) & (pop.row_px < shape[0]) & (pop.col_px >= 0) & (pop.col_px < 600)
+    area = shape[0] * shape[1] * gsd * gsd
+    for dmin in (25.0, 50.0):
+        n = np.sum(inside & (pop.diameter_m > dmin))
+        expected = terrain.equilibrium_cumulative_density(dmin) * area
+        assert abs(n - expected) < 5 * math.sqrt(expected) + 0.05 * expected
+    assert np.all((pop.amplitude > 0.2) & (pop.amplitude <= 1.0))
+    assert 0.03 < np.mean(pop.amplitude > 0.925) < 0.2  # ~10 % nearly fresh
+    assert sorted(pop.age_rank.tolist()) == list(range(len(pop)))
+
+
+def test_fresh_crater_profile_rim_and_depth():
+    rho = np.linspace(0.0, 3.0, 3001)
+    for dd in (0.11, 0.21):
+        prof = terrain.fresh_crater_profile(rho, dd)
+        assert prof.max() == pytest.approx(0.037, abs=0.001)  # rim height / D
+        assert prof.max() - prof.min() == pytest.approx(dd, abs=1e-9)  # rim-to-floor / D
+        assert rho[np.argmax(prof)] == pytest.approx(1.0, abs=0.03)
+        assert prof[rho >= 2.5].max() == 0.0  # flank tapered off
+        assert prof[rho == 1.5][0] == pytest.approx(0.0368 * (1.5 / 1.02) ** -3, rel=1e-3)
+    # F&T floor and inner wall meet at r = 0.2 R for the F&T depth
+    assert terrain.fresh_crater_profile(np.array([0.2]), 0.2178)[0] == pytest.approx(-0.181, 1e-3)
+    dd = terrain.fresh_depth_diameter([15.0, 30.0, 100.0, 400.0, 2000.0])
+    assert dd[0] == pytest.approx(0.11) and 0.11 <= dd[1] < 0.125
+    assert dd[3] == pytest.approx(0.21) and dd[4] == pytest.approx(0.21)
+    assert 0.11 < dd[2] < 0.21 and np.all(np.diff(dd) >= 0)
+
+
+def test_stamped_fresh_crater_has_rim_and_depth():
+    gsd = 10.0
+    height = np.zeros((161, 161), np.float32)
+    pop = terrain.CraterPopulation(
+        row_px=np.array([80.0]),
+        col_px=np.array([80.0]),
+        diameter_m=np.array([600.0]),
+        depth_diameter=terrain.fresh_depth_diameter(np.array([600.0])),
+        amplitude=np.array([1.0]),
+        blur=np.array([0.0]),
+        age_rank=np.array([0]),
+    )
+    terrain.stamp_craters(height, pop, gsd)
+    diameter = 600.0
+    assert height.max() / diameter == pytest.approx(0.037, rel=0.05)
+    assert (height.max() - height.min()) / diameter == pytest.approx(0.21, rel=0.05)
+    assert height[80, 80] == height.min()
+    assert abs(height[0, 0]) < 1e-6  # beyond the reach of the crater
+    # a degraded crater is shallower and smoother
+    degraded = np.zeros_like(height)
+    pop.amplitude[:] = 0.5
+    pop.blur[:] = 0.3
+    terrain.stamp_craters(degraded, pop, gsd)
+    assert np.ptp(degraded) < 0.5 * np.ptp(height)
+    assert np.abs(np.diff(degraded, axis=0)).max() < 0.5 * np.abs(np.diff(height, axis=0)).max()
+
+
+def test_fractal_relief_amplitude():
+    rng = np.random.default_rng(2)
+    h = terrain.fractal_relief(rng, (512, 512), 10.0, relief_m=20.0, hurst=0.85)
+    assert terrain.rms_height_difference(h, 100) == pytest.approx(20.0, rel=1e-3)  # 1 km
+    # power-law structure function: sigma(L) ~ L**H
+    ratio = terrain.rms_height_difference(h, 16) / terrain.rms_height_difference(h, 4)
+    assert ratio == pytest.approx(4.0**0.85, rel=0.15)
+    # a grid shorter than 1 km is scaled at a quarter of its size, extrapolated with L**H
+    small = terrain.fractal_relief(rng, (64, 64), 10.0, relief_m=20.0, hurst=0.85)
+    sigma_16 = terrain.rms_height_difference(small, 16)
+    assert sigma_16 == pytest.approx(20.0 * (16 / 100.0) ** 0.85, rel=1e-3)
+
+
+# --------------------------------------------------------------------------- photometry
+def test_lunar_lambert_known_values():
+    assert float(synth.lunar_lambert_l(0.0)) == pytest.approx(1.0)
+    a = 60.0
+    assert float(synth.lunar_lambert_l(a)) == pytest.approx(
+        1 - 0.019 * 60 + 2.42e-4 * 3600 - 1.46e-6 * 216000
+    )
+    assert float(synth.lunar_lambert_l(60.0)) == pytest.approx(0.41584, abs=1e-5)
+    # normal incidence and emission at zero phase: R = 2 * 1 * 1 / 2 = 1
+    assert float(synth.lunar_lambert(1.0, 1.0, 0.0)) == pytest.approx(1.0)
+    big_l = 1 - 0.019 * 30 + 2.42e-4 * 900 - 1.46e-6 * 27000
+    expected = 2 * big_l * 0.5 / 1.5 + (1 - big_l) * 0.5
+    assert float(synth.lunar_lambert(0.5, 1.0, 30.0)) == pytest.approx(expected, rel=1e-6)
+    assert float(synth.lunar_lambert(-0.2, 0.9, 30.0)) == 0.0  # self-shadowed
+    # sun and view geometry: phase of a nadir sun and a 15 deg camera is 15 deg
+    sun = synth.sun_vector(0.0, 0.0)
+    assert synth.phase_angle_deg(sun, synth.view_vector(1)) == pytest.approx(15.0)
+    # sun from the north lights north-facing slopes (height rising toward +line = south)
+    ramp = np.tile(np.arange(20, dtype=np.float32)[:, None] * 2.0, (1, 20))
+    n = synth.surface_normals(ramp, 10.0)
+    mu0 = sum(c * s for c, s in zip(n, synth.sun_vector(60.0, 0.0), strict=True))
+    assert float(mu0[10, 10]) > math.cos(math.radians(60.0))
+
+
+@pytest.mark.parametrize("target", [180.0, 2500.0])
+def test_scene_mean_dn_hits_target(target):
+    pair = synth.make_pair(21, SHAPE, target_mean_dn=target, scene_type="mare", incidence_deg=70)
+    assert pair.tc1_dn.mean() == pytest.approx(target, rel=0.1)
+    assert pair.tc2_dn.mean() == pytest.approx(target, rel=0.25)
+    assert pair.tc1_label.scene_average_dn == pytest.approx(float(pair.tc1_dn.mean()), abs=0.01)
+    assert np.mean(pair.tc1_dn >= 1023 * synth.DN_PER_COUNT) < 0.05  # not saturated
+    steps = pair.tc1_dn / synth.DN_PER_COUNT
+    np.testing.assert_array_equal(steps, np.round(steps))  # 10-bit counts * DN_PER_COUNT
+
+
+def test_noise_is_worse_in_dark_scenes():
+    """Relative noise (shot + read) of the same scene grows when it is exposed darker."""
+    kw = {"scene_type": "mare", "incidence_deg": 50.0}
+    rel = []
+    for target in (200.0, 2000.0):
+        a = synth.make_pair(4, SHAPE, target_mean_dn=target, **kw)
+        w = _warp_tc2(a)  # TC1 vs warped TC2: residual relative to the mean
+        ok = np.isfinite(w)
+        rel.append(_rms(a.tc1_dn, w, ok) / a.tc1_dn.mean())
+    assert rel[0] > 1.5 * rel[1]
+
+
+# --------------------------------------------------------------------------- labels/output
+def test_labels_product_ids_and_corners():
+    pair = synth.make_pair(9, SHAPE, latitude=-12.34, longitude=359.97, revolution=2936, **LIT)
+    a, b = pair.tc1_label, pair.tc2_label
+    pattern = re.compile(r"^TC[12]W2B0_01_\d{5}[NS]\d{3}E\d{4}$")
+    assert pattern.match(a.product_id) and pattern.match(b.product_id)
+    assert a.product_id == "TC1W2B0_01_02936S123E0000"
+    assert b.product_id == "TC2" + a.product_id[3:]
+    assert pair.pair_id == "02936S123E0000"
+    assert a.instrument_id == "TC1" and b.instrument_id == "TC2"
+    assert a.q_table_id is None and not a.compressed and a.compression_type == "N/A"
+    assert a.data_compression_percent_mean == 100.0 and a.stereo_mode
+    assert a.invalid_values == (-20000.0, -21000.0, -22000.0, -23000.0)
+    assert (a.lines, a.line_samples) == SHAPE
+    ul, ur, ll, lr = (np.array(c) for c in a.corners)
+    height_deg = math.degrees(SHAPE[0] * pair.gsd_m / MOON_RADIUS_M)
+    assert ul[0] - ll[0] == pytest.approx(height_deg, rel=1e-3)  # north up
+    assert ur[0] == pytest.approx(ul[0])
+    width_deg = math.degrees(
+        SHAPE[1] * pair.gsd_m / (MOON_RADIUS_M * math.cos(math.radians(ul[0])))
+    )
+    assert (ur[1] - ul[1]) % 360 == pytest.approx(width_deg, rel=1e-3)  # across 0 E
+    assert np.mean([c[0] for c in a.corners]) == pytest.approx(-12.34, abs=1e-6)
+    # TC2 footprint: d0 lines further along track (south), overlapping most of TC1
+    shift = a.scene_center_latitude - b.scene_center_latitude
+    assert shift == pytest.approx(math.degrees(pair.d0_px * pair.gsd_m / MOON_RADIUS_M), rel=1e-3)
+    assert a.emission_angle == 15.0 and a.incidence_angle == pytest.approx(60.0)
+    assert a.phase_angle != b.phase_angle
+    assert a.illumination_condition in {"MORNING", "EVENING"}  # incidence 60
+    assert a.spacecraft_altitude_km == pytest.approx(10.0 / 9.66e-5 / 1000.0, abs=1e-3)
+    assert pair.gsd_m == pytest.approx(10.0)
+    assert re.match(r"\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}\.\d{3}$", a.corrected_start_time)
+    assert a.corrected_start_time < "2009-07-01" and a.corrected_start_time > "2007-10-19"
+
+
+def test_write_pair_round_trip(tmp_path):
+    rasterio = pytest.importorskip("rasterio")
+    pair = synth.make_pair(13, (64, 96), offset_lines=3.0, **LIT)
+    paths = synth.write_pair(pair, tmp_path / "scene")
+    for key in ("tc1_lbl", "tc1_img", "tc2_lbl", "tc2_img", "truth_dem", "truth_disparity"):
+        assert paths[key].is_file(), key
+    assert paths["tc1_lbl"].name == pair.tc1_label.product_id + ".lbl"
+    dn1, lab1 = pds.read_image(paths["tc1_lbl"])
+    dn2, lab2 = pds.read_image(paths["tc2_lbl"])
+    np.testing.assert_array_equal(dn1, pair.tc1_dn)
+    np.testing.assert_array_equal(dn2, pair.tc2_dn)
+    assert lab1.product_id == pair.tc1_label.product_id
+    assert lab2.satellite_moving_direction == 1 and lab1.q_table_id is None
+    np.testing.assert_allclose(lab1.corners, pair.tc1_label.corners, atol=1e-9)
+    with rasterio.open(paths["truth_dem"]) as src:
+        np.testing.assert_allclose(src.read(1), pair.dem_m)
+    with rasterio.open(paths["truth_disparity"]) as src:
+        disp = src.read(1)
+    np.testing.assert_array_equal(np.isnan(disp), np.isnan(pair.disparity_px))
+    np.testing.assert_allclose(disp[~np.isnan(disp)], pair.disparity_px[~np.isnan(disp)])
+    meta = json.loads(paths["scene_json"].read_text())
+    assert meta["pair_id"] == pair.pair_id and meta["d0_px"] == pytest.approx(pair.d0_px)
+    assert meta["files"]["truth_dem"] == paths["truth_dem"].name
+    assert (paths["scene_json"].parent / meta["files"]["tc2_lbl"]).is_file()
+    assert meta["params"]["offset_lines"] == 3.0
+    assert paths["figure"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list((tmp_path / "scene").glob(".*tmp*"))  # no temp files left
+
+
+def test_make_catalog_spreads_scenes(tmp_path):
+    paths = synth.make_catalog(tmp_path, n_pairs=3, shape=(48, 64), seed=5, d0_px=8.0)
+    assert len(paths) == 3 and all(p.name == "scene.json" and p.is_file() for p in paths)
+    metas = [json.loads(p.read_text()) for p in paths]
+    assert len({m["pair_id"] for m in metas}) == 3
+    lats = sorted(m["params"]["latitude"] for m in metas)
+    bins = [int((lat + 70.0) // (140.0 / 3)) for lat in lats]
+    assert bins == [0, 1, 2]  # one scene per latitude third
+    incs = sorted(m["params"]["incidence_deg"] for m in metas)
+    assert [int((i - 30.0) // (55.0 / 3)) for i in incs] == [0, 1, 2]
+    assert all(m["params"]["d0_px"] == 8.0 for m in metas)
+    # deterministic: the catalog parameters of a scene depend only on (seed, index, n)
+    assert synth.catalog_scene_params(5, 1, 3) == synth.catalog_scene_params(5, 1, 3)
+    assert synth.catalog_scene_params(5, 1, 3)[0] != synth.catalog_scene_params(5, 2, 3)[0]
