@@ -101,17 +101,33 @@ class TrainResult:
     log: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
-def resolve_config(method: str, config: Mapping[str, Any] | None) -> dict[str, Any]:
-    """Full training config: defaults < the model class's defaults < ``config``."""
+#: Accepted spellings of training options (model files may use them in default_train_config).
+ALIASES: dict[str, str] = {"batch_size": "batch", "crop_size": "crop"}
+
+
+def _canonical(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    return {ALIASES.get(k, k): v for k, v in cfg.items()}
+
+
+def resolve_config(
+    method: str, config: Mapping[str, Any] | None, model: ResidualModel | None = None
+) -> dict[str, Any]:
+    """Full training config: defaults < the model's ``default_train_config`` < ``config``.
+
+    The model's defaults are the class attribute, or the instance attribute when ``model`` is
+    given. Keys the trainer does not know are ignored when they come from a model's defaults
+    and refused (:class:`ConfigError`) when they come from ``config``.
+    """
     if method not in LEARNED:
         raise ConfigError(
             f"method {method!r} is not trainable (learned methods: {', '.join(LEARNED)})"
         )
-    cls = model_class(method)
+    source = model if model is not None else model_class(method)
     cfg = dict(DEFAULT_TRAIN_CONFIG)
-    cfg.update(getattr(cls, "default_train_config", {}) or {})
-    user = dict(config or {})
-    unknown = sorted(set(user) - set(cfg))
+    model_defaults = _canonical(getattr(source, "default_train_config", {}) or {})
+    cfg.update({k: v for k, v in model_defaults.items() if k in DEFAULT_TRAIN_CONFIG})
+    user = _canonical(config or {})
+    unknown = sorted(set(user) - set(DEFAULT_TRAIN_CONFIG))
     if unknown:
         raise ConfigError(f"unknown training option(s) for {method}: {', '.join(unknown)}")
     cfg.update(user)
@@ -119,6 +135,11 @@ def resolve_config(method: str, config: Mapping[str, Any] | None) -> dict[str, A
     if cfg["schedule"] not in ("cosine", "const"):
         raise ConfigError(f"schedule must be 'cosine' or 'const', got {cfg['schedule']!r}")
     return cfg
+
+
+def has_own_ema(model: ResidualModel) -> bool:
+    """True when the model overrides :meth:`ResidualModel.after_step` (it keeps its own EMA)."""
+    return type(model).after_step is not ResidualModel.after_step
 
 
 def pick_device(device: str = "auto") -> torch.device:
@@ -480,8 +501,12 @@ def train(
     if threads:
         torch.set_num_threads(int(threads))
     dev = pick_device(device)
-    amp = (dev.type == "cuda") if cfg["amp"] == "auto" else bool(cfg["amp"])
     seed = int(cfg["seed"])
+    seed_everything(seed)
+    model = build_model(method, cfg["model"]).to(dev)
+    model.train()
+    cfg = resolve_config(method, config, model)  # instance defaults (e.g. a preset) apply
+    amp = (dev.type == "cuda") if cfg["amp"] == "auto" else bool(cfg["amp"])
     stats = read_stats(stats_json)
     index = read_index(index_csv)
     train_tiles, val_tiles = split_train_val(
@@ -494,10 +519,6 @@ def train(
     if train_tiles.empty:
         raise ConfigError("no training tiles (split 'train' is empty for these tables)", index_csv)
     tables = sorted(train_tiles["table"].astype(str).unique())
-
-    seed_everything(seed)
-    model = build_model(method, cfg["model"]).to(dev)
-    model.train()
     decay_params = [p for n, p in model.named_parameters() if p.ndim > 1]
     other_params = [p for n, p in model.named_parameters() if p.ndim <= 1]
     opt = torch.optim.AdamW(
@@ -507,7 +528,8 @@ def train(
         ],
         lr=float(cfg["lr"]),
     )
-    ema = _EMA(model, cfg["ema_decay"]) if float(cfg["ema_decay"]) > 0 else None
+    use_ema = float(cfg["ema_decay"]) > 0 and not has_own_ema(model)
+    ema = _EMA(model, cfg["ema_decay"]) if use_ema else None
 
     stream = TileCropStream(
         train_tiles,
@@ -596,6 +618,7 @@ def train(
             if cfg["grad_clip"]:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), float(cfg["grad_clip"]))
             opt.step()
+            model.after_step()
             global_step += 1
             if ema is not None:
                 ema.update(model, global_step)

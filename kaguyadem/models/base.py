@@ -22,7 +22,8 @@ class ResidualModel(nn.Module):
     constructor kwargs in ``self.config`` (so ``build_model(method, config)`` recreates them) and
     implement :meth:`training_loss` and :meth:`predict`. ``default_train_config`` holds
     per-method overrides of the training defaults in :mod:`kaguyadem.train` (epochs, batch,
-    lr, ...); the user's config overrides both.
+    lr, ...; an instance attribute of the same name, set in ``__init__``, wins over the class
+    one); the user's config overrides both.
     """
 
     method: ClassVar[str] = ""
@@ -41,6 +42,14 @@ class ResidualModel(nn.Module):
     def predict(self, batch: dict[str, Any], **kw: Any) -> dict[str, torch.Tensor | None]:
         """``{"residual": (B,1,H,W) normalised, "uncertainty": (B,1,H,W) or None}``."""
         raise NotImplementedError
+
+    def after_step(self) -> None:
+        """Hook the trainer calls after every ``optimizer.step()`` (default: nothing).
+
+        A model that overrides it (e.g. to update its own EMA weights) manages its EMA itself:
+        the trainer's generic EMA is then disabled and ``model.safetensors`` holds the model's
+        state dict as is.
+        """
 
     def n_parameters(self) -> int:
         """Number of trainable parameters."""

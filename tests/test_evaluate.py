@@ -1,0 +1,187 @@
+"""Tests of kaguyadem.evaluate: metrics on hand-made arrays, streaming sums, tables, figures."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from _toy_tiles import write_toy_dataset
+
+from kaguyadem import atomic
+from kaguyadem.constants import dn_band
+from kaguyadem.evaluate import (
+    evaluate,
+    metres_per_px,
+    metrics_from_sums,
+    metrics_markdown,
+    pixel_sums,
+    plot_prediction_hist2d,
+    plot_residual_maps,
+    residual_examples,
+    write_metrics,
+)
+from kaguyadem.infer import predict_tiles
+
+
+def _metrics(r_hat, r, valid=None, method="m", **kw):
+    return metrics_from_sums(pixel_sums(r_hat, r, valid, **kw), method)
+
+
+def test_half_prediction_has_r_one_r2_three_quarters_slope_half():
+    rng = np.random.default_rng(0)
+    r = rng.normal(size=10_000)
+    r -= r.mean()  # zero-mean residual: SS_tot = sum r^2
+    m = _metrics(0.5 * r, r)
+    assert m["r"] == pytest.approx(1.0, abs=1e-12)
+    assert m["r2"] == pytest.approx(0.75, abs=1e-12)
+    assert m["slope"] == pytest.approx(0.5, abs=1e-12)
+    assert m["offset"] == pytest.approx(0.0, abs=1e-12)
+    assert m["err_mean_px"] == pytest.approx(0.0, abs=1e-12)
+    assert m["err_sd_px"] == pytest.approx(0.5 * r.std(), rel=1e-12)
+    assert m["n_pixels"] == r.size
+
+
+def test_known_correlation_and_r2_bound():
+    rng = np.random.default_rng(1)
+    y = rng.normal(size=50_000)
+    noise = rng.normal(size=50_000)
+    x = 0.6 * y + 0.8 * noise + 0.3  # corr(x, y) = 0.6 (population); offset 0.3
+    m = _metrics(x, y)
+    ref_r = np.corrcoef(x, y)[0, 1]
+    assert m["r"] == pytest.approx(ref_r, abs=1e-10)
+    assert m["r"] == pytest.approx(0.6, abs=0.01)
+    ref_r2 = 1 - np.sum((y - x) ** 2) / np.sum((y - y.mean()) ** 2)
+    assert m["r2"] == pytest.approx(ref_r2, abs=1e-10)
+    assert m["r2"] <= m["r"] ** 2
+    slope, offset = np.polyfit(y, x, 1)
+    assert m["slope"] == pytest.approx(slope, abs=1e-10)
+    assert m["offset"] == pytest.approx(offset, abs=1e-10)
+    # calibrated predictor (x = E[y | x]): R^2 = r^2
+    cal = _metrics(0.36 * y + 0.48 * noise, y)  # = 0.6 * (0.6 y + 0.8 n) = E[y | .]
+    assert cal["r2"] == pytest.approx(cal["r"] ** 2, abs=0.01)
+
+
+def test_streaming_sums_equal_one_pass_and_mask_nan():
+    rng = np.random.default_rng(2)
+    y = rng.normal(size=(6, 40, 40))
+    x = 0.7 * y + 0.2 * rng.normal(size=y.shape)
+    valid = rng.random(y.shape) > 0.1
+    x[0, 0, :5] = np.nan
+    whole = _metrics(x, y, valid)
+    blocks = [pixel_sums(x[i], y[i], valid[i]) for i in range(6)]
+    total = {k: sum(b[k] for b in blocks) for k in blocks[0]}
+    parts = metrics_from_sums(total, "m")
+    for k in ["n_pixels", "err_mean_px", "err_sd_px", "r", "r2", "slope"]:
+        assert parts[k] == pytest.approx(whole[k], rel=1e-10, abs=1e-12)
+    ok = valid & np.isfinite(x)
+    assert whole["n_pixels"] == ok.sum()
+    assert whole["r"] == pytest.approx(np.corrcoef(x[ok], y[ok])[0, 1], abs=1e-10)
+
+
+def test_none_method_has_na_agreement_and_metres():
+    r = np.array([0.1, -0.2, 0.3, 0.05])
+    m = _metrics(np.zeros(4), r, method="none", m_per_px=metres_per_px(10.0))
+    assert math.isnan(m["r"]) and math.isnan(m["r2"])
+    assert m["err_mean_px"] == pytest.approx(r.mean())
+    k = 10.0 / (2 * math.tan(math.radians(15)))
+    assert metres_per_px(10.0) == pytest.approx(k)
+    assert m["err_sd_m"] == pytest.approx(r.std() * k)
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory):
+    return write_toy_dataset(
+        tmp_path_factory.mktemp("toy"), pairs=("pA", "pB", "pC"), test_pairs=("pB", "pC")
+    )
+
+
+def _oracle_predictions(toy, folder, scale=1.0):
+    """A prediction folder holding scale * the true residual of every test tile."""
+    index = toy["index"]
+    rows = []
+    for shard, group in index[index["split"] == "test"].groupby("shard"):
+        with np.load(toy["tiles_dir"] / shard) as d:
+            ks = group["shard_index"].to_numpy()
+            atomic.save_npz(
+                folder / shard,
+                tile_id=np.array(group["tile_id"].tolist()),
+                shard_index=ks.astype(np.int32),
+                residual_px=(scale * d["residual"][ks]).astype(np.float32),
+            )
+        rows.append(
+            pd.DataFrame(
+                {"tile_id": group["tile_id"], "shard": shard, "pred_index": range(len(ks))}
+            )
+        )
+    pd.concat(rows).to_csv(folder / "index.csv", index=False)
+    return folder
+
+
+def test_evaluate_tables_rows_and_oracle(toy, tmp_path):
+    oracle = _oracle_predictions(toy, tmp_path / "oracle")
+    half = _oracle_predictions(toy, tmp_path / "half", 0.5)
+    lpf_dir = predict_tiles(
+        "lpf",
+        toy["index_csv"],
+        toy["tiles_dir"],
+        toy["stats"],
+        out_dir=tmp_path / "lpf",
+        progress=False,
+    )
+    preds = {"none": None, "lpf": None, "lpf_saved": lpf_dir, "oracle": oracle, "half": half}
+    hists: dict = {}
+    per_pair, overall = evaluate(
+        preds, toy["index_csv"], toy["tiles_dir"], gsd_m=10.0, histograms=hists, progress=False
+    )
+    for col in ["method", "pair", "dn_band", "table", "n_pixels", "err_mean_px", "err_sd_px",
+                "err_mean_m", "err_sd_m", "r", "r2", "slope", "offset", "err_true_mean_px",
+                "err_true_sd_px"]:  # fmt: skip
+        assert col in overall.columns and col in per_pair.columns, col
+
+    def row(df, method, pair="all", band="all", table="all"):
+        sel = df[(df.method == method) & (df.pair == pair) & (df.dn_band == band)
+                 & (df.table == table)]  # fmt: skip
+        assert len(sel) == 1, (method, pair, band, table)
+        return sel.iloc[0]
+
+    o = row(overall, "oracle")
+    assert o.err_sd_px == pytest.approx(0.0, abs=1e-7) and o.r == pytest.approx(1.0)
+    assert o.r2 == pytest.approx(1.0) and o.slope == pytest.approx(1.0)
+    h = row(overall, "half")
+    assert h.r2 == pytest.approx(0.75, abs=0.02) and h.slope == pytest.approx(0.5, abs=1e-6)
+    assert h.err_sd_m == pytest.approx(h.err_sd_px * metres_per_px(10.0), rel=1e-9)
+    # on-the-fly LPF equals the saved LPF predictions
+    a, b = row(overall, "lpf"), row(overall, "lpf_saved")
+    assert a.n_pixels == b.n_pixels and a.r == pytest.approx(b.r, abs=1e-6)
+    none = row(overall, "none")
+    assert math.isnan(none.r)
+    # remaining error of "none" is the residual itself
+    test = toy["index"][toy["index"]["split"] == "test"]
+    assert none.n_pixels > 0 and none.err_sd_px > o.err_sd_px
+    # row structure: per pair x (all, each table); overall: all, bands, tables
+    assert set(per_pair.pair) == {"pB", "pC"} and set(per_pair.dn_band) == {"all"}
+    assert set(per_pair.table) == {"all", "q10", "q50"}
+    assert len(per_pair) == len(preds) * 2 * 3
+    bands = {dn_band(v) for v in test["mean_dn"]}
+    assert set(overall.dn_band) == {"all"} | bands and len(bands) == 2
+    assert len(overall) == len(preds) * (1 + len(bands) + 2)
+    assert set(overall.pair) == {"all"}
+    # group sums are consistent
+    parts = overall[(overall.method == "half") & (overall.table != "all")]
+    assert parts.n_pixels.sum() == h.n_pixels
+    # histograms and figures
+    hh, edges = hists["half"]
+    assert hh.shape == (120, 120) and hh.sum() > 0.9 * h.n_pixels
+    plot_prediction_hist2d(tmp_path / "hist.png", hists, overall)
+    ex = residual_examples({"lpf": None, "half": half}, toy["index_csv"], toy["tiles_dir"])
+    assert len(ex) == 3 and {e["title"].split()[0] for e in ex} >= {"pB", "pC"}
+    plot_residual_maps(tmp_path / "maps.png", ex)
+    md = metrics_markdown(overall, per_pair)
+    assert "| method |" in md and "By DN band" in md and "| oracle |" in md
+    paths = write_metrics(tmp_path / "metrics", per_pair, overall)
+    back = pd.read_csv(paths[1])
+    assert len(back) == len(overall)
+    for p in [tmp_path / "hist.png", tmp_path / "maps.png", *paths]:
+        assert p.stat().st_size > 0

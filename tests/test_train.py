@@ -1,0 +1,211 @@
+"""Tests of kaguyadem.train: loss goes down, resume, determinism, checkpoints, model files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+from _toy_tiles import write_toy_dataset
+from safetensors.torch import load_file
+
+import kaguyadem.train as train_mod
+from kaguyadem.errors import CheckpointError, ConfigError
+from kaguyadem.models.tiledata import TileCropStream, split_train_val
+from kaguyadem.train import load_model, train
+
+TINY = {"channels": [8, 16], "groups": 4}
+CFG = {
+    "epochs": 2,
+    "batch": 8,
+    "crop": 32,
+    "lr": 3e-3,
+    "warmup_steps": 3,
+    "val_fraction": 0.25,
+    "model": TINY,
+}
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory):
+    return write_toy_dataset(tmp_path_factory.mktemp("toy"))
+
+
+def _run(toy, out: Path, **over):
+    cfg = {**CFG, **{k: v for k, v in over.items() if k != "method"}}
+    return train(
+        over.get("method", "unet"),
+        toy["index_csv"],
+        toy["tiles_dir"],
+        toy["stats_json"],
+        out,
+        config=cfg,
+        threads=2,
+        device="cpu",
+        progress=False,
+    )
+
+
+def _weights(path: Path) -> dict[str, torch.Tensor]:
+    return load_file(str(path))
+
+
+@pytest.fixture(scope="module")
+def trained(toy, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run_a")
+    return _run(toy, out)
+
+
+def test_training_lowers_loss_and_writes_outputs(trained):
+    log = trained.log
+    assert list(log["epoch"]) == [1, 2]
+    assert log["train_loss"].iloc[1] < log["train_loss"].iloc[0]
+    assert log["val_loss"].iloc[1] < log["val_loss"].iloc[0]
+    out = trained.out_dir
+    for name in ["model.safetensors", "model.json", "train_log.csv", "loss.png"]:
+        assert (out / name).stat().st_size > 0, name
+    assert (out / "checkpoints" / "last.safetensors").is_file()
+    meta = json.loads((out / "model.json").read_text())
+    assert meta["method"] == "unet" and meta["epoch"] == 2
+    assert meta["tables"] == ["q10", "q50"]
+    assert meta["stats"]["residual_sd"] > 0 and meta["model_config"]["channels"] == [8, 16]
+    assert meta["train"]["n_val_tiles"] > 0 and meta["ema"] is True
+    csv = pd.read_csv(out / "train_log.csv")
+    assert list(csv.columns) == [
+        "epoch",
+        "train_loss",
+        "val_loss",
+        "lr",
+        "seconds",
+        "images_per_s",
+    ]
+    assert (csv["images_per_s"] > 0).all()
+    # checkpoint JSON carries optimizer groups; tensors hold model, EMA and Adam moments
+    ck = json.loads((out / "checkpoints" / "last.json").read_text())
+    assert ck["epoch"] == 2 and ck["global_step"] == 2 * meta["train"]["steps_per_epoch"]
+    keys = _weights(out / "checkpoints" / "last.safetensors").keys()
+    assert any(k.startswith("opt.") and k.endswith("exp_avg") for k in keys)
+    assert any(k.startswith("ema.") for k in keys)
+
+
+def test_resume_after_interruption_equals_uninterrupted(toy, trained, tmp_path, monkeypatch):
+    out = tmp_path / "run_b"
+    real_plot = train_mod.plot_loss
+
+    def crash(*a, **k):  # called right after the epoch-1 checkpoint is written
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train_mod, "plot_loss", crash)
+    with pytest.raises(KeyboardInterrupt):
+        _run(toy, out)
+    ck = json.loads((out / "checkpoints" / "last.json").read_text())
+    assert ck["epoch"] == 1
+    assert not (out / "model.safetensors").exists()
+    monkeypatch.setattr(train_mod, "plot_loss", real_plot)
+    res = _run(toy, out)
+    assert list(res.log["epoch"]) == [1, 2]  # the epoch counter continued
+    a, b = _weights(trained.model_path), _weights(res.model_path)
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k  # deterministic CPU run: bitwise identical
+    # a finished run resumed again does no more epochs
+    again = _run(toy, out)
+    assert again.stopped == "already_done" and again.epochs_done == 2
+
+
+def test_corrupt_checkpoint_and_model_files_raise_checkpoint_error(toy, trained, tmp_path):
+    out = tmp_path / "run_c"
+    out.mkdir()
+    ck_dir = out / "checkpoints"
+    ck_dir.mkdir()
+    src = trained.out_dir / "checkpoints"
+    (ck_dir / "last.json").write_bytes((src / "last.json").read_bytes())
+    data = (src / "last.safetensors").read_bytes()
+    (ck_dir / "last.safetensors").write_bytes(data[: len(data) // 3])  # truncated
+    with pytest.raises(CheckpointError) as err:
+        _run(toy, out)
+    msg = str(err.value)
+    assert "last.safetensors" in msg and "\n" not in msg
+    # an incompatible model config is refused, naming the JSON
+    (ck_dir / "last.safetensors").write_bytes(data)
+    with pytest.raises(CheckpointError, match="last.json"):
+        _run(toy, out, model={"channels": [8, 16, 32], "groups": 4})
+    # garbage model files
+    mdir = tmp_path / "model"
+    mdir.mkdir()
+    (mdir / "model.json").write_bytes((trained.out_dir / "model.json").read_bytes())
+    (mdir / "model.safetensors").write_bytes(b"\x00garbage" * 10)
+    with pytest.raises(CheckpointError) as err:
+        load_model(mdir)
+    assert "model.safetensors" in str(err.value) and "\n" not in str(err.value)
+    (mdir / "model.json").write_text("{not json")
+    with pytest.raises(CheckpointError, match="model.json"):
+        load_model(mdir / "model.json")
+
+
+def test_checkpoint_round_trip_same_output(trained):
+    model, meta = load_model(trained.out_dir)
+    again, _ = load_model(trained.out_dir / "model.safetensors")
+    torch.manual_seed(0)
+    batch = {
+        "cond": torch.randn(2, 4, 40, 24),
+        "mask": torch.ones(2, 1, 40, 24),
+        "table": None,
+    }
+    a = model.predict(batch)["residual"]
+    b = again.predict(batch)["residual"]
+    assert torch.equal(a, b) and float(a.abs().max()) > 0  # trained: not the zero init
+    # the EMA weights were stored, not the raw ones
+    ck = _weights(trained.out_dir / "checkpoints" / "last.safetensors")
+    final = _weights(trained.model_path)
+    k = next(iter(final))
+    assert torch.equal(final[k], ck[f"ema.{k}"].to(final[k].dtype))
+
+
+def test_tablecond_and_time_budget(toy, tmp_path):
+    res = _run(
+        toy,
+        tmp_path / "tc",
+        method="unet_tablecond",
+        epochs=3,
+        time_budget_min=1e-4,
+        ema_decay=0.0,
+    )
+    assert res.stopped == "time_budget" and res.epochs_done == 1
+    meta = json.loads(res.meta_path.read_text())
+    assert meta["method"] == "unet_tablecond" and meta["uses_table"] is True
+    assert meta["train"]["stopped"] == "time_budget" and meta["ema"] is False
+    model, _ = load_model(res.out_dir)
+    assert model.uses_table
+
+
+def test_validation_split_grouped_and_never_test(toy):
+    idx = toy["index"]
+    tr, va = split_train_val(idx, 0.25, seed=0, tile_size=32)
+    assert len(va) > 0 and len(tr) > 0
+    assert set(tr["tile_id"]).isdisjoint(va["tile_id"])
+    assert not (set(tr["split"]) | set(va["split"])) - {"train"}
+    # all tables of a location (here: a pair, 3 training pairs -> row blocks) on one side
+    key = lambda d: set(zip(d["pair"], d["row"] // 128, strict=True))  # noqa: E731
+    assert key(tr).isdisjoint(key(va))
+    stream = TileCropStream(tr, toy["tiles_dir"], toy["stats"], crop=16, seed=3)
+    stream.set_epoch(1)
+    first = [s["target"] for s in stream]
+    stream.set_epoch(1)
+    second = [s["target"] for s in stream]
+    assert len(first) == len(tr)
+    assert all(torch.equal(a, b) for a, b in zip(first, second, strict=True))
+    stream.set_epoch(2)
+    third = [s["target"] for s in stream]
+    assert not all(torch.equal(a, b) for a, b in zip(first, third, strict=True))
+
+
+def test_bad_config_and_method(toy, tmp_path):
+    with pytest.raises(ConfigError, match="unknown training option"):
+        _run(toy, tmp_path / "x", epoch=3)
+    with pytest.raises(ConfigError, match="not trainable"):
+        _run(toy, tmp_path / "y", method="lpf")
+    assert np.isfinite(train_mod.learning_rate(train_mod.resolve_config("unet", {}), 10, 100, 0))
