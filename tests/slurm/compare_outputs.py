@@ -2,20 +2,26 @@
 
 Walks ``results/`` under both run directories and compares every file that is not excluded:
 ``.npz`` archives by their arrays (the zip members carry write timestamps, so their bytes
-differ between runs), everything else by SHA-256. Excluded by default: PNG/HTML/PDF files,
-logs, benchmarks, and Snakemake's own metadata. Prints one line per differing or missing file
-and a final ``N passed, N failed`` line; exits 1 when anything differs.
+differ between runs), ``.safetensors`` by their tensors (not the header metadata), ``.json``
+and ``.csv`` by their content without timing fields (keys / columns named in
+``TIMING_KEYS``), everything else by SHA-256. Excluded by default: PNG/HTML/PDF files, logs,
+benchmarks, and Snakemake's own metadata. Prints one line per differing or missing file and a
+final ``N passed, N failed`` line; exits 1 when anything differs.
 
 Usage: python compare_outputs.py RUN_A RUN_B [--subdir results] [--exclude GLOB ...]
+                                             [--ignore-key NAME ...]
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import fnmatch
 import hashlib
+import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -29,6 +35,20 @@ DEFAULT_EXCLUDES: tuple[str, ...] = (
     "benchmarks/*",
     "*/benchmarks/*",
     ".snakemake*",
+)
+
+# JSON keys (at any depth) and CSV columns that hold wall-clock times or the like.
+TIMING_KEYS: tuple[str, ...] = (
+    "timings_s",
+    "seconds",
+    "elapsed_s",
+    "wall_s",
+    "time_s",
+    "duration_s",
+    "runtime_s",
+    "timestamp",
+    "created",
+    "hostname",
 )
 
 
@@ -80,17 +100,70 @@ def npz_difference(path_a: Path, path_b: Path) -> str | None:
     return None
 
 
-def file_difference(path_a: Path, path_b: Path) -> str | None:
-    """Return why two output files differ, or None when their content is the same."""
-    if path_a.suffix == ".npz":
-        return npz_difference(path_a, path_b)
-    if sha256_of(path_a) != sha256_of(path_b):
-        return "bytes differ"
+def drop_keys(value: Any, ignore: tuple[str, ...] | list[str]) -> Any:
+    """Return parsed JSON ``value`` without the mapping keys in ``ignore``, at any depth."""
+    if isinstance(value, dict):
+        return {k: drop_keys(v, ignore) for k, v in value.items() if k not in ignore}
+    if isinstance(value, list):
+        return [drop_keys(v, ignore) for v in value]
+    return value
+
+
+def csv_rows(path: Path, ignore: tuple[str, ...] | list[str]) -> list[list[str]]:
+    """Return a CSV file's rows (header first) without the columns named in ``ignore``."""
+    with path.open(newline="") as handle:
+        rows = list(csv.reader(handle))
+    if not rows:
+        return rows
+    keep = [i for i, name in enumerate(rows[0]) if name not in ignore]
+    return [[row[i] if i < len(row) else "" for i in keep] for row in rows]
+
+
+def safetensors_difference(path_a: Path, path_b: Path) -> str | None:
+    """Return why two ``.safetensors`` files hold different tensors, or None when equal."""
+    from safetensors.numpy import load_file
+
+    tensors_a, tensors_b = load_file(str(path_a)), load_file(str(path_b))
+    if set(tensors_a) != set(tensors_b):
+        return f"tensors differ: {sorted(set(tensors_a) ^ set(tensors_b))}"
+    for key in sorted(tensors_a):
+        a, b = tensors_a[key], tensors_b[key]
+        if a.dtype != b.dtype or a.shape != b.shape or not np.array_equal(a, b):
+            return f"{key}: values differ"
     return None
 
 
+def file_difference(
+    path_a: Path, path_b: Path, ignore_keys: tuple[str, ...] | list[str] = TIMING_KEYS
+) -> str | None:
+    """Return why two output files differ, or None when their content is the same."""
+    if sha256_of(path_a) == sha256_of(path_b):
+        return None
+    suffix = path_a.suffix.lower()
+    if suffix == ".npz":
+        return npz_difference(path_a, path_b)
+    if suffix == ".safetensors":
+        return safetensors_difference(path_a, path_b)
+    if suffix == ".json":
+        a = drop_keys(json.loads(path_a.read_text()), ignore_keys)
+        b = drop_keys(json.loads(path_b.read_text()), ignore_keys)
+        return None if a == b else "JSON values differ"
+    if suffix == ".csv":
+        rows_a, rows_b = csv_rows(path_a, ignore_keys), csv_rows(path_b, ignore_keys)
+        if rows_a == rows_b:
+            return None
+        for number, (row_a, row_b) in enumerate(zip(rows_a, rows_b, strict=False), start=1):
+            if row_a != row_b:
+                return f"CSV row {number} differs"
+        return f"CSV has {len(rows_a)} vs {len(rows_b)} rows"
+    return "bytes differ"
+
+
 def compare_trees(
-    root_a: Path, root_b: Path, excludes: tuple[str, ...] | list[str] = DEFAULT_EXCLUDES
+    root_a: Path,
+    root_b: Path,
+    excludes: tuple[str, ...] | list[str] = DEFAULT_EXCLUDES,
+    ignore_keys: tuple[str, ...] | list[str] = TIMING_KEYS,
 ) -> tuple[list[str], list[str]]:
     """Compare two output trees; return (equal relative paths, lines describing problems)."""
     files_a, files_b = list_files(root_a, excludes), list_files(root_b, excludes)
@@ -98,7 +171,7 @@ def compare_trees(
     problems += [f"only in {root_b}: {p}" for p in sorted(files_b - files_a)]
     equal = []
     for relative in sorted(files_a & files_b):
-        why = file_difference(root_a / relative, root_b / relative)
+        why = file_difference(root_a / relative, root_b / relative, ignore_keys)
         if why is None:
             equal.append(relative)
         else:
@@ -113,10 +186,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("run_b", type=Path)
     parser.add_argument("--subdir", default="results")
     parser.add_argument("--exclude", action="append", default=[], metavar="GLOB")
+    parser.add_argument("--ignore-key", action="append", default=[], metavar="NAME")
     args = parser.parse_args(argv)
     excludes = list(DEFAULT_EXCLUDES) + args.exclude
+    ignore_keys = list(TIMING_KEYS) + args.ignore_key
     root_a, root_b = args.run_a / args.subdir, args.run_b / args.subdir
-    equal, problems = compare_trees(root_a, root_b, excludes)
+    equal, problems = compare_trees(root_a, root_b, excludes, ignore_keys)
     for line in problems:
         print(f"  {line}")
     if not equal and not problems:

@@ -18,10 +18,13 @@
 # Environment:
 #   KAGUYADEM_SLURM_SKIP_IF_PRESENT=1  skip (exit 0) instead of refusing when a Slurm is present
 #   KAGUYADEM_SLURM_CONFIGFILE         workflow config, relative to WORKFLOW_DIR (config/test.yaml)
+#   KAGUYADEM_SLURM_OVERLAY            config file(s) given after it in both runs, to make them
+#                                      comparable (tests/slurm/deterministic.yaml; "" for none)
 #   KAGUYADEM_SLURM_PROFILE            profile to test (REPO/profiles/slurm)
 #   KAGUYADEM_SLURM_COPY               what to copy from WORKFLOW_DIR into each run directory
 #                                      ("Snakefile workflow config envs kaguyadem profiles")
 #   KAGUYADEM_SLURM_EXCLUDE            extra globs (relative to results/) not to compare
+#   KAGUYADEM_SLURM_IGNORE_KEYS        extra JSON keys / CSV columns not to compare
 #   KAGUYADEM_SLURM_TIMEOUT            seconds allowed for each workflow run (1800)
 #   KAGUYADEM_SLURM_KEEP=1             keep the temp dir (logs, both runs) even on success
 set -euo pipefail
@@ -179,8 +182,10 @@ cleanup() {
     fi
     if [ "$rc" = 0 ]; then
         step "PASS (${SECONDS}s)"
+        echo "test-slurm: 1 passed, 0 failed"
     else
         step "FAILED with exit code $rc (${SECONDS}s)"
+        echo "test-slurm: 0 passed, 1 failed"
     fi
     exit "$rc"
 }
@@ -314,7 +319,11 @@ run_workflow() {
     return "$rc"
 }
 CONFIG_ARGS=()
-[ -n "$CONFIGFILE" ] && CONFIG_ARGS=(--configfile "$CONFIGFILE")
+if [ -n "$CONFIGFILE" ]; then
+    CONFIG_ARGS=(--configfile "$CONFIGFILE")
+    read -r -a overlays <<<"${KAGUYADEM_SLURM_OVERLAY-$HERE/deterministic.yaml}"
+    CONFIG_ARGS+=("${overlays[@]}")
+fi
 copy_workflow "$TMP/run-slurm"
 copy_workflow "$TMP/run-local"
 "$PYTHON" "$HERE/make_test_profile.py" "$PROFILE" "$TMP/profile" --cap-mb "$CAP_MB" \
@@ -323,7 +332,7 @@ step "profile: $PROFILE with mem_mb capped at $CAP_MB MB ($(wc -l <"$LOG/profile
 
 WORKFLOW_NAME=$WORKFLOW_DIR
 [ "$SELFTEST" = 1 ] && WORKFLOW_NAME="selftest workflow"
-step "slurm run: $WORKFLOW_NAME ${CONFIGFILE:+on $CONFIGFILE }through the profile"
+step "slurm run: $WORKFLOW_NAME ${CONFIGFILE:+on ${CONFIG_ARGS[*]:1} }through the profile"
 start=$SECONDS
 if ! run_workflow "$TMP/run-slurm" "$LOG/snakemake-slurm.log" \
     --workflow-profile "$TMP/profile" "${CONFIG_ARGS[@]}" \
@@ -356,7 +365,10 @@ fi
 step "local run: done in $((SECONDS - start)) s"
 
 EXCLUDE_ARGS=()
-for glob in ${KAGUYADEM_SLURM_EXCLUDE:-}; do EXCLUDE_ARGS+=(--exclude "$glob"); done
+read -r -a globs <<<"${KAGUYADEM_SLURM_EXCLUDE:-}" # read -a: no pathname expansion
+for glob in "${globs[@]}"; do EXCLUDE_ARGS+=(--exclude "$glob"); done
+read -r -a keys <<<"${KAGUYADEM_SLURM_IGNORE_KEYS:-}"
+for key in "${keys[@]}"; do EXCLUDE_ARGS+=(--ignore-key "$key"); done
 step "compare: results/ of the Slurm run vs the local run"
 "$PYTHON" "$HERE/compare_outputs.py" "$TMP/run-slurm" "$TMP/run-local" "${EXCLUDE_ARGS[@]}" ||
     fail "outputs differ between the Slurm run and the local run"

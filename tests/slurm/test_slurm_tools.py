@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import time
 import zipfile
 from pathlib import Path
@@ -93,7 +94,36 @@ def test_compare_trees_reports_changed_and_missing_files(tmp_path):
     equal, problems = compare_outputs.compare_trees(tmp_path / "a/results", tmp_path / "b/results")
     assert equal == []
     assert any("only in" in p and "only_b.json" in p for p in problems)
-    assert "differs: metrics.csv (bytes differ)" in problems
+    assert "differs: metrics.csv (CSV row 2 differs)" in problems
     assert "differs: shard.npz (disparity_px: values differ)" in problems
     assert compare_outputs.main([str(tmp_path / "a"), str(tmp_path / "b")]) == 1
     assert compare_outputs.main([str(tmp_path / "a"), str(tmp_path / "a")]) == 0
+
+
+def test_timing_fields_are_ignored_but_other_values_are_not(tmp_path):
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps({"rmse_px": 0.25, "info": {"timings_s": {"terrain": 2.16}}}))
+    b.write_text(json.dumps({"rmse_px": 0.25, "info": {"timings_s": {"terrain": 1.07}}}))
+    assert compare_outputs.file_difference(a, b) is None
+    b.write_text(json.dumps({"rmse_px": 0.26, "info": {"timings_s": {"terrain": 2.16}}}))
+    assert compare_outputs.file_difference(a, b) == "JSON values differ"
+
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    a.write_text("epoch,loss,elapsed_s\n1,0.5,3.2\n")
+    b.write_text("epoch,loss,elapsed_s\n1,0.5,9.9\n")
+    assert compare_outputs.file_difference(a, b) is None
+    b.write_text("epoch,loss,elapsed_s\n1,0.6,3.2\n")
+    assert compare_outputs.file_difference(a, b) == "CSV row 2 differs"
+
+
+def test_safetensors_compare_tensors_not_metadata(tmp_path):
+    from safetensors.numpy import save_file
+
+    weights = {"conv.weight": np.arange(12, dtype=np.float32).reshape(3, 4)}
+    a, b = tmp_path / "a.safetensors", tmp_path / "b.safetensors"
+    save_file(weights, str(a), metadata={"elapsed_s": "1.0"})
+    save_file(weights, str(b), metadata={"elapsed_s": "2.0"})
+    assert a.read_bytes() != b.read_bytes()
+    assert compare_outputs.file_difference(a, b) is None
+    save_file({"conv.weight": weights["conv.weight"] + 1}, str(b))
+    assert compare_outputs.file_difference(a, b) == "conv.weight: values differ"
