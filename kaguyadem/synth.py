@@ -237,15 +237,16 @@ def first_hit_rows(surface_rows: np.ndarray, query_rows: np.ndarray, block: int 
 
     ``surface_rows`` (Ny, Nx) is ``g(X) = X + k h(X)`` along each column (nearly increasing);
     a running maximum makes it monotone (occluded stretches become plateaus, skipped: the
-    first surface hit wins). ``query_rows`` (nq,) must be ascending. Returns (nq, Nx) float64
-    fractional rows, linear between grid rows, clamped to ``[0, Ny - 1]``.
+    first surface hit wins; the running maximum is kept in float32, ~5e-4 rows at 4000
+    rows). ``query_rows`` (nq,) must be ascending. Returns (nq, Nx) float64 fractional rows,
+    linear between grid rows, clamped to ``[0, Ny - 1]``.
     """
-    g = np.maximum.accumulate(np.asarray(surface_rows, dtype=np.float64), axis=0)
+    g = np.maximum.accumulate(np.asarray(surface_rows, dtype=np.float32), axis=0)
     q = np.asarray(query_rows, dtype=np.float64)
     ny, nx = g.shape
     out = np.empty((q.size, nx), np.float64)
     for j0 in range(0, nx, block):
-        sub = np.ascontiguousarray(g[:, j0 : j0 + block].T)  # (nb, ny)
+        sub = np.ascontiguousarray(g[:, j0 : j0 + block].T, dtype=np.float64)  # (nb, ny)
         nb = sub.shape[0]
         big = max(float(sub.max()), float(q.max())) - min(float(sub.min()), float(q.min())) + 10.0
         off = np.arange(nb, dtype=np.float64)[:, None] * big
@@ -269,8 +270,8 @@ def ground_rows_seen(
     ``camera_rows`` must be ascending; returns (len(camera_rows), Nx) float64 rows.
     """
     ny = height_m.shape[0]
-    rows = np.arange(ny, dtype=np.float64)[:, None]
-    g = rows + look_sign * k_px_per_m * height_m.astype(np.float64)
+    rows = np.arange(ny, dtype=np.float32)[:, None]
+    g = rows + np.float32(look_sign * k_px_per_m) * height_m.astype(np.float32)
     c = np.asarray(camera_rows, dtype=np.float64)
     if look_sign > 0:
         return first_hit_rows(g, c)
@@ -297,13 +298,15 @@ def _hidden_from(
     (``look_sign`` > 0) or smaller (< 0) camera row ``X + sign k h(X)``.
     """
     ny = height_m.shape[0]
-    g = np.arange(ny, dtype=np.float64)[:, None] + look_sign * k_px_per_m * height_m[:, cols]
+    g = np.arange(ny, dtype=np.float32)[:, None] + np.float32(look_sign * k_px_per_m) * height_m[
+        :, cols
+    ].astype(np.float32)
     if look_sign > 0:
         ext = np.maximum.accumulate(g, axis=0)
     else:
         ext = np.minimum.accumulate(g[::-1], axis=0)[::-1]
     gap = np.abs(ext - g)
-    if not np.any(gap > 1e-6):
+    if not np.any(gap > 1e-3):
         return np.zeros(rows.shape, bool)
     local = np.arange(len(cols))
     i0 = np.clip(np.floor(rows).astype(np.int64), 0, ny - 2)
@@ -619,7 +622,7 @@ def make_pair(seed: int, shape: tuple[int, int] = (512, 512), **scene: Any) -> S
         ("TC2", tc2, lat2, lon2, dt2),
     ):
         labels[name] = TCLabel(
-            product_id=product_id(name, p["revolution"], lat_c, lon_c),
+            product_id=product_id(name, p["revolution"], lat, lon),
             instrument_id=name,
             lines=n_lines,
             line_samples=n_samples,

@@ -119,14 +119,14 @@ def test_ground_rows_seen_takes_first_hit_behind_a_wall():
     fwd = synth.ground_rows_seen(height, k, +1, cams)[:, 0]
     # forward (ray toward +row): the wall top hides rows 61..70
     assert fwd[0] == pytest.approx(40.0)
-    assert fwd[1] == pytest.approx(65.0 - k * 400.0, abs=1e-6)
+    assert fwd[1] == pytest.approx(65.0 - k * 400.0, abs=1e-4)
     assert fwd[2] == pytest.approx(75.0)
     hidden = synth._hidden_from(height, k, +1, np.array([[30.0], [65.0], [80.0]]), np.array([0]))
     assert hidden[:, 0].tolist() == [False, True, False]
     # looking the other way the shadow zone is in front of the wall (rows 40..49)
     aft = synth.ground_rows_seen(height, k, -1, np.array([30.0, 45.0, 80.0]))[:, 0]
     assert aft[0] == pytest.approx(30.0)
-    assert aft[1] == pytest.approx(45.0 + k * 400.0, abs=1e-6)
+    assert aft[1] == pytest.approx(45.0 + k * 400.0, abs=1e-4)
     assert aft[2] == pytest.approx(80.0)
 
 
@@ -285,8 +285,13 @@ def test_labels_product_ids_and_corners():
     pattern = re.compile(r"^TC[12]W2B0_01_\d{5}[NS]\d{3}E\d{4}$")
     assert pattern.match(a.product_id) and pattern.match(b.product_id)
     assert a.product_id == "TC1W2B0_01_02936S123E0000"
-    assert b.product_id == "TC2" + a.product_id[3:]
     assert pair.pair_id == "02936S123E0000"
+    # each product is named by its own footprint centre, like the real pairs
+    # (TC1W2B0_01_02936N034E0938 / TC2W2B0_01_02936N036E0938)
+    lat2, lon2 = b.scene_center_latitude, b.scene_center_longitude
+    assert b.product_id == synth.product_id("TC2", 2936, lat2, lon2)
+    far = synth.make_pair(9, SHAPE, latitude=-12.34, offset_lines=500.0, revolution=2936, **LIT)
+    assert far.tc2_label.product_id.startswith("TC2W2B0_01_02936S125E")
     assert a.instrument_id == "TC1" and b.instrument_id == "TC2"
     assert a.q_table_id is None and not a.compressed and a.compression_type == "N/A"
     assert a.data_compression_percent_mean == 100.0 and a.stereo_mode
