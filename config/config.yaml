@@ -11,7 +11,10 @@ synthetic:
   n_pairs: 8
   shape: [384, 384]      # lines x samples of each image (3208 x 4656 also works)
   seed: 2025
-  scene: {}              # extra kaguyadem.synth.make_pair keyword arguments for every scene
+  # extra kaguyadem.synth.make_pair keyword arguments for every scene; d0_px is the disparity
+  # of zero height (a fractional value keeps integer-locked matchers honest; small, so that
+  # little of each small demo image falls outside the other view)
+  scene: {d0_px: 12.4}
 
 # Stage 1: pair selection (checkpoint select_pairs).
 pairs:

@@ -5,6 +5,7 @@ synthetic:
   n_pairs: 3
   shape: [160, 160]
   seed: 7
+  scene: {d0_px: 6.3}
 pairs:
   max_pairs: 3
 compression:

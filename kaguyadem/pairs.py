@@ -334,9 +334,11 @@ def select_pairs(
             rejected.append({"product": tc2.path, "reason": "no TC1 partner"})
 
     if not rows:
+        common = pd.Series([r["reason"] for r in rejected]).value_counts()
+        why = "; ".join(f"{reason} ({n}x)" for reason, n in common.head(2).items())
         raise PairError(
             f"no valid stereo pair ({len(tc1s)} TC1, {len(tc2s)} TC2 uncompressed, "
-            f"{len(rejected)} rejected)",
+            f"{len(rejected)} rejected: {why})",
             folder,
         )
     pairs = pd.DataFrame(rows, columns=PAIR_COLUMNS)

@@ -10,13 +10,15 @@ import logging
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from . import atomic
 from .errors import ImageError, KaguyaDemError, PairError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 log = logging.getLogger(__name__)
 
@@ -79,6 +81,8 @@ def select_pairs_stage(
     pinned: str | os.PathLike | None = None,
 ) -> pd.DataFrame:
     """Select pairs (or take the pinned list) and write ``pairs.csv`` / ``rejected.csv``."""
+    import pandas as pd
+
     from .pairs import PairLimits, read_pairs, select_pairs
 
     if pinned:
@@ -390,6 +394,8 @@ def dem_compare_stage(
     truth_dem: str | None = None,
 ) -> pd.DataFrame:
     """DEM quality (RMSE, NMAD, slope error at 10/30 m, per DN band) and the figures."""
+    import pandas as pd
+
     from . import pds
     from .constants import gsd_m
     from .dem import dem_metrics_by_band, error_maps, plot_error_maps, plot_hillshades
@@ -431,6 +437,8 @@ def dem_compare_stage(
 
 def dem_summary_stage(*, metrics: Sequence[str], out: str) -> pd.DataFrame:
     """Concatenate the per-(pair, table) DEM metrics into one table."""
+    import pandas as pd
+
     frames = [pd.read_csv(p) for p in metrics]
     if not frames:
         raise KaguyaDemError("no DEM metrics to summarise (no test pair?)", out)
@@ -486,6 +494,8 @@ def _md_table(frame: pd.DataFrame, floatfmt: str = ".3f") -> str:
 
 def report_stage(*, results_dir: str, summary: str) -> str:
     """Write ``summary.md``: the headline numbers of every stage of this run."""
+    import pandas as pd
+
     res = Path(results_dir)
     parts = ["# kaguya-dem run summary\n"]
     pairs = pd.read_csv(res / "pairs.csv")

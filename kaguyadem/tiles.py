@@ -22,14 +22,16 @@ import logging
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
-import pandas as pd
 
 from . import atomic
 from .errors import KaguyaDemError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 log = logging.getLogger(__name__)
 
@@ -195,6 +197,8 @@ def read_shard(path: str | os.PathLike) -> dict[str, np.ndarray]:
 
 def tile_rows(arrays: dict[str, np.ndarray], shard: str) -> pd.DataFrame:
     """Index rows (without ``split``) for the tiles of one shard."""
+    import pandas as pd
+
     pair, table = str(arrays["pair"]), str(arrays["table"])
     rows = []
     for k in range(len(arrays["rows"])):
@@ -339,6 +343,8 @@ def build_index(
     shard_paths: Sequence[str | os.PathLike], tiles_dir: str | os.PathLike, **split: Any
 ) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Index every tile of ``shard_paths`` (relative to ``tiles_dir``), split, and stats."""
+    import pandas as pd
+
     tiles_dir = Path(tiles_dir)
     frames = []
     size = 0
