@@ -713,6 +713,8 @@ def plot_pair(pair: SyntheticPair, max_px: int = 900) -> Any:
 
     step = max(1, int(math.ceil(max(pair.tc1_dn.shape) / max_px)))
     sl = (slice(None, None, step), slice(None, None, step))
+    h, w = pair.tc1_dn.shape
+    ext = {"extent": (-0.5, w - 0.5, h - 0.5, -0.5)}  # axes in full-resolution pixels
     fig, axes = plt.subplots(2, 2, figsize=(11, 10), constrained_layout=True)
     p = pair.params
     for ax, img, title in (
@@ -720,15 +722,15 @@ def plot_pair(pair: SyntheticPair, max_px: int = 900) -> Any:
         (axes[0, 1], pair.tc2_dn, pair.tc2_label.product_id),
     ):
         lo, hi = np.nanpercentile(img, [0.5, 99.5])
-        im = ax.imshow(img[sl], cmap="gray", vmin=lo, vmax=hi, interpolation="nearest")
+        im = ax.imshow(img[sl], cmap="gray", vmin=lo, vmax=hi, interpolation="nearest", **ext)
         ax.set_title(f"{title}\nmean {np.nanmean(img):.0f} DN", fontsize=9)
         fig.colorbar(im, ax=ax, shrink=0.8, label="DN")
     shade = _hillshade(pair.dem_m, pair.gsd_m)
-    axes[1, 0].imshow(shade[sl], cmap="gray", vmin=0, vmax=1)
-    im = axes[1, 0].imshow(pair.dem_m[sl], cmap="terrain", alpha=0.45)
+    axes[1, 0].imshow(shade[sl], cmap="gray", vmin=0, vmax=1, **ext)
+    im = axes[1, 0].imshow(pair.dem_m[sl], cmap="terrain", alpha=0.45, **ext)
     fig.colorbar(im, ax=axes[1, 0], shrink=0.8, label="height (m)")
     axes[1, 0].set_title(f"truth DEM ({p.get('scene_type')}), GSD {pair.gsd_m:.2f} m", fontsize=9)
-    im = axes[1, 1].imshow(pair.disparity_px[sl], cmap="viridis")
+    im = axes[1, 1].imshow(pair.disparity_px[sl], cmap="viridis", **ext)
     fig.colorbar(im, ax=axes[1, 1], shrink=0.8, label="disparity (px)")
     axes[1, 1].set_title(
         f"truth disparity, d0 = {pair.d0_px:.2f} px, direction {p.get('moving_direction')}",
