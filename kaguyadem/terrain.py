@@ -191,9 +191,9 @@ def crater_population(
         cols.append(rng.uniform(-pad, nx - 1 + pad, d.size))
         diams.append(d)
     diameter_m = np.concatenate(diams)
-    # degradation state: P(s < 0.1) = fresh_fraction  ->  s = u**p with 0.1**(1/p) = ff
-    p = math.log(0.1) / math.log(min(max(fresh_fraction, 1e-3), 0.999))
-    state = rng.random(diameter_m.size) ** (1.0 / p)
+    # degradation state s = u**q (u uniform): P(s < 0.1) = 0.1**(1/q) = fresh_fraction
+    q = math.log(0.1) / math.log(min(max(fresh_fraction, 1e-3), 0.999))
+    state = rng.random(diameter_m.size) ** q
     age_rank = np.argsort(np.argsort(-state, kind="stable"), kind="stable")
     return CraterPopulation(
         row_px=np.concatenate(rows),

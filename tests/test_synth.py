@@ -170,7 +170,10 @@ def test_crater_population_density_inside_grid():
         expected = terrain.equilibrium_cumulative_density(dmin) * area
         assert abs(n - expected) < 5 * math.sqrt(expected) + 0.05 * expected
     assert np.all((pop.amplitude > 0.2) & (pop.amplitude <= 1.0))
-    assert 0.03 < np.mean(pop.amplitude > 0.925) < 0.2  # ~10 % nearly fresh
+    assert np.mean(pop.amplitude > 0.925) == pytest.approx(0.1, abs=0.03)  # ~10 % nearly fresh
+    fresher = terrain.crater_population(np.random.default_rng(1), shape, gsd, fresh_fraction=0.3)
+    assert np.mean(fresher.amplitude > 0.925) == pytest.approx(0.3, abs=0.03)
+    assert np.mean(fresher.amplitude) > np.mean(pop.amplitude)
     assert sorted(pop.age_rank.tolist()) == list(range(len(pop)))
 
 
