@@ -321,11 +321,12 @@ def _load_checkpoint(
         raise CheckpointError("checkpoint weights and JSON are from different epochs", st_path)
     _load_state(model, {k[6:]: v for k, v in tensors.items() if k.startswith("model.")}, st_path)
     if ema is not None:
-        shadow = {k[4:]: v.float() for k, v in tensors.items() if k.startswith("ema.")}
+        dev = next(iter(ema.shadow.values())).device if ema.shadow else torch.device("cpu")
+        shadow = {k[4:]: v.float().to(dev) for k, v in tensors.items() if k.startswith("ema.")}
         if set(shadow) == set(ema.shadow):
             ema.shadow = shadow
         else:  # EMA newly enabled: start it from the weights
-            ema.shadow = {k: v.detach().clone().float() for k, v in model.state_dict().items()}
+            ema.shadow = _EMA(model, ema.decay).shadow
     try:
         _optimizer_from_tensors(opt, tensors, meta["optimizer"])
     except (KeyError, ValueError, RuntimeError) as exc:
@@ -452,7 +453,8 @@ def _validate(
         return float("nan")
     model.eval()
     total, count = 0.0, 0
-    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
+    cuda_ids = [torch.cuda.current_device()] if device.type == "cuda" else []
+    with torch.random.fork_rng(devices=cuda_ids):
         torch.manual_seed(seed)
         with torch.no_grad(), torch.autocast(device.type, torch.bfloat16, enabled=amp):
             for b in batches:
@@ -567,6 +569,7 @@ def train(
         collate_fn=_collate,
         num_workers=int(cfg["num_workers"]),
         persistent_workers=False,
+        pin_memory=dev.type == "cuda",
     )
 
     def base_meta(epoch: int, stopped: str) -> dict[str, Any]:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 import pytest
 import torch
@@ -133,6 +132,9 @@ def test_corrupt_checkpoint_and_model_files_raise_checkpoint_error(toy, trained,
     (ck_dir / "last.safetensors").write_bytes(data)
     with pytest.raises(CheckpointError, match="last.json"):
         _run(toy, out, model={"channels": [8, 16, 32], "groups": 4})
+    (ck_dir / "last.json").write_text('{"format": "kaguyadem-checkpoint-1", "epo')
+    with pytest.raises(CheckpointError, match="last.json"):
+        _run(toy, out)
     # garbage model files
     mdir = tmp_path / "model"
     mdir.mkdir()
@@ -208,4 +210,12 @@ def test_bad_config_and_method(toy, tmp_path):
         _run(toy, tmp_path / "x", epoch=3)
     with pytest.raises(ConfigError, match="not trainable"):
         _run(toy, tmp_path / "y", method="lpf")
-    assert np.isfinite(train_mod.learning_rate(train_mod.resolve_config("unet", {}), 10, 100, 0))
+    cfg = train_mod.resolve_config("unet", {"lr": 1e-3, "warmup_steps": 10})
+    lrs = [train_mod.learning_rate(cfg, s, 100, 0.0) for s in range(100)]
+    assert lrs[0] == pytest.approx(1e-4) and max(lrs) <= 1e-3 + 1e-12
+    assert all(a >= b for a, b in zip(lrs[10:], lrs[11:], strict=False))  # cosine decay
+    assert lrs[-1] < 0.05 * 1e-3
+    # a time budget anneals by elapsed time too
+    timed = train_mod.resolve_config("unet", {"time_budget_min": 1.0})
+    assert train_mod.learning_rate(timed, 60, 1000, 59.0) < 0.05 * timed["lr"]
+    assert train_mod.resolve_config("unet", {"batch_size": 3})["batch"] == 3
