@@ -11,6 +11,8 @@ pairs:
 compression:
   tables: [SF008S_A, DRV_S050]
 shift_experiment:
+  shift: 20
+  fractional_shift: 20.3
   scales: [1.0, 0.1]
   max_scenes: 1
 tiles:

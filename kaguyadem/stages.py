@@ -218,6 +218,43 @@ def disparity_stage(
     return meta
 
 
+def shift_experiment_stage(
+    *,
+    images: Sequence[str],
+    csv: str,
+    png: str,
+    shift: int,
+    scales: Sequence[float],
+    table: str,
+    fractional_shift: float | None = None,
+    table_file: str | None = None,
+    stereo: Mapping[str, Any] | None = None,
+) -> Any:
+    """Paper Table II on ``images``: the integer shift and (optionally) a fractional one."""
+    import pandas as pd
+
+    from .shift import plot_shift_experiment, run_shift_test
+
+    _use_tables(table_file)
+    frames = [run_shift_test(images, shift=int(shift), scales=scales, table=table, stereo=stereo)]
+    if fractional_shift:
+        frames.append(
+            run_shift_test(
+                images,
+                shift=float(fractional_shift),
+                scales=scales,
+                table=table,
+                fractional=True,
+                stereo=stereo,
+            )
+        )
+    frame = pd.concat(frames, ignore_index=True)
+    atomic.write_csv(csv, frame)
+    labelled = frame.assign(image=frame["image"] + " shift " + frame["shift"].map("{:g}".format))
+    plot_shift_experiment(labelled, png)
+    return frame
+
+
 # --- stage 4: tiles ----------------------------------------------------------------------
 def tile_stage(
     *,
@@ -609,3 +646,258 @@ def report_stage(*, results_dir: str, summary: str) -> str:
     text = "\n".join(parts)
     atomic.write_text(summary, text)
     return text
+
+
+def _device(cfg: Mapping[str, Any]) -> str:
+    import torch
+
+    want = str(cfg.get("device", "auto"))
+    if want == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return want
+
+
+def infer_stage(
+    *,
+    method: str,
+    index: str,
+    stats: str,
+    predictions: str,
+    model: str | None = None,
+    infer_config: Mapping[str, Any] | None = None,
+) -> Path:
+    """Predict the residual of every test tile; ``predictions`` is the folder's meta.json."""
+    from .infer import predict_tiles
+
+    cfg = dict(infer_config or {})
+    device = _device(cfg)
+    cfg.pop("device", None)
+    batch = int(cfg.pop("batch", 8))
+    target = model if model else method
+    return predict_tiles(
+        target,
+        index,
+        Path(index).parent,
+        stats,
+        split="test",
+        out_dir=Path(predictions).parent,
+        batch=batch,
+        device=device,
+        **cfg,
+    )
+
+
+def _gsd_by_pair(pairs_csv: str) -> dict[str, float]:
+    from . import pds
+    from .constants import gsd_m
+    from .pairs import read_pairs
+
+    out = {}
+    for _, row in read_pairs(pairs_csv).iterrows():
+        try:
+            out[row["pair_id"]] = gsd_m(_altitude_km(pds.read_label(row["tc1_path"])))
+        except KaguyaDemError:
+            out[row["pair_id"]] = gsd_m(100.0)
+    return out
+
+
+def evaluate_stage(
+    *,
+    index: str,
+    stats: str,
+    predictions: Sequence[str],
+    pairs: str,
+    methods: Sequence[str],
+    per_pair: str,
+    overall: str,
+    markdown: str,
+    residual_maps: str,
+    hist2d: str,
+) -> tuple[Any, Any]:
+    """The paper's Tables III-IV for every method, and the figures."""
+    from . import evaluate as ev
+
+    folders = {m: str(Path(p).parent) for m, p in zip(methods, predictions, strict=True)}
+    tiles_dir = Path(index).parent
+    hists: dict = {}
+    per_pair_df, overall_df = ev.evaluate(
+        folders, index, tiles_dir, _gsd_by_pair(pairs), histograms=hists
+    )
+    atomic.write_csv(per_pair, per_pair_df)
+    atomic.write_csv(overall, overall_df)
+    atomic.write_text(markdown, ev.metrics_markdown(overall_df, per_pair_df))
+    ev.plot_residual_maps(residual_maps, ev.residual_examples(folders, index, tiles_dir, n=3))
+    ev.plot_prediction_hist2d(hist2d, hists, overall_df)
+    return per_pair_df, overall_df
+
+
+def _scene_inputs(
+    tc1: str, tc2: str, disparity: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, Any]:
+    from . import pds, tiles
+
+    dn1, l1 = pds.read_image(tc1)
+    dn2, _ = pds.read_image(tc2)
+    disp = _raster(disparity)
+    if disp.shape != dn1.shape:
+        raise ImageError(f"disparity {disp.shape} does not match TC1 {dn1.shape}", disparity)
+    return dn1, tiles.rectify(dn2, disp), disp, l1
+
+
+def predict_scene_residual(
+    method_or_model: str,
+    tc1_dn: np.ndarray,
+    tc2r_dn: np.ndarray,
+    disparity_px: np.ndarray,
+    table: str | None,
+    stats: str | Mapping[str, Any],
+    infer_config: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Full-scene residual (px) of one compressed pair with a method or a model folder."""
+    from . import jpeg
+    from .infer import predict_scene
+
+    cfg = dict(infer_config or {})
+    device = _device(cfg)
+    cfg.pop("device", None)
+    tile = int(cfg.pop("tile", 256))
+    overlap = int(cfg.pop("overlap", 64))
+    batch = int(cfg.pop("batch", 4))
+    table_q = jpeg.table(table) if table else None
+    return predict_scene(
+        method_or_model,
+        tc1_dn,
+        tc2r_dn,
+        disparity_px,
+        None,
+        stats,
+        table_q,
+        tile=tile,
+        overlap=overlap,
+        batch=batch,
+        device=device,
+        **cfg,
+    )
+
+
+def infer_scene_stage(
+    *,
+    method: str,
+    tc1: str,
+    tc2: str,
+    disparity: str,
+    stats: str,
+    residual: str,
+    model: str | None = None,
+    infer_config: Mapping[str, Any] | None = None,
+    table_file: str | None = None,
+) -> None:
+    """Residual map (px) of a whole compressed scene, as a GeoTIFF in TC1 geometry."""
+    from .dem import write_geotiff
+
+    _use_tables(table_file)
+    dn1, tc2r, disp, label = _scene_inputs(tc1, tc2, disparity)
+    out = predict_scene_residual(
+        model or method, dn1, tc2r, disp, label.q_table_id, stats, infer_config
+    )
+    bands = [out["residual_px"]]
+    if out.get("uncertainty_px") is not None:
+        bands.append(out["uncertainty_px"])
+    write_geotiff(
+        residual,
+        np.stack(bands),
+        **georef(label, disp.shape),
+        tags={
+            "units": "px",
+            "method": method,
+            "bands": ",".join(["residual", "uncertainty"][: len(bands)]),
+        },
+    )
+
+
+# --- apply: correct a user's compressed pair -----------------------------------------------
+def check_model_table(meta: Mapping[str, Any], table: str, model_dir: str, force: bool) -> None:
+    """Refuse a model that was trained for other tables (unless ``force``)."""
+    from .models import model_class
+
+    if model_class(meta["method"]).uses_table:
+        return  # table-conditioned: serves any table of the registry
+    trained = list(meta.get("tables") or [])
+    if trained and table not in trained and not force:
+        raise KaguyaDemError(
+            f"model {meta['method']} was trained for table(s) {', '.join(trained)}, not {table}; "
+            "use a table-conditioned model (unet_tablecond) or force",
+            model_dir,
+        )
+
+
+def apply_stage(
+    *,
+    tc1: str,
+    tc2: str,
+    model_dir: str,
+    out_dir: str,
+    force: bool = False,
+    stereo: Mapping[str, Any] | None = None,
+    table_file: str | None = None,
+    infer_config: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Correct a compressed TC pair: match, predict the residual, write disparity/DEM/hillshade."""
+    from . import jpeg, pds, tiles
+    from . import stereo as st
+    from .dem import plot_hillshades, write_geotiff
+    from .train import load_model
+
+    _use_tables(table_file)
+    dn1, l1 = pds.read_image(tc1)
+    dn2, l2 = pds.read_image(tc2)
+    _check_pair_labels(tc1, tc2, l1, l2)
+    if not l1.compressed:
+        raise KaguyaDemError(
+            "apply needs a compressed product (Q_TABLE_ID is N/A): nothing to correct", tc1
+        )
+    jpeg.table(l1.q_table_id)  # an unknown table fails here, with the known names
+    model, meta = load_model(model_dir)
+    check_model_table(meta, l1.q_table_id, model_dir, force)
+    stats = meta.get("stats") or json.loads((Path(model_dir) / "stats.json").read_text())
+
+    result = st.match_pair(dn1, dn2, **dict(stereo or {}))
+    disp = result.disparity_px
+    if np.isfinite(disp).mean() < 0.05:
+        raise PairError("fewer than 5% of pixels matched: texture-less scene or no overlap", tc1)
+    tc2r = tiles.rectify(dn2, disp)
+    pred = predict_scene_residual(model, dn1, tc2r, disp, l1.q_table_id, stats, infer_config)
+    residual = pred["residual_px"]
+    corrected = disp - np.where(np.isfinite(residual), residual, 0.0)
+    height_c, info_c = disparity_to_height(disp, l1)
+    height, info = disparity_to_height(corrected, l1)
+
+    out = Path(out_dir)
+    ref = georef(l1, disp.shape)
+    write_geotiff(out / "disparity_corrected.tif", corrected, **ref, tags={"units": "px"})
+    write_geotiff(
+        out / "dem.tif",
+        height,
+        **ref,
+        tags={"units": "m", "relative": info["relative"], "model": meta["method"]},
+    )
+    spacing = info["gsd_m"]
+    plot_hillshades(
+        out / "hillshade.png",
+        {"compressed": height_c, "corrected": height},
+        spacing,
+        suptitle=f"{l1.product_id} ({l1.q_table_id}) corrected with {meta['method']}",
+    )
+    summary = {
+        "tc1": str(tc1),
+        "tc2": str(tc2),
+        "q_table_id": l1.q_table_id,
+        "method": meta["method"],
+        "model": str(model_dir),
+        "valid_fraction": float(np.isfinite(corrected).mean()),
+        "residual_sd_px": float(np.nanstd(residual)),
+        "relative": info["relative"],
+        "match": {k: v for k, v in result.info.items() if k not in ("params", "overlap")},
+    }
+    atomic.write_json(out / "info.json", summary)
+    return summary

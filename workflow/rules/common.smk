@@ -161,7 +161,7 @@ def all_models(wildcards=None):
 
 
 def all_predictions(wildcards=None):
-    return expand("results/predictions/{method}/test_tiles.npz", method=METHODS)
+    return expand("results/predictions/{method}/tiles/meta.json", method=METHODS)
 
 
 def scene_residual(method, pair, table):

@@ -46,7 +46,7 @@ rule infer:
         shards=all_shards,
         model=lambda wc: model_files(wc.method),
     output:
-        predictions="results/predictions/{method}/test_tiles.npz",
+        predictions="results/predictions/{method}/tiles/meta.json",
     params:
         infer=lambda wc: config["infer"].get(wc.method, {}),
     log:

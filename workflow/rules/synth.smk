@@ -15,7 +15,7 @@ rule synthesize:
         rule_benchmark("synthesize", "scene")
     threads: 1
     resources:
-        mem_mb=2000,
+        mem_mb=3000,
         runtime=20,
     conda:
         "../../envs/kaguyadem.yaml"
