@@ -30,7 +30,7 @@ from . import atomic
 from .errors import ConfigError
 from .models import NON_LEARNED, predict_residual_px
 from .models.base import ResidualModel
-from .models.features import feature_halo_px, make_inputs, residual_to_px
+from .models.features import feature_halo_px, make_inputs, residual_to_px, table_features
 from .models.tiledata import ShardCache, read_index, read_stats
 
 PRED_FORMAT = "kaguyadem-tile-predictions-1"
@@ -194,13 +194,22 @@ def blend_window(size: int, overlap: int, taper_start: bool, taper_end: bool) ->
     return w
 
 
-def _starts(length: int, tile: int, stride: int) -> list[int]:
+def tile_spans(length: int, tile: int, stride: int, align: int = 8) -> list[tuple[int, int]]:
+    """``(start, size)`` of overlapping tiles covering ``[0, length)``.
+
+    Starts are multiples of ``align`` (the JPEG block grid, assuming scene pixel 0 is a block
+    corner) ``stride`` apart (rounded down to a multiple of ``align``); the last tile starts
+    at the last aligned position and is extended to the end (up to ``align - 1`` px longer).
+    """
     if length <= tile:
-        return [0]
-    s = list(range(0, length - tile + 1, stride))
-    if s[-1] != length - tile:
-        s.append(length - tile)
-    return s
+        return [(0, length)]
+    align = max(1, int(align))
+    step = max(align, (int(stride) // align) * align)
+    starts = list(range(0, length - tile + 1, step))
+    last = ((length - tile) // align) * align
+    if last > starts[-1]:
+        starts.append(last)
+    return [(s, tile if s != starts[-1] else length - s) for s in starts]
 
 
 def predict_scene(
@@ -215,6 +224,7 @@ def predict_scene(
     overlap: int = 64,
     batch: int = 4,
     *,
+    align: int = 8,
     device: str | torch.device = "cpu",
     progress: bool = True,
     **predict_kw: Any,
@@ -227,9 +237,11 @@ def predict_scene(
     mask : (H, W) validity (1 valid) or None (validity = all inputs finite).
     stats : the training normaliser stats (path or mapping).
     table_q : the scene's quantization table (needed by table-conditioned models).
-    tile, overlap : tile size and overlap (px); tiles are ``tile - overlap`` apart, the last one
-        flush with the scene edge.
+    tile, overlap : tile size and overlap (px); tiles are ``tile - overlap`` apart (see
+        :func:`tile_spans`), the last one flush with the scene edge.
     batch : tiles per forward pass.
+    align : tile starts are multiples of this (8: the JPEG block grid, so every tile sees the
+        blocks in the phase seen in training, where crops are aligned the same way).
 
     Returns
     -------
@@ -257,41 +269,45 @@ def predict_scene(
     h, w = d.shape
     if overlap >= tile:
         raise ConfigError(f"overlap ({overlap}) must be smaller than the tile size ({tile})")
-    th, tw = min(tile, h), min(tile, w)
-    ys, xs = _starts(h, th, tile - overlap), _starts(w, tw, tile - overlap)
-    origins = [(y, x) for y in ys for x in xs]
+    boxes = [
+        (y0, hh, x0, ww)
+        for y0, hh in tile_spans(h, tile, tile - overlap, align)
+        for x0, ww in tile_spans(w, tile, tile - overlap, align)
+    ]
+    boxes.sort(key=lambda b: (b[1], b[3]))  # batch tiles of equal shape together
     halo = feature_halo_px(st)
     acc = np.zeros((h, w), np.float64)
     acc_u: np.ndarray | None = None
     wsum = np.zeros((h, w), np.float64)
     mask_u8 = valid.astype(np.uint8)
-    bar = tqdm(total=len(origins), desc=f"scene {method}", disable=not progress, leave=False)
-    for i in range(0, len(origins), max(1, batch)):
-        chunk = origins[i : i + batch]
+    chunks: list[list[tuple[int, int, int, int]]] = []
+    for b in boxes:
+        if chunks and len(chunks[-1]) < max(1, batch) and chunks[-1][0][1::2] == b[1::2]:
+            chunks[-1].append(b)
+        else:
+            chunks.append([b])
+    bar = tqdm(total=len(boxes), desc=f"scene {method}", disable=not progress, leave=False)
+    for chunk in chunks:
         conds, masks = [], []
-        for y0, x0 in chunk:
+        for y0, hh, x0, ww in chunk:
             wy0, wx0 = max(0, y0 - halo), max(0, x0 - halo)
-            wy1, wx1 = min(h, y0 + th + halo), min(w, x0 + tw + halo)
+            wy1, wx1 = min(h, y0 + hh + halo), min(w, x0 + ww + halo)
             win = (slice(wy0, wy1), slice(wx0, wx1))
             f = make_inputs(t1[win], t2[win], d[win], mask_u8[win], st, None)
-            sy, sx = slice(y0 - wy0, y0 - wy0 + th), slice(x0 - wx0, x0 - wx0 + tw)
+            sy, sx = slice(y0 - wy0, y0 - wy0 + hh), slice(x0 - wx0, x0 - wx0 + ww)
             conds.append(f["cond"][:, :, sy, sx])
             masks.append(f["mask"][:, :, sy, sx])
         feats: dict[str, Any] = {
             "cond": torch.cat(conds),
             "mask": torch.cat(masks),
-            "table": None,
+            "table": table_features(table_q, len(chunk)) if model.uses_table else None,
         }
-        if model.uses_table:
-            from .models.features import table_features
-
-            feats["table"] = table_features(table_q, len(chunk))
         res, unc = _predict_batch(model, feats, st, **predict_kw)
-        for j, (y0, x0) in enumerate(chunk):
-            wy = blend_window(th, overlap, y0 > 0, y0 + th < h)
-            wx = blend_window(tw, overlap, x0 > 0, x0 + tw < w)
+        for j, (y0, hh, x0, ww) in enumerate(chunk):
+            wy = blend_window(hh, overlap, y0 > 0, y0 + hh < h)
+            wx = blend_window(ww, overlap, x0 > 0, x0 + ww < w)
             wt = wy[:, None] * wx[None, :]
-            sl = (slice(y0, y0 + th), slice(x0, x0 + tw))
+            sl = (slice(y0, y0 + hh), slice(x0, x0 + ww))
             acc[sl] += wt * res[j]
             wsum[sl] += wt
             if unc is not None:

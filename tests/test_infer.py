@@ -12,7 +12,13 @@ from _toy_tiles import write_toy_dataset
 from scipy import ndimage
 
 from kaguyadem.errors import ConfigError
-from kaguyadem.infer import blend_window, load_tile_predictions, predict_scene, predict_tiles
+from kaguyadem.infer import (
+    blend_window,
+    load_tile_predictions,
+    predict_scene,
+    predict_tiles,
+    tile_spans,
+)
 from kaguyadem.models import build_model, lpf_residual
 from kaguyadem.models.base import ResidualModel
 from kaguyadem.models.features import make_inputs
@@ -58,6 +64,16 @@ def test_blend_window_is_positive_and_complementary():
     # consecutive tiles 48 px apart: the ramps of the overlap add up to one
     np.testing.assert_allclose(w[48:] + w[:16], 1.0, atol=1e-12)
     assert (blend_window(10, 4, False, False) == 1).all()
+
+
+def test_tile_spans_cover_and_align():
+    for length, tile, stride in [(150, 64, 48), (170, 64, 40), (64, 64, 48), (30, 64, 48)]:
+        spans = tile_spans(length, tile, stride, align=8)
+        cover = np.zeros(length, int)
+        for s, n in spans:
+            cover[s : s + n] += 1
+            assert s % 8 == 0 and tile <= n + (tile - min(tile, length)) and n < tile + 8
+        assert (cover >= 1).all() and spans[-1][0] + spans[-1][1] == length
 
 
 def test_constant_model_gives_exactly_the_constant():
