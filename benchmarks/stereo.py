@@ -1,0 +1,259 @@
+"""Benchmark the kaguyadem matcher against OpenCV's StereoSGBM / StereoBM (and Pandora).
+
+Run as ``.venv/bin/python benchmarks/stereo.py [--size H W] [--quick] [--threads N]``.
+Prints ONE table: per test case and method the error SD, RMS, median and 99th percentile of
+|error|, the invalid share, wall seconds and Mpix/s. Cases (all in one run):
+
+* ``int 97``: a textured test image ``I`` (fractal relief + craters, Lambertian shading, mean
+  DN ~1500, shot + read noise, integer DN) as ``left = I[:-97]``, ``right = I[97:]``: true
+  disparity +97 everywhere (``left[y] = right[y - 97]``);
+* ``frac 97.3``: the same with the right image Fourier-shifted by 0.3 lines (true 97.3);
+* ``frac 97.3 + noise``: as before with independent noise (sigma 10 DN) added to both;
+* ``synth pair``: a rendered pair from :func:`kaguyadem.synth.make_pair` with its truth
+  disparity (if that module is importable; size ``--synth-size``).
+
+The OpenCV matchers get the same global line offset as kaguyadem (the right image is shifted
+by it and they search +-32 px around it) on transposed 8-bit images (lines become OpenCV's
+horizontal axis); their disparity is the sub-pixel ``int16 / 16`` output. Pandora (CNES) is
+used only if ``import pandora`` works (it is not installed by default: its numba/xarray
+stack is heavy). Timings are wall clock on a shared machine: noisy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from kaguyadem import stereo  # noqa: E402
+from kaguyadem.shift import fourier_shift_lines  # noqa: E402
+
+SEARCH_PX = 32
+
+
+# ------------------------------------------------------------------------------ test images
+def _fractal(shape: tuple[int, int], beta: float, rng: np.random.Generator) -> np.ndarray:
+    h, w = shape
+    fy = np.fft.fftfreq(h)[:, None]
+    fx = np.fft.rfftfreq(w)[None, :]
+    f = np.sqrt(fy**2 + fx**2)
+    f[0, 0] = 1.0
+    spec = rng.standard_normal((h, w // 2 + 1)) + 1j * rng.standard_normal((h, w // 2 + 1))
+    spec *= f ** (-beta / 2)
+    spec[0, 0] = 0
+    z = np.fft.irfft2(spec, s=shape)
+    return (z / z.std()).astype(np.float32)
+
+
+def make_test_image(shape: tuple[int, int], seed: int = 0, mean_dn: float = 1500.0) -> np.ndarray:
+    """A lunar-like textured DN image: fractal relief + bowl craters, Lambertian shading
+    (incidence 60 deg), mild albedo, 0.6 px blur, shot + read noise, integer DN."""
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    height = _fractal(shape, 3.0, rng) * 4.0
+    n_craters = int(h * w / 4000)
+    radius = np.minimum(3.0 * (1 - rng.random(n_craters)) ** (-1 / 1.8), min(h, w) / 4)
+    cy = rng.random(n_craters) * h
+    cx = rng.random(n_craters) * w
+    for k in np.argsort(-radius):
+        r = radius[k]
+        y0, y1 = int(max(0, cy[k] - 2 * r)), int(min(h, cy[k] + 2 * r + 1))
+        x0, x1 = int(max(0, cx[k] - 2 * r)), int(min(w, cx[k] + 2 * r + 1))
+        if y1 <= y0 or x1 <= x0:
+            continue
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        rho = np.hypot(yy - cy[k], xx - cx[k]) / r
+        prof = np.where(
+            rho < 1, 0.2 * r * (rho**2 - 1) + 0.04 * r, 0.04 * r * np.exp(-(rho - 1) * 4)
+        )
+        height[y0:y1, x0:x1] += prof.astype(np.float32)
+    gy, gx = np.gradient(height)
+    inc = math.radians(60.0)
+    sx, sy = math.sin(inc) * 0.9, math.sin(inc) * 0.436
+    cosi = (math.cos(inc) - sx * gx - sy * gy) / np.sqrt(1 + gx**2 + gy**2)
+    albedo = 1 + 0.15 * _fractal(shape, 3.5, rng)
+    img = cv2.GaussianBlur((np.clip(cosi, 0, None) * albedo + 0.01).astype(np.float32), (0, 0), 0.6)
+    img *= mean_dn / img.mean()
+    img += rng.standard_normal(shape).astype(np.float32) * np.sqrt(img / 6.0 + 4.0)
+    return np.round(np.clip(img, 0, None)).astype(np.float32)
+
+
+# ------------------------------------------------------------------------------ methods
+def _to8(img: np.ndarray) -> np.ndarray:
+    v = img[np.isfinite(img)]
+    lo, hi = np.percentile(v[:: max(1, v.size // 200_000)], [0.5, 99.5])
+    g = 255.0 / max(hi - lo, 1e-6)
+    return cv2.addWeighted(np.nan_to_num(img, nan=lo), g, img, 0.0, -lo * g, dtype=cv2.CV_8U)
+
+
+def opencv_match(left: np.ndarray, right: np.ndarray, offset: int, method: str) -> np.ndarray:
+    """OpenCV SGBM/BM on transposed 8-bit images around a known integer line offset."""
+    h, w = left.shape
+    rs = np.zeros_like(left)
+    if offset >= 0:
+        rs[offset:] = right[: h - offset]
+    else:
+        rs[: h + offset] = right[-offset:]
+    lt = np.ascontiguousarray(_to8(left).T)
+    rt = np.ascontiguousarray(_to8(rs).T)
+    ndisp = 2 * SEARCH_PX
+    if method == "sgbm":
+        bs = 5
+        matcher = cv2.StereoSGBM.create(
+            minDisparity=-SEARCH_PX,
+            numDisparities=ndisp,
+            blockSize=bs,
+            P1=8 * bs * bs,
+            P2=32 * bs * bs,
+            disp12MaxDiff=1,
+            uniquenessRatio=5,
+            speckleWindowSize=100,
+            speckleRange=2,
+            mode=cv2.STEREO_SGBM_MODE_SGBM,
+        )
+    else:
+        matcher = cv2.StereoBM.create(numDisparities=ndisp, blockSize=15)
+        matcher.setMinDisparity(-SEARCH_PX)
+        matcher.setUniquenessRatio(5)
+        matcher.setTextureThreshold(10)
+    raw = matcher.compute(lt, rt).T
+    d = raw.astype(np.float32) / 16.0 + offset
+    d[raw <= (-SEARCH_PX - 1) * 16] = np.nan
+    return d
+
+
+def pandora_available() -> bool:
+    try:
+        import pandora  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+# ------------------------------------------------------------------------------ evaluation
+def _row(
+    case: str, method: str, est: np.ndarray, truth: np.ndarray, region: np.ndarray, seconds: float
+) -> dict:
+    err = (est - truth)[region]
+    ok = np.isfinite(err)
+    e = err[ok].astype(np.float64)
+    ae = np.abs(e)
+    return {
+        "case": case,
+        "method": method,
+        "sd": float(e.std()) if e.size else math.nan,
+        "rms": float(np.sqrt(np.mean(e**2))) if e.size else math.nan,
+        "med": float(np.median(ae)) if e.size else math.nan,
+        "p99": float(np.percentile(ae, 99)) if e.size else math.nan,
+        "invalid": 100.0 * (1.0 - ok.mean()),
+        "seconds": seconds,
+        "mpix_s": est.size / 1e6 / seconds,
+    }
+
+
+def _region(shape: tuple[int, int], truth: np.ndarray, top: int, border: int = 24) -> np.ndarray:
+    reg = np.zeros(shape, bool)
+    reg[top + border : shape[0] - border, border : shape[1] - border] = True
+    return reg & np.isfinite(truth)
+
+
+def run_case(
+    case: str, left: np.ndarray, right: np.ndarray, truth: np.ndarray, top: int, threads: int
+) -> list[dict]:
+    rows = []
+    region = _region(left.shape, truth, top)
+    t0 = time.perf_counter()
+    res = stereo.match_pair(left, right, threads=threads)
+    t1 = time.perf_counter()
+    rows.append(_row(case, "kaguyadem", res.disparity_px, truth, region, t1 - t0))
+    offset = int(res.info["offset_lines_int"])
+    for method, name in (("sgbm", "OpenCV StereoSGBM"), ("bm", "OpenCV StereoBM")):
+        t0 = time.perf_counter()
+        d = opencv_match(left, right, offset, method)
+        rows.append(_row(case, name, d, truth, region, time.perf_counter() - t0))
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--size", type=int, nargs=2, default=(3208, 4656), metavar=("H", "W"))
+    parser.add_argument("--synth-size", type=int, nargs=2, default=(1024, 1024), metavar=("H", "W"))
+    parser.add_argument("--quick", action="store_true", help="1024x1024 images, 512x512 synth")
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args()
+    os.environ.setdefault("OMP_NUM_THREADS", str(args.threads))
+    cv2.setNumThreads(args.threads)
+    h, w = (1024, 1024) if args.quick else tuple(args.size)
+    sh, sw = (512, 512) if args.quick else tuple(args.synth_size)
+    s = 97
+    t0 = time.perf_counter()
+    image = make_test_image((h + s + 1, w), seed=1)
+    print(f"test image {h + s + 1}x{w} generated in {time.perf_counter() - t0:.1f} s", flush=True)
+    rows: list[dict] = []
+    left, right = image[:h], image[s : s + h]
+    rows += run_case(
+        f"int {s}", left, right, np.full((h, w), float(s), np.float32), s, args.threads
+    )
+    shifted = fourier_shift_lines(image, 0.3)
+    right_f = shifted[s : s + h]
+    rows += run_case(
+        f"frac {s}.3", left, right_f, np.full((h, w), s + 0.3, np.float32), s + 1, args.threads
+    )
+    rng = np.random.default_rng(2)
+    noise_l = rng.standard_normal((h, w)).astype(np.float32) * 10.0
+    noise_r = rng.standard_normal((h, w)).astype(np.float32) * 10.0
+    rows += run_case(
+        f"frac {s}.3 + noise",
+        left + noise_l,
+        right_f + noise_r,
+        np.full((h, w), s + 0.3, np.float32),
+        s + 1,
+        args.threads,
+    )
+    del image, shifted
+    try:
+        from kaguyadem import synth
+    except ImportError:
+        synth = None
+    if synth is not None and hasattr(synth, "make_pair"):
+        t0 = time.perf_counter()
+        pair = synth.make_pair(
+            3, (sh, sw), scene_type="mare", target_mean_dn=1500.0, incidence_deg=60.0
+        )
+        print(f"synthetic pair {sh}x{sw} rendered in {time.perf_counter() - t0:.1f} s", flush=True)
+        rows += run_case(
+            "synth pair",
+            pair.tc1_dn,
+            pair.tc2_dn,
+            pair.disparity_px,
+            int(math.ceil(pair.d0_px)) + 8,
+            args.threads,
+        )
+    else:
+        print("kaguyadem.synth.make_pair not available: no rendered-pair case")
+    if not pandora_available():
+        print("Pandora (CNES) not installed (heavy numba/xarray stack): not benchmarked")
+    print(f"\nimages {h}x{w} (synth {sh}x{sw}), {args.threads} threads, wall-clock seconds")
+    head = (
+        f"{'case':<18} {'method':<18} {'err SD':>8} {'RMS':>8} {'med|e|':>8} {'p99|e|':>8} "
+        f"{'invalid%':>8} {'seconds':>8} {'Mpix/s':>7}"
+    )
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        print(
+            f"{r['case']:<18} {r['method']:<18} {r['sd']:8.4f} {r['rms']:8.4f} {r['med']:8.4f} "
+            f"{r['p99']:8.4f} {r['invalid']:8.1f} {r['seconds']:8.2f} {r['mpix_s']:7.2f}"
+        )
+
+
+if __name__ == "__main__":
+    main()

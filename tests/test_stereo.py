@@ -1,0 +1,201 @@
+"""Tests of kaguyadem.stereo: sign convention, sub-pixel accuracy, invalid regions, offsets."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from kaguyadem import stereo as st
+from kaguyadem.errors import ConfigError, ImageError
+from kaguyadem.shift import fourier_shift_lines
+
+
+def _fractal(shape: tuple[int, int], beta: float, rng: np.random.Generator) -> np.ndarray:
+    h, w = shape
+    f = np.hypot(np.fft.fftfreq(h)[:, None], np.fft.rfftfreq(w)[None, :])
+    f[0, 0] = 1.0
+    spec = rng.standard_normal((h, w // 2 + 1)) + 1j * rng.standard_normal((h, w // 2 + 1))
+    z = np.fft.irfft2(spec * f ** (-beta / 2), s=shape)
+    return z / z.std()
+
+
+def textured(shape: tuple[int, int], seed: int = 0, mean_dn: float = 1200.0) -> np.ndarray:
+    """Shaded fractal relief (image power ~ 1/f^2), 0.6 px PSF, shot noise, integer DN."""
+    rng = np.random.default_rng(seed)
+    height = _fractal(shape, 4.0, rng) * 12.0
+    gy, gx = np.gradient(height)
+    img = np.clip(0.5 - 0.7 * gx - 0.3 * gy, 0.02, None) / np.sqrt(1 + gx**2 + gy**2)
+    img = cv2.GaussianBlur(img.astype(np.float32), (0, 0), 0.6)
+    img = img * (mean_dn / img.mean())
+    img = img + rng.standard_normal(shape) * np.sqrt(img / 6.0 + 4.0)
+    return np.round(np.clip(img, 0, None)).astype(np.float32)
+
+
+def _errors(d: np.ndarray, truth: float, border: int = 12) -> np.ndarray:
+    e = (d - truth)[border:-border, border:-border]
+    return e[np.isfinite(e)]
+
+
+@pytest.fixture(scope="module")
+def image() -> np.ndarray:
+    return textured((300, 200), seed=1)
+
+
+def test_integer_shift_sign_convention(image: np.ndarray) -> None:
+    s = 23
+    d = st.match(image[:-s], image[s:])  # left[y] = right[y - s] -> d = +s
+    e = _errors(d, s)
+    assert e.size > 0.6 * d.size
+    assert abs(float(np.median(e))) < 0.01
+    assert float(e.std()) < 0.013
+    d_rev = st.match(image[s:], image[:-s])  # left[y] = right[y + s] -> d = -s
+    e_rev = _errors(d_rev, -s)
+    assert e_rev.size > 0.6 * d_rev.size
+    assert abs(float(np.median(e_rev))) < 0.01
+    # the convention itself: the right image sampled at y - d reproduces the left image
+    y, x = 150, 100
+    assert np.isclose(image[s:][y - int(round(d[y, x])), x], image[:-s][y, x])
+
+
+def test_fractional_shift_subpixel(image: np.ndarray) -> None:
+    n, f = 31, 0.3
+    shifted = fourier_shift_lines(image, f)  # shifted(y) = image(y + f)
+    m = image.shape[0] - n - 1
+    left, right = image[:m], shifted[n : n + m]
+    d = st.match(left, right)
+    e = _errors(d, n + f)
+    assert e.size > 0.6 * d.size
+    assert abs(float(e.mean())) < 0.01
+    assert float(e.std()) < 0.02
+
+
+def test_nan_and_flat_blocks_are_invalid(image: np.ndarray) -> None:
+    s = 17
+    left = image[:-s].copy()
+    right = image[s:].copy()
+    left[120:160, 40:80] = np.nan  # missing data in the left image
+    right[60:100, 120:170] = 700.0  # a texture-less block, in both images (same ground)
+    left[60 + s : 100 + s, 120:170] = 700.0
+    d, q = st.match_with_quality(left, right)
+    assert np.isnan(d[125:155, 45:75]).all()
+    assert np.isnan(d[68 + s : 92 + s, 128:162]).all()  # windows fully inside the block
+    assert (q[np.isnan(d)] == 0).all()
+    ok = np.isfinite(d)
+    assert ((q[ok] > 0) & (q[ok] <= 1)).all()
+    # elsewhere the match is still good
+    clean = np.zeros(d.shape, bool)
+    clean[40:-12, 12:-12] = True
+    clean[100:180, 20:100] = False
+    clean[40 + s : 120 + s, 100:190] = False
+    assert ok[clean].mean() > 0.95
+    assert np.abs(d[clean & ok] - s).max() < 0.05
+
+
+def test_nan_in_right_image_propagates(image: np.ndarray) -> None:
+    s = 17
+    left, right = image[:-s], image[s:].copy()
+    right[100:130, 50:90] = np.nan  # seen by left rows 117..146
+    d = st.match(left, right)
+    assert np.isnan(d[120:144, 55:85]).all()
+    assert np.isfinite(d[200:260, 50:90]).mean() > 0.9
+
+
+def test_compression_adds_noise_at_low_dn(image: np.ndarray) -> None:
+    jpeg = pytest.importorskip("kaguyadem.jpeg")
+    s = 21
+    dark = np.round(image * 0.08)
+    left, right = dark[:-s], dark[s:]
+    e_unc = _errors(st.match(left, right), s)
+    e_cmp = _errors(st.match(jpeg.compress(left, "SF008S_A"), jpeg.compress(right, "SF008S_A")), s)
+    assert e_unc.size > 0.5 * left.size and e_cmp.size > 0.3 * left.size
+    assert float(e_cmp.std()) > 3 * float(e_unc.std())
+    assert float(e_cmp.std()) > 0.002
+
+
+def test_estimate_offset_and_cross_track() -> None:
+    base = textured((600, 220), seed=3)
+    lines, samples = 230, 0.37
+    # right(y', x') = base(y' + lines, x' + samples) -> left[y, x] = right[y - lines, x - samples]
+    spec = np.fft.rfft(base.astype(np.float64), axis=1)
+    k = np.fft.rfftfreq(base.shape[1])[None, :]
+    moved = np.fft.irfft(spec * np.exp(2j * np.pi * k * samples), n=base.shape[1], axis=1)
+    left = base[:360]  # overlaps right over left lines 230..359
+    right = moved[lines : lines + 360].astype(np.float32)
+    off = st.estimate_offset(left, right)
+    assert abs(off.lines - lines) < 0.1
+    assert abs(off.samples - samples) < 0.03
+    assert off.score > 0.9
+    res = st.match_pair(left, right)
+    assert abs(res.info["cross_track_px"] - samples) < 0.03
+    assert res.info["offset_lines_int"] == lines
+    e = _errors(res.disparity_px, lines, border=20)
+    assert e.size > 0.2 * left.size
+    assert np.isnan(res.disparity_px[:lines]).all()  # no counterpart in the right image
+    assert abs(float(np.median(e))) < 0.01 and float(e.std()) < 0.02
+
+
+def test_crop_to_overlap_maps_back() -> None:
+    img = textured((400, 160), seed=4)
+    left, right = img[120:320], img[:250]  # left[y] = right[y + 120] -> offset -120
+    off = st.Offset(lines=-120.0, samples=0.0, score=1.0)
+    lc, rc, meta = st.crop_to_overlap(left, right, off)
+    assert lc.shape == rc.shape
+    base = meta.left_line0 - meta.right_line0
+    assert base == -120
+    np.testing.assert_array_equal(lc, rc)  # the integer offset is removed exactly
+    lc2, rc2, meta2 = st.crop_to_overlap(left, right, off, margin=10)
+    assert rc2.shape[0] > lc2.shape[0]
+    y = 50  # left_c[y] == right_c[y - d_c] with d_c = D - base
+    d_c = -120 - (meta2.left_line0 - meta2.right_line0)
+    np.testing.assert_array_equal(lc2[y], rc2[y - d_c])
+
+
+def test_different_heights_and_shape(image: np.ndarray) -> None:
+    left, right = image[:200], image[9:290]
+    res = st.match_pair(left, right)
+    assert res.disparity_px.shape == left.shape and res.disparity_px.dtype == np.float32
+    assert res.quality.shape == left.shape and res.sigma_px.shape == left.shape
+    e = _errors(res.disparity_px, 9)
+    assert e.size > 0.7 * left.size and float(np.abs(e).max()) < 0.05
+    assert 0 < res.info["valid_fraction"] <= 1
+
+
+def test_params_validation() -> None:
+    with pytest.raises(ConfigError, match="unknown stereo parameter"):
+        st.make_params(windwo=11)
+    with pytest.raises(ConfigError):
+        st.make_params(window=10)
+    with pytest.raises(ConfigError):
+        st.make_params(lr_check="sometimes")
+    with pytest.raises(ConfigError):
+        st.make_params(iterations="many")
+    p = st.make_params({"window": 11}, iterations=3)
+    assert p.window == 11 and p.iterations == 3
+    with pytest.raises(ConfigError):
+        st.match(np.zeros((64, 64)), np.zeros((64, 64)), bogus=1)
+    with pytest.raises(ImageError):
+        st.match(np.zeros((64, 64, 3)), np.zeros((64, 64)))
+
+
+def test_refined_lr_check_and_refine_disparity(image: np.ndarray) -> None:
+    s = 12
+    left, right = image[:-s], image[s:]
+    d = st.match(left, right, lr_check="refined")
+    e = _errors(d, s)
+    assert e.size > 0.6 * d.size and float(np.abs(e).max()) < 0.05
+    # refinement from a rough initial field recovers the shift
+    init = np.full(left.shape, s + 0.6, np.float32)
+    ref, quality, sigma = st.refine_disparity(left, right, init)
+    e2 = _errors(ref, s)
+    assert e2.size > 0.6 * ref.size and float(np.abs(e2).max()) < 0.05
+    assert float(np.median(np.abs(e2))) < 0.002
+    assert np.nanmax(sigma) < 0.25 and quality.max() <= 1.0
+
+
+def test_shift_columns() -> None:
+    img = textured((64, 128), seed=5)
+    out = st.shift_columns(img, 2.0)
+    np.testing.assert_allclose(out[:, 10:-10], img[:, 8:-12], atol=1e-3)
+    half = st.shift_columns(img, 0.5)
+    assert np.isnan(half[:, :4]).all() and np.isfinite(half[:, 8:-8]).all()
