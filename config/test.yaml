@@ -27,8 +27,8 @@ split:
 methods: [none, lpf, unet, unet_tablecond]
 train:
   device: cpu
-  unet: {epochs: 2, batch: 4, lr: 0.002, crop: 48, time_budget_min: 0.5}
-  unet_tablecond: {epochs: 2, batch: 4, lr: 0.002, crop: 48, time_budget_min: 0.5}
+  unet: {epochs: 2, batch: 4, lr: 0.002, crop: 48, time_budget_min: null}
+  unet_tablecond: {epochs: 2, batch: 4, lr: 0.002, crop: 48, time_budget_min: null}
 dem:
   tables: [SF008S_A]
   methods: [lpf, unet]

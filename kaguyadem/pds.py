@@ -450,6 +450,13 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, TCLabel]:
             f"({label.lines} x {label.line_samples} {label.sample_type} {label.sample_bits}-bit)",
             located.image_path,
         )
+    detached = located.image_path != Path(label.path or "")
+    if detached and len(raw) != need:
+        raise ImageError(
+            f"image size does not match its label: {len(raw)} bytes, label says {need} "
+            f"({label.lines} x {label.line_samples} {label.sample_type} {label.sample_bits}-bit)",
+            located.image_path,
+        )
     block = np.frombuffer(
         raw, dtype=np.uint8, count=label.lines * line_bytes, offset=located.byte_offset
     )

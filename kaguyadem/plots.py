@@ -34,7 +34,7 @@ def disparity_preview(
     panels = [("TC1 (DN)", dn, "gray"), ("disparity (px)", disparity_px, "viridis")]
     if quality is not None:
         panels.append(("quality", quality, "magma"))
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4.4))
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4.4), layout="constrained")
     for ax, (name, img, cmap) in zip(np.atleast_1d(axes), panels, strict=True):
         vmin, vmax = _stretch(img)
         im = ax.imshow(img, cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest")

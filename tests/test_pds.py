@@ -222,7 +222,7 @@ def test_truncated_image_is_one_line_error(tmp_path):
 
 def test_label_without_lines(tmp_path):
     lbl = _detached(tmp_path, _counts())
-    lbl.write_text("\n".join(l for l in lbl.read_text().splitlines() if "  LINES" not in l))
+    lbl.write_text("\n".join(ln for ln in lbl.read_text().splitlines() if "  LINES" not in ln))
     with pytest.raises(LabelError, match="no LINES") as err:
         pds.read_label(lbl)
     assert str(lbl) in str(err.value)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import sys
@@ -11,16 +10,13 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import yaml
+from conftest import ROOT, run_snakemake
 
-ROOT = Path(__file__).resolve().parents[1]
 SNAKEMAKE = [sys.executable, "-m", "snakemake"]
 
 
-def snakemake(workdir: Path, *args: str, configfile: Path | None = None, timeout: int = 900):
-    cmd = [*SNAKEMAKE, "--snakefile", str(ROOT / "Snakefile"), "--directory", str(workdir)]
-    cmd += ["--configfile", str(configfile or ROOT / "config" / "test.yaml"), *args]
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+def snakemake(workdir: Path, *args: str, configfile: Path | None = None):
+    return run_snakemake(workdir, *args, configfile=configfile, timeout=900)
 
 
 def _config(tmp_path: Path, **changes) -> Path:
@@ -44,7 +40,9 @@ def test_default_config_dry_run(tmp_path):
 
 
 def test_lint_is_clean(tmp_path):
-    out = subprocess.run([*SNAKEMAKE, "--lint"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        [*SNAKEMAKE, "--lint"], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
     assert out.returncode == 0
     assert "Lints for" not in out.stdout + out.stderr, (out.stdout + out.stderr)[-3000:]
 
@@ -53,7 +51,10 @@ def test_lint_is_clean(tmp_path):
     ("changes", "message"),
     [
         ({"synthetic__n_pairs": "three"}, "synthetic/n_pairs"),
-        ({"compression__tables": ["SF008S_A", "NOT_A_TABLE"]}, "unknown quantization table 'NOT_A_TABLE'"),
+        (
+            {"compression__tables": ["SF008S_A", "NOT_A_TABLE"]},
+            "unknown quantization table 'NOT_A_TABLE'",
+        ),
         ({"tiles__size": 60}, "tiles/size"),
         ({"split__by": "scene"}, "split/by"),
         ({"catalog": {"source": "folder", "folder": "/nonexistent/tc"}}, "catalog.folder"),
@@ -67,3 +68,51 @@ def test_bad_config_is_one_clear_line(tmp_path, changes, message):
     assert lines, (out.stdout + out.stderr)[-2000:]
     assert str(cfg) in lines[0]  # names the file
     assert not (tmp_path / "results").exists()
+
+
+EXPECTED = [
+    "results/pairs.csv",
+    "results/rejected.csv",
+    "results/shift_experiment.csv",
+    "results/shift_experiment.png",
+    "results/tiles/index.csv",
+    "results/tiles/stats.json",
+    "results/models/unet/model.safetensors",
+    "results/models/unet_tablecond/model.json",
+    "results/metrics/per_pair.csv",
+    "results/metrics/overall.csv",
+    "results/metrics/metrics.md",
+    "results/metrics/residual_maps.png",
+    "results/metrics/hist2d.png",
+    "results/dem/metrics.csv",
+    "results/summary.md",
+]
+
+
+@pytest.mark.slow
+def test_end_to_end_test_config(e2e_run):
+    for rel in EXPECTED:
+        assert (e2e_run / rel).is_file(), rel
+    pairs = pd.read_csv(e2e_run / "results" / "pairs.csv")
+    assert len(pairs) == 3
+    tables = ["SF008S_A", "DRV_S050"]
+    for pair in pairs["pair_id"]:
+        for variant in ["uncompressed", *tables]:
+            assert (e2e_run / "results" / "disparity" / pair / variant / "disparity.tif").is_file()
+        for table in tables:
+            lbl = e2e_run / "results" / "compressed" / pair / table / "TC1.lbl"
+            assert f"Q_TABLE_ID                       = {table}" in lbl.read_text()
+    overall = pd.read_csv(e2e_run / "results" / "metrics" / "overall.csv")
+    assert set(overall["method"]) == {"none", "lpf", "unet", "unet_tablecond"}
+    assert {"err_sd_px", "r", "r2", "slope", "offset"} <= set(overall.columns)
+    shift = pd.read_csv(e2e_run / "results" / "shift_experiment.csv")
+    assert list(shift.columns[:4]) == ["image", "table", "shift", "scale"]
+    assert shift["unc_std"].notna().all()
+    dem = pd.read_csv(e2e_run / "results" / "dem" / "metrics.csv")
+    assert {"compressed", "lpf", "unet"} <= set(dem["dem"])
+    applied = list((e2e_run / "results" / "apply").glob("*/dem.tif"))
+    assert applied
+    assert (e2e_run / "report.html").stat().st_size > 10_000
+    for rule in ("synthesize", "select_pairs", "compress", "disparity", "tile", "train", "report"):
+        assert list((e2e_run / "logs" / rule).glob("*.log")), rule
+        assert list((e2e_run / "benchmarks" / rule).glob("*.tsv")), rule

@@ -1,0 +1,51 @@
+"""Shared fixtures: one uninterrupted end-to-end run of config/test.yaml per session."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+TEST_CONFIG = ROOT / "config" / "test.yaml"
+
+
+def snakemake_cmd(workdir: Path, *args: str, configfile: Path | None = None) -> list[str]:
+    """The command line of a Snakemake run of this workflow in ``workdir``."""
+    return [
+        sys.executable,
+        "-m",
+        "snakemake",
+        "--snakefile",
+        str(ROOT / "Snakefile"),
+        "--directory",
+        str(workdir),
+        "--configfile",
+        str(configfile or TEST_CONFIG),
+        *args,
+    ]
+
+
+def run_snakemake(workdir: Path, *args: str, configfile: Path | None = None, timeout: int = 1200):
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.run(
+        snakemake_cmd(workdir, *args, configfile=configfile),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+    )
+
+
+@pytest.fixture(scope="session")
+def e2e_run(tmp_path_factory) -> Path:
+    """The workflow on config/test.yaml, run to the end once (plus the HTML report)."""
+    work = tmp_path_factory.mktemp("e2e")
+    out = run_snakemake(work, "--cores", "2")
+    assert out.returncode == 0, (out.stdout + out.stderr)[-4000:]
+    rep = run_snakemake(work, "--cores", "1", "--report", str(work / "report.html"))
+    assert rep.returncode == 0, (rep.stdout + rep.stderr)[-4000:]
+    return work

@@ -1,0 +1,214 @@
+"""The bad-input sweep: each bad input gives one line naming the file and the problem, a
+non-zero exit, and no partial output."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kaguyadem import pds, synth
+from kaguyadem.cli import main as cli
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def products(tmp_path_factory):
+    """Two small synthetic uncompressed pairs (PDS3 products)."""
+    root = tmp_path_factory.mktemp("products")
+    out = {}
+    for name, seed in (("a", 1), ("b", 2)):
+        pair = synth.make_pair(
+            seed,
+            (128, 128),
+            d0_px=5.5,
+            target_mean_dn=900.0,
+            incidence_deg=50.0,
+            latitude=-40.0 + 30 * seed,
+        )
+        paths = synth.write_pair(pair, root / name)
+        out[name] = (paths["tc1_lbl"], paths["tc2_lbl"])
+    return out
+
+
+def _one_line_error(capsys, *must_contain: str) -> str:
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("error:")]
+    assert len(err) == 1, err
+    for text in must_contain:
+        assert text in err[0], err[0]
+    return err[0]
+
+
+def _copy_product(src: Path, folder: Path) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    for f in (src, src.with_suffix(".img")):
+        shutil.copy(f, folder / f.name)
+    return folder / src.name
+
+
+def _edit_label(lbl: Path, old: str, new: str) -> None:
+    text = lbl.read_text()
+    assert old in text
+    lbl.write_text(text.replace(old, new))
+
+
+def test_truncated_img(products, tmp_path, capsys):
+    lbl = _copy_product(products["a"][0], tmp_path / "in")
+    img = lbl.with_suffix(".img")
+    img.write_bytes(img.read_bytes()[:-100])
+    out = tmp_path / "out" / "c.lbl"
+    assert cli(["compress", str(lbl), "--table", "SF008S_A", "--out", str(out)]) == 1
+    _one_line_error(capsys, str(img), "truncated")
+    assert not out.exists() and not out.with_suffix(".img").exists()
+
+
+def test_label_image_size_mismatch(products, tmp_path, capsys):
+    lbl = _copy_product(products["a"][0], tmp_path / "in")
+    _edit_label(
+        lbl, "LINE_SAMPLES                     = 128", "LINE_SAMPLES                     = 120"
+    )
+    out = tmp_path / "out" / "c.lbl"
+    assert cli(["compress", str(lbl), "--table", "SF008S_A", "--out", str(out)]) == 1
+    _one_line_error(capsys, "does not match its label")
+    assert not out.exists()
+
+
+def test_label_without_lines(products, tmp_path, capsys):
+    lbl = _copy_product(products["a"][0], tmp_path / "in")
+    text = "\n".join(
+        ln for ln in lbl.read_text().splitlines() if not ln.strip().startswith("LINES ")
+    )
+    lbl.write_text(text)
+    assert cli(["label", str(lbl)]) == 1
+    _one_line_error(capsys, str(lbl), "no LINES")
+
+
+def test_unknown_sample_type(products, tmp_path, capsys):
+    lbl = _copy_product(products["a"][0], tmp_path / "in")
+    _edit_label(lbl, "= MSB_INTEGER", "= VAX_INTEGER")
+    assert cli(["compress", str(lbl), "--table", "SF008S_A", "--out", str(tmp_path / "o.lbl")]) == 1
+    _one_line_error(capsys, str(lbl), "unknown SAMPLE_TYPE VAX_INTEGER")
+    assert not (tmp_path / "o.lbl").exists()
+
+
+def test_unknown_table(products, tmp_path, capsys):
+    lbl = products["a"][0]
+    assert cli(["compress", str(lbl), "--table", "NO_SUCH", "--out", str(tmp_path / "o.lbl")]) == 1
+    line = _one_line_error(capsys, "unknown quantization table 'NO_SUCH'", "SF008S_A")
+    assert "DRV_S050" in line  # lists the known names
+    assert not (tmp_path / "o.lbl").exists()
+    # a compressed product whose Q_TABLE_ID is not in the registry
+    t1 = _copy_product(lbl, tmp_path / "q")
+    t2 = _copy_product(products["a"][1], tmp_path / "q")
+    for f in (t1, t2):
+        _edit_label(
+            f, "Q_TABLE_ID                       = N/A", "Q_TABLE_ID                       = XQ_99"
+        )
+    assert (
+        cli(
+            [
+                "apply",
+                str(t1),
+                str(t2),
+                "--model",
+                str(tmp_path / "nomodel"),
+                "--out",
+                str(tmp_path / "ap"),
+            ]
+        )
+        == 1
+    )
+    _one_line_error(capsys, "unknown quantization table 'XQ_99'")
+    assert not (tmp_path / "ap").exists()
+
+
+def test_pair_that_does_not_overlap(products, tmp_path, capsys):
+    tc1 = products["a"][0]
+    tc2 = products["b"][1]  # another scene
+    out = tmp_path / "m"
+    assert cli(["match", str(tc1), str(tc2), "--out", str(out)]) == 1
+    _one_line_error(capsys)
+    assert not (out / "disparity.tif").exists()
+
+
+def test_all_shadow_scene(products, tmp_path, capsys):
+    folder = tmp_path / "dark"
+    t1 = _copy_product(products["a"][0], folder)
+    t2 = _copy_product(products["a"][1], folder)
+    for lbl in (t1, t2):
+        dn, label = pds.read_image(lbl)
+        pds.write_product(lbl, np.full_like(dn, 12.0), label)  # flat shadow fill, no texture
+    out = tmp_path / "m"
+    assert cli(["match", str(t1), str(t2), "--out", str(out)]) == 1
+    _one_line_error(capsys, str(t1))
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_empty_catalog_folder(tmp_path):
+    empty = tmp_path / "catalog"
+    empty.mkdir()
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(
+        (ROOT / "config" / "test.yaml")
+        .read_text()
+        .replace("catalog:\n  source: synthetic", f"catalog:\n  source: folder\n  folder: {empty}")
+    )
+    cmd = [
+        sys.executable,
+        "-m",
+        "snakemake",
+        "--snakefile",
+        str(ROOT / "Snakefile"),
+        "--directory",
+        str(tmp_path / "run"),
+        "--configfile",
+        str(cfg),
+        "--cores",
+        "1",
+        "select_all",
+    ]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert out.returncode != 0
+    lines = [ln for ln in out.stderr.splitlines() if ln.startswith("error:")]
+    assert lines and str(empty) in lines[0] and "holds no TC product" in lines[0]
+    assert not (tmp_path / "run" / "results" / "pairs.csv").exists()
+
+
+def test_corrupt_model_checkpoint(products, tmp_path, capsys):
+    from kaguyadem import jpeg
+    from kaguyadem.stages import compress_stage
+
+    c1, c2 = tmp_path / "c" / "TC1.lbl", tmp_path / "c" / "TC2.lbl"
+    compress_stage(str(products["a"][0]), str(products["a"][1]), "SF008S_A", str(c1), str(c2))
+    assert jpeg.table_names()
+    model = tmp_path / "model"
+    model.mkdir()
+    (model / "model.json").write_text(json.dumps({"format": "kaguyadem-model-1", "method": "unet"}))
+    (model / "model.safetensors").write_bytes(b"\x00garbage" * 10)
+    out = tmp_path / "ap"
+    assert cli(["apply", str(c1), str(c2), "--model", str(model), "--out", str(out)]) == 1
+    _one_line_error(capsys, "model")
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_dem_output_folder_not_writable(products, tmp_path):
+    from kaguyadem.errors import KaguyaDemError
+    from kaguyadem.stages import dem_stage
+
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("a file where the DEM folder should be")
+    disp = tmp_path / "d.tif"
+    from kaguyadem.dem import write_geotiff
+
+    write_geotiff(disp, np.full((128, 128), 5.5, np.float32))
+    with pytest.raises(KaguyaDemError) as err:
+        dem_stage(
+            tc1=str(products["a"][0]), disparity=str(disp), dem=str(blocker / "dem" / "x.tif")
+        )
+    assert "\n" not in str(err.value) and str(blocker) in str(err.value)
