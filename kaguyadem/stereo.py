@@ -9,18 +9,26 @@ Pipeline of :func:`match_pair` (the workflow's entry point):
 1. :func:`estimate_offset`: the global (lines, samples) offset of the pair by phase
    correlation on a downsampled pair, refined at full resolution by a Fourier-shift
    least-squares fit (TC1/TC2 scenes are offset by hundreds to thousands of lines).
-2. :func:`crop_to_overlap`: remove the integer offset; the remaining fractional cross-track
-   offset is compensated by resampling the right image across track (8-tap Lanczos).
-3. Coarse integer-ish disparity: OpenCV StereoSGBM on transposed, 8-bit scaled, downsampled
-   images, searched +-``search_px`` around the global offset, with SGBM's own left-right check.
-4. Sub-pixel refinement on the full-precision DN (:func:`refine_disparity`): dense
+2. :func:`crop_to_overlap`: remove the integer offset (with a search margin).
+3. Coarse disparity: OpenCV StereoSGBM on transposed (lines become OpenCV's horizontal
+   axis), 8-bit scaled, block-averaged (``coarse_scale``) images, searched
+   +-``search_px`` around the global offset, with SGBM's own left-right check; holes are
+   filled smoothly for the refinement's start (and stay invalid).
+4. Cross-track offset: a central crop is refined (step 5) with the phase-correlation
+   offset and the global cross-track offset is re-fitted jointly with the along-track terms
+   (``cross_track_rounds``); the right image is resampled across track by it (8-tap
+   Lanczos) when it exceeds ``min_cross_track_px``.
+5. Sub-pixel refinement on the full-precision DN (:func:`refine_disparity`): dense
    Lucas-Kanade along y with per-window brightness gain and offset (a ZNCC-like model
-   ``right(y - d) = alpha * left(y) + beta``), box-filtered normal equations, exact cubic
-   B-spline warping of the right image (no 1/32-px quantization as in ``cv2.remap``), a
-   first-order correction that makes every window behave as if warped by its centre
-   pixel's disparity, step clamping, a +-``max_refine_px`` cap around the coarse value and
-   validity tests (texture, gain, convergence, ZNCC, predicted precision, optional refined
-   left-right consistency). The work runs in cache-sized tiles on ``threads`` threads.
+   ``right(y - d) = alpha * left(y) + beta``), box-filtered closed-form normal equations,
+   exact B-spline warping of the right image (quintic by default; no 1/32-px quantization
+   as in ``cv2.remap``) with the matching B-spline derivative of the left image (so
+   Gauss-Newton steps neither over- nor undershoot), a first-order term that makes every
+   window behave as if warped by its centre pixel's disparity, step clamping
+   (``max_step_px``), a +-``max_refine_px`` cap around the coarse value and validity tests
+   (window fully valid, texture over noise, gain, convergence, ZNCC, predicted precision,
+   optional refined left-right consistency). It runs in cache-sized tiles on ``threads``
+   threads, a handful of whole-tile OpenCV/numpy operations per iteration.
 
 The returned disparity is relative to the original (uncropped) frames: for a valid pixel,
 ``left[Y, X] ~= right[Y - disparity_px[Y, X], X - info["cross_track_px"]]``.
@@ -88,6 +96,10 @@ class MatchParams:
         estimate_offset: estimate the global offset (False: search around 0).
         cross_track: estimate and compensate the global cross-track offset.
         min_cross_track_px: fractional cross-track offsets below this are not resampled.
+        cross_track_rounds: alternations of (refine a central crop of at most 768 x 768 px,
+            fit the global cross-track offset jointly with the along-track terms) that refine
+            the phase-correlation offset before the full refinement; skipped when that offset
+            is below min_cross_track_px / 4 (e.g. synthetic shifted pairs). 0 = keep it.
         max_cross_track_px: a larger estimated cross-track offset raises PairError.
         presmooth_sigma: Gaussian pre-smoothing (px) of both images before refinement
             (0 = none).
@@ -118,6 +130,7 @@ class MatchParams:
     estimate_offset: bool = True
     cross_track: bool = True
     min_cross_track_px: float = 0.05
+    cross_track_rounds: int = 1
     max_cross_track_px: float = 64.0
     presmooth_sigma: float = 0.0
     spline_order: int = 5
@@ -307,7 +320,7 @@ def _filled(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _robust_noise(dn: np.ndarray, valid: np.ndarray) -> float:
     """Noise sigma (DN) from the MAD of the cross-track second difference."""
-    step = max(1, dn.shape[0] // 512)
+    step = max(1, dn.size // 400_000)
     rows = dn[::step]
     vrows = valid[::step]
     d2 = rows[:, :-2] - 2.0 * rows[:, 1:-1] + rows[:, 2:]
@@ -609,6 +622,14 @@ def _fill_holes(d: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return out
 
 
+def _block_valid(valid: np.ndarray, s: int, hs: int, ws: int) -> np.ndarray:
+    """Downsampled validity: a coarse pixel is valid when all its s x s pixels are."""
+    if s == 1:
+        return valid[:hs, :ws].copy()
+    blocks = valid[: hs * s, : ws * s].reshape(hs, s, ws, s)
+    return blocks.all(axis=(1, 3))
+
+
 def _coarse_sgbm(
     left: np.ndarray,
     lvalid: np.ndarray,
@@ -619,27 +640,39 @@ def _coarse_sgbm(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Coarse disparity (full resolution, holes filled) and its validity mask.
 
-    ``left[y] ~= right[y - d]``, searched over ``center_px +- search_px``.
+    ``left[y] ~= right[y - d]``, searched over ``center_px +- search_px``. Both images are
+    block-averaged by ``coarse_scale`` first (the right one shifted by a multiple of the
+    scale so that the blocks stay aligned), so only a few full-resolution passes remain.
     """
     h, w = left.shape
     hr = right.shape[0]
-    cint = int(round(center_px))
-    # right shifted so that the search is centred on 0: rs[y] = right[y - cint]
-    rs = np.zeros((h, w), np.float32)
-    rsv = np.zeros((h, w), bool)
-    y0, y1 = max(0, cint), min(h, hr + cint)
-    if y1 > y0:
-        rs[y0:y1] = right[y0 - cint : y1 - cint]
-        rsv[y0:y1] = rvalid[y0 - cint : y1 - cint]
-    l8 = _to_uint8(left, lvalid)
-    r8 = _to_uint8(rs, rsv)
-    r8[~rsv] = 0
-    l8[~lvalid] = 0
     s = p.coarse_scale
-    if s > 1:
-        size = (max(1, w // s), max(1, h // s))
-        l8 = cv2.resize(l8, size, interpolation=cv2.INTER_AREA)
-        r8 = cv2.resize(r8, size, interpolation=cv2.INTER_AREA)
+    hs, ws = max(1, h // s), max(1, w // s)
+    cint = s * int(round(center_px / s))
+
+    def down(img: np.ndarray) -> np.ndarray:
+        n = img.shape[0] // s
+        img = img[: n * s, : ws * s]
+        return img.copy() if s == 1 else cv2.resize(img, (ws, n), interpolation=cv2.INTER_AREA)
+
+    l_small = down(left)
+    lv_small = np.ones((hs, ws), bool) if lvalid.all() else _block_valid(lvalid, s, hs, ws)
+    # right shifted so that the search is centred on 0: rs[y] = right[y - cint]
+    r_small = np.zeros((hs, ws), np.float32)
+    rv_small = np.zeros((hs, ws), bool)
+    y0 = max(0, cint)
+    y1 = min(hs * s, hr + cint) // s * s
+    if y1 > y0:
+        part = right[y0 - cint : y1 - cint]
+        r_small[y0 // s : y1 // s] = down(part)
+        pv = rvalid[y0 - cint : y1 - cint]
+        rv_small[y0 // s : y1 // s] = (
+            True if rvalid.all() else _block_valid(pv, s, (y1 - y0) // s, ws)
+        )
+    l8 = _to_uint8(l_small, lv_small)
+    r8 = _to_uint8(r_small, rv_small)
+    l8[~lv_small] = 0
+    r8[~rv_small] = 0
     ndisp = 16 * max(1, math.ceil(2 * math.ceil(p.search_px / s) / 16))
     mind = -ndisp // 2
     pad = ndisp + p.sgbm_block
@@ -660,16 +693,23 @@ def _coarse_sgbm(
         mode=_SGBM_MODES[p.sgbm_mode],
     )
     raw = sgbm.compute(lt, rt)[:, pad:-pad].T
-    small_valid = raw > (mind - 1) * 16
-    small = raw.astype(np.float32) / 16.0
+    small_valid = (raw > (mind - 1) * 16) & lv_small
+    small = raw.astype(np.float32)
+    small *= np.float32(s / 16.0)
     small = _fill_holes(small, small_valid)
-    if s > 1:
-        d = cv2.resize(small * s, (w, h), interpolation=cv2.INTER_LINEAR)
-        cvalid = cv2.resize(small_valid.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)
-        cvalid = cvalid.astype(bool)
-    else:
-        d, cvalid = small, small_valid
-    return (d + np.float32(cint)).astype(np.float32), cvalid
+    small += np.float32(cint)
+    cv8 = small_valid.view(np.uint8)
+    if s == 1:
+        return small, small_valid
+    # one replicated row/column so that the exact s-times upsampling covers the image
+    ext_h, ext_w = (1 if hs * s < h else 0), (1 if ws * s < w else 0)
+    if ext_h or ext_w:
+        small = cv2.copyMakeBorder(small, 0, ext_h, 0, ext_w, cv2.BORDER_REPLICATE)
+        cv8 = cv2.copyMakeBorder(cv8, 0, ext_h, 0, ext_w, cv2.BORDER_REPLICATE)
+    size = ((ws + ext_w) * s, (hs + ext_h) * s)
+    d = cv2.resize(small, size, interpolation=cv2.INTER_LINEAR)[:h, :w]
+    cvalid = cv2.resize(cv8, size, interpolation=cv2.INTER_NEAREST)[:h, :w]
+    return d, cvalid.view(bool)
 
 
 # --------------------------------------------------------------------------------------------
@@ -741,7 +781,7 @@ class _Refiner:
     ) -> None:
         self.p = p
         self.L = left
-        self.lvalid = lvalid
+        self.lvalid_u8 = lvalid.view(np.uint8)
         self.h, self.w = left.shape
         self.hr = right.shape[0]
         order = p.spline_order
@@ -846,33 +886,35 @@ class _Refiner:
         ]
         planes[0] -= cr
         mx = np.broadcast_to(np.arange(ww, dtype=np.float32), (hh, ww)).copy()
-        yrel = np.arange(ys - r0 - half, ye - r0 - half, dtype=np.float32)[:, None]
+        # disparities are handled relative to cd (a value of the tile) for float32 precision
+        cd = f32(round(float(d0[hh // 2, ww // 2])))
+        yrel = np.arange(ys - r0 - half, ye - r0 - half, dtype=np.float32)[:, None] - cd
         jmax = f32(ph - 1)
 
-        def warp(dd: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
-            q = yrel - dd
+        def warp(dr: np.ndarray, need_inside: bool) -> tuple[np.ndarray, np.ndarray, Any]:
+            q = yrel - dr
             j = np.floor(q)
             q -= j  # fractional part t
-            inside = (j >= 0) & (j <= jmax)
+            inside = ((j >= 0) & (j <= jmax)) if need_inside else None
             np.clip(j, 0, jmax, out=j)
             v = cv2.remap(planes[order], mx, j, cv2.INTER_NEAREST)
             for m in range(order - 1, -1, -1):
                 v *= q
                 v += cv2.remap(planes[m], mx, j, cv2.INTER_NEAREST)
-            return v, (j, inside)
+            return v, j, inside
 
         # --- iterations; the last one also gives gain, ZNCC and precision of the window
-        d = d0.copy()
-        cd = f32(np.round(np.median(d0)))
-        g_a = G * f32(self.gain0)  # first-order window term uses the global gain
-        lo_d = d0 - f32(p.max_refine_px)
-        hi_d = d0 + f32(p.max_refine_px)
+        d0r = d0 - cd
+        dr = d0r.copy()
+        g0 = f32(self.gain0)
+        g_a = G * g0  # the first-order window term uses the global gain
+        lo_d = d0r - f32(p.max_refine_px)
+        hi_d = d0r + f32(p.max_refine_px)
         min_a = f32(0.05 * self.gain0)
         for it in range(p.iterations):
             last = it == p.iterations - 1
-            qv, (jq, inside) = warp(d)
-            dd = d - cd
-            corr = g_a * dd
+            qv, jq, inside = warp(dr, last)
+            corr = g_a * dr
             qv += corr  # qv ~= right(y' - d[p]) over the window of p (first order)
             mq = f(qv)
             c_lq = f(L * qv)
@@ -898,74 +940,91 @@ class _Refiner:
                     self.rvalid_taps[r0 + half : r0 + half + ph, xs:xe], mx, jq, cv2.INTER_NEAREST
                 )
             np.maximum(a_new, min_a, out=a_new)
-            dd *= f32(self.gain0)
-            gam -= dd
+            corr = dr * g0
+            gam -= corr
             gam /= a_new
             step = np.clip(gam, -p.max_step_px, p.max_step_px, out=gam)
-            d += step
-            np.clip(d, lo_d, hi_d, out=d)
+            dr += step
+            np.clip(dr, lo_d, hi_d, out=dr)
         # --- validity (on the tile's core)
         k = p.window
-        win_ok = self.lvalid[ys:ye, xs:xe].astype(np.uint8) & rok & inside.astype(np.uint8)
+        win_ok = self.lvalid_u8[ys:ye, xs:xe] & rok & inside.view(np.uint8)
         win_ok = cv2.erode(
             win_ok, np.ones((k, k), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=1
         )
         core = np.s_[y0 - ys : y1 - ys, x0 - xs : x1 - xs]
-        d, d0, step, zncc, sigma, a_f = (x[core] for x in (d, d0, step, zncc, sigma, a_f))
-        valid = win_ok[core].astype(bool)
+        dr, d0r, step, zncc, sigma, a_f = (x[core] for x in (dr, d0r, step, zncc, sigma, a_f))
+        valid = win_ok[core].view(bool)
         valid &= good_det[core]
         valid &= vLL[core] >= f32((p.min_texture_snr * self.noise) ** 2)
-        g0 = self.gain0
         valid &= (a_f > g0 / 4.0) & (a_f < g0 * 4.0)
         valid &= np.abs(step) <= p.converge_px
-        valid &= np.abs(d - d0) < p.max_refine_px - 1e-3
+        valid &= np.abs(dr - d0r) < p.max_refine_px - 1e-3
         valid &= zncc >= p.min_zncc
         valid &= sigma <= p.max_sigma_px
         if cvalid_full is not None:
             valid &= cvalid_full[y0:y1, x0:x1]
-        return d, np.clip(zncc, 0.0, 1.0), sigma, valid
+        np.clip(zncc, 0.0, 1.0, out=zncc)
+        dr += cd
+        return dr, zncc, sigma, valid
 
     def run(
-        self, d0: np.ndarray, cvalid: np.ndarray | None, pool: ThreadPoolExecutor | None
+        self,
+        d0: np.ndarray,
+        cvalid: np.ndarray | None,
+        pool: ThreadPoolExecutor | None,
+        out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        add: float = 0.0,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Refine ``d0``; returns (disparity + add, quality, sigma), written into ``out``."""
         h, w = self.h, self.w
 
         def spans(n: int, size: int) -> list[tuple[int, int]]:
-            out = [(a, min(n, a + size)) for a in range(0, n, size)]
-            if len(out) > 1 and out[-1][1] - out[-1][0] < size // 4:
-                last = out.pop()
-                out[-1] = (out[-1][0], last[1])
-            return out
+            res = [(a, min(n, a + size)) for a in range(0, n, size)]
+            if len(res) > 1 and res[-1][1] - res[-1][0] < size // 4:
+                last = res.pop()
+                res[-1] = (res[-1][0], last[1])
+            return res
 
         tiles = [
             (a, b, c, e)
             for a, b in spans(h, self.p.tile_lines)
             for c, e in spans(w, self.p.tile_samples)
         ]
-        d = np.empty((h, w), np.float32)
-        quality = np.empty((h, w), np.float32)
-        sigma = np.empty((h, w), np.float32)
-        valid = np.empty((h, w), bool)
+        if out is None:
+            out = (
+                np.empty((h, w), np.float32),
+                np.empty((h, w), np.float32),
+                np.empty((h, w), np.float32),
+            )
+        d_out, q_out, s_out = out
+        r = self.r
+        f32 = np.float32
 
         def work(t: tuple[int, int, int, int]) -> None:
             a, b, c, e = t
-            res = self.tile(a, b, c, e, d0, cvalid)
-            d[a:b, c:e], quality[a:b, c:e], sigma[a:b, c:e], valid[a:b, c:e] = res
+            d, q, sg, valid = self.tile(a, b, c, e, d0, cvalid)
+            # image borders (reflected windows) are invalid
+            if a < r:
+                valid[: r - a] = False
+            if b > h - r:
+                valid[h - r - a :] = False
+            if c < r:
+                valid[:, : r - c] = False
+            if e > w - r:
+                valid[:, w - r - c :] = False
+            nan_or_zero = np.where(valid, f32(0.0), f32(np.nan))
+            d += f32(add)
+            np.add(d, nan_or_zero, out=d_out[a:b, c:e])
+            np.multiply(q, valid, out=q_out[a:b, c:e])
+            np.add(sg, nan_or_zero, out=s_out[a:b, c:e])
 
         if pool is None:
             for t in tiles:
                 work(t)
         else:
             list(pool.map(work, tiles))
-        r = self.r
-        valid[:r] = False
-        valid[h - r :] = False
-        valid[:, :r] = False
-        valid[:, w - r :] = False
-        d[~valid] = np.nan
-        quality[~valid] = 0.0
-        sigma[~valid] = np.nan
-        return d, quality, sigma
+        return d_out, q_out, s_out
 
 
 def _presmooth(a: np.ndarray, sigma: float) -> np.ndarray:
@@ -1008,8 +1067,8 @@ def refine_disparity(
     with _NumThreads(p.threads):
         lf_s = _presmooth(lf, p.presmooth_sigma)
         rf_s = _presmooth(rf, p.presmooth_sigma)
-    with _NumThreads(1), ThreadPoolExecutor(p.threads) as pool:
         ref = _Refiner(lf_s, lvalid, rf_s, rvalid, p)
+    with _NumThreads(1), ThreadPoolExecutor(p.threads) as pool:
         return ref.run(init, ivalid, pool if p.threads > 1 else None)
 
 
@@ -1032,37 +1091,148 @@ def _sample_rows(field_: np.ndarray, yq: np.ndarray) -> np.ndarray:
     return out
 
 
+def _cross_track_update(
+    left: np.ndarray,
+    right: np.ndarray,
+    disparity: np.ndarray,
+    c0: float,
+    window: int,
+    iterations: int = 3,
+) -> float:
+    """Least-squares global cross-track offset ``c`` of ``left[y, x] ~= right[y - d, x - c]``.
+
+    ``disparity`` is a refined along-track disparity (NaN invalid) in the left geometry, the
+    images are the same width (``right`` may have more lines). Per window the warped right
+    image is regressed on the left one (gain, offset) and the residual on both left
+    gradients (so that along-track errors of ``disparity`` in anisotropic texture do not
+    leak into the cross-track estimate); the global update is the precision-weighted mean
+    of the per-window cross-track terms.
+    """
+    h, w = left.shape
+    ok0 = np.isfinite(disparity)
+    if ok0.sum() < 1000:
+        return c0
+    d = np.where(ok0, disparity, 0).astype(np.float32)
+    mx = np.broadcast_to(np.arange(w, dtype=np.float32), (h, w))
+    my = np.arange(h, dtype=np.float32)[:, None] - d
+    lx = np.zeros_like(left)
+    lx[:, 1:-1] = (left[:, 2:] - left[:, :-2]) * np.float32(0.5)
+    ly = np.zeros_like(left)
+    ly[1:-1] = (left[2:] - left[:-2]) * np.float32(0.5)
+
+    def f(a: np.ndarray) -> np.ndarray:
+        return cv2.blur(a, (window, window), borderType=cv2.BORDER_REFLECT_101)
+
+    ml = f(left)
+    vl = f(left * left) - ml * ml
+    lx -= f(lx)
+    ly -= f(ly)
+    sxx, sxy, syy = f(lx * lx), f(lx * ly), f(ly * ly)
+    det = sxx * syy - sxy * sxy
+    ok = ok0 & (vl > 1e-3 * float(np.median(vl[ok0]) + 1e-12)) & (det > 1e-6 * sxx * syy + 1e-12)
+    ok[:window] = ok[-window:] = False
+    ok[:, : window + 4] = ok[:, -window - 4 :] = False
+    det[~ok] = 1.0
+    c = c0
+    for _ in range(iterations):
+        rw = cv2.remap(right, (mx - np.float32(c)), my, cv2.INTER_CUBIC)
+        mr = f(rw)
+        a = (f(left * rw) - ml * mr) / np.maximum(vl, 1e-6)
+        res = rw - a * left - (mr - a * ml)
+        sxr, syr = f(lx * res), f(ly * res)
+        u = (syy * sxr - sxy * syr) / det / np.maximum(a, 1e-3)  # cross-track term, px
+        weight = det / np.maximum(syy, 1e-12) * a * a  # its inverse variance (up to noise)
+        good = ok & (a > 0.05) & np.isfinite(u) & (np.abs(u) < 2.0)
+        wsum = float(np.sum(weight[good]))
+        if not wsum > 0:
+            break
+        step = float(np.sum((weight * u)[good])) / wsum
+        c += float(np.clip(step, -1.0, 1.0))
+        if abs(step) < 1e-3:
+            break
+    return c
+
+
 def _match_core(
-    left: np.ndarray, right: np.ndarray, center_px: float, p: MatchParams, pool: ThreadPoolExecutor
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-    """Coarse + refined disparity for ``left[y] ~= right[y - d]`` around ``center_px``."""
+    left: np.ndarray,
+    right: np.ndarray,
+    center_px: float,
+    p: MatchParams,
+    pool: ThreadPoolExecutor,
+    out: tuple[np.ndarray, np.ndarray, np.ndarray],
+    add: float,
+    cross_px: float,
+) -> dict[str, Any]:
+    """Coarse + refined disparity for ``left[y, x] ~= right[y - d, x - cross]``.
+
+    ``cross_px`` is the initial (fractional) cross-track offset; with ``p.cross_track`` it is
+    re-estimated from a refined central crop and compensated by resampling the right image
+    across track. Writes ``d + add``, quality and sigma into the ``out`` arrays; returns
+    info (with ``cross_track_residual_px``, the compensated offset).
+    """
     lf, lvalid = _filled(left)
     rf, rvalid = _filled(right)
+    use_pool = pool if p.threads > 1 else None
     with _NumThreads(p.threads):
         d0, cvalid = _coarse_sgbm(lf, lvalid, rf, rvalid, center_px, p)
+    h, w = lf.shape
+    if p.cross_track and abs(cross_px) >= 0.25 * p.min_cross_track_px:
+        # refine a central crop with the initial offset, then fit the cross-track offset.
+        # Crop frame: left_sub[y] = left[y + y0] ~= right[y - (d - y0)], so the crop's
+        # disparity is d - y0 against the full-height right columns.
+        ch, cw = min(768, max(64, h // 2), h), min(768, max(64, w // 2), w)
+        y0, x0 = (h - ch) // 2, (w - cw) // 2
+        sub = np.s_[y0 : y0 + ch, x0 : x0 + cw]
+        r_sub, rv_sub = _filled(np.ascontiguousarray(right[:, x0 : x0 + cw]))
+        d_init = d0[sub] - np.float32(y0)
+        for _ in range(p.cross_track_rounds):
+            with _NumThreads(p.threads):
+                r_shift = shift_columns(r_sub, cross_px) if abs(cross_px) > 1e-3 else r_sub
+                rs_f, rs_v = _filled(r_shift)
+                rs_v &= rv_sub
+                probe = _Refiner(lf[sub], lvalid[sub], rs_f, rs_v, p)
+            with _NumThreads(1):
+                d_sub, _, _ = probe.run(d_init, cvalid[sub], use_pool)
+            del probe
+            with _NumThreads(p.threads):
+                new_px = _cross_track_update(lf[sub], r_sub, d_sub, cross_px, p.window)
+            done = abs(new_px - cross_px) < 0.01
+            cross_px = new_px
+            if done:
+                break
+    if p.cross_track and abs(cross_px) >= p.min_cross_track_px:
+        with _NumThreads(p.threads):
+            right = shift_columns(right, cross_px)
+            rf, rvalid = _filled(right)
+    else:
+        cross_px = 0.0
+    with _NumThreads(p.threads):
         lf_s = _presmooth(lf, p.presmooth_sigma)
         rf_s = _presmooth(rf, p.presmooth_sigma)
         ref = _Refiner(lf_s, lvalid, rf_s, rvalid, p)
     with _NumThreads(1):
-        d, quality, sigma = ref.run(d0, cvalid, pool if p.threads > 1 else None)
+        d, quality, sigma = ref.run(d0, cvalid, use_pool, out=out, add=add)
     info = {
-        "coarse_valid_fraction": float(cvalid.mean()),
+        "coarse_valid_fraction": float(np.count_nonzero(cvalid) / cvalid.size),
         "noise_dn": ref.noise,
         "gain": ref.gain0,
+        "cross_track_residual_px": float(cross_px),
     }
     if p.lr_check == "refined":
+        del d0, ref
         with _NumThreads(p.threads):
             e0, evalid = _coarse_sgbm(rf, rvalid, lf, lvalid, -center_px, p)
             back_ref = _Refiner(rf_s, rvalid, lf_s, lvalid, p)
         with _NumThreads(1):
-            e, _, _ = back_ref.run(e0, evalid, pool if p.threads > 1 else None)
-        yy = np.arange(d.shape[0], dtype=np.float32)[:, None]
-        back = _sample_rows(e, np.where(np.isfinite(d), yy - d, -10.0))
-        bad = ~(np.abs(d + back) <= p.lr_tolerance_px)
+            e, _, _ = back_ref.run(e0, evalid, use_pool)
+        yy = np.arange(d.shape[0], dtype=np.float32)[:, None] + np.float32(add)
+        rel = np.where(np.isfinite(d), yy - d, -10.0)  # right row seen by each left pixel
+        back = _sample_rows(e, rel)
+        bad = ~(np.abs(d - np.float32(add) + back) <= p.lr_tolerance_px)
         d[bad] = np.nan
         quality[bad] = 0.0
         sigma[bad] = np.nan
-    return d, quality, sigma, info
+    return info
 
 
 def match_pair(
@@ -1103,31 +1273,39 @@ def match_pair(
         )
     margin = p.search_px + p.window + 4
     left_c, right_c, ov = crop_to_overlap(left, right, off, margin=margin)
-    cross = float(ov.offset_samples)
-    if p.cross_track and abs(ov.residual_samples) >= p.min_cross_track_px:
-        with _NumThreads(p.threads):
-            right_c = shift_columns(right_c, ov.residual_samples)
-        cross += ov.residual_samples
     base = ov.left_line0 - ov.right_line0
     center = off.lines - base
-    with ThreadPoolExecutor(p.threads) as pool:
-        d_c, q_c, s_c, core_info = _match_core(left_c, right_c, center, p, pool)
-    disparity = np.full(left.shape, np.nan, np.float32)
-    quality = np.zeros(left.shape, np.float32)
-    sigma = np.full(left.shape, np.nan, np.float32)
+    disparity = np.empty(left.shape, np.float32)
+    quality = np.empty(left.shape, np.float32)
+    sigma = np.empty(left.shape, np.float32)
     sl = np.s_[
         ov.left_line0 : ov.left_line0 + ov.lines_n, ov.left_sample0 : ov.left_sample0 + ov.samples_n
     ]
-    disparity[sl] = d_c + np.float32(base)
-    quality[sl] = q_c
-    sigma[sl] = s_c
+    if disparity[sl].shape != disparity.shape:  # outside the overlap: invalid
+        for arr, fill in ((disparity, np.nan), (quality, 0.0), (sigma, np.nan)):
+            arr[: ov.left_line0] = fill
+            arr[ov.left_line0 + ov.lines_n :] = fill
+            arr[:, : ov.left_sample0] = fill
+            arr[:, ov.left_sample0 + ov.samples_n :] = fill
+    with ThreadPoolExecutor(p.threads) as pool:
+        core_info = _match_core(
+            left_c,
+            right_c,
+            center,
+            p,
+            pool,
+            (disparity[sl], quality[sl], sigma[sl]),
+            float(base),
+            ov.residual_samples if p.cross_track else 0.0,
+        )
+    cross = float(ov.offset_samples) + core_info.pop("cross_track_residual_px")
     info: dict[str, Any] = {
         "offset_lines": off.lines,
         "offset_samples": off.samples,
         "offset_score": off.score,
         "offset_lines_int": ov.offset_lines,
         "cross_track_px": cross,
-        "valid_fraction": float(np.isfinite(disparity).mean()),
+        "valid_fraction": float(np.count_nonzero(np.isfinite(disparity)) / disparity.size),
         **core_info,
         "overlap": ov.as_dict(),
         "seconds": time.perf_counter() - t0,
