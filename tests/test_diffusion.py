@@ -249,3 +249,30 @@ def test_config_round_trip_and_errors():
     with pytest.raises(ConfigError):
         make_scheduler("euler")
     assert math.isclose(float(model.config["target_scale"]), 1.0)
+
+
+def test_trainer_calls_after_step_and_model_file_keeps_ema(tmp_path):
+    """kaguyadem.train drives the EMA through after_step; model.safetensors round-trips it."""
+    from _toy_tiles import write_toy_dataset
+
+    from kaguyadem.train import load_model, train
+
+    toy = write_toy_dataset(tmp_path / "toy")
+    cfg = {"epochs": 1, "crop": 32, "batch": 2, "max_steps_per_epoch": 3, "model": TINY}
+    train(
+        "diffusion",
+        toy["index_csv"],
+        toy["tiles_dir"],
+        toy["stats_json"],
+        tmp_path / "m",
+        config=cfg,
+        threads=1,
+        device="cpu",
+        progress=False,
+    )
+    model, meta = load_model(tmp_path / "m")
+    assert isinstance(model, DiffusionResidual)
+    assert model.ema_updates == 3
+    assert meta["ema"] is False  # the trainer's generic EMA is off: the model keeps its own
+    out = model.predict(_batch(1, 16, 16), seed=0)
+    assert torch.isfinite(out["residual"]).all()

@@ -45,11 +45,14 @@ half the MSE of one sample when the samples scatter like the truth does) and the
 ``seed`` (or a CPU ``torch.Generator``) and the batch composition. Invalid pixels (mask 0) get
 residual 0 and uncertainty 0.
 
-Trainer hooks. Call :meth:`DiffusionResidual.after_step` after every ``optimizer.step()`` (it
-updates the EMA weights); ``state_dict()`` / ``load_state_dict()`` carry the EMA weights and the
-EMA step counter, so nothing else needs saving. Until ``after_step`` has been called once,
-:meth:`predict` falls back to the raw weights. :meth:`ema_state_dict` returns the EMA weights
-under the ``UNet2DModel`` parameter names (for a bare ``UNet2DModel``).
+Trainer hooks. :meth:`DiffusionResidual.after_step` must run after every ``optimizer.step()``
+(it updates the EMA weights; :mod:`kaguyadem.train` calls it and, because this class overrides
+it, switches its own generic EMA off, so the trainer's ``ema_decay`` option does not apply;
+the model's ``ema_decay`` kwarg does). ``state_dict()`` / ``load_state_dict()`` carry the EMA
+weights (buffers ``ema.w__*``) and the EMA update counter, so ``model.safetensors`` needs
+nothing else. Until ``after_step`` has run once, :meth:`predict` uses the raw weights.
+:meth:`ema_state_dict` returns the EMA weights under the ``UNet2DModel`` parameter names (for
+a bare ``UNet2DModel``). The trainer's validation loss uses the raw weights.
 
 Presets (:data:`PRESETS`, pick with ``preset=``; explicit kwargs override): ``"demo"`` is a
 ~1 M-parameter UNet (16, 32, 64, 64) for 128 x 128 crops on a CPU, ``"paper"`` the Palette-size
@@ -248,9 +251,7 @@ class DiffusionResidual(ResidualModel):
 
     method: ClassVar[str] = "diffusion"
     uses_table: ClassVar[bool] = False
-    default_train_config: ClassVar[dict[str, Any]] = {
-        k: v for k, v in TRAIN_PRESETS["demo"].items() if k != "crop"
-    }
+    default_train_config: ClassVar[dict[str, Any]] = dict(TRAIN_PRESETS["demo"])
 
     def __init__(self, preset: str = "demo", **overrides: Any) -> None:
         if preset not in PRESETS:
@@ -273,9 +274,8 @@ class DiffusionResidual(ResidualModel):
         if int(cfg["n_samples"]) < 1:
             raise ConfigError("diffusion n_samples must be >= 1")
         super().__init__(preset=preset, **cfg)
-        self.default_train_config = {
-            k: v for k, v in TRAIN_PRESETS[preset].items() if k != "crop"
-        }  # instance override of the class default (paper preset trains differently)
+        # instance override of the class default: kaguyadem.train reads it after building
+        self.default_train_config = dict(TRAIN_PRESETS[preset])
         levels = len(cfg["block_out_channels"])
         self.multiple = 2 ** (levels - 1)
         self.unet = UNet2DModel(

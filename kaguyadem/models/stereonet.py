@@ -224,16 +224,15 @@ class _ConvGRU(nn.Module):
 
     def __init__(self, hidden: int, inp: int) -> None:
         super().__init__()
-        self.convz = nn.Conv2d(hidden + inp, hidden, 3, padding=1)
-        self.convr = nn.Conv2d(hidden + inp, hidden, 3, padding=1)
+        self.convzr = nn.Conv2d(hidden + inp, 2 * hidden, 3, padding=1)  # z and r gates fused
         self.convq = nn.Conv2d(hidden + inp, hidden, 3, padding=1)
 
     def forward(
         self, h: torch.Tensor, x: torch.Tensor, cz: torch.Tensor, cr: torch.Tensor, cq: torch.Tensor
     ) -> torch.Tensor:
-        hx = torch.cat([h, x], dim=1)
-        z = torch.sigmoid(self.convz(hx) + cz)
-        r = torch.sigmoid(self.convr(hx) + cr)
+        zr = self.convzr(torch.cat([h, x], dim=1))
+        z = torch.sigmoid(zr[:, : h.shape[1]] + cz)
+        r = torch.sigmoid(zr[:, h.shape[1] :] + cr)
         q = torch.tanh(self.convq(torch.cat([r * h, x], dim=1)) + cq)
         return (1 - z) * h + z * q
 
@@ -275,7 +274,7 @@ class StereoNetResidual(ResidualModel):
 
     method: ClassVar[str] = "stereonet"
     uses_table: ClassVar[bool] = False
-    default_train_config: ClassVar[dict[str, Any]] = {}
+    default_train_config: ClassVar[dict[str, Any]] = {"batch_size": 4}
 
     def __init__(self, **config: Any) -> None:
         unknown = sorted(set(config) - set(_DEFAULTS))
