@@ -19,6 +19,7 @@ import csv
 import fnmatch
 import hashlib
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -37,7 +38,8 @@ DEFAULT_EXCLUDES: tuple[str, ...] = (
     ".snakemake*",
 )
 
-# JSON keys (at any depth) and CSV columns that hold wall-clock times or the like.
+# JSON keys (at any depth) and CSV columns that hold wall-clock times or the like; keys that
+# end in "_per_s" (throughputs) are ignored as well.
 TIMING_KEYS: tuple[str, ...] = (
     "timings_s",
     "seconds",
@@ -46,6 +48,7 @@ TIMING_KEYS: tuple[str, ...] = (
     "time_s",
     "duration_s",
     "runtime_s",
+    "images_per_s",
     "timestamp",
     "created",
     "hostname",
@@ -100,13 +103,42 @@ def npz_difference(path_a: Path, path_b: Path) -> str | None:
     return None
 
 
+def is_ignored(key: str, ignore: tuple[str, ...] | list[str]) -> bool:
+    """Return True for a JSON key / CSV column that holds a timing (see ``TIMING_KEYS``)."""
+    return key in ignore or key.endswith("_per_s")
+
+
 def drop_keys(value: Any, ignore: tuple[str, ...] | list[str]) -> Any:
-    """Return parsed JSON ``value`` without the mapping keys in ``ignore``, at any depth."""
+    """Return parsed JSON ``value`` without the timing keys (``is_ignored``), at any depth."""
     if isinstance(value, dict):
-        return {k: drop_keys(v, ignore) for k, v in value.items() if k not in ignore}
+        return {k: drop_keys(v, ignore) for k, v in value.items() if not is_ignored(k, ignore)}
     if isinstance(value, list):
         return [drop_keys(v, ignore) for v in value]
     return value
+
+
+def json_difference(a: Any, b: Any, where: str = "") -> str | None:
+    """Return the path of the first value that differs between two parsed JSON documents.
+
+    NaN equals NaN; returns None when the documents are equal.
+    """
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b)):
+            if key not in a or key not in b:
+                return f"{where}/{key} present in one only"
+            found = json_difference(a[key], b[key], f"{where}/{key}")
+            if found:
+                return found
+        return None
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        for index, (item_a, item_b) in enumerate(zip(a, b, strict=True)):
+            found = json_difference(item_a, item_b, f"{where}[{index}]")
+            if found:
+                return found
+        return None
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return None  # both NaN (json writes NaN for e.g. a missing validation loss)
+    return None if a == b else f"{where or '/'}: {a!r} vs {b!r}"[:200]
 
 
 def csv_rows(path: Path, ignore: tuple[str, ...] | list[str]) -> list[list[str]]:
@@ -115,7 +147,7 @@ def csv_rows(path: Path, ignore: tuple[str, ...] | list[str]) -> list[list[str]]
         rows = list(csv.reader(handle))
     if not rows:
         return rows
-    keep = [i for i, name in enumerate(rows[0]) if name not in ignore]
+    keep = [i for i, name in enumerate(rows[0]) if not is_ignored(name, ignore)]
     return [[row[i] if i < len(row) else "" for i in keep] for row in rows]
 
 
@@ -147,14 +179,20 @@ def file_difference(
     if suffix == ".json":
         a = drop_keys(json.loads(path_a.read_text()), ignore_keys)
         b = drop_keys(json.loads(path_b.read_text()), ignore_keys)
-        return None if a == b else "JSON values differ"
+        found = json_difference(a, b)
+        return None if found is None else f"JSON {found}"
     if suffix == ".csv":
         rows_a, rows_b = csv_rows(path_a, ignore_keys), csv_rows(path_b, ignore_keys)
         if rows_a == rows_b:
             return None
+        header = rows_a[0] if rows_a else []
         for number, (row_a, row_b) in enumerate(zip(rows_a, rows_b, strict=False), start=1):
             if row_a != row_b:
-                return f"CSV row {number} differs"
+                column = next(
+                    (i for i, (x, y) in enumerate(zip(row_a, row_b, strict=False)) if x != y), 0
+                )
+                name = header[column] if column < len(header) else column
+                return f"CSV row {number} differs in column {name}"
         return f"CSV has {len(rows_a)} vs {len(rows_b)} rows"
     return "bytes differ"
 

@@ -133,7 +133,6 @@ SLURMD_PID=""
 CREATED_KEY=0
 CREATED_MUNGE_RUN=0
 WROTE_CONF=0
-STATUS_FILE=$TMP/ok
 
 stop_pid() { # stop_pid NAME PID: TERM, wait up to 15 s, then KILL (only this PID)
     local name=$1 pid=$2 i
@@ -343,16 +342,19 @@ if ! run_workflow "$TMP/run-slurm" "$LOG/snakemake-slurm.log" \
         "$(grep -rlF 'Error in rule' "$TMP/run-slurm/.snakemake/slurm_logs" 2>/dev/null | head -n 1)"
     fail "workflow failed under Slurm (logs: $TMP/run-slurm/.snakemake/slurm_logs)"
 fi
-# Every job must have gone through Slurm and finished there (finished jobs stay listed for
-# MinJobAge seconds); TresPerJob/TresPerNode show GPU requests (--gpus / --gres).
+# Every job must have gone through Slurm and finished there: slurmctld still lists each one
+# (MinJobAge=3600); TresPerJob/TresPerNode show GPU requests (--gpus / --gres).
+n_submitted=$(grep -c 'has been submitted with SLURM jobid' "$LOG/snakemake-slurm.log" || true)
 scontrol -o show job 2>/dev/null | grep "Partition=$PARTITION" | grep 'Comment=rule_' >"$LOG/jobs.txt" || true
 n_jobs=$(wc -l <"$LOG/jobs.txt")
 n_done=$(grep -c 'JobState=COMPLETED' "$LOG/jobs.txt" || true)
 n_gpu=$(grep -cE 'TresPer(Job|Node)=[^ ]*gpu' "$LOG/jobs.txt" || true)
 [ "$n_jobs" -gt 0 ] || fail "no Slurm job of the workflow found by scontrol"
+[ "$n_jobs" = "$n_submitted" ] ||
+    fail "snakemake submitted $n_submitted Slurm jobs, slurmctld lists $n_jobs"
 [ "$n_jobs" = "$n_done" ] || {
     grep -o 'JobId=[0-9]* \|JobState=[A-Z_]* \|Comment=[^ ]* ' "$LOG/jobs.txt" | paste - - -
-    fail "$((n_jobs - n_done)) of $n_jobs Slurm jobs did not complete"
+    fail "$((n_jobs - n_done)) of $n_jobs Slurm jobs did not complete (even if a retry did)"
 }
 step "slurm run: done in $((SECONDS - start)) s, $n_jobs Slurm jobs COMPLETED ($n_gpu of them with a GPU request)"
 
@@ -372,4 +374,3 @@ for key in "${keys[@]}"; do EXCLUDE_ARGS+=(--ignore-key "$key"); done
 step "compare: results/ of the Slurm run vs the local run"
 "$PYTHON" "$HERE/compare_outputs.py" "$TMP/run-slurm" "$TMP/run-local" "${EXCLUDE_ARGS[@]}" ||
     fail "outputs differ between the Slurm run and the local run"
-touch "$STATUS_FILE"

@@ -94,7 +94,7 @@ def test_compare_trees_reports_changed_and_missing_files(tmp_path):
     equal, problems = compare_outputs.compare_trees(tmp_path / "a/results", tmp_path / "b/results")
     assert equal == []
     assert any("only in" in p and "only_b.json" in p for p in problems)
-    assert "differs: metrics.csv (CSV row 2 differs)" in problems
+    assert "differs: metrics.csv (CSV row 2 differs in column rmse_px)" in problems
     assert "differs: shard.npz (disparity_px: values differ)" in problems
     assert compare_outputs.main([str(tmp_path / "a"), str(tmp_path / "b")]) == 1
     assert compare_outputs.main([str(tmp_path / "a"), str(tmp_path / "a")]) == 0
@@ -105,15 +105,21 @@ def test_timing_fields_are_ignored_but_other_values_are_not(tmp_path):
     a.write_text(json.dumps({"rmse_px": 0.25, "info": {"timings_s": {"terrain": 2.16}}}))
     b.write_text(json.dumps({"rmse_px": 0.25, "info": {"timings_s": {"terrain": 1.07}}}))
     assert compare_outputs.file_difference(a, b) is None
+    a.write_text('{"val_loss": NaN, "log": [{"val_loss": NaN}]}')
+    b.write_text('{"val_loss": NaN, "log": [{"val_loss": NaN}]}')
+    assert compare_outputs.file_difference(a, b) is None
+    b.write_text('{"val_loss": NaN, "log": [{"val_loss": 0.1}]}')
+    assert compare_outputs.file_difference(a, b) == "JSON /log[0]/val_loss: nan vs 0.1"
+    a.write_text(json.dumps({"rmse_px": 0.25, "info": {"timings_s": {"terrain": 2.16}}}))
     b.write_text(json.dumps({"rmse_px": 0.26, "info": {"timings_s": {"terrain": 2.16}}}))
-    assert compare_outputs.file_difference(a, b) == "JSON values differ"
+    assert compare_outputs.file_difference(a, b) == "JSON /rmse_px: 0.25 vs 0.26"
 
     a, b = tmp_path / "a.csv", tmp_path / "b.csv"
-    a.write_text("epoch,loss,elapsed_s\n1,0.5,3.2\n")
-    b.write_text("epoch,loss,elapsed_s\n1,0.5,9.9\n")
+    a.write_text("epoch,loss,seconds,images_per_s\n1,0.5,3.2,2.9\n")
+    b.write_text("epoch,loss,seconds,images_per_s\n1,0.5,9.9,1.0\n")
     assert compare_outputs.file_difference(a, b) is None
-    b.write_text("epoch,loss,elapsed_s\n1,0.6,3.2\n")
-    assert compare_outputs.file_difference(a, b) == "CSV row 2 differs"
+    b.write_text("epoch,loss,seconds,images_per_s\n1,0.6,3.2,2.9\n")
+    assert compare_outputs.file_difference(a, b) == "CSV row 2 differs in column loss"
 
 
 def test_safetensors_compare_tensors_not_metadata(tmp_path):
