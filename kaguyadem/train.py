@@ -519,7 +519,8 @@ def train(
         tile_size=int(stats.get("tile_size", 256)),
     )
     if train_tiles.empty:
-        raise ConfigError("no training tiles (split 'train' is empty for these tables)", index_csv)
+        where = None if isinstance(index_csv, pd.DataFrame) else index_csv
+        raise ConfigError("no training tiles (split 'train' is empty for these tables)", where)
     tables = sorted(train_tiles["table"].astype(str).unique())
     decay_params = [p for n, p in model.named_parameters() if p.ndim > 1]
     other_params = [p for n, p in model.named_parameters() if p.ndim <= 1]

@@ -68,7 +68,11 @@ class ResidualUNet(ResidualModel):
     channels : feature channels per level (the number of levels is ``len(channels)``).
     blocks : residual blocks per level in the encoder and in the decoder.
     groups : maximum GroupNorm groups.
-    loss : ``"l1"``, ``"l2"`` or ``"charbonnier"`` (masked on valid pixels).
+    loss : ``"l1"``, ``"l2"`` or ``"charbonnier"`` (masked on valid pixels). The default,
+        Charbonnier with ``loss_eps = 1`` (normalised units: one residual SD), is a pseudo-Huber
+        loss: quadratic (mean-seeking, so calibrated for R^2) for the bulk of the pixels and
+        linear (robust) for matching outliers.
+    loss_eps : Charbonnier epsilon in normalised residual units.
     table_cond : FiLM conditioning on the quantization table (set by ``unet_tablecond``).
     emb_dim : table-embedding width (only with ``table_cond``).
     """
@@ -82,7 +86,8 @@ class ResidualUNet(ResidualModel):
         channels: tuple[int, ...] | list[int] = (24, 48, 96, 192),
         blocks: int = 1,
         groups: int = 8,
-        loss: str = "l1",
+        loss: str = "charbonnier",
+        loss_eps: float = 1.0,
         table_cond: bool = False,
         emb_dim: int = 64,
     ) -> None:
@@ -92,6 +97,7 @@ class ResidualUNet(ResidualModel):
             blocks=int(blocks),
             groups=int(groups),
             loss=str(loss),
+            loss_eps=float(loss_eps),
             table_cond=bool(table_cond),
             emb_dim=int(emb_dim),
         )
@@ -167,7 +173,9 @@ class ResidualUNet(ResidualModel):
     def training_loss(self, batch: dict[str, Any]) -> torch.Tensor:
         """Masked pixel loss (``config["loss"]``) of the prediction against ``batch["target"]``."""
         pred = self(batch["cond"], batch["mask"], batch.get("table"))
-        return masked_loss(pred, batch["target"], batch["mask"], self.config["loss"])
+        return masked_loss(
+            pred, batch["target"], batch["mask"], self.config["loss"], self.config["loss_eps"]
+        )
 
     @torch.no_grad()
     def predict(self, batch: dict[str, Any], **kw: Any) -> dict[str, torch.Tensor | None]:
