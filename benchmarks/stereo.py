@@ -10,7 +10,9 @@ Prints ONE table: per test case and method the error SD, RMS, median and 99th pe
 * ``frac 97.3``: the same with the right image Fourier-shifted by 0.3 lines (true 97.3);
 * ``frac 97.3 + noise``: as before with independent noise (sigma 10 DN) added to both;
 * ``synth pair``: a rendered pair from :func:`kaguyadem.synth.make_pair` with its truth
-  disparity (if that module is importable; size ``--synth-size``).
+  disparity (if that module is importable; size ``--synth-size``), and ``synth (box
+  truth)``: the same against the truth averaged over a 15 x 15 window (the matching
+  window), which removes the sub-window relief no window matcher can resolve.
 
 The OpenCV matchers get the same global line offset as kaguyadem (the right image is shifted
 by it and they search +-32 px around it) on transposed 8-bit images (lines become OpenCV's
@@ -229,14 +231,17 @@ def main() -> None:
             3, (sh, sw), scene_type="mare", target_mean_dn=1500.0, incidence_deg=60.0
         )
         print(f"synthetic pair {sh}x{sw} rendered in {time.perf_counter() - t0:.1f} s", flush=True)
+        top = int(math.ceil(pair.d0_px)) + 8
         rows += run_case(
-            "synth pair",
-            pair.tc1_dn,
-            pair.tc2_dn,
-            pair.disparity_px,
-            int(math.ceil(pair.d0_px)) + 8,
-            args.threads,
+            "synth pair", pair.tc1_dn, pair.tc2_dn, pair.disparity_px, top, args.threads
         )
+        # the same against the truth averaged over the 15 px matching window: separates the
+        # resolution error (sub-window relief) from the matching error
+        t = pair.disparity_px
+        ok = np.isfinite(t).astype(np.float32)
+        num = cv2.blur(np.where(ok > 0, t, 0).astype(np.float32), (15, 15))
+        box = np.where(ok > 0, num / np.maximum(cv2.blur(ok, (15, 15)), 1e-6), np.nan)
+        rows += run_case("synth (box truth)", pair.tc1_dn, pair.tc2_dn, box, top, args.threads)
     else:
         print("kaguyadem.synth.make_pair not available: no rendered-pair case")
     if not pandora_available():

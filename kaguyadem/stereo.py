@@ -365,7 +365,7 @@ def shift_columns(image: np.ndarray, shift: float) -> np.ndarray:
             filled, -1, w.reshape(1, -1), anchor=(4, 0), borderType=cv2.BORDER_REFLECT_101
         )
         bad = cv2.dilate(
-            (~valid).astype(np.uint8), np.ones((1, 8), np.uint8), anchor=(3, 0)
+            (~valid).astype(np.uint8), np.ones((1, 8), np.uint8), anchor=(4, 0)
         ).astype(bool)
         bad[:, :4] = True
         bad[:, -4:] = True
@@ -741,7 +741,7 @@ def _spline_tables(order: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     h = np.fft.irfft(1.0 / resp, n=n_fft)
     h = np.concatenate([h[-n_fft // 2 :], h[: n_fft // 2]])
     centre = n_fft // 2
-    reach = int(np.max(np.nonzero(np.abs(h) > 1e-7)[0]) - centre)
+    reach = int(np.max(np.nonzero(np.abs(h) > 2e-6)[0]) - centre)
     fir = h[centre - reach : centre + reach + 1]
     fir = fir / fir.sum()
     # polynomial coefficients of each tap's weight beta(t - k) on t in [0, 1)
@@ -791,10 +791,12 @@ class _Refiner:
         _, self.poly, deriv = _SPLINES[order]
         # y derivative of the left image's B-spline interpolant (consistent with the warp of
         # the right image, so that Gauss-Newton steps neither over- nor undershoot)
+        # (prefilter then derivative in one FIR: correlations compose by convolution)
+        grad_fir = np.convolve(_SPLINES[order][0].astype(np.float64), deriv)
         self.G = cv2.filter2D(
-            _bspline_coefficients(left, order),
+            left,
             cv2.CV_32F,
-            deriv.astype(np.float32).reshape(-1, 1),
+            grad_fir.astype(np.float32).reshape(-1, 1),
             borderType=cv2.BORDER_REFLECT_101,
         )
         # a warped sample at row n uses rows n-half .. n+half+1: all of them must be valid
@@ -836,7 +838,7 @@ class _Refiner:
         d0_full: np.ndarray,
         cvalid_full: np.ndarray | None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Refine the tile [y0:y1, x0:x1] (computed with a margin of 2 windows)."""
+        """Refine the tile [y0:y1, x0:x1], computed with ``self.margin`` px of context."""
         p = self.p
         m = self.margin
         ys, ye = max(0, y0 - m), min(self.h, y1 + m)
@@ -991,11 +993,11 @@ class _Refiner:
             for a, b in spans(h, self.p.tile_lines)
             for c, e in spans(w, self.p.tile_samples)
         ]
-        if out is None:
+        if out is None:  # np.full: pages touched sequentially before the tile writes
             out = (
-                np.empty((h, w), np.float32),
-                np.empty((h, w), np.float32),
-                np.empty((h, w), np.float32),
+                np.full((h, w), np.nan, np.float32),
+                np.full((h, w), 0.0, np.float32),
+                np.full((h, w), np.nan, np.float32),
             )
         d_out, q_out, s_out = out
         r = self.r
@@ -1275,18 +1277,13 @@ def match_pair(
     left_c, right_c, ov = crop_to_overlap(left, right, off, margin=margin)
     base = ov.left_line0 - ov.right_line0
     center = off.lines - base
-    disparity = np.empty(left.shape, np.float32)
-    quality = np.empty(left.shape, np.float32)
-    sigma = np.empty(left.shape, np.float32)
+    # np.full touches the pages sequentially (cheap) before the tiles write into them
+    disparity = np.full(left.shape, np.nan, np.float32)
+    quality = np.full(left.shape, 0.0, np.float32)
+    sigma = np.full(left.shape, np.nan, np.float32)
     sl = np.s_[
         ov.left_line0 : ov.left_line0 + ov.lines_n, ov.left_sample0 : ov.left_sample0 + ov.samples_n
     ]
-    if disparity[sl].shape != disparity.shape:  # outside the overlap: invalid
-        for arr, fill in ((disparity, np.nan), (quality, 0.0), (sigma, np.nan)):
-            arr[: ov.left_line0] = fill
-            arr[ov.left_line0 + ov.lines_n :] = fill
-            arr[:, : ov.left_sample0] = fill
-            arr[:, ov.left_sample0 + ov.samples_n :] = fill
     with ThreadPoolExecutor(p.threads) as pool:
         core_info = _match_core(
             left_c,
