@@ -171,7 +171,7 @@ def evaluate(
     *,
     split: str = "test",
     histograms: dict | None = None,
-    hist_range_px: float = 1.0,
+    hist_range_px: float | None = None,
     hist_bins: int = 120,
     progress: bool = True,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -185,7 +185,8 @@ def evaluate(
     gsd_m : ground sample distance (m/px): one number, a pair -> GSD mapping or a callable;
         None leaves the metre columns NaN.
     histograms : if a dict is given it is filled with ``method -> (H, edges)``: a
-        ``hist_bins``^2 histogram of (actual r, predicted r_hat) over ``+-hist_range_px``.
+        ``hist_bins``^2 histogram of (actual r, predicted r_hat) over ``+-hist_range_px``
+        (None: 4 x the median tile ``residual_sd`` of the index, else 1 px).
 
     Returns
     -------
@@ -208,6 +209,10 @@ def evaluate(
     gsd_of = _gsd_lookup(gsd_m)
     cache = ShardCache(tiles_dir, 1)
     acc: dict[tuple, dict[str, float]] = {}
+    if hist_range_px is None:  # 4 x the typical tile residual SD of the split
+        sd = pd.to_numeric(tiles.get("residual_sd", pd.Series(dtype=float)), errors="coerce")
+        med = float(np.nanmedian(sd)) if sd.notna().any() else float("nan")
+        hist_range_px = 4.0 * med if np.isfinite(med) and med > 0 else 1.0
     edges = np.linspace(-hist_range_px, hist_range_px, hist_bins + 1)
     methods = list(predictions)
     pred_maps: dict[str, dict[str, int]] = {}
