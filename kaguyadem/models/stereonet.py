@@ -9,7 +9,7 @@ TC1 and the rectified TC2, ``tc1[y] ~= tc2r[y - delta]``, is therefore
 ``delta`` in px along the line axis and reports ``residual = -delta / residual_sd``
 (normalised units, as every model; ``residual_sd`` in px is a config value, see below).
 
-Architecture (all from scratch, ~0.5 M parameters with the defaults):
+Architecture (all from scratch, ~0.39 M parameters with the defaults):
 
 1. a shared feature extractor (GroupNorm ResNet, stride ``downsample`` = 2 by default) applied
    to the TC1 and rectified-TC2 detail planes (``cond[:, 0]``, ``cond[:, 1]``);
@@ -35,7 +35,7 @@ ResNet trained from scratch, nothing downloaded), volumes at 1/2 (or full) inste
 resolution, a single +-2 px local range with 0.25 px sub-pixel hypotheses instead of
 multi-range volumes up to 768 px at integer disparities, no adaptive patch matching or
 selective geometry-feature fusion, one single-scale ConvGRU (IGEV++ uses three scales), search
-along axis 0 (TC parallax is along track) instead of axis 1, and ~0.5 M instead of 14.5 M
+along axis 0 (TC parallax is along track) instead of axis 1, and ~0.39 M instead of 14.5 M
 parameters. ``delta`` is detached between iterations as in RAFT/IGEV.
 
 ``residual_sd``: the px size of one normalised unit (``stats["residual_sd"]`` of the tile
