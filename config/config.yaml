@@ -8,8 +8,8 @@ catalog:
 
 # The synthetic generator (used when catalog.source is "synthetic").
 synthetic:
-  n_pairs: 8
-  shape: [384, 384]      # lines x samples of each image (3208 x 4656 also works)
+  n_pairs: 6
+  shape: [320, 320]      # lines x samples of each image (3208 x 4656 also works)
   seed: 2025
   # extra kaguyadem.synth.make_pair keyword arguments for every scene; d0_px is the disparity
   # of zero height (a fractional value keeps integer-locked matchers honest; small, so that
@@ -45,7 +45,7 @@ shift_experiment:
 # Stage 4: 256 x 256 tiles and the split.
 tiles:
   size: 256
-  stride: 128
+  stride: 64
   min_valid_fraction: 0.7
 
 split:
@@ -59,37 +59,44 @@ split:
 methods: [none, lpf, unet, unet_tablecond, diffusion, stereonet]
 
 train:
-  device: auto           # auto | cpu | cuda
+  device: auto           # auto (CUDA when available) | cpu | cuda
+  # Per method: epochs, batch, lr, crop, time_budget_min (stop after N minutes: keeps the demo
+  # fast on a CPU; set null on a GPU to train all epochs), model: {constructor options}.
   unet:
-    epochs: 12
+    epochs: 40
     batch: 8
     lr: 0.002
     crop: 128
-    time_budget_min: 1.5
+    time_budget_min: 1.25
   unet_tablecond:
-    epochs: 12
+    epochs: 40
     batch: 8
     lr: 0.002
     crop: 128
-    time_budget_min: 1.5
+    time_budget_min: 1.25
   diffusion:
-    preset: demo
-    epochs: 20
+    epochs: 40
     batch: 8
     lr: 0.0005
     crop: 64
-    time_budget_min: 1.5
+    time_budget_min: 1.0
+    model: {preset: demo}          # "paper": the Palette-size UNet, for a GPU
   stereonet:
-    epochs: 12
-    batch: 8
+    epochs: 40
+    batch: 4
     lr: 0.001
     crop: 96
-    time_budget_min: 1.5
+    time_budget_min: 1.0
+    model: {iters: 4}
 
 infer:
+  # Every method is scored on the same test tiles: at most max_tiles, spread over tables and
+  # pairs (null: all test tiles). The CPU demo keeps it small for the diffusion sampler.
+  max_tiles: 32
+  batch: 8
   diffusion:
-    n_samples: 4
-    steps: 20
+    n_samples: 2         # posterior mean of K samples; their SD is the uncertainty map
+    steps: 8             # DDIM steps (the paper: 1000 ancestral steps, sampler: ddpm)
 
 # Stage 6: DEMs for the test pairs, and the `apply` path.
 dem:

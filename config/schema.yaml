@@ -11,7 +11,7 @@ definitions:
       lr: {type: number, exclusiveMinimum: 0}
       crop: {type: integer, minimum: 16, multipleOf: 8}
       time_budget_min: {type: [number, "null"], exclusiveMinimum: 0}
-      preset: {type: string}
+      model: {type: object}
     additionalProperties: true
 properties:
   catalog:
@@ -112,6 +112,10 @@ properties:
     default: {}
   infer:
     type: object
+    properties:
+      max_tiles: {type: [integer, "null"], minimum: 1, default: null}
+      batch: {type: integer, minimum: 1, default: 8}
+    additionalProperties: {type: object}
     default: {}
   dem:
     type: object

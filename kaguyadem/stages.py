@@ -499,6 +499,12 @@ def train_stage(
 
     cfg = dict(train_config or {})
     device = cfg.pop("device", "auto")
+    if method == "stereonet":  # its +-2 px search range is in px: give it the residual scale
+        model_cfg = dict(cfg.get("model") or {})
+        model_cfg.setdefault(
+            "residual_sd", float(json.loads(Path(stats).read_text())["residual_sd"])
+        )
+        cfg["model"] = model_cfg
     return train(
         method,
         index,
@@ -666,17 +672,24 @@ def infer_stage(
     model: str | None = None,
     infer_config: Mapping[str, Any] | None = None,
 ) -> Path:
-    """Predict the residual of every test tile; ``predictions`` is the folder's meta.json."""
+    """Predict the residual of the evaluation tiles (:func:`tiles.evaluation_tiles`).
+
+    ``predictions`` is the output folder's ``meta.json``; ``infer_config`` may hold
+    ``max_tiles`` (the same subset for every method), ``batch``, ``device`` and the model's
+    own prediction options (e.g. ``n_samples``, ``steps`` of the diffusion sampler).
+    """
     from .infer import predict_tiles
+    from .tiles import evaluation_tiles
 
     cfg = dict(infer_config or {})
     device = _device(cfg)
     cfg.pop("device", None)
     batch = int(cfg.pop("batch", 8))
+    tiles = evaluation_tiles(_read_index(index), cfg.pop("max_tiles", None))
     target = model if model else method
     return predict_tiles(
         target,
-        index,
+        tiles,
         Path(index).parent,
         stats,
         split="test",
@@ -713,20 +726,23 @@ def evaluate_stage(
     markdown: str,
     residual_maps: str,
     hist2d: str,
+    max_tiles: int | None = None,
 ) -> tuple[Any, Any]:
     """The paper's Tables III-IV for every method, and the figures."""
     from . import evaluate as ev
+    from .tiles import evaluation_tiles
 
     folders = {m: str(Path(p).parent) for m, p in zip(methods, predictions, strict=True)}
     tiles_dir = Path(index).parent
     hists: dict = {}
+    tiles = evaluation_tiles(_read_index(index), max_tiles)
     per_pair_df, overall_df = ev.evaluate(
-        folders, index, tiles_dir, _gsd_by_pair(pairs), histograms=hists
+        folders, tiles, tiles_dir, _gsd_by_pair(pairs), histograms=hists
     )
     atomic.write_csv(per_pair, per_pair_df)
     atomic.write_csv(overall, overall_df)
     atomic.write_text(markdown, ev.metrics_markdown(overall_df, per_pair_df))
-    ev.plot_residual_maps(residual_maps, ev.residual_examples(folders, index, tiles_dir, n=3))
+    ev.plot_residual_maps(residual_maps, ev.residual_examples(folders, tiles, tiles_dir, n=3))
     ev.plot_prediction_hist2d(hist2d, hists, overall_df)
     return per_pair_df, overall_df
 
@@ -901,3 +917,9 @@ def apply_stage(
     }
     atomic.write_json(out / "info.json", summary)
     return summary
+
+
+def _read_index(index: str) -> Any:
+    from .models.tiledata import read_index
+
+    return read_index(index)

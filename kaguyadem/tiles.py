@@ -361,3 +361,26 @@ def build_index(
     index = assign_split(index, **split)
     stats = compute_stats(index, tiles_dir, size)
     return index, stats
+
+
+def evaluation_tiles(
+    index: pd.DataFrame, max_tiles: int | None = None, split: str = "test"
+) -> pd.DataFrame:
+    """The tiles every method is scored on: ``split`` tiles, at most ``max_tiles`` of them.
+
+    The subset is deterministic and spread over tables and pairs (round-robin over the
+    (table, pair) groups in sorted order), so every method sees exactly the same tiles —
+    cheap methods are not scored on more data than an expensive sampler.
+    """
+    tiles = index[index["split"] == split].sort_values("tile_id", kind="stable")
+    if max_tiles is None or len(tiles) <= int(max_tiles):
+        return tiles
+    groups = [g for _, g in tiles.groupby(["table", "pair"], sort=True)]
+    picked: list[int] = []
+    depth = 0
+    while len(picked) < int(max_tiles):
+        for g in groups:
+            if depth < len(g) and len(picked) < int(max_tiles):
+                picked.append(g.index[depth])
+        depth += 1
+    return tiles.loc[sorted(picked, key=lambda i: tiles.index.get_loc(i))]

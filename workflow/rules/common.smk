@@ -218,3 +218,11 @@ def apply_inputs(wildcards):
 
 def all_apply(wildcards):
     return [f"results/apply/{name}/dem.tif" for name in apply_specs()]
+
+
+def infer_options(method, scene=False):
+    """Inference options of a method: the shared ones plus its own sub-section."""
+    shared = {k: v for k, v in config["infer"].items() if not isinstance(v, dict)}
+    if scene:
+        shared.pop("max_tiles", None)
+    return {"device": config["train"]["device"], **shared, **config["infer"].get(method, {})}

@@ -10,7 +10,7 @@ rule infer_scene:
     output:
         residual="results/predictions/{method}/scenes/{pair}/{table}.tif",
     params:
-        infer=lambda wc: config["infer"].get(wc.method, {}),
+        infer=lambda wc: infer_options(wc.method, scene=True),
         table_file=config["compression"]["table_file"],
     log:
         rule_log("infer_scene", "method", "pair", "table"),

@@ -48,7 +48,7 @@ rule infer:
     output:
         predictions="results/predictions/{method}/tiles/meta.json",
     params:
-        infer=lambda wc: config["infer"].get(wc.method, {}),
+        infer=lambda wc: infer_options(wc.method),
     log:
         rule_log("infer", "method"),
     benchmark:
@@ -98,6 +98,7 @@ rule evaluate:
         ),
     params:
         methods=METHODS,
+        max_tiles=config["infer"].get("max_tiles"),
     log:
         rule_log("evaluate"),
     benchmark:

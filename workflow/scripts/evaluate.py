@@ -18,4 +18,5 @@ if "snakemake" in globals():
         markdown=sm.output.markdown,
         residual_maps=sm.output.residual_maps,
         hist2d=sm.output.hist2d,
+        max_tiles=sm.params.max_tiles,
     )
