@@ -411,7 +411,11 @@ def _phase_correlation(a: np.ndarray, b: np.ndarray) -> tuple[float, float, floa
     fa[:ha, :wa] = (a - a.mean()) * _taper(a.shape)
     fb[:hb, :wb] = (b - b.mean()) * _taper(b.shape)
     spec = np.fft.rfft2(fa) * np.conj(np.fft.rfft2(fb))
-    spec /= np.abs(spec) + 1e-12 * np.abs(spec).max()
+    mag = np.abs(spec)
+    top = float(mag.max())
+    if not top > 0:
+        return 0.0, 0.0, 0.0
+    spec /= mag + 1e-12 * top
     corr = np.fft.irfft2(spec, s=(ph, pw))
     py, px = np.unravel_index(int(np.argmax(corr)), corr.shape)
     peak = float(corr[py, px])
@@ -493,8 +497,13 @@ def estimate_offset(
     terrain; ``samples`` is the cross-track misregistration. Raises
     :class:`~kaguyadem.errors.PairError` when the images do not overlap.
     """
-    lf, _ = _filled(_as_image(left, "left"))
-    rf, _ = _filled(_as_image(right, "right"))
+    lf, lv = _filled(_as_image(left, "left"))
+    rf, rv = _filled(_as_image(right, "right"))
+    for name, img, valid in (("left", lf, lv), ("right", rf, rv)):
+        if not valid.any():
+            raise PairError(f"the {name} image has no valid pixels")
+        if float(np.ptp(img[valid])) == 0.0:
+            raise PairError(f"the {name} image has no texture (constant DN)")
     f = int(max(1, min(downsample, min(*lf.shape, *rf.shape) // 64)))
     if f > 1:
         ls = cv2.resize(lf, (lf.shape[1] // f, lf.shape[0] // f), interpolation=cv2.INTER_AREA)

@@ -199,3 +199,16 @@ def test_shift_columns() -> None:
     np.testing.assert_allclose(out[:, 10:-10], img[:, 8:-12], atol=1e-3)
     half = st.shift_columns(img, 0.5)
     assert np.isnan(half[:, :4]).all() and np.isfinite(half[:, 8:-8]).all()
+
+
+def test_unmatchable_inputs_raise_pair_error() -> None:
+    from kaguyadem.errors import PairError
+
+    flat = np.full((96, 96), 500.0, np.float32)
+    with pytest.raises(PairError, match="no texture"):
+        st.match_pair(flat, flat)
+    with pytest.raises(PairError, match="no valid pixels"):
+        st.match_pair(np.full((64, 64), np.nan), np.full((64, 64), np.nan))
+    rng = np.random.default_rng(0)
+    white = rng.random((96, 96)).astype(np.float32) * 100  # no texture above the noise
+    assert np.isnan(st.match(white, white)).all()
