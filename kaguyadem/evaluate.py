@@ -435,7 +435,7 @@ def residual_examples(
 
 
 def plot_residual_maps(path: str | os.PathLike, examples: Sequence[Mapping[str, Any]]) -> None:
-    """Rows of TC1 | true residual | each method's prediction, one shared colour scale (PNG)."""
+    """Rows of TC1 | actual residual d_c - d_u | each method's prediction, one shared colour scale (PNG)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -455,7 +455,9 @@ def plot_residual_maps(path: str | os.PathLike, examples: Sequence[Mapping[str, 
     for i, ex in enumerate(examples):
         axes[i, 0].imshow(ex["tc1"], cmap="gray")
         axes[i, 0].set_ylabel(ex.get("title", ""), fontsize=7)
-        panels = [("true residual", ex["residual"])] + [(m, ex["predictions"][m]) for m in methods]
+        panels = [("actual residual d_c - d_u", ex["residual"])] + [
+            (m, ex["predictions"][m]) for m in methods
+        ]
         for j, (name, arr) in enumerate(panels, start=1):
             im = axes[i, j].imshow(arr, cmap="RdBu_r", vmin=-vmax, vmax=vmax)
             if i == 0:
