@@ -15,8 +15,10 @@ Prints ONE table: per test case and method the error SD, RMS, median and 99th pe
   window), which removes the sub-window relief no window matcher can resolve.
 
 The OpenCV matchers get the same global line offset as kaguyadem (the right image is shifted
-by it and they search +-32 px around it) on transposed 8-bit images (lines become OpenCV's
-horizontal axis); their disparity is the sub-pixel ``int16 / 16`` output. Pandora (CNES) is
+by it and they search +-32 px around it, 64 disparities) on transposed 8-bit images (lines
+become OpenCV's horizontal axis); their disparity is the sub-pixel ``int16 / 16`` output.
+``OpenCV SGBM`` is the 5-path mode, ``SGBM 3way`` the faster 3-way mode (block 5, P1/P2 =
+8/32 * 25, uniqueness 5, speckle filter 100/2), StereoBM uses 15 x 15 blocks. Pandora (CNES) is
 used only if ``import pandora`` works (it is not installed by default: its numba/xarray
 stack is heavy). Timings are wall clock on a shared machine: noisy.
 """
@@ -107,7 +109,7 @@ def opencv_match(left: np.ndarray, right: np.ndarray, offset: int, method: str) 
     lt = np.ascontiguousarray(_to8(left).T)
     rt = np.ascontiguousarray(_to8(rs).T)
     ndisp = 2 * SEARCH_PX
-    if method == "sgbm":
+    if method in ("sgbm", "sgbm3"):
         bs = 5
         matcher = cv2.StereoSGBM.create(
             minDisparity=-SEARCH_PX,
@@ -119,7 +121,7 @@ def opencv_match(left: np.ndarray, right: np.ndarray, offset: int, method: str) 
             uniquenessRatio=5,
             speckleWindowSize=100,
             speckleRange=2,
-            mode=cv2.STEREO_SGBM_MODE_SGBM,
+            mode=cv2.STEREO_SGBM_MODE_SGBM if method == "sgbm" else cv2.STEREO_SGBM_MODE_SGBM_3WAY,
         )
     else:
         matcher = cv2.StereoBM.create(numDisparities=ndisp, blockSize=15)
@@ -177,7 +179,11 @@ def run_case(
     t1 = time.perf_counter()
     rows.append(_row(case, "kaguyadem", res.disparity_px, truth, region, t1 - t0))
     offset = int(res.info["offset_lines_int"])
-    for method, name in (("sgbm", "OpenCV StereoSGBM"), ("bm", "OpenCV StereoBM")):
+    for method, name in (
+        ("sgbm", "OpenCV SGBM"),
+        ("sgbm3", "OpenCV SGBM 3way"),
+        ("bm", "OpenCV StereoBM"),
+    ):
         t0 = time.perf_counter()
         d = opencv_match(left, right, offset, method)
         rows.append(_row(case, name, d, truth, region, time.perf_counter() - t0))
