@@ -46,7 +46,7 @@ shift_experiment:
 tiles:
   size: 256
   stride: 64
-  min_valid_fraction: 0.7
+  min_valid_fraction: 0.4   # the loss is masked: partly valid tiles still teach
 
 split:
   by: pair               # "pair" (grouped, default) or "tile" (the paper's random tile split)

@@ -173,6 +173,20 @@ def _check_pair_labels(tc1: str, tc2: str, l1: Any, l2: Any) -> None:
         )
 
 
+def _match(
+    dn1: np.ndarray, dn2: np.ndarray, tc1: str, tc2: str, stereo: Mapping[str, Any] | None
+) -> Any:
+    """``stereo.match_pair``, with the product named in any error it raises."""
+    from . import stereo as st
+
+    try:
+        return st.match_pair(dn1, dn2, **dict(stereo or {}))
+    except KaguyaDemError as exc:
+        if exc.path is not None:
+            raise
+        raise type(exc)(f"{exc.problem} (pair with {Path(tc2).name})", tc1) from exc
+
+
 def disparity_stage(
     tc1: str,
     tc2: str,
@@ -185,13 +199,12 @@ def disparity_stage(
 ) -> dict[str, Any]:
     """Match a TC1/TC2 pair; write disparity and quality GeoTIFFs, info JSON and a preview."""
     from . import pds, plots
-    from . import stereo as st
     from .dem import write_geotiff
 
     dn1, l1 = pds.read_image(tc1)
     dn2, l2 = pds.read_image(tc2)
     _check_pair_labels(tc1, tc2, l1, l2)
-    result = st.match_pair(dn1, dn2, **dict(stereo or {}))
+    result = _match(dn1, dn2, tc1, tc2, stereo)
     disp = result.disparity_px
     meta = {"tc1": str(tc1), "tc2": str(tc2), "q_table_id": l1.q_table_id, **result.info}
     valid = np.isfinite(disp)
@@ -860,7 +873,6 @@ def apply_stage(
 ) -> dict[str, Any]:
     """Correct a compressed TC pair: match, predict the residual, write disparity/DEM/hillshade."""
     from . import jpeg, pds, tiles
-    from . import stereo as st
     from .dem import plot_hillshades, write_geotiff
     from .train import load_model
 
@@ -877,7 +889,7 @@ def apply_stage(
     check_model_table(meta, l1.q_table_id, model_dir, force)
     stats = meta.get("stats") or json.loads((Path(model_dir) / "stats.json").read_text())
 
-    result = st.match_pair(dn1, dn2, **dict(stereo or {}))
+    result = _match(dn1, dn2, tc1, tc2, stereo)
     disp = result.disparity_px
     if np.isfinite(disp).mean() < 0.05:
         raise PairError("fewer than 5% of pixels matched: texture-less scene or no overlap", tc1)
