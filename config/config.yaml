@@ -53,7 +53,7 @@ split:
   test_fraction: 0.1
   min_test_pairs: 2      # with few pairs, still hold out at least this many
   seed: 0
-  holdout_tables: []     # tables never seen in training (all their tiles go to the test split)
+  holdout_tables: [DRV_S056]  # never seen in training: scored on the test pairs (generalisation)
 
 # Stage 5: learning the residual.
 methods: [none, lpf, unet, unet_tablecond, diffusion, stereonet]

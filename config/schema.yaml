@@ -82,7 +82,7 @@ properties:
     properties:
       size: {type: integer, minimum: 32, multipleOf: 8, default: 256}
       stride: {type: integer, minimum: 8, multipleOf: 8, default: 128}
-      min_valid_fraction: {type: number, minimum: 0, maximum: 1, default: 0.7}
+      min_valid_fraction: {type: number, minimum: 0, maximum: 1, default: 0.4}
     default: {}
   split:
     type: object

@@ -613,6 +613,13 @@ def report_stage(*, results_dir: str, summary: str) -> str:
             "### By DN band\n\n"
             + _md_table(bands[["method", "dn_band", "n_pixels", "err_sd_px", "r", "r2"]], ".4f")
         )
+    held = stats.get("holdout_tables") or []
+    held_rows = overall[overall["table"].isin(held) & (overall["dn_band"] == "all")]
+    if not held_rows.empty:
+        parts.append(
+            f"### Held-out table ({', '.join(held)}: never seen in training)\n\n"
+            + _md_table(held_rows[[c for c in keep if c in held_rows.columns]], ".4f")
+        )
     dem = pd.read_csv(res / "dem" / "metrics.csv")
     sel = dem[dem["band"] == "all"]
     dcols = [

@@ -780,7 +780,7 @@ def write_pair(pair: SyntheticPair, out_dir: str | os.PathLike) -> dict[str, Pat
     """Write a pair: two PDS3 products, truth DEM/disparity GeoTIFFs, scene.json, a figure.
 
     File names: ``<product_id>.lbl/.img`` for TC1 and TC2, ``<pair_id>_truth_dem_m.tif``,
-    ``<pair_id>_truth_disparity_px.tif``, ``<pair_id>_overview.png`` and ``scene.json``
+    ``<pair_id>_truth_disparity_px.tif``, ``overview.png`` and ``scene.json``
     (its ``files`` hold the names relative to ``out_dir``). Returns the paths by key
     (``tc1_lbl``, ``tc1_img``, ``tc2_lbl``, ``tc2_img``, ``truth_dem``, ``truth_disparity``,
     ``figure``, ``scene_json``). Every file is written atomically.
@@ -805,7 +805,7 @@ def write_pair(pair: SyntheticPair, out_dir: str | os.PathLike) -> dict[str, Pat
     _write_raster(
         paths["truth_disparity"], pair.disparity_px, pair.tc1_label, {**tags, "UNIT": "px"}
     )
-    paths["figure"] = out / f"{pair.pair_id}_overview.png"
+    paths["figure"] = out / "overview.png"
     atomic.save_figure(paths["figure"], plot_pair(pair))
     paths["scene_json"] = out / "scene.json"
     meta = {

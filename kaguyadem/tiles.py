@@ -368,19 +368,32 @@ def evaluation_tiles(
 ) -> pd.DataFrame:
     """The tiles every method is scored on: ``split`` tiles, at most ``max_tiles`` of them.
 
-    The subset is deterministic and spread over tables and pairs (round-robin over the
-    (table, pair) groups in sorted order), so every method sees exactly the same tiles —
-    cheap methods are not scored on more data than an expensive sampler.
+    The subset is deterministic and spread over tables first, then pairs: round-robin over
+    the tables (sorted), each table taking its tiles in an order that alternates between the
+    pairs. So every table (a held-out one included) is scored once ``max_tiles`` reaches the
+    number of tables, and every method sees exactly the same tiles.
     """
     tiles = index[index["split"] == split].sort_values("tile_id", kind="stable")
     if max_tiles is None or len(tiles) <= int(max_tiles):
         return tiles
-    groups = [g for _, g in tiles.groupby(["table", "pair"], sort=True)]
-    picked: list[int] = []
+    queues = []
+    for t, (_, by_table) in enumerate(tiles.groupby("table", sort=True)):
+        per_pair = [list(g.index) for _, g in by_table.groupby("pair", sort=True)]
+        shift = t % len(per_pair)  # neighbouring tables start at different pairs
+        per_pair = per_pair[shift:] + per_pair[:shift]
+        order = [
+            i
+            for depth in range(max(map(len, per_pair)))
+            for q in per_pair
+            if depth < len(q)
+            for i in [q[depth]]
+        ]
+        queues.append(order)
+    picked: list = []
     depth = 0
     while len(picked) < int(max_tiles):
-        for g in groups:
-            if depth < len(g) and len(picked) < int(max_tiles):
-                picked.append(g.index[depth])
+        for q in queues:
+            if depth < len(q) and len(picked) < int(max_tiles):
+                picked.append(q[depth])
         depth += 1
-    return tiles.loc[sorted(picked, key=lambda i: tiles.index.get_loc(i))]
+    return tiles.loc[sorted(picked, key=tiles.index.get_loc)]

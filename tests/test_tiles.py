@@ -129,3 +129,17 @@ def test_same_seed_same_split_and_holdout(tmp_path):
     tile_split = tiles.assign_split(frame, by="tile", test_fraction=0.25, seed=1)
     again = tiles.assign_split(frame.sample(frac=1.0, random_state=0), by="tile", test_fraction=0.25, seed=1)
     assert tile_split.set_index("tile_id")["split"].equals(again.set_index("tile_id")["split"].loc[tile_split["tile_id"]])
+
+
+def test_evaluation_tiles_cover_every_table_and_alternate_pairs():
+    rows = [{"tile_id": f"{p}/{t}/{k}", "pair": p, "table": t, "split": "test"}
+            for p in ("pA", "pB") for t in ("T1", "T2", "T3") for k in range(4)]
+    rows += [{"tile_id": "pC/T1/0", "pair": "pC", "table": "T1", "split": "train"}]
+    index = pd.DataFrame(rows)
+    assert len(tiles.evaluation_tiles(index)) == 24  # all test tiles, no train tile
+    sub = tiles.evaluation_tiles(index, max_tiles=3)
+    assert sorted(sub["table"]) == ["T1", "T2", "T3"]
+    assert set(sub["pair"]) == {"pA", "pB"}
+    six = tiles.evaluation_tiles(index, max_tiles=6)
+    assert (six.groupby("table")["pair"].nunique() == 2).all()
+    assert six.equals(tiles.evaluation_tiles(index.sample(frac=1.0, random_state=1), max_tiles=6))

@@ -4,6 +4,13 @@
 rule synthesize:
     output:
         scene="results/synthetic/{scene}/scene.json",
+        figure=report(
+            "results/synthetic/{scene}/overview.png",
+            caption="../report/synthetic.rst",
+            category="1. Pairs",
+            subcategory="Synthetic scenes",
+            labels={"scene": "{scene}"},
+        ),
     params:
         seed=config["synthetic"]["seed"],
         shape=config["synthetic"]["shape"],
