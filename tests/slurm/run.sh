@@ -73,9 +73,6 @@ fi
 PROFILE=${KAGUYADEM_SLURM_PROFILE:-$REPO/profiles/slurm}
 [ -f "$PROFILE/config.yaml" ] || fail "no $PROFILE/config.yaml"
 [ -x "$SNAKEMAKE" ] || fail "no snakemake at $SNAKEMAKE (make the .venv first)"
-"$PYTHON" -c "import snakemake_executor_plugin_slurm" 2>/dev/null ||
-    fail "snakemake-executor-plugin-slurm is not installed: $REPO/.venv/bin/pip install -e '.[slurm]'"
-
 # ---------------------------------------------------------------- is a foreign Slurm here?
 foreign_slurm() {
     if pgrep -x slurmctld >/dev/null || pgrep -x slurmd >/dev/null; then
@@ -123,6 +120,12 @@ if [ -n "$missing" ]; then
     refuse_if_foreign # a distribution may start its own daemons on install
 else
     step "install: slurm-wlm and munge already present"
+fi
+# The executor plugin (pyproject's `slurm` extra; the same pin as there).
+PLUGIN="snakemake-executor-plugin-slurm==2.8.0"
+if ! "$PYTHON" -c "import snakemake_executor_plugin_slurm" 2>/dev/null; then
+    step "install: $PLUGIN into $(dirname "$(dirname "$PYTHON")")"
+    "$PYTHON" -m pip install -q "$PLUGIN" || fail "pip install $PLUGIN failed"
 fi
 
 # ---------------------------------------------------------------- cleanup (runs on any exit)
