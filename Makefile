@@ -13,9 +13,9 @@ $(BIN)/activate:
 	$(BIN)/pip install --upgrade pip >/dev/null
 	# torch is pinned: 2.13.0 takes the local CPU build; an unpinned torch pulls CUDA (GBs)
 	$(BIN)/pip install "torch==2.13.0"
-	$(BIN)/pip install -e ".[dev]"
+	$(BIN)/pip install -e ".[dev,slurm]"
 
-## setup: create .venv and install kaguyadem with its dev extras
+## setup: create .venv and install kaguyadem with its dev and slurm extras
 setup: $(BIN)/activate
 
 ## demo: the whole workflow on the bundled synthetic default, then the HTML report
