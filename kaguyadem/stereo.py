@@ -943,8 +943,14 @@ class _Refiner:
                 v_qq -= mq * mq
                 res_var = v_qq - a_new * c_lq - gam * c_gq
                 np.maximum(res_var, 0.0, out=res_var)
+                # ZNCC of the left window with the warp at this window's own disparity:
+                # remove the first-order term g0 * dr[p] * G from qv (it depends on the
+                # tile's reference cd, which made the quality jump at tile seams)
+                gd = dr * g0
+                cov = c_lq - gd * cLG
+                var_q = v_qq - 2.0 * gd * c_gq + gd * gd * vGG
                 with np.errstate(invalid="ignore", divide="ignore"):
-                    zncc = c_lq / np.sqrt(np.maximum(vLL * v_qq, 1e-20))
+                    zncc = cov / np.sqrt(np.maximum(vLL * var_q, 1e-20))
                     sigma = np.sqrt(res_var * np.maximum(i22, 0) / self.n_eff) / np.abs(a_new)
                 a_f = a_new.copy()
                 rok = cv2.remap(
