@@ -63,17 +63,21 @@ train:
   # Per method: epochs, batch, lr, crop, time_budget_min (stop after N minutes: keeps the demo
   # fast on a CPU; set null on a GPU to train all epochs), model: {constructor options}.
   unet:
-    epochs: 40
-    batch: 8
+    epochs: 200
+    batch: 16
     lr: 0.002
-    crop: 128
+    warmup_steps: 20
+    crop: 64               # small crops: more gradient steps in the CPU budget (tiles are 256)
     time_budget_min: 1.25
+    model: {channels: [16, 32, 64, 128]}
   unet_tablecond:
-    epochs: 40
-    batch: 8
+    epochs: 200
+    batch: 16
     lr: 0.002
-    crop: 128
+    warmup_steps: 20
+    crop: 64
     time_budget_min: 1.25
+    model: {channels: [16, 32, 64, 128]}
   diffusion:
     epochs: 40
     batch: 8

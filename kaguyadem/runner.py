@@ -39,16 +39,40 @@ def set_threads(threads: int | None) -> None:
         sys.modules["torch"].set_num_threads(threads)
 
 
+class _Tee:
+    """A text stream that writes to several streams (the console and the rule's log)."""
+
+    def __init__(self, *streams: Any) -> None:
+        self.streams = streams
+
+    def write(self, text: str) -> int:
+        for stream in self.streams:
+            stream.write(text)
+        return len(text)
+
+    def flush(self) -> None:
+        for stream in self.streams:
+            stream.flush()
+
+    def isatty(self) -> bool:
+        return False
+
+
 def setup_logging(log_path: str | None = None, level: int = logging.INFO) -> None:
-    """Log to stderr and, if given, to ``log_path`` (appending)."""
-    handlers: list[logging.Handler] = [logging.StreamHandler(sys.stderr)]
+    """Log records to stderr; with ``log_path``, stdout and stderr also go to that file.
+
+    So a rule's ``log:`` file holds everything its job printed (progress, per-epoch
+    summaries, warnings and the final error line), and the console still shows it.
+    """
     if log_path:
         os.makedirs(os.path.dirname(log_path) or ".", exist_ok=True)
-        handlers.append(logging.FileHandler(log_path, mode="a"))
+        fh = open(log_path, "a", buffering=1)  # noqa: SIM115 - lives as long as the job
+        sys.stdout = _Tee(sys.__stdout__, fh)
+        sys.stderr = _Tee(sys.__stderr__, fh)
     logging.basicConfig(
         level=level,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
-        handlers=handlers,
+        handlers=[logging.StreamHandler(sys.stderr)],
         force=True,
     )
 
