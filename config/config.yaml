@@ -68,7 +68,7 @@ train:
     lr: 0.002
     warmup_steps: 20
     crop: 64               # small crops: more gradient steps in the CPU budget (tiles are 256)
-    time_budget_min: 1.25
+    time_budget_min: 1.0
     model: {channels: [16, 32, 64, 128]}
   unet_tablecond:
     epochs: 200
@@ -76,7 +76,7 @@ train:
     lr: 0.002
     warmup_steps: 20
     crop: 64
-    time_budget_min: 1.25
+    time_budget_min: 1.0
     model: {channels: [16, 32, 64, 128]}
   diffusion:
     epochs: 40
@@ -96,11 +96,11 @@ train:
 infer:
   # Every method is scored on the same test tiles: at most max_tiles, spread over tables and
   # pairs (null: all test tiles). The CPU demo keeps it small for the diffusion sampler.
-  max_tiles: 32
+  max_tiles: 96
   batch: 8
   diffusion:
-    n_samples: 2         # posterior mean of K samples; their SD is the uncertainty map
-    steps: 8             # DDIM steps (the paper: 1000 ancestral steps, sampler: ddpm)
+    n_samples: 4         # posterior mean of K samples; their SD is the uncertainty map
+    steps: 12            # DDIM steps (the paper: 1000 ancestral steps, sampler: ddpm)
 
 # Stage 6: DEMs for the test pairs, and the `apply` path.
 dem:

@@ -314,10 +314,21 @@ def tile_stage(
 
 
 def tile_index_stage(
-    shards: Sequence[str], *, index: str, stats: str, counts: str, split: Mapping[str, Any]
+    shards: Sequence[str],
+    *,
+    index: str,
+    stats: str,
+    counts: str,
+    split: Mapping[str, Any],
+    pairs: str | None = None,
 ) -> dict[str, Any]:
-    """Index all shards, assign the split, compute training statistics, count tiles."""
+    """Index all shards, assign the split, compute training statistics, count tiles.
+
+    With ``pairs`` (the pair table) the test pairs are drawn from all selected pairs, as the
+    DEM stage does, even if some pair yielded no tile.
+    """
     from . import tiles
+    from .pairs import read_pairs
 
     tiles_dir = Path(index).parent
     kw = {
@@ -325,6 +336,8 @@ def tile_index_stage(
         for k in ("by", "test_fraction", "min_test_pairs", "seed", "holdout_tables")
         if k in split
     }
+    if pairs:
+        kw["pair_ids"] = list(read_pairs(pairs)["pair_id"])
     frame, stat = tiles.build_index(shards, tiles_dir, **kw)
     dropped = 0
     for shard in shards:

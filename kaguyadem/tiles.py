@@ -257,6 +257,7 @@ def assign_split(
     min_test_pairs: int = 2,
     seed: int = 0,
     holdout_tables: Sequence[str] = (),
+    pair_ids: Sequence[str] | None = None,
 ) -> pd.DataFrame:
     """Add the ``split`` column: ``train``, ``test`` or ``unused``.
 
@@ -264,6 +265,9 @@ def assign_split(
     Tiles of ``holdout_tables`` never train: on test pairs they are ``test`` (to measure
     generalisation to an unseen table), on training pairs ``unused`` (the scene was seen).
     With ``by="tile"`` tiles are drawn at random (``test_fraction``), as in the paper.
+    ``pair_ids``: all selected pairs (default: the pairs present in ``index``); the test
+    pairs are drawn from this list, so they do not change when a pair yields no tile, and
+    they agree with :func:`test_pairs` on the pair table (used for the full-scene DEMs).
     """
     out = index.copy()
     holdout = set(holdout_tables)
@@ -277,7 +281,7 @@ def assign_split(
     else:
         tests = set(
             test_pairs(
-                out["pair"].unique(),
+                out["pair"].unique() if pair_ids is None else pair_ids,
                 by=by,
                 test_fraction=test_fraction,
                 min_test_pairs=min_test_pairs,

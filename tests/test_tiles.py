@@ -143,3 +143,12 @@ def test_evaluation_tiles_cover_every_table_and_alternate_pairs():
     six = tiles.evaluation_tiles(index, max_tiles=6)
     assert (six.groupby("table")["pair"].nunique() == 2).all()
     assert six.equals(tiles.evaluation_tiles(index.sample(frac=1.0, random_state=1), max_tiles=6))
+
+
+def test_split_draws_test_pairs_from_the_full_pair_list():
+    ids = [f"p{i}" for i in range(6)]
+    expected = set(tiles.test_pairs(ids, test_fraction=0.1, min_test_pairs=2, seed=0))
+    present = [p for p in ids if p != sorted(expected)[0]]  # one test pair yielded no tile
+    frame = pd.DataFrame({"tile_id": [f"{p}/A/0_0" for p in present], "pair": present, "table": "A"})
+    split = tiles.assign_split(frame, test_fraction=0.1, min_test_pairs=2, seed=0, pair_ids=ids)
+    assert set(split.loc[split["split"] == "test", "pair"]) == expected & set(present)

@@ -29,6 +29,7 @@ rule tile:
 rule tile_index:
     input:
         shards=all_shards,
+        pairs="results/pairs.csv",
     output:
         index="results/tiles/index.csv",
         stats="results/tiles/stats.json",

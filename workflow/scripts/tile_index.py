@@ -13,4 +13,5 @@ if "snakemake" in globals():
         stats=sm.output.stats,
         counts=sm.output.counts,
         split=sm.params.split,
+        pairs=sm.input.pairs,
     )
