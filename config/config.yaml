@@ -68,7 +68,7 @@ train:
     lr: 0.002
     warmup_steps: 20
     crop: 64               # small crops: more gradient steps in the CPU budget (tiles are 256)
-    time_budget_min: 0.9
+    time_budget_min: 0.6
     model: {channels: [16, 32, 64, 128]}
   unet_tablecond:
     epochs: 200
@@ -76,32 +76,32 @@ train:
     lr: 0.002
     warmup_steps: 20
     crop: 64
-    time_budget_min: 0.9
+    time_budget_min: 0.6
     model: {channels: [16, 32, 64, 128]}
   diffusion:
     epochs: 40
     batch: 8
     lr: 0.0005
     crop: 64
-    time_budget_min: 0.9
+    time_budget_min: 0.6
     model: {preset: demo}          # "paper": the Palette-size UNet, for a GPU
   stereonet:
     epochs: 40
     batch: 4
     lr: 0.001
     crop: 96
-    time_budget_min: 0.9
+    time_budget_min: 0.6
     model: {iters: 4}
 
 infer:
   # Every method is scored on the same test tiles: at most max_tiles, spread over tables and
   # pairs (null: all test tiles). The CPU demo keeps it small for the diffusion sampler.
-  max_tiles: 40
+  max_tiles: 32
   batch: 8
   diffusion:
     # ~0.23 s per 256x256 UNet evaluation on 2 CPU cores: K samples x steps evaluations a tile
     n_samples: 2         # posterior mean of K samples; their SD is the uncertainty map
-    steps: 6             # DDIM steps (the paper: 1000 ancestral steps, sampler: ddpm)
+    steps: 4             # DDIM steps (the paper: 1000 ancestral steps, sampler: ddpm)
 
 # Stage 6: DEMs for the test pairs, and the `apply` path.
 dem:
