@@ -91,6 +91,7 @@ train:
     lr: 0.001
     crop: 96
     time_budget_min: 0.6
+    max_steps_per_epoch: 30  # its recurrent updates make an epoch of 500 tiles ~80 s on a CPU
     model: {iters: 4}
 
 infer:
