@@ -606,7 +606,7 @@ def plot_error_maps(
     """Height-error maps (top row) and optional slope-error maps (bottom row) as a PNG.
 
     Each row shares one symmetric diverging colour scale (``+-limit``, default the 99th
-    percentile of |error| over the row) with a colourbar. ``slope_baseline_m`` only labels
+    percentile of |error| of the row's first map, the uncorrected DEM) with a colourbar. ``slope_baseline_m`` only labels
     the slope row. See :func:`error_maps`.
     """
     if not errors:
@@ -620,7 +620,9 @@ def plot_error_maps(
     ncol = max(len(m) for _, m, _ in rows)
     fig, axes = _grid(ncol, len(rows))
     for r, (label, maps, limit) in enumerate(rows):
-        lim = limit if limit is not None else _symmetric_limit(list(maps.values()))
+        # scale to the first map (the uncorrected DEM): corrections that help look paler,
+        # ones that hurt saturate
+        lim = limit if limit is not None else _symmetric_limit([next(iter(maps.values()))])
         image = None
         for c in range(ncol):
             ax = axes[r][c]
@@ -633,7 +635,7 @@ def plot_error_maps(
             image = ax.imshow(
                 maps[key], cmap="RdBu_r", vmin=-lim, vmax=lim, interpolation="nearest"
             )
-            ax.set_title(f"{(titles or {}).get(key, key)}: {label}")
+            ax.set_title(f"{(titles or {}).get(key, key)}\n{label}", fontsize=9)
         fig.colorbar(image, ax=list(axes[r]), label=label, shrink=0.85)
     if suptitle:
         fig.suptitle(suptitle)

@@ -1,6 +1,7 @@
 """Interrupts and reruns: kill the workflow in the disparity and train stages (SIGINT to the
 process group, SIGKILL of the main process), recover with the documented commands, and get
-outputs identical to an uninterrupted run; the same config and seed give identical results."""
+outputs identical to an uninterrupted run (compared by content with the Slurm test's
+``tests/slurm/compare_outputs.py``); the same config and seed give identical results."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from pathlib import Path
 
 import pytest
 from conftest import run_snakemake, snakemake_cmd
-from fingerprint import fingerprints
+from slurm.compare_outputs import compare_trees
 
 pytestmark = pytest.mark.slow
 
@@ -90,8 +91,5 @@ def test_interrupted_runs_recover_to_identical_outputs(e2e_run, tmp_path):
     assert done.returncode == 0, (done.stdout + done.stderr)[-4000:]
     assert not _no_temp_files(work)
 
-    reference = fingerprints(e2e_run / "results")
-    recovered = fingerprints(work / "results")
-    assert set(recovered) == set(reference)
-    differing = sorted(k for k in reference if reference[k] != recovered[k])
-    assert not differing, differing[:20]
+    equal, problems = compare_trees(e2e_run / "results", work / "results")
+    assert equal and not problems, problems[:20]
