@@ -8,7 +8,7 @@ catalog:
 
 # The synthetic generator (used when catalog.source is "synthetic").
 synthetic:
-  n_pairs: 6
+  n_pairs: 5
   shape: [320, 320]      # lines x samples of each image (3208 x 4656 also works)
   seed: 2025
   # extra kaguyadem.synth.make_pair keyword arguments for every scene; d0_px is the disparity
@@ -68,7 +68,7 @@ train:
     lr: 0.002
     warmup_steps: 20
     crop: 64               # small crops: more gradient steps in the CPU budget (tiles are 256)
-    time_budget_min: 0.6
+    time_budget_min: 0.5
     model: {channels: [16, 32, 64, 128]}
   unet_tablecond:
     epochs: 200
@@ -76,22 +76,22 @@ train:
     lr: 0.002
     warmup_steps: 20
     crop: 64
-    time_budget_min: 0.6
+    time_budget_min: 0.5
     model: {channels: [16, 32, 64, 128]}
   diffusion:
     epochs: 40
     batch: 8
     lr: 0.0005
     crop: 64
-    time_budget_min: 0.6
+    time_budget_min: 0.5
     model: {preset: demo}          # "paper": the Palette-size UNet, for a GPU
   stereonet:
     epochs: 40
     batch: 4
     lr: 0.001
     crop: 96
-    time_budget_min: 0.6
-    max_steps_per_epoch: 30  # its recurrent updates make an epoch of 500 tiles ~80 s on a CPU
+    time_budget_min: 0.5
+    max_steps_per_epoch: 15  # its recurrent updates make an epoch of 500 tiles ~80 s on a CPU
     model: {iters: 4}
 
 infer:
