@@ -594,10 +594,11 @@ def train(
 
     run_seconds = 0.0
     stopped = "epochs"
-    if start_epoch >= epochs or (budget_s is not None and elapsed_prev >= budget_s):
-        stopped = "already_done"
+    already_done = start_epoch >= epochs or (budget_s is not None and elapsed_prev >= budget_s)
+    if already_done:  # keep why the training ended: a rerun must not change the model's metadata
+        stopped = str(meta.get("stopped") or "epochs")
     epoch = start_epoch
-    while stopped == "epochs" and epoch < epochs:
+    while not already_done and stopped == "epochs" and epoch < epochs:
         stream.set_epoch(epoch)
         torch.manual_seed(seed * 100_003 + epoch + 1)
         t0 = time.perf_counter()
@@ -707,6 +708,6 @@ def train(
         val_loss=float(last.get("val_loss", float("nan")) or float("nan")),
         images_per_s=float(last.get("images_per_s", float("nan")) or float("nan")),
         seconds=run_seconds,
-        stopped=stopped,
+        stopped="already_done" if already_done else stopped,
         log=frame,
     )

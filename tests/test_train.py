@@ -110,9 +110,12 @@ def test_resume_after_interruption_equals_uninterrupted(toy, trained, tmp_path, 
     assert a.keys() == b.keys()
     for k in a:
         assert torch.equal(a[k], b[k]), k  # deterministic CPU run: bitwise identical
-    # a finished run resumed again does no more epochs
+    # a finished run resumed again does no more epochs and leaves the model's metadata as is
+    before = json.loads((out / "model.json").read_text())
     again = _run(toy, out)
     assert again.stopped == "already_done" and again.epochs_done == 2
+    after = json.loads((out / "model.json").read_text())
+    assert after["train"]["stopped"] == before["train"]["stopped"] == "epochs"
 
 
 def test_corrupt_checkpoint_and_model_files_raise_checkpoint_error(toy, trained, tmp_path):
