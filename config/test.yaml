@@ -1,4 +1,5 @@
 # Tiny configuration for the test suite: 3 small synthetic pairs, 2 tables, short training.
+# Run from the repository it is merged over config/config.yaml, so it sets every key that matters.
 catalog:
   source: synthetic
 synthetic:
@@ -24,11 +25,14 @@ split:
   test_fraction: 0.1
   min_test_pairs: 1
   seed: 0
+  holdout_tables: []   # explicit: run from the repository, config/config.yaml is merged in
 methods: [none, lpf, unet, unet_tablecond]
 train:
   device: cpu
   unet: {epochs: 2, batch: 4, lr: 0.002, crop: 48, time_budget_min: null}
   unet_tablecond: {epochs: 2, batch: 4, lr: 0.002, crop: 48, time_budget_min: null}
+infer:
+  max_tiles: null
 dem:
   tables: [SF008S_A]
   methods: [lpf, unet]
