@@ -352,18 +352,7 @@ def _md_table(df: pd.DataFrame, cols: list[str]) -> str:
 
 def metrics_markdown(overall_df: pd.DataFrame, per_pair_df: pd.DataFrame) -> str:
     """Markdown tables: overall, by DN band, by table, per pair (all tables)."""
-    base = [
-        "method",
-        "n_pixels",
-        "err_mean_px",
-        "err_sd_px",
-        "err_mean_m",
-        "err_sd_m",
-        "r",
-        "r2",
-        "slope",
-        "offset",
-    ]
+    base = [c for c in COLUMNS if c not in ("pair", "dn_band", "table")]
     if "err_true_sd_px" in overall_df.columns:
         base += ["err_true_mean_px", "err_true_sd_px"]
     o = overall_df
