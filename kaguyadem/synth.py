@@ -46,7 +46,7 @@ import numpy as np
 from . import atomic, terrain
 from .constants import MOON_RADIUS_M, TC_ADC_BITS, TC_FULL_SWATH_SAMPLES, TC_LOOK_ANGLE_DEG, gsd_m
 from .errors import KaguyaDemError
-from .pds import TCLabel
+from .pds import DEFAULT_INVALID_VALUES, TCLabel
 
 #: Default spacecraft altitude (km): the one that makes the nadir GSD exactly 10 m.
 DEFAULT_ALTITUDE_KM: float = 10.0 / 9.66e-5 / 1000.0
@@ -65,8 +65,6 @@ PSF_SIGMA_PX: float = 0.5
 AMBIENT_FRACTION: float = 0.02
 #: Default constant disparity offset (px).
 DEFAULT_D0_PX: float = 97.0
-#: Invalid-value codes written into the labels.
-INVALID_VALUES: tuple[float, ...] = (-20000.0, -21000.0, -22000.0, -23000.0)
 
 _SCENE_TYPES = ("mare", "highland")
 _TYPE_DEFAULTS = {
@@ -628,7 +626,7 @@ def make_pair(seed: int, shape: tuple[int, int] = (512, 512), **scene: Any) -> S
             line_samples=n_samples,
             scaling_factor=1.0,
             offset=0.0,
-            invalid_values=INVALID_VALUES,
+            invalid_values=DEFAULT_INVALID_VALUES,
             revolution_number=p["revolution"],
             swath_mode_id="NOMINAL",
             first_pixel_number=first_pixel,

@@ -304,7 +304,6 @@ def compute_stats(index: pd.DataFrame, tiles_dir: str | os.PathLike, size: int) 
     log_dn: list[np.ndarray] = []
     dn_samples: list[np.ndarray] = []
     n = s1 = s2 = 0.0
-    hp_n = hp_s2 = 0.0
     rng = np.random.default_rng(0)
     for shard, rows in train.groupby("shard", sort=True):
         data = read_shard(Path(tiles_dir) / shard)
@@ -320,10 +319,6 @@ def compute_stats(index: pd.DataFrame, tiles_dir: str | os.PathLike, size: int) 
             n += res.size
             s1 += res.sum()
             s2 += np.square(res).sum()
-            dc = data["disp_c"][k]
-            hp = dc - cv2.GaussianBlur(np.nan_to_num(dc, nan=float(np.nanmean(dc))), (0, 0), 8.0)
-            hp_n += m.sum()
-            hp_s2 += np.square(hp[m].astype(np.float64)).sum()
     all_dn = np.concatenate(dn_samples)
     all_log = np.concatenate(log_dn)
     mean = s1 / n
@@ -333,7 +328,6 @@ def compute_stats(index: pd.DataFrame, tiles_dir: str | os.PathLike, size: int) 
         "dn_log_std": float(all_log.std()),
         "residual_mean": float(mean),
         "residual_sd": float(np.sqrt(max(s2 / n - mean * mean, 1e-12))),
-        "disp_hp_sd": float(np.sqrt(hp_s2 / max(hp_n, 1))),
         "tile_size": int(size),
         "n_train": int((index["split"] == "train").sum()),
         "n_test": int((index["split"] == "test").sum()),

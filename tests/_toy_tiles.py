@@ -122,7 +122,6 @@ def write_toy_dataset(
         "dn_log_std": float(np.log(dn_all).std()),
         "residual_mean": float(res_all.mean()),
         "residual_sd": float(res_all.std()),
-        "disp_hp_sd": 0.1,
         "tile_size": tile,
         "n_train": int((index["split"] == "train").sum()),
         "n_test": int((index["split"] == "test").sum()),
