@@ -26,4 +26,15 @@ include: "workflow/rules/report.smk"
 rule all:
     input:
         rules.report.output,
+        # every output of every stage, so a rerun completes a half-written job (common.smk)
+        stage_synthesize,
+        stage_select,
+        stage_compress,
+        stage_disparity,
+        stage_tile,
+        stage_train,
+        stage_infer,
+        stage_evaluate,
+        stage_dem,
+        stage_apply,
     default_target: True

@@ -48,6 +48,15 @@ def _group_alive(pgid: int) -> bool:
         return False
 
 
+def _wait_for_group(pgid: int, timeout: float = 300) -> None:
+    """Wait until no process of the run is left (then kill what still is)."""
+    deadline = time.time() + timeout
+    while _group_alive(pgid) and time.time() < deadline:
+        time.sleep(0.5)
+    if _group_alive(pgid):
+        os.killpg(pgid, signal.SIGKILL)
+
+
 def _no_temp_files(root: Path) -> list[Path]:
     return [p for p in (root / "results").rglob(".*.tmp*")]
 
@@ -62,6 +71,7 @@ def test_interrupted_runs_recover_to_identical_outputs(e2e_run, tmp_path):
     os.killpg(proc.pid, signal.SIGINT)
     proc.wait(timeout=300)
     assert proc.returncode != 0
+    _wait_for_group(proc.pid)
     assert not (work / "results" / "summary.md").exists()
 
     # 2. recover, then SIGKILL the main process while a model trains
@@ -79,11 +89,7 @@ def test_interrupted_runs_recover_to_identical_outputs(e2e_run, tmp_path):
     time.sleep(1.0)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=60)
-    deadline = time.time() + 300  # jobs orphaned by the dead main process finish or die
-    while _group_alive(proc.pid) and time.time() < deadline:
-        time.sleep(0.5)
-    if _group_alive(proc.pid):
-        os.killpg(proc.pid, signal.SIGKILL)
+    _wait_for_group(proc.pid)  # jobs orphaned by the dead main process finish or die
 
     # 3. the documented recovery
     assert run_snakemake(work, "--unlock").returncode == 0

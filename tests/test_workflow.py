@@ -116,3 +116,57 @@ def test_end_to_end_test_config(e2e_run):
     for rule in ("synthesize", "select_pairs", "compress", "disparity", "tile", "train", "report"):
         assert list((e2e_run / "logs" / rule).glob("*.log")), rule
         assert list((e2e_run / "benchmarks" / rule).glob("*.tsv")), rule
+
+
+# One output of each kind that no later job reads: only the targets ask for these, so they
+# show whether a rerun completes a job that an interrupt left half-written. The checkpoint's
+# and what is upstream of it go alone (Snakemake cannot plan past a checkpoint that reruns).
+LEAF_OUTPUTS = [
+    ["synthetic/*/overview.png", "rejected.csv"],
+    [
+        "compressed/*/*/TC2.img",
+        "disparity/*/*/info.json",
+        "disparity/*/*/preview.png",
+        "shift_experiment.png",
+        "tiles/shards/*/*.json",
+        "tiles/counts.csv",
+        "models/*/loss.png",
+        "models/*/train_log.csv",
+        "metrics/metrics.md",
+        "metrics/hist2d.png",
+        "dem/*/*/errors.png",
+        "dem/*/*/unet.tif",
+        "predictions/*/scenes/*/*.tif",
+        "apply/*/info.json",
+    ],
+]
+
+
+def _missing_outputs_planned(workdir: Path, patterns: list[str], away: Path) -> None:
+    """Move one file per pattern away, dry-run, put them back; each must be planned."""
+    moved = {}
+    try:
+        for pattern in patterns:
+            path = sorted((workdir / "results").glob(pattern))[0]
+            moved[path] = away / f"{len(moved)}{path.suffix}"
+            path.rename(moved[path])
+        out = snakemake(workdir, "-n")
+    finally:
+        for path, there in moved.items():
+            there.rename(path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    planned = ", ".join(
+        line.split("Missing output files:", 1)[1].split(";")[0]
+        for line in out.stdout.splitlines()
+        if "Missing output files:" in line
+    )
+    for path in moved:
+        assert str(path.relative_to(workdir)) in planned, path
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("patterns", LEAF_OUTPUTS, ids=["to-checkpoint", "after-checkpoint"])
+def test_a_job_missing_any_output_is_rerun(e2e_run, tmp_path, patterns):
+    assert "Nothing to be done" in snakemake(e2e_run, "-n").stdout
+    _missing_outputs_planned(e2e_run, patterns, tmp_path)
+    assert "Nothing to be done" in snakemake(e2e_run, "-n").stdout

@@ -2,6 +2,7 @@
 
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 from snakemake.exceptions import WorkflowError
 from snakemake.utils import validate
@@ -124,23 +125,6 @@ def tile_inputs(wildcards):
     }
 
 
-def all_synthetic(wildcards=None):
-    return catalog_inputs(wildcards)
-
-
-def all_compressed(wildcards):
-    return [
-        p
-        for pair in pair_ids()
-        for table in TABLES
-        for p in compressed_products(pair, table).values()
-    ]
-
-
-def all_disparities(wildcards):
-    return [disparity_file(pair, v) for pair in pair_ids() for v in ["uncompressed", *TABLES]]
-
-
 def all_shards(wildcards):
     return [f"results/tiles/shards/{pair}/{table}.npz" for pair in pair_ids() for table in TABLES]
 
@@ -226,3 +210,76 @@ def infer_options(method, scene=False):
     if scene:
         shared.pop("max_tiles", None)
     return {"device": config["train"]["device"], **shared, **config["infer"].get(method, {})}
+
+
+# ---------------------------------------------------------------------------------------
+# Stage targets. Each requests *every* output of every job of its stage: Snakemake reruns a
+# job with a missing output only when a job or target asks for that very file, so a job
+# interrupted between two of its outputs (disparity.tif written, info.json not) would
+# otherwise stay half-done after the documented recovery.
+
+
+def job_outputs(rule, **wildcards):
+    """Every output file of the job of ``rule`` with these wildcards."""
+    return [expand(str(pattern), **wildcards)[0] for pattern in getattr(rules, rule).output]
+
+
+def stage_synthesize(wildcards=None):
+    if config["catalog"]["source"] != "synthetic":
+        return []
+    return [f for scene in SCENES for f in job_outputs("synthesize", scene=scene)]
+
+
+def stage_select(wildcards=None):
+    return job_outputs("select_pairs")
+
+
+def stage_compress(wildcards=None):
+    return [
+        f
+        for pair in pair_ids()
+        for table in TABLES
+        for f in job_outputs("compress", pair=pair, table=table)
+    ]
+
+
+def stage_disparity(wildcards=None):
+    return [
+        f
+        for pair in pair_ids()
+        for variant in ["uncompressed", *TABLES]
+        for f in job_outputs("disparity", pair=pair, variant=variant)
+    ] + job_outputs("shift_experiment")
+
+
+def stage_tile(wildcards=None):
+    return [
+        f for pair in pair_ids() for table in TABLES for f in job_outputs("tile", pair=pair, table=table)
+    ] + job_outputs("tile_index")
+
+
+def stage_train(wildcards=None):
+    return [f for learned in LEARNED for f in job_outputs("train", learned=learned)]
+
+
+def stage_infer(wildcards=None):
+    return [f for method in METHODS for f in job_outputs("infer", method=method)]
+
+
+def stage_evaluate(wildcards=None):
+    return job_outputs("evaluate")
+
+
+def stage_dem(wildcards=None):
+    files = []
+    for pair in test_pair_ids():
+        for table in DEM_TABLES:
+            wc = SimpleNamespace(pair=pair, table=table)
+            files += job_outputs("dem_compare", pair=pair, table=table)
+            files += [f for k, f in dem_compare_inputs(wc).items() if k not in ("tc1", "truth_dem")]
+            files += [scene_residual(m, pair, table) for m in DEM_METHODS]
+    return list(dict.fromkeys(files)) + job_outputs("dem_summary")
+
+
+def stage_apply(wildcards=None):
+    return [f for name in apply_specs() for f in job_outputs("apply_pair", name=name)]

@@ -28,4 +28,4 @@ rule compress:
 
 rule compress_all:
     input:
-        all_compressed,
+        stage_compress,

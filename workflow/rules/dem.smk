@@ -105,7 +105,7 @@ rule dem_summary:
 
 rule dem_all:
     input:
-        "results/dem/metrics.csv",
+        stage_dem,
 
 
 rule apply_pair:
@@ -141,4 +141,4 @@ rule apply_pair:
 
 rule apply:
     input:
-        all_apply,
+        stage_apply,

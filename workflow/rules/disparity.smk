@@ -69,5 +69,4 @@ rule shift_experiment:
 
 rule disparity_all:
     input:
-        all_disparities,
-        "results/shift_experiment.csv",
+        stage_disparity,

@@ -36,7 +36,7 @@ rule train:
 
 rule train_all:
     input:
-        all_models,
+        stage_train,
 
 
 rule infer:
@@ -65,7 +65,7 @@ rule infer:
 
 rule infer_all:
     input:
-        all_predictions,
+        stage_infer,
 
 
 rule evaluate:
@@ -115,4 +115,4 @@ rule evaluate:
 
 rule evaluate_all:
     input:
-        rules.evaluate.output,
+        stage_evaluate,

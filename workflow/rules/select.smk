@@ -34,4 +34,4 @@ checkpoint select_pairs:
 
 rule select_all:
     input:
-        "results/pairs.csv",
+        stage_select,

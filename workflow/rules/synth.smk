@@ -32,4 +32,4 @@ rule synthesize:
 
 rule synthesize_all:
     input:
-        all_synthetic,
+        stage_synthesize,

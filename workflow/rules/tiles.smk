@@ -56,5 +56,4 @@ rule tile_index:
 
 rule tile_all:
     input:
-        "results/tiles/index.csv",
-        "results/tiles/stats.json",
+        stage_tile,
