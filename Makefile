@@ -8,15 +8,20 @@ SNAKEMAKE := $(BIN)/snakemake
 
 .PHONY: setup demo test test-fast lint dry-run report benchmarks test-slurm clean
 
-$(BIN)/activate:
-	$(PYTHON) -m venv $(VENV)
+# The stamp is written only after every install step succeeded, so an interrupted or failed
+# install is redone by the next `make`; a change to pyproject.toml reinstalls.
+STAMP := $(VENV)/.kaguyadem-installed
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --upgrade pip >/dev/null
 	# torch is pinned: 2.13.0 takes the local CPU build; an unpinned torch pulls CUDA (GBs)
 	$(BIN)/pip install "torch==2.13.0"
 	$(BIN)/pip install -e ".[dev,slurm]"
+	touch $(STAMP)
 
 ## setup: create .venv and install kaguyadem with its dev and slurm extras
-setup: $(BIN)/activate
+setup: $(STAMP)
 
 ## demo: the whole workflow on the bundled synthetic default, then the HTML report
 demo: setup
