@@ -520,7 +520,12 @@ def train_stage(
     train_config: Mapping[str, Any] | None = None,
     threads: int | None = None,
 ) -> Any:
-    """Train one learned method on the training split (resumes from its last checkpoint)."""
+    """Train one learned method on the training split.
+
+    An interrupted training continues from its last checkpoint; a checkpoint of other tiles,
+    another model config or a finished training is set aside (``resume="auto"``), so a rerun
+    retrains.
+    """
     from .train import train
 
     cfg = dict(train_config or {})
@@ -540,6 +545,7 @@ def train_stage(
         config=cfg,
         threads=threads,
         device=device,
+        resume="auto",
     )
 
 

@@ -20,11 +20,20 @@ runs out the current epoch stops mid-way, is validated, logged and checkpointed 
 (short) epoch, and training ends; the cosine schedule then follows
 ``max(step / total_steps, elapsed / budget)`` so the learning rate is annealed within the
 budget. A rerun with a larger budget or more epochs continues from the checkpoint.
+
+Which checkpoint may be continued: one of the same method, model config and training data
+(a fingerprint of the tile index and the normaliser stats, kept in the checkpoint). With
+``resume="auto"`` (what the workflow's ``train`` rule uses) a checkpoint of another training,
+or one whose training already finished, is set aside and training starts afresh: so a rerun
+after new tiles, a changed model config or ``--forcerun train`` retrains, while a job that was
+interrupted mid-training continues where it stopped.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import logging
 import math
 import os
 import random
@@ -81,6 +90,7 @@ DEFAULT_TRAIN_CONFIG: dict[str, Any] = {
 }
 
 FORMAT_CHECKPOINT = "kaguyadem-checkpoint-1"
+log = logging.getLogger(__name__)
 FORMAT_MODEL = "kaguyadem-model-1"
 LOG_COLUMNS = ["epoch", "train_loss", "val_loss", "lr", "seconds", "images_per_s"]
 
@@ -296,6 +306,55 @@ def _save_checkpoint(
     atomic.write_json(js_path, {**meta, "optimizer": opt_meta, "token": token})
 
 
+def data_fingerprint(index: pd.DataFrame, stats: Mapping[str, Any]) -> str:
+    """A SHA-256 of the tile index (rows and values) and the normaliser stats."""
+    digest = hashlib.sha256()
+    digest.update(pd.util.hash_pandas_object(index, index=False).to_numpy().tobytes())
+    digest.update(",".join(map(str, index.columns)).encode())
+    digest.update(json.dumps(stats, sort_keys=True, default=str).encode())
+    return digest.hexdigest()
+
+
+def _checkpoint_mismatch(
+    meta: Mapping[str, Any], method: str, model: ResidualModel, data_fp: str
+) -> str | None:
+    """Why the checkpoint ``meta`` is not of this training (None when it is)."""
+    now_config = json.loads(json.dumps(model.config))
+    if meta.get("method") != method or meta.get("model_config") != now_config:
+        return (
+            f"checkpoint is for method {meta.get('method')!r} with model config "
+            f"{meta.get('model_config')} (now {method!r} {model.config})"
+        )
+    if meta.get("data_fingerprint") != data_fp:
+        return "checkpoint was trained on other tiles (the tile index or stats changed)"
+    return None
+
+
+def _set_aside_stale_checkpoint(
+    out_dir: Path,
+    method: str,
+    model: ResidualModel,
+    data_fp: str,
+    epochs: int,
+    budget_s: float | None,
+) -> None:
+    """``resume="auto"``: remove a checkpoint of another or of a finished training."""
+    st_path, js_path = _checkpoint_paths(out_dir)
+    meta = _read_json(js_path)
+    if meta.get("format") != FORMAT_CHECKPOINT:
+        raise CheckpointError(f"not a {FORMAT_CHECKPOINT} checkpoint", js_path)
+    why = _checkpoint_mismatch(meta, method, model, data_fp)
+    finished = int(meta.get("epoch", 0)) >= epochs or (
+        budget_s is not None and float(meta.get("elapsed_s", 0.0)) >= budget_s
+    )
+    if why is None and finished:
+        why = "its training had finished"
+    if why is not None:
+        log.warning("%s: %s; training afresh", js_path, why)
+        for path in (js_path, st_path):
+            path.unlink(missing_ok=True)
+
+
 def _load_checkpoint(
     out_dir: Path,
     method: str,
@@ -303,19 +362,15 @@ def _load_checkpoint(
     model: ResidualModel,
     opt: torch.optim.Optimizer,
     ema: _EMA | None,
+    data_fp: str,
 ) -> dict[str, Any]:
     st_path, js_path = _checkpoint_paths(out_dir)
     meta = _read_json(js_path)
     if meta.get("format") != FORMAT_CHECKPOINT:
         raise CheckpointError(f"not a {FORMAT_CHECKPOINT} checkpoint", js_path)
-    now_config = json.loads(json.dumps(model.config))
-    if meta.get("method") != method or meta.get("model_config") != now_config:
-        raise CheckpointError(
-            f"checkpoint is for method {meta.get('method')!r} with model config "
-            f"{meta.get('model_config')} (now {method!r} {model.config}); remove it or train "
-            "with resume=False",
-            js_path,
-        )
+    why = _checkpoint_mismatch(meta, method, model, data_fp)
+    if why is not None:
+        raise CheckpointError(f"{why}; remove it or train with resume=False", js_path)
     tensors, st_meta = _load_tensors(st_path)
     if st_meta.get("token") != meta.get("token"):
         raise CheckpointError("checkpoint weights and JSON are from different epochs", st_path)
@@ -476,7 +531,7 @@ def train(
     config: Mapping[str, Any] | None = None,
     threads: int | None = None,
     device: str = "auto",
-    resume: bool = True,
+    resume: bool | str = True,
     progress: bool = True,
 ) -> TrainResult:
     """Train ``method`` on the TRAIN split tiles and write the model files into ``out_dir``.
@@ -490,8 +545,10 @@ def train(
     config : training options (:data:`DEFAULT_TRAIN_CONFIG`; ``"model"`` holds the model kwargs).
     threads : ``torch.set_num_threads`` (None leaves torch's default).
     device : ``"auto"`` (CUDA if available), ``"cpu"``, ``"cuda"``, ...
-    resume : continue from ``out_dir/checkpoints/last.*`` when present (a corrupt or
-        incompatible checkpoint raises :class:`CheckpointError`).
+    resume : ``True``: continue from ``out_dir/checkpoints/last.*`` when present (a corrupt
+        checkpoint, or one of another model config or training data, raises
+        :class:`CheckpointError`); ``False``: ignore it; ``"auto"``: continue only an unfinished
+        checkpoint of this very training, else train afresh (see the module docstring).
     progress : show a tqdm bar per epoch.
     """
     from tqdm.auto import tqdm
@@ -555,14 +612,18 @@ def train(
 
     start_epoch, global_step, elapsed_prev = 0, 0, 0.0
     log_rows: list[dict[str, Any]] = []
+    budget_s = 60.0 * float(cfg["time_budget_min"]) if cfg["time_budget_min"] else None
+    data_fp = data_fingerprint(index, stats)
+    if resume not in (True, False, "auto"):
+        raise ConfigError(f"resume must be True, False or 'auto', not {resume!r}")
+    if resume == "auto" and _checkpoint_paths(out)[1].exists():
+        _set_aside_stale_checkpoint(out, method, model, data_fp, epochs, budget_s)
     if resume and _checkpoint_paths(out)[1].exists():
-        meta = _load_checkpoint(out, method, cfg, model, opt, ema)
+        meta = _load_checkpoint(out, method, cfg, model, opt, ema, data_fp)
         start_epoch = int(meta["epoch"])
         global_step = int(meta["global_step"])
         elapsed_prev = float(meta.get("elapsed_s", 0.0))
         log_rows = list(meta.get("log", []))
-
-    budget_s = 60.0 * float(cfg["time_budget_min"]) if cfg["time_budget_min"] else None
     val_batches = _val_batches(val_tiles, tiles_dir, stats, cfg)
     loader = torch.utils.data.DataLoader(
         stream,
@@ -580,6 +641,7 @@ def train(
             "method": method,
             "model_config": model.config,
             "train_config": cfg,
+            "data_fingerprint": data_fp,
             "epoch": epoch,
             "global_step": global_step,
             "elapsed_s": elapsed_prev + run_seconds,

@@ -118,6 +118,92 @@ def test_resume_after_interruption_equals_uninterrupted(toy, trained, tmp_path, 
     assert after["train"]["stopped"] == before["train"]["stopped"] == "epochs"
 
 
+def _run_auto(toy, out: Path, stats_json=None, **over):
+    return train(
+        "unet",
+        toy["index_csv"],
+        toy["tiles_dir"],
+        stats_json or toy["stats_json"],
+        out,
+        config={**CFG, **over},
+        threads=2,
+        device="cpu",
+        progress=False,
+        resume="auto",
+    )
+
+
+def _assert_same_weights(a_path: Path, b_path: Path) -> None:
+    a, b = _weights(a_path), _weights(b_path)
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_auto_resume_retrains_finished_or_stale_and_continues_interrupted(
+    toy, trained, tmp_path, monkeypatch, caplog
+):
+    # a finished checkpoint (what --forcerun train finds): trained again from scratch
+    out = tmp_path / "forced"
+    out.mkdir()
+    (out / "checkpoints").mkdir()
+    for name in ("last.json", "last.safetensors"):
+        src = trained.out_dir / "checkpoints" / name
+        (out / "checkpoints" / name).write_bytes(src.read_bytes())
+    with caplog.at_level("WARNING", logger="kaguyadem.train"):
+        res = _run_auto(toy, out)
+    assert "its training had finished; training afresh" in caplog.text
+    assert res.stopped == "epochs" and list(res.log["epoch"]) == [1, 2]
+    _assert_same_weights(trained.model_path, res.model_path)
+
+    # an interrupted training of the same data continues (and equals the uninterrupted one)
+    out = tmp_path / "interrupted"
+    real_plot = train_mod.plot_loss
+    monkeypatch.setattr(
+        train_mod, "plot_loss", lambda *a, **k: (_ for _ in ()).throw(KeyboardInterrupt)
+    )
+    with pytest.raises(KeyboardInterrupt):
+        _run_auto(toy, out)
+    monkeypatch.setattr(train_mod, "plot_loss", real_plot)
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="kaguyadem.train"):
+        res = _run_auto(toy, out)
+    assert "afresh" not in caplog.text
+    _assert_same_weights(trained.model_path, res.model_path)
+
+    # new tiles (here: changed stats) under an unfinished checkpoint: trained afresh with
+    # resume="auto"; refused with resume=True
+    stats = json.loads(Path(toy["stats_json"]).read_text())
+    stats["residual_sd"] *= 2
+    new_stats = tmp_path / "stats.json"
+    new_stats.write_text(json.dumps(stats))
+    monkeypatch.setattr(
+        train_mod, "plot_loss", lambda *a, **k: (_ for _ in ()).throw(KeyboardInterrupt)
+    )
+    out = tmp_path / "stale"
+    with pytest.raises(KeyboardInterrupt):
+        _run_auto(toy, out)
+    monkeypatch.setattr(train_mod, "plot_loss", real_plot)
+    with pytest.raises(CheckpointError, match="other tiles"):
+        train(
+            "unet",
+            toy["index_csv"],
+            toy["tiles_dir"],
+            new_stats,
+            out,
+            config=CFG,
+            threads=2,
+            device="cpu",
+            progress=False,
+        )
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="kaguyadem.train"):
+        res = _run_auto(toy, out, stats_json=new_stats)
+    assert "trained on other tiles" in caplog.text and "last.json" in caplog.text
+    fresh = _run_auto(toy, tmp_path / "fresh", stats_json=new_stats)
+    _assert_same_weights(fresh.model_path, res.model_path)
+
+
 def test_corrupt_checkpoint_and_model_files_raise_checkpoint_error(toy, trained, tmp_path):
     out = tmp_path / "run_c"
     out.mkdir()
