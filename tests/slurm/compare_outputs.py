@@ -4,7 +4,12 @@ Walks ``results/`` under both run directories and compares every file that is no
 ``.npz`` archives by their arrays (the zip members carry write timestamps, so their bytes
 differ between runs), ``.safetensors`` by their tensors (not the header metadata), ``.json``
 and ``.csv`` by their content without timing fields (keys / columns named in
-``TIMING_KEYS``), everything else by SHA-256. Excluded by default: PNG/HTML/PDF files, logs,
+``TIMING_KEYS``), GeoTIFFs by georeferencing and pixels, everything else by SHA-256.
+Floating-point values count as equal within ``REL_TOL`` of their scale: the same config and
+seed give the same computation, but BLAS/OpenMP summation order can change the last bits of a
+trained model between processes (seen once: an epoch loss 2.5e-6 apart), and that reaches
+everything the model feeds. Integers, masks, NaN patterns, strings and shapes must match
+exactly. Excluded by default: PNG/HTML/PDF files, logs,
 benchmarks, and Snakemake's own metadata. Prints one line per differing or missing file and a
 final ``N passed, N failed`` line; exits 1 when anything differs.
 
@@ -55,6 +60,37 @@ TIMING_KEYS: tuple[str, ...] = (
 )
 
 
+# Floats agree when |a - b| <= REL_TOL * scale (an array's largest magnitude; a scalar's own
+# magnitude, with ABS_TOL as floor). Wrong seeds, data or code move values far more.
+REL_TOL = 1e-4
+ABS_TOL = 1e-9
+
+
+def arrays_close(a: np.ndarray, b: np.ndarray) -> bool:
+    """Equal dtype and shape; exact for non-floats; floats within ``REL_TOL``, NaN = NaN."""
+    if a.dtype != b.dtype or a.shape != b.shape:
+        return False
+    if a.dtype.kind not in "fc":
+        return bool(np.array_equal(a, b))
+    finite_a, finite_b = np.isfinite(a), np.isfinite(b)
+    if not np.array_equal(finite_a, finite_b):
+        return False
+    if not np.array_equal(a[~finite_a], b[~finite_b], equal_nan=True):
+        return False
+    fa, fb = a[finite_a].astype(np.float64), b[finite_b].astype(np.float64)
+    if fa.size == 0:
+        return True
+    scale = max(float(np.max(np.abs(fa))), float(np.max(np.abs(fb))))
+    return bool(np.all(np.abs(fa - fb) <= REL_TOL * scale + ABS_TOL))
+
+
+def floats_close(a: float, b: float) -> bool:
+    """Two scalars within ``REL_TOL`` (NaN equals NaN)."""
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return math.isclose(a, b, rel_tol=REL_TOL, abs_tol=ABS_TOL)
+
+
 def is_excluded(relative_path: str, excludes: tuple[str, ...] | list[str]) -> bool:
     """Return True when ``relative_path`` (POSIX form) matches one of the glob patterns."""
     return any(fnmatch.fnmatch(relative_path, pattern) for pattern in excludes)
@@ -84,7 +120,7 @@ def sha256_of(path: Path) -> str:
 def npz_difference(path_a: Path, path_b: Path) -> str | None:
     """Return why two ``.npz`` archives hold different arrays, or None when they are equal.
 
-    Arrays are equal when keys, dtypes, shapes and values match, NaN matching NaN.
+    Arrays are equal when keys, dtypes and shapes match and values do (:func:`arrays_close`).
     """
     with (
         np.load(path_a, allow_pickle=False) as archive_a,
@@ -97,8 +133,7 @@ def npz_difference(path_a: Path, path_b: Path) -> str | None:
             array_a, array_b = archive_a[key], archive_b[key]
             if array_a.dtype != array_b.dtype or array_a.shape != array_b.shape:
                 return f"{key}: {array_a.dtype}{array_a.shape} vs {array_b.dtype}{array_b.shape}"
-            nan_ok = array_a.dtype.kind in "fc"
-            if not np.array_equal(array_a, array_b, equal_nan=nan_ok):
+            if not arrays_close(array_a, array_b):
                 return f"{key}: values differ"
     return None
 
@@ -136,8 +171,8 @@ def json_difference(a: Any, b: Any, where: str = "") -> str | None:
             if found:
                 return found
         return None
-    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
-        return None  # both NaN (json writes NaN for e.g. a missing validation loss)
+    if isinstance(a, float) and isinstance(b, float) and floats_close(a, b):
+        return None  # also both NaN (json writes NaN for e.g. a missing validation loss)
     return None if a == b else f"{where or '/'}: {a!r} vs {b!r}"[:200]
 
 
@@ -160,9 +195,35 @@ def safetensors_difference(path_a: Path, path_b: Path) -> str | None:
         return f"tensors differ: {sorted(set(tensors_a) ^ set(tensors_b))}"
     for key in sorted(tensors_a):
         a, b = tensors_a[key], tensors_b[key]
-        if a.dtype != b.dtype or a.shape != b.shape or not np.array_equal(a, b):
+        if not arrays_close(a, b):
             return f"{key}: values differ"
     return None
+
+
+def geotiff_difference(path_a: Path, path_b: Path) -> str | None:
+    """Return why two GeoTIFFs differ (georeferencing exactly, pixels by :func:`arrays_close`)."""
+    import rasterio
+
+    with rasterio.open(path_a) as a, rasterio.open(path_b) as b:
+        for what in ("count", "dtypes", "shape", "crs", "transform", "nodata"):
+            x, y = getattr(a, what), getattr(b, what)
+            both_nan = (
+                isinstance(x, float) and isinstance(y, float) and math.isnan(x) and math.isnan(y)
+            )
+            if x != y and not both_nan:
+                return f"{what}: {getattr(a, what)} vs {getattr(b, what)}"[:200]
+        if not arrays_close(a.read(), b.read()):
+            return "pixel values differ"
+    return None
+
+
+def _cells_equal(x: str, y: str) -> bool:
+    if x == y:
+        return True
+    try:
+        return floats_close(float(x), float(y))
+    except ValueError:
+        return False
 
 
 def file_difference(
@@ -176,6 +237,8 @@ def file_difference(
         return npz_difference(path_a, path_b)
     if suffix == ".safetensors":
         return safetensors_difference(path_a, path_b)
+    if suffix in (".tif", ".tiff"):
+        return geotiff_difference(path_a, path_b)
     if suffix == ".json":
         a = drop_keys(json.loads(path_a.read_text()), ignore_keys)
         b = drop_keys(json.loads(path_b.read_text()), ignore_keys)
@@ -185,15 +248,17 @@ def file_difference(
         rows_a, rows_b = csv_rows(path_a, ignore_keys), csv_rows(path_b, ignore_keys)
         if rows_a == rows_b:
             return None
+        if len(rows_a) != len(rows_b):
+            return f"CSV has {len(rows_a)} vs {len(rows_b)} rows"
         header = rows_a[0] if rows_a else []
-        for number, (row_a, row_b) in enumerate(zip(rows_a, rows_b, strict=False), start=1):
-            if row_a != row_b:
-                column = next(
-                    (i for i, (x, y) in enumerate(zip(row_a, row_b, strict=False)) if x != y), 0
-                )
-                name = header[column] if column < len(header) else column
-                return f"CSV row {number} differs in column {name}"
-        return f"CSV has {len(rows_a)} vs {len(rows_b)} rows"
+        for number, (row_a, row_b) in enumerate(zip(rows_a, rows_b, strict=True), start=1):
+            if len(row_a) != len(row_b):
+                return f"CSV row {number} has {len(row_a)} vs {len(row_b)} cells"
+            for column, (x, y) in enumerate(zip(row_a, row_b, strict=True)):
+                if not _cells_equal(x, y):
+                    name = header[column] if column < len(header) else column
+                    return f"CSV row {number} differs in column {name}"
+        return None
     return "bytes differ"
 
 

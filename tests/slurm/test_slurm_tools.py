@@ -133,3 +133,59 @@ def test_safetensors_compare_tensors_not_metadata(tmp_path):
     assert compare_outputs.file_difference(a, b) is None
     save_file({"conv.weight": weights["conv.weight"] + 1}, str(b))
     assert compare_outputs.file_difference(a, b) == "conv.weight: values differ"
+
+
+def test_floats_agree_within_rel_tol_and_nothing_else_is_loosened(tmp_path):
+    tol = compare_outputs.REL_TOL
+    a = np.array([[0.2698586, np.nan], [-1.5, 3.0]], dtype=np.float32)
+    assert compare_outputs.arrays_close(a, a + np.float32(0.2 * tol))  # last-bit drift
+    assert not compare_outputs.arrays_close(a, a + np.float32(20 * tol))
+    moved_nan = a.copy()
+    moved_nan[0, 0], moved_nan[0, 1] = np.nan, 0.5
+    assert not compare_outputs.arrays_close(a, moved_nan)
+    ints = np.arange(6)
+    assert not compare_outputs.arrays_close(ints, ints + (ints == 5))  # integers exact
+    assert not compare_outputs.arrays_close(a, a.astype(np.float64))  # dtype exact
+
+    j1, j2 = tmp_path / "a.json", tmp_path / "b.json"
+    j1.write_text(json.dumps({"train_loss": 0.26985862106084824, "tables": ["q10"]}))
+    j2.write_text(json.dumps({"train_loss": 0.26985928664604825, "tables": ["q10"]}))
+    assert compare_outputs.file_difference(j1, j2) is None  # the drift seen once in CI
+    j2.write_text(json.dumps({"train_loss": 0.26985862106084824, "tables": ["q50"]}))
+    assert compare_outputs.file_difference(j1, j2) == "JSON /tables[0]: 'q10' vs 'q50'"
+
+    c1, c2 = tmp_path / "a.csv", tmp_path / "b.csv"
+    c1.write_text("method,r\nunet,0.1118000\n")
+    c2.write_text("method,r\nunet,0.1118001\n")
+    assert compare_outputs.file_difference(c1, c2) is None
+    c2.write_text("method,r\nlpf,0.1118000\n")
+    assert compare_outputs.file_difference(c1, c2) == "CSV row 2 differs in column method"
+
+
+def test_geotiffs_compare_georeferencing_exactly_and_pixels_within_tolerance(tmp_path):
+    import rasterio
+    from rasterio.transform import from_origin
+
+    def write(path, data, x0=0.0):
+        with rasterio.open(
+            path,
+            "w",
+            driver="GTiff",
+            width=4,
+            height=3,
+            count=1,
+            dtype="float32",
+            transform=from_origin(x0, 30.0, 10.0, 10.0),
+            nodata=np.nan,
+        ) as dst:
+            dst.write(data[None])
+
+    height_m = np.linspace(-5.0, 7.0, 12, dtype=np.float32).reshape(3, 4)
+    a, b = tmp_path / "a.tif", tmp_path / "b.tif"
+    write(a, height_m)
+    write(b, height_m + np.float32(1e-6))
+    assert compare_outputs.file_difference(a, b) is None
+    write(b, height_m + np.float32(0.01))
+    assert compare_outputs.file_difference(a, b) == "pixel values differ"
+    write(b, height_m, x0=10.0)
+    assert compare_outputs.file_difference(a, b).startswith("transform:")
