@@ -25,6 +25,7 @@ import fnmatch
 import hashlib
 import json
 import math
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -60,10 +61,16 @@ TIMING_KEYS: tuple[str, ...] = (
 )
 
 
-# Floats agree when |a - b| <= REL_TOL * scale (an array's largest magnitude; a scalar's own
-# magnitude, with ABS_TOL as floor). Wrong seeds, data or code move values far more.
+# Float arrays agree when |a - b| <= REL_TOL * (the array's largest magnitude). Scalars (JSON,
+# CSV cells, numbers in text) agree within SCALAR_REL_TOL or SCALAR_ABS_TOL: statistics of a
+# near-zero prediction (an R^2 of 5e-7) carry the drift relatively larger. In Markdown, where
+# numbers are rounded for reading, one unit in the last printed place is also accepted. Wrong
+# seeds, data or code move values far more.
 REL_TOL = 1e-4
 ABS_TOL = 1e-9
+SCALAR_REL_TOL = 1e-3
+SCALAR_ABS_TOL = 1e-6
+NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
 
 
 def arrays_close(a: np.ndarray, b: np.ndarray) -> bool:
@@ -84,11 +91,46 @@ def arrays_close(a: np.ndarray, b: np.ndarray) -> bool:
     return bool(np.all(np.abs(fa - fb) <= REL_TOL * scale + ABS_TOL))
 
 
-def floats_close(a: float, b: float) -> bool:
-    """Two scalars within ``REL_TOL`` (NaN equals NaN)."""
+def floats_close(a: float, b: float, last_place: float = 0.0) -> bool:
+    """Two scalars within the scalar tolerances, or ``last_place`` apart (NaN equals NaN)."""
     if math.isnan(a) or math.isnan(b):
         return math.isnan(a) and math.isnan(b)
-    return math.isclose(a, b, rel_tol=REL_TOL, abs_tol=ABS_TOL)
+    if abs(a - b) <= last_place * (1 + 1e-9):
+        return True
+    return math.isclose(a, b, rel_tol=SCALAR_REL_TOL, abs_tol=SCALAR_ABS_TOL)
+
+
+def _last_place(token: str) -> float:
+    mantissa = token.lower().split("e")[0]
+    return 10.0 ** -len(mantissa.split(".")[1]) if "." in mantissa else 0.0
+
+
+def numbers_close(x: str, y: str, rounded: bool = False) -> bool:
+    """Two number strings within the scalar tolerances; with ``rounded`` (numbers formatted
+    for reading, as in Markdown) also one unit in the last printed place."""
+    try:
+        a, b = float(x), float(y)
+    except ValueError:
+        return False
+    return floats_close(a, b, max(_last_place(x), _last_place(y)) if rounded else 0.0)
+
+
+def text_difference(path_a: Path, path_b: Path) -> str | None:
+    """Return the first line where two text files differ beyond the tolerance for numbers."""
+    lines_a = path_a.read_text(errors="replace").splitlines()
+    lines_b = path_b.read_text(errors="replace").splitlines()
+    if len(lines_a) != len(lines_b):
+        return f"text has {len(lines_a)} vs {len(lines_b)} lines"
+    for number, (la, lb) in enumerate(zip(lines_a, lines_b, strict=True), start=1):
+        if la == lb:
+            continue
+        nums_a, nums_b = NUMBER.findall(la), NUMBER.findall(lb)
+        same_words = NUMBER.sub("#", la) == NUMBER.sub("#", lb)
+        if not same_words or len(nums_a) != len(nums_b):
+            return f"line {number} differs"
+        if not all(numbers_close(x, y, True) for x, y in zip(nums_a, nums_b, strict=True)):
+            return f"line {number} differs in a number"
+    return None
 
 
 def is_excluded(relative_path: str, excludes: tuple[str, ...] | list[str]) -> bool:
@@ -218,12 +260,7 @@ def geotiff_difference(path_a: Path, path_b: Path) -> str | None:
 
 
 def _cells_equal(x: str, y: str) -> bool:
-    if x == y:
-        return True
-    try:
-        return floats_close(float(x), float(y))
-    except ValueError:
-        return False
+    return x == y or numbers_close(x, y)
 
 
 def file_difference(
@@ -259,6 +296,8 @@ def file_difference(
                     name = header[column] if column < len(header) else column
                     return f"CSV row {number} differs in column {name}"
         return None
+    if suffix == ".md":
+        return text_difference(path_a, path_b)
     return "bytes differ"
 
 

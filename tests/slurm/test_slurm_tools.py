@@ -189,3 +189,26 @@ def test_geotiffs_compare_georeferencing_exactly_and_pixels_within_tolerance(tmp
     assert compare_outputs.file_difference(a, b) == "pixel values differ"
     write(b, height_m, x0=10.0)
     assert compare_outputs.file_difference(a, b).startswith("transform:")
+
+
+def test_statistics_of_a_near_zero_prediction_and_rounded_markdown(tmp_path):
+    # overall.csv cells of the two runs that differed in CI-like runs (r, slope, R^2)
+    c1, c2 = tmp_path / "a.csv", tmp_path / "b.csv"
+    c1.write_text(
+        "method,r,slope,r2\nunet_tablecond,0.018788925383809184,1.0400580208708546e-05,5.206885246654078e-07\n"
+    )
+    c2.write_text(
+        "method,r,slope,r2\nunet_tablecond,0.018790296641990514,1.0401171587028693e-05,5.207407805007689e-07\n"
+    )
+    assert compare_outputs.file_difference(c1, c2) is None
+    c2.write_text("method,r,slope,r2\nunet_tablecond,0.0193,1.04e-05,5.2e-07\n")
+    assert compare_outputs.file_difference(c1, c2) == "CSV row 2 differs in column r"
+
+    m1, m2 = tmp_path / "a.md", tmp_path / "b.md"
+    m1.write_text("| unet | 0.0081 | 0.1118 |\nresidual_sd_px=0.0008406593697145581\n")
+    m2.write_text("| unet | 0.0081 | 0.1119 |\nresidual_sd_px=0.0008406593697145999\n")
+    assert compare_outputs.file_difference(m1, m2) is None  # rounding flip, last-bit drift
+    m2.write_text("| unet | 0.0081 | 0.1121 |\nresidual_sd_px=0.0008406593697145581\n")
+    assert compare_outputs.file_difference(m1, m2) == "line 1 differs in a number"
+    m2.write_text("| lpf | 0.0081 | 0.1118 |\nresidual_sd_px=0.0008406593697145581\n")
+    assert compare_outputs.file_difference(m1, m2) == "line 1 differs"
