@@ -61,6 +61,8 @@ from .models.tiledata import (
 )
 
 #: Training defaults; a model class's ``default_train_config`` and the user's config override.
+log = logging.getLogger(__name__)
+
 DEFAULT_TRAIN_CONFIG: dict[str, Any] = {
     "epochs": 10,
     "batch": 8,
@@ -90,7 +92,6 @@ DEFAULT_TRAIN_CONFIG: dict[str, Any] = {
 }
 
 FORMAT_CHECKPOINT = "kaguyadem-checkpoint-1"
-log = logging.getLogger(__name__)
 FORMAT_MODEL = "kaguyadem-model-1"
 LOG_COLUMNS = ["epoch", "train_loss", "val_loss", "lr", "seconds", "images_per_s"]
 
@@ -330,44 +331,44 @@ def _checkpoint_mismatch(
     return None
 
 
-def _set_aside_stale_checkpoint(
-    out_dir: Path,
+def _checkpoint_meta(out_dir: Path) -> dict[str, Any] | None:
+    """The checkpoint's JSON, or None when there is none (a foreign file raises)."""
+    js_path = _checkpoint_paths(out_dir)[1]
+    if not js_path.exists():
+        return None
+    meta = _read_json(js_path)
+    if meta.get("format") != FORMAT_CHECKPOINT:
+        raise CheckpointError(f"not a {FORMAT_CHECKPOINT} checkpoint", js_path)
+    return meta
+
+
+def _stale_reason(
+    meta: Mapping[str, Any],
     method: str,
     model: ResidualModel,
     data_fp: str,
     epochs: int,
     budget_s: float | None,
-) -> None:
-    """``resume="auto"``: remove a checkpoint of another or of a finished training."""
-    st_path, js_path = _checkpoint_paths(out_dir)
-    meta = _read_json(js_path)
-    if meta.get("format") != FORMAT_CHECKPOINT:
-        raise CheckpointError(f"not a {FORMAT_CHECKPOINT} checkpoint", js_path)
+) -> str | None:
+    """``resume="auto"``: why the checkpoint must not be continued (None: continue it)."""
     why = _checkpoint_mismatch(meta, method, model, data_fp)
     finished = int(meta.get("epoch", 0)) >= epochs or (
         budget_s is not None and float(meta.get("elapsed_s", 0.0)) >= budget_s
     )
-    if why is None and finished:
-        why = "its training had finished"
-    if why is not None:
-        log.warning("%s: %s; training afresh", js_path, why)
-        for path in (js_path, st_path):
-            path.unlink(missing_ok=True)
+    return "its training had finished" if why is None and finished else why
 
 
 def _load_checkpoint(
     out_dir: Path,
+    meta: dict[str, Any],
     method: str,
-    cfg: Mapping[str, Any],
     model: ResidualModel,
     opt: torch.optim.Optimizer,
     ema: _EMA | None,
     data_fp: str,
-) -> dict[str, Any]:
+) -> None:
+    """Load the checkpoint described by ``meta`` into model, EMA and optimizer."""
     st_path, js_path = _checkpoint_paths(out_dir)
-    meta = _read_json(js_path)
-    if meta.get("format") != FORMAT_CHECKPOINT:
-        raise CheckpointError(f"not a {FORMAT_CHECKPOINT} checkpoint", js_path)
     why = _checkpoint_mismatch(meta, method, model, data_fp)
     if why is not None:
         raise CheckpointError(f"{why}; remove it or train with resume=False", js_path)
@@ -386,7 +387,6 @@ def _load_checkpoint(
         _optimizer_from_tensors(opt, tensors, meta["optimizer"])
     except (KeyError, ValueError, RuntimeError) as exc:
         raise CheckpointError(f"optimizer state does not fit ({exc})", st_path) from exc
-    return meta
 
 
 def save_model(
@@ -616,10 +616,16 @@ def train(
     data_fp = data_fingerprint(index, stats)
     if resume not in (True, False, "auto"):
         raise ConfigError(f"resume must be True, False or 'auto', not {resume!r}")
-    if resume == "auto" and _checkpoint_paths(out)[1].exists():
-        _set_aside_stale_checkpoint(out, method, model, data_fp, epochs, budget_s)
-    if resume and _checkpoint_paths(out)[1].exists():
-        meta = _load_checkpoint(out, method, cfg, model, opt, ema, data_fp)
+    meta = _checkpoint_meta(out) if resume else None
+    if meta is not None and resume == "auto":
+        why = _stale_reason(meta, method, model, data_fp, epochs, budget_s)
+        if why is not None:  # set it aside: this run trains afresh
+            log.warning("%s: %s; training afresh", _checkpoint_paths(out)[1], why)
+            for path in _checkpoint_paths(out):
+                path.unlink(missing_ok=True)
+            meta = None
+    if meta is not None:
+        _load_checkpoint(out, meta, method, model, opt, ema, data_fp)
         start_epoch = int(meta["epoch"])
         global_step = int(meta["global_step"])
         elapsed_prev = float(meta.get("elapsed_s", 0.0))

@@ -33,18 +33,19 @@ def toy(tmp_path_factory):
     return write_toy_dataset(tmp_path_factory.mktemp("toy"))
 
 
-def _run(toy, out: Path, **over):
+def _run(toy, out: Path, stats_json=None, resume=True, **over):
     cfg = {**CFG, **{k: v for k, v in over.items() if k != "method"}}
     return train(
         over.get("method", "unet"),
         toy["index_csv"],
         toy["tiles_dir"],
-        toy["stats_json"],
+        stats_json or toy["stats_json"],
         out,
         config=cfg,
         threads=2,
         device="cpu",
         progress=False,
+        resume=resume,
     )
 
 
@@ -90,14 +91,21 @@ def test_training_lowers_loss_and_writes_outputs(trained):
     assert any(k.startswith("ema.") for k in keys)
 
 
+def _crash(*a, **k):  # patched over plot_loss: called right after an epoch's checkpoint
+    raise KeyboardInterrupt
+
+
+def _assert_same_weights(a_path: Path, b_path: Path) -> None:
+    a, b = _weights(a_path), _weights(b_path)
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
 def test_resume_after_interruption_equals_uninterrupted(toy, trained, tmp_path, monkeypatch):
     out = tmp_path / "run_b"
     real_plot = train_mod.plot_loss
-
-    def crash(*a, **k):  # called right after the epoch-1 checkpoint is written
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(train_mod, "plot_loss", crash)
+    monkeypatch.setattr(train_mod, "plot_loss", _crash)
     with pytest.raises(KeyboardInterrupt):
         _run(toy, out)
     ck = json.loads((out / "checkpoints" / "last.json").read_text())
@@ -106,38 +114,13 @@ def test_resume_after_interruption_equals_uninterrupted(toy, trained, tmp_path, 
     monkeypatch.setattr(train_mod, "plot_loss", real_plot)
     res = _run(toy, out)
     assert list(res.log["epoch"]) == [1, 2]  # the epoch counter continued
-    a, b = _weights(trained.model_path), _weights(res.model_path)
-    assert a.keys() == b.keys()
-    for k in a:
-        assert torch.equal(a[k], b[k]), k  # deterministic CPU run: bitwise identical
+    _assert_same_weights(trained.model_path, res.model_path)  # deterministic CPU run
     # a finished run resumed again does no more epochs and leaves the model's metadata as is
     before = json.loads((out / "model.json").read_text())
     again = _run(toy, out)
     assert again.stopped == "already_done" and again.epochs_done == 2
     after = json.loads((out / "model.json").read_text())
     assert after["train"]["stopped"] == before["train"]["stopped"] == "epochs"
-
-
-def _run_auto(toy, out: Path, stats_json=None, **over):
-    return train(
-        "unet",
-        toy["index_csv"],
-        toy["tiles_dir"],
-        stats_json or toy["stats_json"],
-        out,
-        config={**CFG, **over},
-        threads=2,
-        device="cpu",
-        progress=False,
-        resume="auto",
-    )
-
-
-def _assert_same_weights(a_path: Path, b_path: Path) -> None:
-    a, b = _weights(a_path), _weights(b_path)
-    assert a.keys() == b.keys()
-    for k in a:
-        assert torch.equal(a[k], b[k]), k
 
 
 def test_auto_resume_retrains_finished_or_stale_and_continues_interrupted(
@@ -151,7 +134,7 @@ def test_auto_resume_retrains_finished_or_stale_and_continues_interrupted(
         src = trained.out_dir / "checkpoints" / name
         (out / "checkpoints" / name).write_bytes(src.read_bytes())
     with caplog.at_level("WARNING", logger="kaguyadem.train"):
-        res = _run_auto(toy, out)
+        res = _run(toy, out, resume="auto")
     assert "its training had finished; training afresh" in caplog.text
     assert res.stopped == "epochs" and list(res.log["epoch"]) == [1, 2]
     _assert_same_weights(trained.model_path, res.model_path)
@@ -159,15 +142,13 @@ def test_auto_resume_retrains_finished_or_stale_and_continues_interrupted(
     # an interrupted training of the same data continues (and equals the uninterrupted one)
     out = tmp_path / "interrupted"
     real_plot = train_mod.plot_loss
-    monkeypatch.setattr(
-        train_mod, "plot_loss", lambda *a, **k: (_ for _ in ()).throw(KeyboardInterrupt)
-    )
+    monkeypatch.setattr(train_mod, "plot_loss", _crash)
     with pytest.raises(KeyboardInterrupt):
-        _run_auto(toy, out)
+        _run(toy, out, resume="auto")
     monkeypatch.setattr(train_mod, "plot_loss", real_plot)
     caplog.clear()
     with caplog.at_level("WARNING", logger="kaguyadem.train"):
-        res = _run_auto(toy, out)
+        res = _run(toy, out, resume="auto")
     assert "afresh" not in caplog.text
     _assert_same_weights(trained.model_path, res.model_path)
 
@@ -177,30 +158,18 @@ def test_auto_resume_retrains_finished_or_stale_and_continues_interrupted(
     stats["residual_sd"] *= 2
     new_stats = tmp_path / "stats.json"
     new_stats.write_text(json.dumps(stats))
-    monkeypatch.setattr(
-        train_mod, "plot_loss", lambda *a, **k: (_ for _ in ()).throw(KeyboardInterrupt)
-    )
+    monkeypatch.setattr(train_mod, "plot_loss", _crash)
     out = tmp_path / "stale"
     with pytest.raises(KeyboardInterrupt):
-        _run_auto(toy, out)
+        _run(toy, out, resume="auto")
     monkeypatch.setattr(train_mod, "plot_loss", real_plot)
     with pytest.raises(CheckpointError, match="other tiles"):
-        train(
-            "unet",
-            toy["index_csv"],
-            toy["tiles_dir"],
-            new_stats,
-            out,
-            config=CFG,
-            threads=2,
-            device="cpu",
-            progress=False,
-        )
+        _run(toy, out, stats_json=new_stats)
     caplog.clear()
     with caplog.at_level("WARNING", logger="kaguyadem.train"):
-        res = _run_auto(toy, out, stats_json=new_stats)
+        res = _run(toy, out, stats_json=new_stats, resume="auto")
     assert "trained on other tiles" in caplog.text and "last.json" in caplog.text
-    fresh = _run_auto(toy, tmp_path / "fresh", stats_json=new_stats)
+    fresh = _run(toy, tmp_path / "fresh", stats_json=new_stats, resume="auto")
     _assert_same_weights(fresh.model_path, res.model_path)
 
 

@@ -5,9 +5,10 @@ Walks ``results/`` under both run directories and compares every file that is no
 differ between runs), ``.safetensors`` by their tensors (not the header metadata), ``.json``
 and ``.csv`` by their content without timing fields (keys / columns named in
 ``TIMING_KEYS``), GeoTIFFs by georeferencing and pixels, everything else by SHA-256.
-Floating-point values count as equal within ``REL_TOL`` of their scale: the same config and
-seed give the same computation, but BLAS/OpenMP summation order can change the last bits of a
-trained model between processes (seen once: an epoch loss 2.5e-6 apart), and that reaches
+Floating-point values count as equal within tolerances (``REL_TOL`` of an array's scale;
+``SCALAR_REL_TOL`` / ``SCALAR_ABS_TOL`` for single numbers): the same config and seed give the
+same computation, but a trained model's last bits sometimes differed between processes (seen
+twice, epoch losses 2.5e-6 apart relative to their value; cause not found), and that reaches
 everything the model feeds. Integers, masks, NaN patterns, strings and shapes must match
 exactly. Excluded by default: PNG/HTML/PDF files, logs,
 benchmarks, and Snakemake's own metadata. Prints one line per differing or missing file and a
