@@ -37,15 +37,16 @@ def _cmd_synth(args: argparse.Namespace) -> None:
 
 
 def _cmd_compress(args: argparse.Namespace) -> None:
-    from .stages import _use_tables, compress_product
+    from .jpeg import set_registry_file
+    from .stages.compress import compress_product
 
-    _use_tables(args.table_file)
+    set_registry_file(args.table_file)
     compress_product(args.input, args.table, args.out, dn_per_count=args.dn_per_count)
     print(args.out)
 
 
 def _cmd_match(args: argparse.Namespace) -> None:
-    from .stages import disparity_stage
+    from .stages.disparity import disparity_stage
 
     out = Path(args.out)
     meta = disparity_stage(
@@ -61,10 +62,10 @@ def _cmd_match(args: argparse.Namespace) -> None:
 
 
 def _cmd_shift_test(args: argparse.Namespace) -> None:
+    from .jpeg import set_registry_file
     from .shift import run_shift_test
-    from .stages import _use_tables
 
-    _use_tables(args.table_file)
+    set_registry_file(args.table_file)
     frame = run_shift_test(
         args.images,
         shift=args.shift,
@@ -78,28 +79,33 @@ def _cmd_shift_test(args: argparse.Namespace) -> None:
 
 
 def _cmd_train(args: argparse.Namespace) -> None:
-    from .stages import train_stage
+    from .stages.learn import TRAIN_FILES, train_stage
 
     cfg = _load_yaml(args.config) if args.config else {}
     index = Path(args.index)
+    out = Path(args.out)
     train_stage(
         method=args.method,
         index=str(index),
         stats=str(index.with_name("stats.json")),
-        out_dir=args.out,
+        **{name: str(out / file) for name, file in TRAIN_FILES.items()},
         train_config=cfg,
         threads=args.threads,
     )
 
 
 def _cmd_apply(args: argparse.Namespace) -> None:
-    from .stages import apply_stage
+    from .stages.dem import apply_stage
 
+    out = Path(args.out)
     info = apply_stage(
         tc1=args.tc1,
         tc2=args.tc2,
         model_dir=args.model,
-        out_dir=args.out,
+        disparity=str(out / "disparity_corrected.tif"),
+        dem=str(out / "dem.tif"),
+        hillshade=str(out / "hillshade.png"),
+        info=str(out / "info.json"),
         force=args.force,
         stereo={},
         table_file=args.table_file,

@@ -340,13 +340,24 @@ def _fmt(v: Any, nd: int = 3) -> str:
     return f"{float(v):.{nd}f}"
 
 
-def _md_table(df: pd.DataFrame, cols: list[str]) -> str:
-    cols = [c for c in cols if c in df.columns]
+def markdown_table(
+    df: pd.DataFrame, cols: list[str] | None = None, digits: int | None = None
+) -> str:
+    """A Markdown table of ``df[cols]`` (missing columns skipped; non-finite floats "N/A").
+
+    ``digits``: decimals of every float; ``None``: 4 for ``*_px`` columns, 3 for the rest.
+    An empty frame gives ``_(none)_``.
+    """
+    cols = [c for c in (list(df.columns) if cols is None else cols) if c in df.columns]
+    if df.empty:
+        return "_(none)_"
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
     for _, row in df.iterrows():
-        lines.append(
-            "| " + " | ".join(_fmt(row[c], 4 if c.endswith("_px") else 3) for c in cols) + " |"
-        )
+        cells = [
+            _fmt(row[c], digits if digits is not None else (4 if c.endswith("_px") else 3))
+            for c in cols
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -359,18 +370,18 @@ def metrics_markdown(overall_df: pd.DataFrame, per_pair_df: pd.DataFrame) -> str
     parts = [
         "## Whole test split",
         "",
-        _md_table(o[(o.dn_band == "all") & (o.table == "all")], base),
+        markdown_table(o[(o.dn_band == "all") & (o.table == "all")], base),
         "",
     ]
     bands = o[(o.dn_band != "all")]
     if not bands.empty:
-        parts += ["## By DN band (tile mean DN)", "", _md_table(bands, ["dn_band", *base]), ""]
+        parts += ["## By DN band (tile mean DN)", "", markdown_table(bands, ["dn_band", *base]), ""]
     tabs = o[(o.table != "all")]
     if not tabs.empty:
-        parts += ["## By quantization table", "", _md_table(tabs, ["table", *base]), ""]
+        parts += ["## By quantization table", "", markdown_table(tabs, ["table", *base]), ""]
     p = per_pair_df[per_pair_df.table == "all"] if not per_pair_df.empty else per_pair_df
     if not p.empty:
-        parts += ["## Per test pair (all tables)", "", _md_table(p, ["pair", *base]), ""]
+        parts += ["## Per test pair (all tables)", "", markdown_table(p, ["pair", *base]), ""]
     return "\n".join(parts)
 
 

@@ -323,3 +323,52 @@ def predict_scene(
         unc_out = (acc_u / wsum).astype(np.float32)
         unc_out[~valid] = np.nan
     return {"residual_px": out, "uncertainty_px": unc_out}
+
+
+def resolve_device(name: str | None) -> str:
+    """``"auto"`` (or None) -> ``"cuda"`` when a GPU is available, else ``"cpu"``."""
+    want = str(name or "auto")
+    if want == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return want
+
+
+def predict_scene_residual(
+    method_or_model: Any,
+    tc1_dn: np.ndarray,
+    tc2r_dn: np.ndarray,
+    disparity_px: np.ndarray,
+    table: str | None,
+    stats: str | os.PathLike | Mapping[str, Any],
+    infer_config: Mapping[str, Any] | None = None,
+) -> dict[str, np.ndarray | None]:
+    """Full-scene residual (px) of one compressed pair with a method, model or model folder.
+
+    ``infer_config`` holds the workflow's ``infer`` options: ``device``, ``tile``,
+    ``overlap``, ``batch`` and the model's own prediction options (e.g. the diffusion
+    sampler's ``n_samples`` and ``steps``); the tile-evaluation keys (``max_tiles``) are
+    ignored. ``table`` is the registry name of the pair's quantization table.
+    """
+    from . import jpeg
+
+    cfg = dict(infer_config or {})
+    device = resolve_device(cfg.pop("device", None))
+    cfg.pop("max_tiles", None)
+    tile = int(cfg.pop("tile", 256))
+    overlap = int(cfg.pop("overlap", 64))
+    batch = int(cfg.pop("batch", 4))
+    table_q = jpeg.table(table) if table else None
+    return predict_scene(
+        method_or_model,
+        tc1_dn,
+        tc2r_dn,
+        disparity_px,
+        None,
+        stats,
+        table_q,
+        tile=tile,
+        overlap=overlap,
+        batch=batch,
+        device=device,
+        **cfg,
+    )

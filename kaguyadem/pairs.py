@@ -381,3 +381,23 @@ def read_pairs(path: str | os.PathLike) -> pd.DataFrame:
         frame[col] = frame[col].fillna("").astype(str)
     frame["pair_id"] = frame["pair_id"].astype(str)
     return frame
+
+
+def check_pair_labels(
+    tc1: str | os.PathLike, tc2: str | os.PathLike, l1: TCLabel, l2: TCLabel
+) -> None:
+    """A TC1 and a TC2 product of the same width and the same ``Q_TABLE_ID``, or a
+    :class:`~kaguyadem.errors.PairError` naming the TC2 product."""
+    if l1.instrument_id != "TC1" or l2.instrument_id != "TC2":
+        raise PairError(
+            f"expected a TC1 and a TC2 product, got {l1.instrument_id} and {l2.instrument_id}", tc2
+        )
+    if l1.line_samples != l2.line_samples:
+        raise PairError(
+            f"mismatched pair: {l1.line_samples} samples per line vs {l2.line_samples} in {tc1}",
+            tc2,
+        )
+    if (l1.q_table_id or None) != (l2.q_table_id or None):
+        raise PairError(
+            f"mismatched pair: Q_TABLE_ID {l1.q_table_id} vs {l2.q_table_id} in {tc1}", tc2
+        )

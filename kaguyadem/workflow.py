@@ -15,9 +15,7 @@ from typing import Any
 
 from . import jpeg
 from .errors import ConfigError, TableError
-
-#: Methods that need a `train` job.
-LEARNED_METHODS: tuple[str, ...] = ("unet", "unet_tablecond", "diffusion", "stereonet")
+from .methods import LEARNED as LEARNED_METHODS
 
 
 @dataclass
@@ -48,6 +46,22 @@ def schema_error_line(config_path: str, exc: BaseException) -> str:
 
 def _names(value: Any) -> list[str]:
     return list(value) if isinstance(value, (list, tuple)) else [value]
+
+
+def check_stereo_params(stereo: Any, config_path: str) -> None:
+    """The ``stereo:`` block against :class:`kaguyadem.stereo.MatchParams`.
+
+    An unknown key or a bad value fails here (``snakemake -n``), naming the config file and
+    the key, instead of inside every disparity job.
+    """
+    from .stereo import make_params
+
+    if not isinstance(stereo, dict):
+        raise ConfigError("stereo: must be a mapping of MatchParams fields", config_path)
+    try:
+        make_params(stereo)
+    except ConfigError as exc:
+        raise ConfigError(f"stereo: {exc.problem}", config_path) from None
 
 
 def check_config(config: dict[str, Any], config_path: str | os.PathLike) -> Settings:
@@ -89,6 +103,7 @@ def check_config(config: dict[str, Any], config_path: str | os.PathLike) -> Sett
     if pinned and not Path(pinned).is_file():
         raise ConfigError(f"pairs.pinned {pinned} does not exist", path)
 
+    check_stereo_params(config.get("stereo") or {}, path)
     methods = list(config.get("methods", []))
     learned = [m for m in methods if m in LEARNED_METHODS]
     dem = config.get("dem", {})

@@ -1,6 +1,6 @@
 """Residual models: registry of the methods that predict r = d_c - d_u.
 
-``METHODS`` lists every method name. Non-learned methods (``"none"``, ``"lpf"``) are plain
+``METHODS`` lists every method name (the registry is :mod:`kaguyadem.methods`). Non-learned methods (``"none"``, ``"lpf"``) are plain
 functions :func:`predict_residual_px`; learned ones are :class:`ResidualModel` subclasses built
 with :func:`build_model` (their modules are imported lazily, so the package imports even when
 optional model files are missing).
@@ -14,19 +14,13 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
+from ..methods import METHODS, NON_LEARNED, REGISTRY
 from .base import ResidualModel
 from .lpf import lpf_residual, none_residual
 
-#: All method names, in report order.
-METHODS: tuple[str, ...] = ("none", "lpf", "unet", "unet_tablecond", "diffusion", "stereonet")
-#: Methods without training (plain functions of the compressed disparity).
-NON_LEARNED: tuple[str, ...] = ("none", "lpf")
-#: Learned method -> (module, class name), imported on first use.
+#: Learned method -> (module, class name), imported on first use (from :mod:`kaguyadem.methods`).
 LEARNED: dict[str, tuple[str, str]] = {
-    "unet": ("kaguyadem.models.unet", "ResidualUNet"),
-    "unet_tablecond": ("kaguyadem.models.unet", "TableCondUNet"),
-    "diffusion": ("kaguyadem.models.diffusion", "DiffusionResidual"),
-    "stereonet": ("kaguyadem.models.stereonet", "StereoNetResidual"),
+    m.name: (m.module, m.class_name) for m in REGISTRY.values() if m.learned  # type: ignore[misc]
 }
 
 

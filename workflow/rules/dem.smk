@@ -125,6 +125,7 @@ rule apply_pair:
         force=config["apply"]["force"],
         stereo=config["stereo"],
         table_file=config["compression"]["table_file"],
+        infer=infer_options(config["apply"]["model"], scene=True),
     log:
         rule_log("apply_pair", "name"),
     benchmark:

@@ -18,7 +18,6 @@ rule train:
         ),
     params:
         train=lambda wc: {"device": config["train"]["device"], **config["train"].get(wc.learned, {})},
-        out_dir=lambda wc: f"results/models/{wc.learned}",
     log:
         rule_log("train", "learned"),
     benchmark:

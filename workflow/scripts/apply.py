@@ -1,9 +1,8 @@
-"""Rule apply: correct a compressed TC pair with a trained model; write disparity, DEM, hillshade."""
-
-import os
+"""Rule apply_pair: correct a compressed TC pair with a trained model; write disparity, DEM,
+hillshade and info."""
 
 from kaguyadem.runner import run
-from kaguyadem.stages import apply_stage as main
+from kaguyadem.stages.dem import apply_stage as main
 
 if "snakemake" in globals():
     sm = globals()["snakemake"]
@@ -13,8 +12,12 @@ if "snakemake" in globals():
         tc1=sm.input.tc1,
         tc2=sm.input.tc2,
         model_dir=sm.params.model_dir,
-        out_dir=os.path.dirname(sm.output.dem),
+        disparity=sm.output.disparity,
+        dem=sm.output.dem,
+        hillshade=sm.output.hillshade,
+        info=sm.output.info,
         force=sm.params.force,
         stereo=sm.params.stereo,
         table_file=sm.params.table_file,
+        infer_config=sm.params.infer,
     )

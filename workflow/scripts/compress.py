@@ -1,7 +1,7 @@
 """Rule compress: compress both images of a pair with one quantization table."""
 
 from kaguyadem.runner import run
-from kaguyadem.stages import compress_stage as main
+from kaguyadem.stages.compress import compress_stage as main
 
 if "snakemake" in globals():
     sm = globals()["snakemake"]

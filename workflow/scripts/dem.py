@@ -1,7 +1,7 @@
 """Rule dem: a DEM GeoTIFF from a disparity map (optionally corrected by a residual)."""
 
 from kaguyadem.runner import run
-from kaguyadem.stages import dem_stage as main
+from kaguyadem.stages.dem import dem_stage as main
 
 if "snakemake" in globals():
     sm = globals()["snakemake"]

@@ -1,7 +1,7 @@
 """Rule dem_compare: DEM quality of compressed and corrected DEMs against the references."""
 
 from kaguyadem.runner import run
-from kaguyadem.stages import dem_compare_stage as main
+from kaguyadem.stages.dem import dem_compare_stage as main
 
 if "snakemake" in globals():
     sm = globals()["snakemake"]

@@ -1,7 +1,7 @@
 """Rule dem_summary: gather the DEM metrics of all test pairs into one table."""
 
 from kaguyadem.runner import run
-from kaguyadem.stages import dem_summary_stage as main
+from kaguyadem.stages.dem import dem_summary_stage as main
 
 if "snakemake" in globals():
     sm = globals()["snakemake"]

@@ -1,7 +1,7 @@
 """Rule disparity: match a TC1/TC2 pair (uncompressed or compressed, same code and params)."""
 
 from kaguyadem.runner import run
-from kaguyadem.stages import disparity_stage as main
+from kaguyadem.stages.disparity import disparity_stage as main
 
 if "snakemake" in globals():
     sm = globals()["snakemake"]

@@ -1,7 +1,7 @@
 """Rule evaluate: metrics and figures of every method on the test split (Tables III-IV)."""
 
 from kaguyadem.runner import run
-from kaguyadem.stages import evaluate_stage as main
+from kaguyadem.stages.learn import evaluate_stage as main
 
 if "snakemake" in globals():
     sm = globals()["snakemake"]

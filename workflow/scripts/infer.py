@@ -1,7 +1,7 @@
 """Rule infer: predict the residual of every test tile with one method."""
 
 from kaguyadem.runner import run
-from kaguyadem.stages import infer_stage as main
+from kaguyadem.stages.learn import infer_stage as main
 
 if "snakemake" in globals():
     sm = globals()["snakemake"]

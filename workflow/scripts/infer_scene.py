@@ -1,7 +1,7 @@
 """Rule infer_scene: full-scene residual of a compressed test pair (blended tiles)."""
 
 from kaguyadem.runner import run
-from kaguyadem.stages import infer_scene_stage as main
+from kaguyadem.stages.dem import infer_scene_stage as main
 
 if "snakemake" in globals():
     sm = globals()["snakemake"]

@@ -1,7 +1,7 @@
 """Rule report: the headline numbers of the run (results/summary.md)."""
 
 from kaguyadem.runner import run
-from kaguyadem.stages import report_stage as main
+from kaguyadem.stages.report import report_stage as main
 
 if "snakemake" in globals():
     sm = globals()["snakemake"]

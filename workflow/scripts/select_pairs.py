@@ -1,7 +1,7 @@
 """Rule select_pairs: scan the catalog, pair TC1/TC2 products, write pairs.csv/rejected.csv."""
 
 from kaguyadem.runner import run
-from kaguyadem.stages import select_pairs_stage as main
+from kaguyadem.stages.select import select_pairs_stage as main
 
 if "snakemake" in globals():
     sm = globals()["snakemake"]

@@ -1,7 +1,7 @@
 """Rule shift_experiment: the known-shift experiment (paper Table II) on the selected TC1 images."""
 
 from kaguyadem.runner import run
-from kaguyadem.stages import shift_experiment_stage as main
+from kaguyadem.stages.disparity import shift_experiment_stage as main
 
 if "snakemake" in globals():
     sm = globals()["snakemake"]

@@ -3,7 +3,7 @@
 import re
 
 from kaguyadem.runner import run
-from kaguyadem.stages import synthesize_stage as main
+from kaguyadem.stages.synth import synthesize_stage as main
 
 if "snakemake" in globals():
     sm = globals()["snakemake"]

@@ -1,7 +1,7 @@
 """Rule tile: rectified 256x256 tiles and residual targets of one (pair, table)."""
 
 from kaguyadem.runner import run
-from kaguyadem.stages import tile_stage as main
+from kaguyadem.stages.tiles import tile_stage as main
 
 if "snakemake" in globals():
     sm = globals()["snakemake"]

@@ -1,7 +1,7 @@
 """Rule tile_index: index all shards, assign the 90/10 split, training-split statistics."""
 
 from kaguyadem.runner import run
-from kaguyadem.stages import tile_index_stage as main
+from kaguyadem.stages.tiles import tile_index_stage as main
 
 if "snakemake" in globals():
     sm = globals()["snakemake"]

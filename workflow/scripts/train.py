@@ -1,7 +1,7 @@
 """Rule train: train one residual model on the training split."""
 
 from kaguyadem.runner import run
-from kaguyadem.stages import train_stage as main
+from kaguyadem.stages.learn import train_stage as main
 
 if "snakemake" in globals():
     sm = globals()["snakemake"]
@@ -11,7 +11,10 @@ if "snakemake" in globals():
         method=sm.wildcards.learned,
         index=sm.input.index,
         stats=sm.input.stats,
-        out_dir=sm.params.out_dir,
+        model=sm.output.model,
+        weights=sm.output.weights,
+        log_csv=sm.output.log_csv,
+        loss=sm.output.loss,
         train_config=sm.params.train,
         threads=sm.threads,
     )

@@ -1,0 +1,53 @@
+"""What several stages share: reading a raster, matching a pair of products."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import KaguyaDemError
+
+
+def read_raster(path: str | os.PathLike) -> np.ndarray:
+    """Band 1 of a GeoTIFF as float32 (NaN nodata)."""
+    from ..dem import read_geotiff
+
+    return read_geotiff(path)[0]
+
+
+def match_products(
+    dn1: np.ndarray,
+    dn2: np.ndarray,
+    tc1: str | os.PathLike,
+    tc2: str | os.PathLike,
+    stereo: Mapping[str, Any] | None,
+) -> Any:
+    """:func:`kaguyadem.stereo.match_pair`, with the products named in any error it raises."""
+    from .. import stereo as st
+
+    try:
+        return st.match_pair(dn1, dn2, **dict(stereo or {}))
+    except KaguyaDemError as exc:
+        if exc.path is not None:
+            raise
+        raise type(exc)(f"{exc.problem} (pair with {Path(tc2).name})", tc1) from exc
+
+
+#: Fewer matched pixels than this fraction: the pair is refused (no texture, no overlap).
+MIN_VALID_FRACTION = 0.05
+
+
+def check_matched(valid_fraction: float, path: str | os.PathLike) -> None:
+    """Refuse a match with too few valid pixels (one message for every stage)."""
+    from ..errors import PairError
+
+    if valid_fraction < MIN_VALID_FRACTION:
+        raise PairError(
+            f"only {100 * valid_fraction:.1f}% of pixels matched: texture-less or "
+            "all-shadow scene, or the images do not overlap",
+            path,
+        )

@@ -1,0 +1,254 @@
+"""Stages of ``dem.smk``: full-scene residuals, DEMs, their quality, and ``apply``."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .. import atomic
+from ..errors import ImageError, KaguyaDemError
+from ._io import check_matched, match_products, read_raster
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+
+def _scene_inputs(
+    tc1: str, tc2: str, disparity: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, Any]:
+    """TC1 DN, TC2 DN rectified by the disparity, the disparity, TC1's label."""
+    from .. import pds, tiles
+
+    dn1, l1 = pds.read_image(tc1)
+    dn2, _ = pds.read_image(tc2)
+    disp = read_raster(disparity)
+    if disp.shape != dn1.shape:
+        raise ImageError(f"disparity {disp.shape} does not match TC1 {dn1.shape}", disparity)
+    return dn1, tiles.rectify(dn2, disp), disp, l1
+
+
+def infer_scene_stage(
+    *,
+    method: str,
+    tc1: str,
+    tc2: str,
+    disparity: str,
+    stats: str,
+    residual: str,
+    model: str | None = None,
+    infer_config: Mapping[str, Any] | None = None,
+    table_file: str | None = None,
+) -> None:
+    """Residual map (px) of a whole compressed scene, as a GeoTIFF in TC1 geometry."""
+    from .. import jpeg
+    from ..dem import write_geotiff
+    from ..height import georef
+    from ..infer import predict_scene_residual
+
+    jpeg.set_registry_file(table_file)
+    dn1, tc2r, disp, label = _scene_inputs(tc1, tc2, disparity)
+    out = predict_scene_residual(
+        model or method, dn1, tc2r, disp, label.q_table_id, stats, infer_config
+    )
+    bands = [out["residual_px"]]
+    if out.get("uncertainty_px") is not None:
+        bands.append(out["uncertainty_px"])
+    write_geotiff(
+        residual,
+        np.stack(bands),
+        **georef(label, disp.shape),
+        tags={
+            "units": "px",
+            "method": method,
+            "bands": ",".join(["residual", "uncertainty"][: len(bands)]),
+        },
+    )
+
+
+def dem_stage(
+    *,
+    tc1: str,
+    disparity: str,
+    dem: str,
+    pair: Mapping[str, Any] | None = None,
+    residual: str | None = None,
+) -> dict[str, Any]:
+    """A DEM GeoTIFF from a disparity map, optionally corrected: ``d_c - r_hat``."""
+    from .. import pds
+    from ..dem import write_geotiff
+    from ..height import disparity_to_height, georef
+
+    label = pds.read_label(tc1)
+    disp = read_raster(disparity)
+    if residual:
+        res = read_raster(residual)
+        if res.shape != disp.shape:
+            raise ImageError(
+                f"residual {res.shape} does not match disparity {disp.shape}", residual
+            )
+        disp = disp - res
+    d0 = (pair or {}).get("d0_px")
+    d0 = float(d0) if d0 not in (None, "") else None
+    height, info = disparity_to_height(disp, label, d0)
+    write_geotiff(
+        dem,
+        height,
+        **georef(label, height.shape),
+        tags={
+            "units": "m",
+            "source_disparity": disparity,
+            "residual": residual or "",
+            **{k: v for k, v in info.items() if k != "plane_removed"},
+        },
+    )
+    return info
+
+
+def dem_compare_stage(
+    *,
+    reference: str,
+    compressed: str,
+    tc1: str,
+    corrected: Mapping[str, str],
+    pair: str,
+    table: str,
+    metrics: str,
+    hillshade: str,
+    errors: str,
+    truth_dem: str | None = None,
+) -> pd.DataFrame:
+    """DEM quality (RMSE, NMAD, slope error at 10/30 m, per DN band) and the figures."""
+    import pandas as pd
+
+    from .. import pds
+    from ..dem import dem_metrics_by_band, error_maps, plot_error_maps, plot_hillshades
+    from ..height import label_gsd_m
+
+    dn, label = pds.read_image(tc1)
+    spacing = label_gsd_m(label)
+    ref = read_raster(reference)
+    dems = {
+        "compressed": read_raster(compressed),
+        **{m: read_raster(p) for m, p in corrected.items()},
+    }
+    refs = {"uncompressed": ref}
+    if truth_dem:
+        refs["truth"] = read_raster(truth_dem)
+    rows = []
+    for ref_name, ref_dem in refs.items():
+        compared = {**dems, "uncompressed": ref} if ref_name == "truth" else dems
+        for name, dem in compared.items():
+            frame = dem_metrics_by_band(dem, ref_dem, dn, spacing)
+            frame.insert(0, "reference", ref_name)
+            frame.insert(0, "dem", name)
+            rows.append(frame)
+    out = pd.concat(rows, ignore_index=True)
+    out.insert(0, "table", table)
+    out.insert(0, "pair", pair)
+    atomic.write_csv(metrics, out)
+
+    panels = {**dems, "uncompressed (reference)": ref}
+    if truth_dem:
+        panels["truth"] = refs["truth"]
+    plot_hillshades(hillshade, panels, spacing, suptitle=f"{pair} — {table}: hillshades")
+    err_h, err_s = error_maps(dems, ref, spacing, baseline_m=30.0)
+    plot_error_maps(
+        errors,
+        err_h,
+        slope_errors=err_s,
+        slope_baseline_m=30.0,
+        suptitle=f"{pair} — {table}: error vs the uncompressed DEM",
+    )
+    return out
+
+
+def dem_summary_stage(*, metrics: Sequence[str], out: str) -> pd.DataFrame:
+    """Concatenate the per-(pair, table) DEM metrics into one table."""
+    import pandas as pd
+
+    frames = [pd.read_csv(p) for p in metrics]
+    if not frames:
+        raise KaguyaDemError("no DEM metrics to summarise (no test pair?)", out)
+    frame = pd.concat(frames, ignore_index=True)
+    atomic.write_csv(out, frame)
+    return frame
+
+
+def apply_stage(
+    *,
+    tc1: str,
+    tc2: str,
+    model_dir: str,
+    disparity: str,
+    dem: str,
+    hillshade: str,
+    info: str,
+    force: bool = False,
+    stereo: Mapping[str, Any] | None = None,
+    table_file: str | None = None,
+    infer_config: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Correct a compressed TC pair: match, predict the residual, write the corrected
+    disparity (``disparity``), the DEM (``dem``), a hillshade figure and ``info`` JSON."""
+    from .. import jpeg, pds, tiles
+    from ..dem import plot_hillshades, write_geotiff
+    from ..height import disparity_to_height, georef
+    from ..infer import predict_scene_residual
+    from ..methods import check_model_table
+    from ..pairs import check_pair_labels
+    from ..train import load_model
+
+    jpeg.set_registry_file(table_file)
+    dn1, l1 = pds.read_image(tc1)
+    dn2, l2 = pds.read_image(tc2)
+    check_pair_labels(tc1, tc2, l1, l2)
+    if not l1.compressed:
+        raise KaguyaDemError(
+            "apply needs a compressed product (Q_TABLE_ID is N/A): nothing to correct", tc1
+        )
+    jpeg.table(l1.q_table_id)  # an unknown table fails here, with the known names
+    model, meta = load_model(model_dir)
+    check_model_table(meta, l1.q_table_id, model_dir, force)
+    stats = meta.get("stats") or json.loads((Path(model_dir) / "stats.json").read_text())
+
+    result = match_products(dn1, dn2, tc1, tc2, stereo)
+    disp = result.disparity_px
+    check_matched(float(np.isfinite(disp).mean()), tc1)
+    tc2r = tiles.rectify(dn2, disp)
+    pred = predict_scene_residual(model, dn1, tc2r, disp, l1.q_table_id, stats, infer_config)
+    residual = pred["residual_px"]
+    corrected = disp - np.where(np.isfinite(residual), residual, 0.0)
+    height_c, _ = disparity_to_height(disp, l1)
+    height, hinfo = disparity_to_height(corrected, l1)
+
+    ref = georef(l1, disp.shape)
+    write_geotiff(disparity, corrected, **ref, tags={"units": "px"})
+    write_geotiff(
+        dem,
+        height,
+        **ref,
+        tags={"units": "m", "relative": hinfo["relative"], "model": meta["method"]},
+    )
+    plot_hillshades(
+        hillshade,
+        {"compressed": height_c, "corrected": height},
+        hinfo["gsd_m"],
+        suptitle=f"{l1.product_id} ({l1.q_table_id}) corrected with {meta['method']}",
+    )
+    summary = {
+        "tc1": str(tc1),
+        "tc2": str(tc2),
+        "q_table_id": l1.q_table_id,
+        "method": meta["method"],
+        "model": str(model_dir),
+        "valid_fraction": float(np.isfinite(corrected).mean()),
+        "residual_sd_px": float(np.nanstd(residual)),
+        "relative": hinfo["relative"],
+        "match": {k: v for k, v in result.info.items() if k not in ("params", "overlap")},
+    }
+    atomic.write_json(info, summary)
+    return summary

@@ -1,0 +1,90 @@
+"""Stages of ``disparity.smk``: match a pair; the known-shift experiment (paper Table II)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from .. import atomic
+from ._io import check_matched, match_products
+
+
+def disparity_stage(
+    tc1: str,
+    tc2: str,
+    *,
+    disparity: str,
+    quality: str,
+    info: str,
+    preview: str,
+    stereo: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Match a TC1/TC2 pair; write disparity and quality GeoTIFFs, info JSON and a preview."""
+    from .. import pds, plots
+    from ..dem import write_geotiff
+    from ..height import georef
+    from ..pairs import check_pair_labels
+
+    dn1, l1 = pds.read_image(tc1)
+    dn2, l2 = pds.read_image(tc2)
+    check_pair_labels(tc1, tc2, l1, l2)
+    result = match_products(dn1, dn2, tc1, tc2, stereo)
+    disp = result.disparity_px
+    meta = {"tc1": str(tc1), "tc2": str(tc2), "q_table_id": l1.q_table_id, **result.info}
+    valid = np.isfinite(disp)
+    meta["valid_fraction"] = float(valid.mean())
+    if valid.any():
+        meta["disparity_median_px"] = float(np.median(disp[valid]))
+    check_matched(meta["valid_fraction"], tc1)
+    ref = georef(l1, disp.shape)
+    write_geotiff(disparity, disp, **ref, tags={"units": "px", "convention": "tc1[y]=tc2[y-d]"})
+    write_geotiff(quality, result.quality.astype(np.float32), **ref)
+    plots.disparity_preview(
+        preview,
+        dn1,
+        disp,
+        result.quality,
+        title=f"{l1.product_id} ({l1.q_table_id or 'uncompressed'})",
+    )
+    atomic.write_json(info, meta)
+    return meta
+
+
+def shift_experiment_stage(
+    *,
+    images: Sequence[str],
+    csv: str,
+    png: str,
+    shift: int,
+    scales: Sequence[float],
+    table: str,
+    fractional_shift: float | None = None,
+    table_file: str | None = None,
+    stereo: Mapping[str, Any] | None = None,
+) -> Any:
+    """Paper Table II on ``images``: the integer shift and (optionally) a fractional one."""
+    import pandas as pd
+
+    from .. import jpeg
+    from ..shift import plot_shift_experiment, run_shift_test
+
+    jpeg.set_registry_file(table_file)
+    frames = [run_shift_test(images, shift=int(shift), scales=scales, table=table, stereo=stereo)]
+    if fractional_shift:
+        frames.append(
+            run_shift_test(
+                images,
+                shift=float(fractional_shift),
+                scales=scales,
+                table=table,
+                fractional=True,
+                stereo=stereo,
+            )
+        )
+    frame = pd.concat(frames, ignore_index=True)
+    atomic.write_csv(csv, frame)
+    labelled = frame.assign(image=frame["image"] + " shift " + frame["shift"].map("{:g}".format))
+    plot_shift_experiment(labelled, png)
+    return frame

@@ -1,0 +1,136 @@
+"""Stage of ``report.smk``: ``summary.md``, the headline numbers of a run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from .. import atomic
+from ..evaluate import markdown_table
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+
+def _table(frame: pd.DataFrame, cols: list[str], digits: int) -> str:
+    """A Markdown table followed by a blank line."""
+    return markdown_table(frame, cols, digits) + "\n"
+
+
+def report_stage(*, results_dir: str, summary: str) -> str:
+    """Write ``summary.md``: the headline numbers of every stage of this run."""
+    import pandas as pd
+
+    res = Path(results_dir)
+    parts = ["# kaguya-dem run summary\n"]
+    pairs = pd.read_csv(res / "pairs.csv")
+    parts.append(
+        f"## Pairs\n\n{len(pairs)} uncompressed stereo pairs selected "
+        f"(latitude {pairs['latitude'].min():.1f}..{pairs['latitude'].max():.1f} deg, "
+        f"incidence {pairs['incidence_deg'].min():.0f}..{pairs['incidence_deg'].max():.0f} deg, "
+        f"mean DN {pairs['mean_dn'].min():.0f}..{pairs['mean_dn'].max():.0f}).\n"
+    )
+    shift = pd.read_csv(res / "shift_experiment.csv")
+    cols = [
+        "image",
+        "table",
+        "shift",
+        "scale",
+        "mean_dn",
+        "comp_mean",
+        "comp_std",
+        "unc_mean",
+        "unc_std",
+    ]
+    parts.append(
+        "## Known-shift experiment (paper Table II)\n\nError of the estimated disparity "
+        "(px) for an image and its copy shifted by a known number of lines.\n\n"
+        + _table(shift, cols, 4)
+    )
+    stats = json.loads((res / "tiles" / "stats.json").read_text())
+    parts.append(
+        f"## Tiles\n\n{stats['n_train']} training and {stats['n_test']} test tiles "
+        f"({stats.get('n_train_pairs', '?')} training / {stats.get('n_test_pairs', '?')} test "
+        f"pairs, split by {stats.get('split_by', 'pair')}); {stats.get('n_dropped', 0)} tiles "
+        f"dropped for invalid pixels; residual SD {stats['residual_sd']:.4f} px.\n"
+    )
+    overall = pd.read_csv(res / "metrics" / "overall.csv")
+    head = overall[(overall["dn_band"] == "all") & (overall["table"] == "all")]
+    keep = [
+        c
+        for c in [
+            "method",
+            "n_pixels",
+            "err_mean_px",
+            "err_sd_px",
+            "err_sd_m",
+            "r",
+            "r2",
+            "slope",
+            "err_true_sd_px",
+        ]
+        if c in head.columns
+    ]
+    parts.append(
+        "## Residual prediction on the test split (paper Tables III-IV)\n\n"
+        "Remaining disparity error d_c - r_hat - d_u; r and R^2 between predicted and "
+        "actual residual.\n\n" + _table(head, keep, 4)
+    )
+    bands = overall[(overall["dn_band"] != "all") & (overall["table"] == "all")]
+    if not bands.empty:
+        parts.append(
+            "### By DN band\n\n"
+            + _table(bands, ["method", "dn_band", "n_pixels", "err_sd_px", "r", "r2"], 4)
+        )
+    held = stats.get("holdout_tables") or []
+    held_rows = overall[overall["table"].isin(held) & (overall["dn_band"] == "all")]
+    if not held_rows.empty:
+        parts.append(
+            f"### Held-out table ({', '.join(held)}: never seen in training)\n\n"
+            + _table(held_rows, keep, 4)
+        )
+    dem = pd.read_csv(res / "dem" / "metrics.csv")
+    sel = dem[dem["band"] == "all"]
+    dcols = [
+        c
+        for c in [
+            "pair",
+            "table",
+            "dem",
+            "reference",
+            "rmse_m",
+            "nmad_m",
+            "slope_rmse_deg_10m",
+            "slope_rmse_deg_30m",
+        ]
+        if c in sel.columns
+    ]
+    parts.append(
+        "## DEMs (test pairs)\n\nElevation and slope error of the DEM from the "
+        "compressed pair and from each corrected disparity.\n\n" + _table(sel, dcols, 3)
+    )
+    dark = dem[dem["band"].isin(["<155", "155-388"]) & (dem["n_pixels"] > 0)]
+    if not dark.empty:
+        parts.append(
+            "### Dark terrain (local mean DN < 388)\n\n"
+            + _table(dark, dcols[:4] + ["band", "n_pixels", "rmse_m", "slope_rmse_deg_30m"], 3)
+        )
+    applied = sorted((res / "apply").glob("*/info.json")) if (res / "apply").exists() else []
+    if applied:
+        parts.append(
+            "## apply\n\n"
+            + "\n".join(
+                f"- `{p.parent}`: "
+                + ", ".join(
+                    f"{k}={v}"
+                    for k, v in json.loads(p.read_text()).items()
+                    if k in ("q_table_id", "method", "valid_fraction", "residual_sd_px", "relative")
+                )
+                for p in applied
+            )
+            + "\n"
+        )
+    text = "\n".join(parts)
+    atomic.write_text(summary, text)
+    return text

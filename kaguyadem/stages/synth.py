@@ -1,0 +1,32 @@
+"""Stage of ``synth.smk``: generate one synthetic scene of the catalog."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+
+def synthesize_stage(
+    scene_json: str | os.PathLike,
+    *,
+    seed: int,
+    index: int,
+    n_scenes: int,
+    shape: Sequence[int],
+    scene_kwargs: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Generate synthetic scene ``index`` of a catalog of ``n_scenes`` into its folder
+    (the folder of ``scene_json``: TC1/TC2 products, truth DEM and disparity, scene.json)."""
+    from .. import synth
+
+    out_dir = Path(scene_json).parent
+    return synth.synthesize_scene(
+        out_dir,
+        seed=seed,
+        index=index,
+        n_scenes=n_scenes,
+        shape=tuple(shape),
+        **dict(scene_kwargs or {}),
+    )

@@ -1,0 +1,101 @@
+"""Stages of ``tiles.smk``: cut a (pair, table) into tiles; index them and assign the split."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from .. import atomic
+from ._io import read_raster
+
+
+def tile_stage(
+    *,
+    tc1: str,
+    tc2: str,
+    disp_c: str,
+    disp_u: str,
+    shard: str,
+    summary: str,
+    size: int,
+    stride: int,
+    min_valid_fraction: float,
+    truth_dem: str | None = None,
+    truth_disparity: str | None = None,
+    table_file: str | None = None,
+) -> dict[str, Any]:
+    """Cut a (pair, table) into rectified tiles; write the shard and its summary JSON."""
+    from .. import jpeg, pds, tiles
+    from ..errors import ImageError
+
+    jpeg.set_registry_file(table_file)
+    dn1, l1 = pds.read_image(tc1)
+    dn2, l2 = pds.read_image(tc2)
+    table = l1.q_table_id
+    if table is None:
+        raise ImageError("tile needs a compressed product (Q_TABLE_ID is N/A)", tc1)
+    pair = Path(shard).parent.name
+    arrays, info = tiles.make_tiles(
+        dn1,
+        dn2,
+        read_raster(disp_c),
+        read_raster(disp_u),
+        size=size,
+        stride=stride,
+        min_valid_fraction=min_valid_fraction,
+        table_q=jpeg.table(table),
+        pair=pair,
+        table=table,
+        disp_true=read_raster(truth_disparity) if truth_disparity else None,
+        dem_true=read_raster(truth_dem) if truth_dem else None,
+    )
+    tiles.write_shard(shard, arrays)
+    atomic.write_json(summary, info)
+    return info
+
+
+def tile_index_stage(
+    shards: Sequence[str],
+    *,
+    index: str,
+    stats: str,
+    counts: str,
+    split: Mapping[str, Any],
+    pairs: str | None = None,
+) -> dict[str, Any]:
+    """Index all shards, assign the split, compute training statistics, count tiles.
+
+    With ``pairs`` (the pair table) the test pairs are drawn from all selected pairs, as the
+    DEM stage does, even if some pair yielded no tile.
+    """
+    from .. import tiles
+    from ..pairs import read_pairs
+
+    tiles_dir = Path(index).parent
+    kw = {
+        k: split[k]
+        for k in ("by", "test_fraction", "min_test_pairs", "seed", "holdout_tables")
+        if k in split
+    }
+    if pairs:
+        kw["pair_ids"] = list(read_pairs(pairs)["pair_id"])
+    frame, stat = tiles.build_index(shards, tiles_dir, **kw)
+    dropped = 0
+    for shard in shards:
+        side = Path(shard).with_suffix(".json")
+        if side.exists():
+            dropped += int(json.loads(side.read_text()).get("n_dropped", 0))
+    stat["n_dropped"] = dropped
+    stat["split_by"] = kw.get("by", "pair")
+    stat["holdout_tables"] = list(kw.get("holdout_tables", []))
+    count = (
+        frame.groupby(["split", "pair"])
+        .agg(tiles=("tile_id", "size"), tables=("table", "nunique"))
+        .reset_index()
+    )
+    atomic.write_csv(index, frame)
+    atomic.write_json(stats, stat)
+    atomic.write_csv(counts, count)
+    return stat
