@@ -17,6 +17,7 @@ include: "workflow/rules/synth.smk"
 include: "workflow/rules/select.smk"
 include: "workflow/rules/compress.smk"
 include: "workflow/rules/disparity.smk"
+include: "workflow/rules/dequant.smk"
 include: "workflow/rules/tiles.smk"
 include: "workflow/rules/learn.smk"
 include: "workflow/rules/dem.smk"
@@ -31,6 +32,7 @@ rule all:
         stage_select,
         stage_compress,
         stage_disparity,
+        stage_dequant,
         stage_tile,
         stage_train,
         stage_infer,

@@ -31,6 +31,13 @@ compression:
   table_file: null       # YAML file of JAXA's tables; overrides the built-ins by name
   dn_per_count: null     # null: quantise DN directly (paper); a number: DN per raw 10-bit count
 
+# The training-free `dequant` correction (rule dequant): each compressed image dequantized in
+# its own 8x8 grid with a coefficient prior, then the pair rematched.
+dequant:
+  prior: fitted          # "fitted" on the training pairs' uncompressed images, or "laplace"
+  n_activity_classes: 4  # block-activity classes of the prior
+  max_prior_pairs: 8     # training pairs used to fit each table's prior
+
 # Stage 3: stereo matching (kaguyadem.stereo.MatchParams fields).
 stereo: {}
 
@@ -56,7 +63,7 @@ split:
   holdout_tables: [DRV_S056]  # never seen in training: scored on the test pairs (generalisation)
 
 # Stage 5: learning the residual.
-methods: [none, lpf, unet, unet_tablecond, diffusion, stereonet]
+methods: [none, lpf, dequant, unet, unet_tablecond, diffusion, stereonet]
 
 train:
   device: auto           # auto (CUDA when available) | cpu | cuda

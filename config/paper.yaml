@@ -35,7 +35,7 @@ split:
   min_test_pairs: 2
   seed: 0
   holdout_tables: []
-methods: [none, lpf, unet, unet_tablecond, diffusion, stereonet]
+methods: [none, lpf, dequant, unet, unet_tablecond, diffusion, stereonet]
 train:
   device: auto             # the GPU when there is one
   unet: {epochs: 100, batch: 32, lr: 0.001, warmup_steps: 200, crop: 256, time_budget_min: null, model: {channels: [32, 64, 128, 256]}}
@@ -48,7 +48,7 @@ infer:
   diffusion: {n_samples: 8, steps: 50}
 dem:
   tables: [SF008S_A, DRV_S050, DRV_S100]
-  methods: [lpf, unet, unet_tablecond, diffusion]
+  methods: [lpf, dequant, unet, unet_tablecond, diffusion]
 apply:
   model: unet_tablecond
   pairs: []

@@ -96,7 +96,7 @@ properties:
     default: {}
   methods:
     type: array
-    items: {type: string, enum: [none, lpf, unet, unet_tablecond, diffusion, stereonet]}
+    items: {type: string, enum: [none, lpf, dequant, unet, unet_tablecond, diffusion, stereonet]}
     minItems: 1
     uniqueItems: true
     default: [none, lpf, unet, unet_tablecond, diffusion, stereonet]
@@ -117,12 +117,20 @@ properties:
       batch: {type: integer, minimum: 1, default: 8}
     additionalProperties: {type: object}
     default: {}
+  dequant:
+    type: object
+    additionalProperties: false
+    properties:
+      prior: {type: string, enum: [fitted, laplace], default: fitted}
+      n_activity_classes: {type: integer, minimum: 1, maximum: 16, default: 4}
+      max_prior_pairs: {type: integer, minimum: 1, default: 8}
+    default: {}
   dem:
     type: object
     additionalProperties: false
     properties:
       tables: {type: array, items: {type: string}, default: [SF008S_A]}
-      methods: {type: array, items: {type: string, enum: [none, lpf, unet, unet_tablecond, diffusion, stereonet]}, default: [lpf, unet]}
+      methods: {type: array, items: {type: string, enum: [none, lpf, dequant, unet, unet_tablecond, diffusion, stereonet]}, default: [lpf, unet]}
     default: {}
   apply:
     type: object

@@ -26,15 +26,19 @@ split:
   min_test_pairs: 1
   seed: 0
   holdout_tables: []   # explicit: run from the repository, config/config.yaml is merged in
-methods: [none, lpf, unet, unet_tablecond]
+methods: [none, lpf, dequant, unet, unet_tablecond]
 train:
   device: cpu
   unet: {epochs: 2, batch: 4, lr: 0.002, crop: 48, time_budget_min: null}
   unet_tablecond: {epochs: 2, batch: 4, lr: 0.002, crop: 48, time_budget_min: null}
 infer:
   max_tiles: null
+dequant:
+  prior: fitted
+  n_activity_classes: 2
+  max_prior_pairs: 2
 dem:
   tables: [SF008S_A]
-  methods: [lpf, unet]
+  methods: [lpf, dequant, unet]
 apply:
   model: unet_tablecond

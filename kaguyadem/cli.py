@@ -7,6 +7,7 @@
     kaguyadem shift-test IMAGE... --shift 97 --scales 1 0.5 0.1 --table SF008S_A --out t2.csv
     kaguyadem train --method unet --index results/tiles/index.csv --out DIR [--config F]
     kaguyadem apply TC1.lbl TC2.lbl --model results/models/unet_tablecond --out DIR
+    kaguyadem apply TC1.lbl TC2.lbl --method dequant --out DIR   # no model needed
 
 Every error is one line naming the file and the problem, with exit status 1.
 """
@@ -98,10 +99,14 @@ def _cmd_apply(args: argparse.Namespace) -> None:
     from .stages.dem import apply_stage
 
     out = Path(args.out)
+    if not args.model and args.method != "dequant":
+        raise KaguyaDemError("apply needs --model DIR (a trained model) or --method dequant")
     info = apply_stage(
         tc1=args.tc1,
         tc2=args.tc2,
+        method=args.method,
         model_dir=args.model,
+        prior=args.prior,
         disparity=str(out / "disparity_corrected.tif"),
         dem=str(out / "dem.tif"),
         hillshade=str(out / "hillshade.png"),
@@ -181,7 +186,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("apply", help="correct a compressed TC pair with a trained model")
     p.add_argument("tc1")
     p.add_argument("tc2")
-    p.add_argument("--model", required=True, help="a trained model folder (model.json)")
+    p.add_argument("--model", default=None, help="a trained model folder (model.json)")
+    p.add_argument(
+        "--method",
+        default=None,
+        choices=["dequant"],
+        help="dequant: the training-free correction (no model needed)",
+    )
+    p.add_argument("--prior", default=None, help="dequant: a fitted prior JSON of the table")
     p.add_argument("--out", required=True)
     p.add_argument("--force", action="store_true", help="accept a model trained for another table")
     p.add_argument("--table-file", default=None)

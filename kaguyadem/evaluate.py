@@ -32,6 +32,7 @@ import pandas as pd
 from . import atomic
 from .constants import TC_LOOK_ANGLE_DEG, dn_band
 from .errors import KaguyaDemError
+from .methods import INPUTS
 from .models import NON_LEARNED, predict_residual_px
 from .models.tiledata import ShardCache, read_index
 
@@ -54,6 +55,17 @@ COLUMNS = [
 TRUE_COLUMNS = ["n_true_pixels", "err_true_mean_px", "err_true_sd_px"]
 BAND_ORDER = ["<155", "155-388", "388-776", ">=776"]
 _SUMS = ("n", "se", "se2", "sem", "sem2", "sx", "sy", "sxx", "syy", "sxy", "nt", "st", "st2")
+
+
+def _extra_planes(methods: Sequence[str]) -> tuple[str, ...]:
+    """Tile planes these non-learned methods read besides ``disp_c`` (dequant's ``disp_dq``)."""
+    return tuple(sorted({p for m in methods for p in INPUTS.get(m, ())}))
+
+
+def _non_learned(method: str, arrays: Mapping[str, np.ndarray], k: int) -> np.ndarray:
+    """Residual (px) of a non-learned method on tile ``k`` of a shard's arrays."""
+    extra = {p: arrays[p][k] for p in INPUTS.get(method, ())}
+    return predict_residual_px(method, arrays["disp_c"][k], **extra)
 
 
 def metres_per_px(gsd_m: float) -> float:
@@ -225,10 +237,14 @@ def evaluate(
         pred_maps[m] = dict(
             zip(pidx["tile_id"].astype(str), pidx["pred_index"].astype(int), strict=True)
         )
+    direct = [m for m in methods if m not in pred_maps]  # non-learned, computed here
     has_truth = False
     bar = tqdm(total=len(tiles), desc="evaluate", disable=not progress, leave=False)
     for shard, group in tiles.groupby("shard", sort=True):
-        arrays = cache.get(str(shard), ("tc1", "disp_c", "residual", "mask", "residual_true"))
+        arrays = cache.get(
+            str(shard),
+            ("tc1", "disp_c", "residual", "mask", "residual_true", *_extra_planes(direct)),
+        )
         truth = arrays.get("residual_true")
         has_truth |= truth is not None
         preds = {m: load_tile_predictions(predictions[m], str(shard)) for m in pred_maps}
@@ -249,7 +265,7 @@ def evaluate(
                         )
                     r_hat = preds[m]["residual_px"][j]
                 else:
-                    r_hat = predict_residual_px(m, arrays["disp_c"][k])
+                    r_hat = _non_learned(m, arrays, k)
                 s = pixel_sums(
                     r_hat, arrays["residual"][k], valid, m_px, None if truth is None else truth[k]
                 )
@@ -409,13 +425,16 @@ def residual_examples(
     cache = ShardCache(tiles_dir, 1)
     out = []
     for row in picked.itertuples(index=False):
-        arrays = cache.get(str(row.shard), ("tc1", "disp_c", "residual", "mask"))
+        direct = [m for m, folder in predictions.items() if folder is None]
+        arrays = cache.get(
+            str(row.shard), ("tc1", "disp_c", "residual", "mask", *_extra_planes(direct))
+        )
         k = int(row.shard_index)
         valid = arrays["mask"][k].astype(bool)
         preds = {}
         for m, folder in predictions.items():
             if folder is None:
-                preds[m] = predict_residual_px(m, arrays["disp_c"][k])
+                preds[m] = _non_learned(m, arrays, k)
             else:
                 pidx = read_index_csv(Path(folder) / "index.csv")
                 j = int(

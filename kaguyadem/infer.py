@@ -48,6 +48,13 @@ def resolve_model(model_or_method: Any, device: str | torch.device = "cpu") -> t
     return model, meta["method"]
 
 
+def _planes(model: Any) -> tuple[str, ...]:
+    """Extra tile planes a non-learned method reads (:data:`kaguyadem.methods.INPUTS`)."""
+    from .methods import INPUTS
+
+    return INPUTS.get(model, ()) if isinstance(model, str) else ()
+
+
 def _model_device(model: torch.nn.Module) -> torch.device:
     p = next(iter(model.parameters()), None)
     return p.device if p is not None else torch.device("cpu")
@@ -105,7 +112,7 @@ def predict_tiles(
     rows: list[pd.DataFrame] = []
     bar = tqdm(total=len(tiles), desc=f"predict {method}", disable=not progress, leave=False)
     for shard, group in tiles.groupby("shard", sort=True):
-        arrays = cache.get(str(shard), ("tc1", "tc2r", "disp_c", "mask"))
+        arrays = cache.get(str(shard), ("tc1", "tc2r", "disp_c", "mask", *_planes(model)))
         ks = group["shard_index"].to_numpy().astype(int)
         res_all = np.empty((len(ks), *arrays["tc1"].shape[1:]), np.float32)
         unc_all: np.ndarray | None = None
@@ -113,7 +120,8 @@ def predict_tiles(
             kb = ks[i : i + batch]
             mask = arrays["mask"][kb].astype(bool)
             if isinstance(model, str):
-                res = predict_residual_px(model, arrays["disp_c"][kb])
+                extra = {p: arrays[p][kb] for p in _planes(model)}
+                res = predict_residual_px(model, arrays["disp_c"][kb], **extra)
                 unc = None
             else:
                 feats = make_inputs(
@@ -227,6 +235,7 @@ def predict_scene(
     align: int = 8,
     device: str | torch.device = "cpu",
     progress: bool = True,
+    planes: Mapping[str, np.ndarray] | None = None,
     **predict_kw: Any,
 ) -> dict[str, np.ndarray | None]:
     """Full-scene residual (px) by overlapping tiles with raised-cosine blending.
@@ -242,6 +251,7 @@ def predict_scene(
     batch : tiles per forward pass.
     align : tile starts are multiples of this (8: the JPEG block grid, so every tile sees the
         blocks in the phase seen in training, where crops are aligned the same way).
+    planes : extra full-scene planes a method reads (e.g. ``disp_dq`` for ``dequant``).
 
     Returns
     -------
@@ -259,7 +269,12 @@ def predict_scene(
     if mask is not None:
         valid &= np.asarray(mask).astype(bool)
     if isinstance(model, str):
-        res = predict_residual_px(model, d)
+        extra = {}
+        for name in _planes(model):
+            if planes is None or planes.get(name) is None:
+                raise ConfigError(f"method {model} needs the scene plane {name!r}")
+            extra[name] = np.asarray(planes[name], np.float32)
+        res = predict_residual_px(model, d, **extra)
         return {
             "residual_px": np.where(valid, res, np.nan).astype(np.float32),
             "uncertainty_px": None,
@@ -341,13 +356,15 @@ def predict_scene_residual(
     table: str | None,
     stats: str | os.PathLike | Mapping[str, Any],
     infer_config: Mapping[str, Any] | None = None,
+    planes: Mapping[str, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray | None]:
     """Full-scene residual (px) of one compressed pair with a method, model or model folder.
 
     ``infer_config`` holds the workflow's ``infer`` options: ``device``, ``tile``,
     ``overlap``, ``batch`` and the model's own prediction options (e.g. the diffusion
     sampler's ``n_samples`` and ``steps``); the tile-evaluation keys (``max_tiles``) are
-    ignored. ``table`` is the registry name of the pair's quantization table.
+    ignored. ``table`` is the registry name of the pair's quantization table; ``planes`` the
+    extra scene planes of :func:`predict_scene`.
     """
     from . import jpeg
 
@@ -370,5 +387,6 @@ def predict_scene_residual(
         overlap=overlap,
         batch=batch,
         device=device,
+        planes=planes,
         **cfg,
     )

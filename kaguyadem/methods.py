@@ -42,6 +42,13 @@ _ALL: tuple[Method, ...] = (
     Method("none", False, False, summary="no correction (the compressed disparity as is)"),
     Method("lpf", False, False, summary="low-pass filter of d_c: the paper's LPF baseline"),
     Method(
+        "dequant",
+        False,
+        True,
+        summary="training-free: both images dequantized in their own 8x8 grids, rematched "
+        "(r = d_c - d_dq)",
+    ),
+    Method(
         "unet",
         True,
         False,
@@ -83,6 +90,8 @@ METHODS: tuple[str, ...] = tuple(REGISTRY)
 LEARNED: tuple[str, ...] = tuple(m.name for m in _ALL if m.learned)
 #: Methods without training.
 NON_LEARNED: tuple[str, ...] = tuple(m.name for m in _ALL if not m.learned)
+#: Non-learned methods and the extra tile planes / scene rasters they read besides ``disp_c``.
+INPUTS: dict[str, tuple[str, ...]] = {"none": (), "lpf": (), "dequant": ("disp_dq",)}
 
 
 def method(name: str) -> Method:

@@ -116,8 +116,11 @@ def check_config(config: dict[str, Any], config_path: str | os.PathLike) -> Sett
         if m not in methods:
             raise ConfigError(f"dem.methods: method {m!r} is not in methods", path)
     apply_model = config.get("apply", {}).get("model")
-    if apply_model and apply_model not in learned:
-        raise ConfigError(f"apply.model {apply_model!r} is not a learned method of this run", path)
+    if apply_model and apply_model not in learned and apply_model != "dequant":
+        raise ConfigError(
+            f"apply.model {apply_model!r} is neither dequant nor a learned method of this run",
+            path,
+        )
     if not config.get("apply", {}).get("pairs") and not dem_tables:
         raise ConfigError("apply.pairs is empty and dem.tables is empty: nothing to apply to", path)
 

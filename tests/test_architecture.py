@@ -113,6 +113,7 @@ RULE_MODULE = {
     "select.smk": "select",
     "compress.smk": "compress",
     "disparity.smk": "disparity",
+    "dequant.smk": "dequant",
     "tiles.smk": "tiles",
     "learn.smk": "learn",
     "dem.smk": "dem",

@@ -20,7 +20,9 @@ from .lpf import lpf_residual, none_residual
 
 #: Learned method -> (module, class name), imported on first use (from :mod:`kaguyadem.methods`).
 LEARNED: dict[str, tuple[str, str]] = {
-    m.name: (m.module, m.class_name) for m in REGISTRY.values() if m.learned  # type: ignore[misc]
+    m.name: (m.module, m.class_name)
+    for m in REGISTRY.values()
+    if m.learned  # type: ignore[misc]
 }
 
 
@@ -39,12 +41,27 @@ def build_model(method: str, config: dict[str, Any] | None = None) -> ResidualMo
     return model_class(method)(**(config or {}))
 
 
+def dequant_residual(disp_c: np.ndarray, disp_dq: np.ndarray) -> np.ndarray:
+    """``dequant``'s residual ``d_c - d_dq`` (px): the compressed disparity minus that of the
+    dequantized, rematched pair (float32, NaN where either is invalid)."""
+    d = np.asarray(disp_c, dtype=np.float32)
+    dq = np.asarray(disp_dq, dtype=np.float32)
+    if d.shape != dq.shape:
+        raise ConfigError(f"dequant: disp_dq {dq.shape} does not match disp_c {d.shape}")
+    return (d - dq).astype(np.float32)
+
+
 def predict_residual_px(method: str, disp_c: np.ndarray, **kw: Any) -> np.ndarray:
-    """Residual (px) of a non-learned method (``"none"`` or ``"lpf"``; ``sigma`` for lpf)."""
+    """Residual (px) of a non-learned method: ``"none"``, ``"lpf"`` (``sigma``) or
+    ``"dequant"`` (``disp_dq``: the rematched disparity of the dequantized pair)."""
     if method == "none":
         return none_residual(disp_c)
     if method == "lpf":
         return lpf_residual(disp_c, **kw)
+    if method == "dequant":
+        if kw.get("disp_dq") is None:
+            raise ConfigError("dequant needs disp_dq (the dequant rule's disparity) in the tiles")
+        return dequant_residual(disp_c, kw["disp_dq"])
     raise ConfigError(f"{method!r} is not a non-learned method (use {', '.join(NON_LEARNED)})")
 
 
@@ -54,6 +71,7 @@ __all__ = [
     "NON_LEARNED",
     "ResidualModel",
     "build_model",
+    "dequant_residual",
     "lpf_residual",
     "model_class",
     "none_residual",

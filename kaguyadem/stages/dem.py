@@ -42,8 +42,12 @@ def infer_scene_stage(
     model: str | None = None,
     infer_config: Mapping[str, Any] | None = None,
     table_file: str | None = None,
+    disp_dq: str | None = None,
 ) -> None:
-    """Residual map (px) of a whole compressed scene, as a GeoTIFF in TC1 geometry."""
+    """Residual map (px) of a whole compressed scene, as a GeoTIFF in TC1 geometry.
+
+    ``disp_dq``: the ``dequant`` rule's disparity of this (pair, table), for methods that read
+    it (:data:`kaguyadem.methods.INPUTS`)."""
     from .. import jpeg
     from ..dem import write_geotiff
     from ..height import georef
@@ -51,8 +55,9 @@ def infer_scene_stage(
 
     jpeg.set_registry_file(table_file)
     dn1, tc2r, disp, label = _scene_inputs(tc1, tc2, disparity)
+    planes = {"disp_dq": read_raster(disp_dq)} if disp_dq else None
     out = predict_scene_residual(
-        model or method, dn1, tc2r, disp, label.q_table_id, stats, infer_config
+        model or method, dn1, tc2r, disp, label.q_table_id, stats, infer_config, planes
     )
     bands = [out["residual_px"]]
     if out.get("uncertainty_px") is not None:
@@ -182,25 +187,30 @@ def apply_stage(
     *,
     tc1: str,
     tc2: str,
-    model_dir: str,
     disparity: str,
     dem: str,
     hillshade: str,
     info: str,
+    method: str | None = None,
+    model_dir: str | None = None,
+    prior: str | None = None,
     force: bool = False,
     stereo: Mapping[str, Any] | None = None,
     table_file: str | None = None,
     infer_config: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Correct a compressed TC pair: match, predict the residual, write the corrected
-    disparity (``disparity``), the DEM (``dem``), a hillshade figure and ``info`` JSON."""
+    """Correct a compressed TC pair and write the corrected disparity (``disparity``), the
+    DEM (``dem``), a hillshade figure (``hillshade``) and ``info`` JSON.
+
+    ``method="dequant"`` needs no model: both images are dequantized with ``prior`` (the
+    workflow's fitted prior of the table; the Laplacian prior when None or fitted for another
+    table) and rematched. Otherwise ``model_dir`` is a trained model folder (``method``
+    defaults to its method), refused for a table it was not trained on unless ``force``.
+    """
     from .. import jpeg, pds, tiles
     from ..dem import plot_hillshades, write_geotiff
     from ..height import disparity_to_height, georef
-    from ..infer import predict_scene_residual
-    from ..methods import check_model_table
     from ..pairs import check_pair_labels
-    from ..train import load_model
 
     jpeg.set_registry_file(table_file)
     dn1, l1 = pds.read_image(tc1)
@@ -210,17 +220,33 @@ def apply_stage(
         raise KaguyaDemError(
             "apply needs a compressed product (Q_TABLE_ID is N/A): nothing to correct", tc1
         )
-    jpeg.table(l1.q_table_id)  # an unknown table fails here, with the known names
-    model, meta = load_model(model_dir)
-    check_model_table(meta, l1.q_table_id, model_dir, force)
-    stats = meta.get("stats") or json.loads((Path(model_dir) / "stats.json").read_text())
+    table = l1.q_table_id
+    table_q = jpeg.table(table)  # an unknown table fails here, with the known names
+    if method != "dequant":
+        if not model_dir:
+            raise KaguyaDemError(f"apply with method {method!r} needs a model folder", tc1)
+        model, meta = _apply_model(model_dir, table, force)
+        method = str(meta["method"])
 
     result = match_products(dn1, dn2, tc1, tc2, stereo)
     disp = result.disparity_px
     check_matched(float(np.isfinite(disp).mean()), tc1)
-    tc2r = tiles.rectify(dn2, disp)
-    pred = predict_scene_residual(model, dn1, tc2r, disp, l1.q_table_id, stats, infer_config)
-    residual = pred["residual_px"]
+    extra_info: dict[str, Any] = {}
+    if method == "dequant":
+        from ..dequant import dequant_disparity
+
+        the_prior = _apply_prior(prior, table_q)
+        d_dq, _ = dequant_disparity(dn1, dn2, table_q, match_params=stereo, prior=the_prior)
+        residual = (disp - d_dq).astype(np.float32)
+        extra_info = {"prior": the_prior.kind, "model": None}
+    else:
+        from ..infer import predict_scene_residual
+
+        stats = meta.get("stats") or json.loads((Path(model_dir) / "stats.json").read_text())
+        tc2r = tiles.rectify(dn2, disp)
+        pred = predict_scene_residual(model, dn1, tc2r, disp, table, stats, infer_config)
+        residual = pred["residual_px"]
+        extra_info = {"model": str(model_dir)}
     corrected = disp - np.where(np.isfinite(residual), residual, 0.0)
     height_c, _ = disparity_to_height(disp, l1)
     height, hinfo = disparity_to_height(corrected, l1)
@@ -231,20 +257,20 @@ def apply_stage(
         dem,
         height,
         **ref,
-        tags={"units": "m", "relative": hinfo["relative"], "model": meta["method"]},
+        tags={"units": "m", "relative": hinfo["relative"], "method": method},
     )
     plot_hillshades(
         hillshade,
         {"compressed": height_c, "corrected": height},
         hinfo["gsd_m"],
-        suptitle=f"{l1.product_id} ({l1.q_table_id}) corrected with {meta['method']}",
+        suptitle=f"{l1.product_id} ({table}) corrected with {method}",
     )
     summary = {
         "tc1": str(tc1),
         "tc2": str(tc2),
-        "q_table_id": l1.q_table_id,
-        "method": meta["method"],
-        "model": str(model_dir),
+        "q_table_id": table,
+        "method": method,
+        **extra_info,
         "valid_fraction": float(np.isfinite(corrected).mean()),
         "residual_sd_px": float(np.nanstd(residual)),
         "relative": hinfo["relative"],
@@ -252,3 +278,25 @@ def apply_stage(
     }
     atomic.write_json(info, summary)
     return summary
+
+
+def _apply_model(model_dir: str, table: str, force: bool) -> tuple[Any, dict[str, Any]]:
+    """The trained model of ``model_dir``, refused for a table it was not trained on."""
+    from ..methods import check_model_table
+    from ..train import load_model
+
+    model, meta = load_model(model_dir)
+    check_model_table(meta, table, model_dir, force)
+    return model, meta
+
+
+def _apply_prior(prior: str | None, table_q: np.ndarray) -> Any:
+    """The dequantization prior for ``apply``: the fitted one of this very table, else the
+    training-free Laplacian prior."""
+    from ..dequant_prior import laplace_prior, read_prior
+
+    if prior and Path(prior).exists():
+        fitted = read_prior(prior)
+        if fitted.table_q is None or np.array_equal(np.asarray(fitted.table_q), table_q):
+            return fitted
+    return laplace_prior(4)

@@ -25,8 +25,17 @@ def tile_stage(
     truth_dem: str | None = None,
     truth_disparity: str | None = None,
     table_file: str | None = None,
+    quality: str | None = None,
+    disp_dq: str | None = None,
+    tc1_dq: str | None = None,
+    tc2_dq: str | None = None,
 ) -> dict[str, Any]:
-    """Cut a (pair, table) into rectified tiles; write the shard and its summary JSON."""
+    """Cut a (pair, table) into rectified tiles; write the shard and its summary JSON.
+
+    Optional planes stored in the shard when given: the compressed pair's matcher
+    ``quality``, and the ``dequant`` rule's disparity ``disp_dq`` and dequantized images
+    ``tc1_dq`` (TC1 geometry) / ``tc2_dq`` (TC2 geometry, rectified here like TC2).
+    """
     from .. import jpeg, pds, tiles
     from ..errors import ImageError
 
@@ -37,6 +46,8 @@ def tile_stage(
     if table is None:
         raise ImageError("tile needs a compressed product (Q_TABLE_ID is N/A)", tc1)
     pair = Path(shard).parent.name
+    optional = {"quality": quality, "disp_dq": disp_dq, "tc1_dq": tc1_dq, "tc2_dq": tc2_dq}
+    extra = {k: read_raster(v) for k, v in optional.items() if v}
     arrays, info = tiles.make_tiles(
         dn1,
         dn2,
@@ -50,6 +61,7 @@ def tile_stage(
         table=table,
         disp_true=read_raster(truth_disparity) if truth_disparity else None,
         dem_true=read_raster(truth_dem) if truth_dem else None,
+        **extra,
     )
     tiles.write_shard(shard, arrays)
     atomic.write_json(summary, info)

@@ -33,6 +33,8 @@ METHODS = SETTINGS.methods
 LEARNED = SETTINGS.learned_methods
 DEM_TABLES = SETTINGS.dem_tables
 DEM_METHODS = SETTINGS.dem_methods
+# the training-free dequant correction: its rematched disparity goes into every tile shard
+DEQUANT = "dequant" in METHODS
 SCENES = SETTINGS.scenes
 
 
@@ -116,13 +118,40 @@ def truth_inputs(wildcards):
     return {k: row[f"{k}_path"] for k in ("truth_dem", "truth_disparity") if row[f"{k}_path"]}
 
 
+def train_pair_ids(wildcards=None):
+    test = set(test_pair_ids())
+    return [p for p in pair_ids() if p not in test]
+
+
+def dequant_file(pair, table):
+    return f"results/dequant/{pair}/{table}/disparity.tif"
+
+
+def dequant_prior_images(wildcards):
+    """Uncompressed TC1 and TC2 products of the training pairs (the fitted prior's data)."""
+    if config["dequant"]["prior"] != "fitted":
+        return []
+    frame = pairs_frame().set_index("pair_id")
+    pairs = train_pair_ids()[: config["dequant"]["max_prior_pairs"]]
+    return [frame.loc[p, col] for p in pairs for col in ("tc1_path", "tc2_path")]
+
+
 def tile_inputs(wildcards):
-    return {
+    inputs = {
         **compressed_products(wildcards.pair, wildcards.table),
         "disp_c": disparity_file(wildcards.pair, wildcards.table),
         "disp_u": disparity_file(wildcards.pair, "uncompressed"),
         **truth_inputs(wildcards),
     }
+    inputs["quality"] = disparity_file(wildcards.pair, wildcards.table).replace(
+        "disparity.tif", "quality.tif"
+    )
+    if DEQUANT:
+        base = f"results/dequant/{wildcards.pair}/{wildcards.table}"
+        inputs.update(
+            disp_dq=f"{base}/disparity.tif", tc1_dq=f"{base}/TC1_dq.tif", tc2_dq=f"{base}/TC2_dq.tif"
+        )
+    return inputs
 
 
 def all_shards(wildcards):
@@ -146,6 +175,18 @@ def all_models(wildcards=None):
 
 def all_predictions(wildcards=None):
     return expand("results/predictions/{method}/tiles/meta.json", method=METHODS)
+
+
+def infer_scene_inputs(wildcards):
+    inputs = {
+        **compressed_products(wildcards.pair, wildcards.table),
+        "disparity": disparity_file(wildcards.pair, wildcards.table),
+        "stats": "results/tiles/stats.json",
+        "model": model_files(wildcards.method),
+    }
+    if DEQUANT:
+        inputs["disp_dq"] = dequant_file(wildcards.pair, wildcards.table)
+    return inputs
 
 
 def scene_residual(method, pair, table):
@@ -192,12 +233,17 @@ def apply_specs(wildcards=None):
     pair = test_pair_ids()[0]
     table = DEM_TABLES[0]
     products = compressed_products(pair, table)
-    return {f"{pair}_{table}": {"name": f"{pair}_{table}", **products}}
+    return {f"{pair}_{table}": {"name": f"{pair}_{table}", "table": table, **products}}
 
 
 def apply_inputs(wildcards):
     spec = apply_specs()[wildcards.name]
-    return {"tc1": spec["tc1"], "tc2": spec["tc2"], "model": model_files(config["apply"]["model"])}
+    method = config["apply"]["model"]
+    inputs = {"tc1": spec["tc1"], "tc2": spec["tc2"], "model": model_files(method)}
+    table = spec.get("table")
+    if method == "dequant" and table in TABLES and config["dequant"]["prior"] == "fitted":
+        inputs["prior"] = f"results/dequant/priors/{table}.json"
+    return inputs
 
 
 def all_apply(wildcards):
@@ -256,6 +302,17 @@ def stage_tile(wildcards=None):
     return [
         f for pair in pair_ids() for table in TABLES for f in job_outputs("tile", pair=pair, table=table)
     ] + job_outputs("tile_index")
+
+
+def stage_dequant(wildcards=None):
+    if not DEQUANT:
+        return []
+    return [
+        f
+        for pair in pair_ids()
+        for table in TABLES
+        for f in job_outputs("dequant", pair=pair, table=table)
+    ] + [f for table in TABLES for f in job_outputs("dequant_prior", table=table)]
 
 
 def stage_train(wildcards=None):

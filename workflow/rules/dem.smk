@@ -3,10 +3,7 @@
 
 rule infer_scene:
     input:
-        unpack(lambda wc: compressed_products(wc.pair, wc.table)),
-        disparity=lambda wc: disparity_file(wc.pair, wc.table),
-        stats="results/tiles/stats.json",
-        model=lambda wc: model_files(wc.method),
+        unpack(infer_scene_inputs),
     output:
         residual="results/predictions/{method}/scenes/{pair}/{table}.tif",
     params:
@@ -121,7 +118,12 @@ rule apply_pair:
         ),
         info="results/apply/{name}/info.json",
     params:
-        model_dir=f"results/models/{config['apply']['model']}",
+        method=config["apply"]["model"],
+        model_dir=(
+            f"results/models/{config['apply']['model']}"
+            if config["apply"]["model"] in LEARNED
+            else None
+        ),
         force=config["apply"]["force"],
         stereo=config["stereo"],
         table_file=config["compression"]["table_file"],

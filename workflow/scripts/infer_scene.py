@@ -17,4 +17,5 @@ if "snakemake" in globals():
         residual=sm.output.residual,
         infer_config=sm.params.infer,
         table_file=sm.params.table_file,
+        disp_dq=sm.input.get("disp_dq"),
     )

@@ -1,0 +1,57 @@
+# The training-free `dequant` correction: a coefficient prior per table, then every compressed
+# pair dequantized (each image in its own 8x8 grid) and rematched.
+
+
+rule dequant_prior:
+    input:
+        images=dequant_prior_images,
+    output:
+        prior="results/dequant/priors/{table}.json",
+    params:
+        kind=config["dequant"]["prior"],
+        n_activity_classes=config["dequant"]["n_activity_classes"],
+        table_file=config["compression"]["table_file"],
+    log:
+        rule_log("dequant_prior", "table"),
+    benchmark:
+        rule_benchmark("dequant_prior", "table")
+    threads: 1
+    resources:
+        mem_mb=4000,
+        runtime=20,
+    conda:
+        "../../envs/kaguyadem.yaml"
+    script:
+        "../scripts/dequant_prior.py"
+
+
+rule dequant:
+    input:
+        unpack(lambda wc: compressed_products(wc.pair, wc.table)),
+        prior="results/dequant/priors/{table}.json",
+    output:
+        disparity="results/dequant/{pair}/{table}/disparity.tif",
+        quality="results/dequant/{pair}/{table}/quality.tif",
+        info="results/dequant/{pair}/{table}/info.json",
+        tc1_dq="results/dequant/{pair}/{table}/TC1_dq.tif",
+        tc2_dq="results/dequant/{pair}/{table}/TC2_dq.tif",
+    params:
+        stereo=config["stereo"],
+        table_file=config["compression"]["table_file"],
+    log:
+        rule_log("dequant", "pair", "table"),
+    benchmark:
+        rule_benchmark("dequant", "pair", "table")
+    threads: 2
+    resources:
+        mem_mb=6000,
+        runtime=30,
+    conda:
+        "../../envs/kaguyadem.yaml"
+    script:
+        "../scripts/dequant.py"
+
+
+rule dequant_all:
+    input:
+        stage_dequant,

@@ -1,0 +1,21 @@
+"""Rule dequant: dequantize a compressed pair with its table's prior and rematch it."""
+
+from kaguyadem.runner import run
+from kaguyadem.stages.dequant import dequant_stage as main
+
+if "snakemake" in globals():
+    sm = globals()["snakemake"]
+    run(
+        main,
+        sm,
+        tc1=sm.input.tc1,
+        tc2=sm.input.tc2,
+        prior=sm.input.prior,
+        disparity=sm.output.disparity,
+        quality=sm.output.quality,
+        info=sm.output.info,
+        tc1_dq=sm.output.tc1_dq,
+        tc2_dq=sm.output.tc2_dq,
+        stereo=sm.params.stereo,
+        table_file=sm.params.table_file,
+    )
