@@ -10,8 +10,16 @@ parser, which handles both):
   inside IMAGE, detached ``^IMAGE = (NAME.img, 1 <BYTES>)``, one-element lists with units.
 
 Images may be attached or detached, and detached images may be gzipped (``.img.gz``).
-Pixel values are returned as float32 DN = raw * SCALING_FACTOR + OFFSET, with the label's
-INVALID_VALUE codes mapped to NaN.
+
+Quantities. :func:`read_image` returns the **stored DN**: the integer sample values exactly as
+stored, as float32, with the label's INVALID_VALUE codes mapped to NaN. Every stage works on
+them (the values the onboard DCT coded, up to ``dn_per_count``). Level-2B0 labels declare the
+stored values a scaled radiance (``IMAGE_VALUE_TYPE = RADIANCE``, ``UNIT = W/m**2/micron/sr``,
+``SCALING_FACTOR = 0.013``, ``OFFSET = 0``): radiance is the separate, explicit
+:func:`to_radiance`, which no stage calls. :func:`write_product` stores DN as given and keeps
+SCALING_FACTOR and OFFSET as read, so writing what :func:`read_image` returned reproduces the
+stored values and the label. Unit, meaning and source of every label keyword the pipeline
+turns into a number: ``docs/pds.md``.
 """
 
 from __future__ import annotations
@@ -33,23 +41,39 @@ from .errors import ImageError, LabelError
 DEFAULT_INVALID_VALUES: tuple[float, ...] = (-20000.0, -21000.0, -22000.0, -23000.0)
 
 _SAMPLE_DTYPES: dict[tuple[str, int], str] = {
-    ("MSB_INTEGER", 16): ">i2",
-    ("LSB_INTEGER", 16): "<i2",
-    ("MSB_UNSIGNED_INTEGER", 16): ">u2",
-    ("LSB_UNSIGNED_INTEGER", 16): "<u2",
-    ("UNSIGNED_INTEGER", 16): ">u2",
-    ("INTEGER", 16): ">i2",
-    ("MSB_INTEGER", 32): ">i4",
-    ("LSB_INTEGER", 32): "<i4",
-    ("MSB_UNSIGNED_INTEGER", 8): "u1",
-    ("LSB_UNSIGNED_INTEGER", 8): "u1",
-    ("UNSIGNED_INTEGER", 8): "u1",
-    ("MSB_INTEGER", 8): "i1",
-    ("IEEE_REAL", 32): ">f4",
-    ("PC_REAL", 32): "<f4",
-}
+    **{(t, 16): ">i2" for t in ("MSB_INTEGER", "INTEGER")},
+    **{(t, 16): ">u2" for t in ("MSB_UNSIGNED_INTEGER", "UNSIGNED_INTEGER")},
+    ("LSB_INTEGER", 16): "<i2", ("LSB_UNSIGNED_INTEGER", 16): "<u2",
+    ("MSB_INTEGER", 32): ">i4", ("LSB_INTEGER", 32): "<i4", ("MSB_INTEGER", 8): "i1",
+    **{(t, 8): "u1" for t in ("MSB_UNSIGNED_INTEGER", "LSB_UNSIGNED_INTEGER", "UNSIGNED_INTEGER")},
+    ("IEEE_REAL", 32): ">f4", ("PC_REAL", 32): "<f4",
+}  # fmt: skip
 
 _CORNER_KEYS = ("UPPER_LEFT", "UPPER_RIGHT", "LOWER_LEFT", "LOWER_RIGHT")
+
+#: TCLabel fields read as a plain number or string, and their keywords (see docs/pds.md).
+_FLOAT_FIELDS = {k.lower(): k for k in (
+    "DATA_COMPRESSION_PERCENT_MEAN SCENE_CENTER_LATITUDE SCENE_CENTER_LONGITUDE INCIDENCE_ANGLE "
+    "EMISSION_ANGLE PHASE_ANGLE SOLAR_AZIMUTH_ANGLE SCENE_AVERAGE_DN SCENE_STDEV_DN").split()
+} | {"spacecraft_altitude_km": "SPACECRAFT_ALTITUDE"}  # fmt: skip
+_INT_FIELDS = {k.lower(): k for k in (
+    "REVOLUTION_NUMBER FIRST_PIXEL_NUMBER SCENE_MINIMUM_DN SCENE_MAXIMUM_DN").split()}  # fmt: skip
+_STR_FIELDS = {k.lower(): k for k in (
+    "SWATH_MODE_ID HUFFMAN_TABLE_ID ILLUMINATION_CONDITION CORRECTED_START_TIME").split()}  # fmt: skip
+#: Keywords read into :class:`TCLabel` fields; the rest go to ``extra``.
+_KNOWN_KEYS = frozenset(
+    [*_FLOAT_FIELDS.values(), *_INT_FIELDS.values(), *_STR_FIELDS.values()]
+    + "PRODUCT_ID INSTRUMENT_ID LINES LINE_SAMPLES SAMPLE_TYPE SAMPLE_BITS SCALING_FACTOR OFFSET "
+    "INVALID_VALUE Q_TABLE_ID COMPRESSION_TYPE ENCODING_TYPE SATELLITE_MOVING_DIRECTION".split()
+    + [f"{c}_{a}" for c in _CORNER_KEYS for a in ("LATITUDE", "LONGITUDE")]
+)
+
+#: Keywords of ``extra`` the writer does not copy (it writes its own, or they describe a
+#: layout it does not write).
+_NOT_COPIED = frozenset(
+    "RECORD_TYPE PDS_VERSION_ID RECORD_BYTES FILE_RECORDS LABEL_RECORDS BANDS "
+    "LINE_PREFIX_BYTES LINE_SUFFIX_BYTES".split()
+)
 
 
 @dataclass
@@ -59,8 +83,11 @@ class TCLabel:
     Angles are in degrees, altitude in km, ``corners`` are ``(lat, lon)`` in degrees in the
     order upper-left, upper-right, lower-left, lower-right (image line 0 is "upper").
     ``q_table_id`` is ``None`` for uncompressed products (``Q_TABLE_ID = N/A``).
-    ``satellite_moving_direction`` is +1 when TC1 looks forward along the ground track and
-    -1 when TC2 does.
+    ``satellite_moving_direction`` is the label's +1 / -1, taken as +1 = TC1 looks forward
+    (unconfirmed: ``docs/pds.md``). ``scaling_factor`` / ``offset`` turn stored DN into
+    radiance (:func:`to_radiance`); ``scene_*_dn`` describe the stored DN. Other keywords go to
+    ``extra`` (values without units), their units to ``units`` and, for those not at the top
+    level, the name of their OBJECT to ``objects``.
     """
 
     product_id: str
@@ -91,9 +118,13 @@ class TCLabel:
     corrected_start_time: str | None = None
     scene_average_dn: float | None = None
     scene_stdev_dn: float | None = None
+    scene_minimum_dn: int | None = None
+    scene_maximum_dn: int | None = None
     satellite_moving_direction: int = 1
     path: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    units: dict[str, str] = field(default_factory=dict)
+    objects: dict[str, str] = field(default_factory=dict)
 
     @property
     def compressed(self) -> bool:
@@ -119,9 +150,7 @@ class TCLabel:
         return out
 
 
-# --------------------------------------------------------------------------------------
-# label parsing
-# --------------------------------------------------------------------------------------
+# --- label parsing ---------------------------------------------------------------------
 _END_RE = re.compile(rb"(?mi)^[ \t]*END[ \t]*\r?$")
 
 
@@ -130,10 +159,7 @@ def _label_text_from_bytes(raw: bytes, path: Path) -> str:
     match = _END_RE.search(raw)
     if match is None:
         raise LabelError("no END statement: label is truncated or not a PDS3 label", path)
-    try:
-        return raw[: match.end()].decode("latin-1")
-    except UnicodeDecodeError as exc:  # pragma: no cover - latin-1 decodes any byte
-        raise LabelError(f"label is not text ({exc})", path) from exc
+    return raw[: match.end()].decode("latin-1")  # latin-1 decodes any byte
 
 
 def _open_bytes(path: Path, limit: int | None = None) -> bytes:
@@ -177,9 +203,13 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def _flatten(module: Any) -> dict[str, Any]:
-    """Top-level keywords, then those of nested objects/groups (IMAGE wins for its keys)."""
+def _flatten(module: Any) -> tuple[dict[str, Any], dict[str, str]]:
+    """Top-level keywords, then those of nested objects/groups (IMAGE wins for its keys).
+
+    Also returns, for each keyword taken from a nested object, the (outermost) object's name.
+    """
     flat: dict[str, Any] = {}
+    where: dict[str, str] = {}
     nested: list[tuple[str, Any]] = []
     for key, value in module.items():
         if hasattr(value, "items") and not isinstance(value, (str, bytes)):
@@ -187,11 +217,19 @@ def _flatten(module: Any) -> dict[str, Any]:
         else:
             flat.setdefault(str(key).upper(), value)
     for name, obj in nested:
-        for key, value in _flatten(obj).items():
-            key = key.upper()
+        for key, value in _flatten(obj)[0].items():
             if name == "IMAGE" or key not in flat:
                 flat[key] = value
-    return flat
+                where[key] = name
+    return flat, where
+
+
+def _unit(value: Any) -> str | None:
+    """The unit of a pvl quantity (or of a one-element list of one), else None."""
+    if isinstance(value, (list, tuple)) and len(value) == 1:
+        value = value[0]
+    units = getattr(value, "units", None)
+    return None if units is None else str(units)
 
 
 def _na(value: Any) -> bool:
@@ -224,7 +262,7 @@ def _as_str(value: Any) -> str | None:
     return str(value).strip()
 
 
-def _label_from_flat(flat: dict[str, Any], path: Path) -> TCLabel:
+def _label_from_flat(flat: dict[str, Any], where: dict[str, str], path: Path) -> TCLabel:
     def get(key: str) -> Any:
         return flat.get(key)
 
@@ -248,7 +286,6 @@ def _label_from_flat(flat: dict[str, Any], path: Path) -> TCLabel:
         invalid_list = invalid if isinstance(invalid, list) else [invalid]
         invalid_values = tuple(float(_plain(v)) for v in invalid_list if not _na(_plain(v)))
 
-    q_table = _as_str(get("Q_TABLE_ID"))
     compression = _as_str(get("COMPRESSION_TYPE")) or _as_str(get("ENCODING_TYPE")) or "N/A"
 
     corners: list[tuple[float, float]] = []
@@ -264,38 +301,11 @@ def _label_from_flat(flat: dict[str, Any], path: Path) -> TCLabel:
     instrument = (_as_str(get("INSTRUMENT_ID")) or product_id[:3]).upper()
     moving = _as_int(get("SATELLITE_MOVING_DIRECTION"), "SATELLITE_MOVING_DIRECTION", path)
 
-    known = {
-        "PRODUCT_ID",
-        "INSTRUMENT_ID",
-        "REVOLUTION_NUMBER",
-        "LINES",
-        "LINE_SAMPLES",
-        "SAMPLE_TYPE",
-        "SAMPLE_BITS",
-        "SCALING_FACTOR",
-        "OFFSET",
-        "INVALID_VALUE",
-        "SWATH_MODE_ID",
-        "FIRST_PIXEL_NUMBER",
-        "Q_TABLE_ID",
-        "HUFFMAN_TABLE_ID",
-        "COMPRESSION_TYPE",
-        "ENCODING_TYPE",
-        "DATA_COMPRESSION_PERCENT_MEAN",
-        "SCENE_CENTER_LATITUDE",
-        "SCENE_CENTER_LONGITUDE",
-        "INCIDENCE_ANGLE",
-        "EMISSION_ANGLE",
-        "PHASE_ANGLE",
-        "SOLAR_AZIMUTH_ANGLE",
-        "SPACECRAFT_ALTITUDE",
-        "ILLUMINATION_CONDITION",
-        "CORRECTED_START_TIME",
-        "SCENE_AVERAGE_DN",
-        "SCENE_STDEV_DN",
-        "SATELLITE_MOVING_DIRECTION",
-    } | {f"{c}_{a}" for c in _CORNER_KEYS for a in ("LATITUDE", "LONGITUDE")}
-    extra = {k: _plain(v) for k, v in flat.items() if k not in known and not k.startswith("^")}
+    extra = {k: _plain(v) for k, v in flat.items() if k not in _KNOWN_KEYS and k[0] != "^"}
+    units = {k: u for k in extra if (u := _unit(flat[k])) is not None}
+    objects = {k: where[k] for k in extra if k in where}
+    scaling = _as_float(get("SCALING_FACTOR"), "SCALING_FACTOR", path)
+    offset = _as_float(get("OFFSET"), "OFFSET", path)
 
     return TCLabel(
         product_id=product_id,
@@ -304,37 +314,20 @@ def _label_from_flat(flat: dict[str, Any], path: Path) -> TCLabel:
         line_samples=samples,
         sample_type=sample_type,
         sample_bits=sample_bits,
-        scaling_factor=_as_float(get("SCALING_FACTOR"), "SCALING_FACTOR", path) or 1.0,
-        offset=_as_float(get("OFFSET"), "OFFSET", path) or 0.0,
+        scaling_factor=1.0 if scaling is None else scaling,
+        offset=0.0 if offset is None else offset,
         invalid_values=invalid_values,
-        revolution_number=_as_int(get("REVOLUTION_NUMBER"), "REVOLUTION_NUMBER", path),
-        swath_mode_id=_as_str(get("SWATH_MODE_ID")),
-        first_pixel_number=_as_int(get("FIRST_PIXEL_NUMBER"), "FIRST_PIXEL_NUMBER", path),
-        q_table_id=q_table,
-        huffman_table_id=_as_str(get("HUFFMAN_TABLE_ID")),
+        q_table_id=_as_str(get("Q_TABLE_ID")),
         compression_type=compression,
-        data_compression_percent_mean=_as_float(
-            get("DATA_COMPRESSION_PERCENT_MEAN"), "DATA_COMPRESSION_PERCENT_MEAN", path
-        ),
         corners=corners,
-        scene_center_latitude=_as_float(
-            get("SCENE_CENTER_LATITUDE"), "SCENE_CENTER_LATITUDE", path
-        ),
-        scene_center_longitude=_as_float(
-            get("SCENE_CENTER_LONGITUDE"), "SCENE_CENTER_LONGITUDE", path
-        ),
-        incidence_angle=_as_float(get("INCIDENCE_ANGLE"), "INCIDENCE_ANGLE", path),
-        emission_angle=_as_float(get("EMISSION_ANGLE"), "EMISSION_ANGLE", path),
-        phase_angle=_as_float(get("PHASE_ANGLE"), "PHASE_ANGLE", path),
-        solar_azimuth_angle=_as_float(get("SOLAR_AZIMUTH_ANGLE"), "SOLAR_AZIMUTH_ANGLE", path),
-        spacecraft_altitude_km=_as_float(get("SPACECRAFT_ALTITUDE"), "SPACECRAFT_ALTITUDE", path),
-        illumination_condition=_as_str(get("ILLUMINATION_CONDITION")),
-        corrected_start_time=_as_str(get("CORRECTED_START_TIME")),
-        scene_average_dn=_as_float(get("SCENE_AVERAGE_DN"), "SCENE_AVERAGE_DN", path),
-        scene_stdev_dn=_as_float(get("SCENE_STDEV_DN"), "SCENE_STDEV_DN", path),
+        **{f: _as_float(get(k), k, path) for f, k in _FLOAT_FIELDS.items()},
+        **{f: _as_int(get(k), k, path) for f, k in _INT_FIELDS.items()},
+        **{f: _as_str(get(k)) for f, k in _STR_FIELDS.items()},
         satellite_moving_direction=1 if moving is None or moving >= 0 else -1,
         path=str(path),
         extra=extra,
+        units=units,
+        objects=objects,
     )
 
 
@@ -359,9 +352,7 @@ def _find_detached_label(image_path: Path) -> Path | None:
 def _resolve_image_file(label_path: Path, name: str) -> Path:
     folder = label_path.parent
     candidates = [folder / name, folder / name.lower(), folder / name.upper()]
-    candidates += [Path(str(c) + ".gz") for c in candidates] + [
-        Path(str(c) + ".GZ") for c in candidates
-    ]
+    candidates += [Path(f"{c}{gz}") for gz in (".gz", ".GZ") for c in candidates[:3]]
     for candidate in candidates:
         if candidate.exists():
             return candidate
@@ -379,21 +370,21 @@ def _locate(path: str | os.PathLike) -> _Located:
         label_path = _find_detached_label(path)
         if label_path is None:
             raise LabelError("no PDS3 label: not attached and no .lbl beside it", path)
-        located = _locate(label_path)
-        return located
+        return _locate(label_path)
 
     raw = head
     if _END_RE.search(raw) is None:  # a long attached label: read more
         raw = _open_bytes(path, 1 << 22)
     text = _label_text_from_bytes(raw, path)
     module = _parse_pvl(text, path)
-    flat = _flatten(module)
-    label = _label_from_flat(flat, path)
+    flat, where = _flatten(module)
+    label = _label_from_flat(flat, where, path)
 
-    pointer = _plain(module.get("^IMAGE")) if "^IMAGE" in module else flat.get("^IMAGE")
-    pointer = _plain(pointer)
+    raw_pointer = module.get("^IMAGE") if "^IMAGE" in module else flat.get("^IMAGE")
+    pointer = _plain(raw_pointer)
     record_bytes = _as_int(flat.get("RECORD_BYTES"), "RECORD_BYTES", path)
-    units_bytes = _pointer_in_bytes(module)
+    last = raw_pointer[-1] if isinstance(raw_pointer, (list, tuple)) else raw_pointer
+    units_bytes = str(_unit(last) or "").upper() == "BYTES"
     if pointer is None:
         raise LabelError("label has no ^IMAGE pointer", path)
     if isinstance(pointer, list):  # (FILE, offset)
@@ -412,14 +403,6 @@ def _locate(path: str | os.PathLike) -> _Located:
     return _Located(label=label, image_path=image_path, byte_offset=offset)
 
 
-def _pointer_in_bytes(module: Any) -> bool:
-    value = module.get("^IMAGE")
-    if isinstance(value, (list, tuple)):
-        value = value[-1]
-    units = getattr(value, "units", None)
-    return units is not None and str(units).upper() == "BYTES"
-
-
 def read_label(path: str | os.PathLike) -> TCLabel:
     """Read the PDS3 label of a TC product.
 
@@ -431,48 +414,49 @@ def read_label(path: str | os.PathLike) -> TCLabel:
 
 
 def read_image(path: str | os.PathLike) -> tuple[np.ndarray, TCLabel]:
-    """Read a TC product as float32 DN (invalid pixels NaN) and its label.
+    """Read a TC product's stored DN and its label.
 
-    ``path`` may be the label or the image (attached or detached, gzipped or not).
-    Raises :class:`~kaguyadem.errors.ImageError` for a truncated image.
+    Returns the stored sample values exactly, as float32 (SCALING_FACTOR and OFFSET are not
+    applied: :func:`to_radiance` does that), with INVALID_VALUE codes as NaN. ``path`` may be
+    the label or the image (attached or detached, gzipped or not). Raises
+    :class:`~kaguyadem.errors.ImageError` for a truncated image.
     """
     located = _locate(path)
     label = located.label
     dtype = np.dtype(_SAMPLE_DTYPES[(label.sample_type, label.sample_bits)])
     prefix = int(label.extra.get("LINE_PREFIX_BYTES", 0) or 0)
     suffix = int(label.extra.get("LINE_SUFFIX_BYTES", 0) or 0)
-    line_bytes = prefix + label.line_samples * dtype.itemsize + suffix
+    samples_bytes = label.line_samples * dtype.itemsize
+    line_bytes = prefix + samples_bytes + suffix
     need = located.byte_offset + label.lines * line_bytes
     raw = _open_bytes(located.image_path)
+    what = f"({label.lines} x {label.line_samples} {label.sample_type} {label.sample_bits}-bit)"
     if len(raw) < need:
-        raise ImageError(
-            f"image is truncated: {len(raw)} bytes, label needs {need} "
-            f"({label.lines} x {label.line_samples} {label.sample_type} {label.sample_bits}-bit)",
-            located.image_path,
-        )
-    detached = located.image_path != Path(label.path or "")
-    if detached and len(raw) != need:
-        raise ImageError(
-            f"image size does not match its label: {len(raw)} bytes, label says {need} "
-            f"({label.lines} x {label.line_samples} {label.sample_type} {label.sample_bits}-bit)",
-            located.image_path,
-        )
-    block = np.frombuffer(
-        raw, dtype=np.uint8, count=label.lines * line_bytes, offset=located.byte_offset
-    )
-    block = block.reshape(label.lines, line_bytes)[
-        :, prefix : prefix + label.line_samples * dtype.itemsize
-    ]
+        msg = f"image is truncated: {len(raw)} bytes, label needs {need} {what}"
+        raise ImageError(msg, located.image_path)
+    if located.image_path != Path(label.path or "") and len(raw) != need:  # detached
+        msg = f"image size does not match its label: {len(raw)} bytes, label says {need} {what}"
+        raise ImageError(msg, located.image_path)
+    block = np.frombuffer(raw, np.uint8, label.lines * line_bytes, located.byte_offset)
+    block = block.reshape(label.lines, line_bytes)[:, prefix : prefix + samples_bytes]
     counts = np.ascontiguousarray(block).view(dtype).reshape(label.lines, label.line_samples)
-    dn = counts.astype(np.float32) * np.float32(label.scaling_factor) + np.float32(label.offset)
+    dn = counts.astype(np.float32)
     if label.invalid_values:
         dn[np.isin(counts, np.asarray(label.invalid_values, dtype=counts.dtype))] = np.nan
     return dn, label
 
 
-# --------------------------------------------------------------------------------------
-# writing
-# --------------------------------------------------------------------------------------
+def to_radiance(dn: np.ndarray, label: TCLabel) -> np.ndarray:
+    """Radiance from stored DN: ``dn * SCALING_FACTOR + OFFSET`` as float32 (NaN stay NaN).
+
+    On Level-2B0 products this is radiance in the label's ``UNIT`` (W/m**2/micron/sr;
+    ``label.extra["UNIT"]``). No stage uses it: the pipeline works on stored DN throughout.
+    """
+    dn = np.asarray(dn, dtype=np.float64)
+    return (dn * float(label.scaling_factor) + float(label.offset)).astype(np.float32)
+
+
+# --- writing ---------------------------------------------------------------------------
 def _fmt(value: Any) -> str:
     if value is None:
         return "N/A"
@@ -492,8 +476,22 @@ def _fmt(value: Any) -> str:
     return '"' + text.replace('"', "'") + '"'
 
 
+_PLAIN_TOP = (
+    "PRODUCT_ID INSTRUMENT_ID REVOLUTION_NUMBER SWATH_MODE_ID FIRST_PIXEL_NUMBER "
+    "CORRECTED_START_TIME SATELLITE_MOVING_DIRECTION ILLUMINATION_CONDITION"
+).split()
+_DEGREES_TOP = (
+    "SCENE_CENTER_LATITUDE SCENE_CENTER_LONGITUDE INCIDENCE_ANGLE EMISSION_ANGLE PHASE_ANGLE "
+    "SOLAR_AZIMUTH_ANGLE"
+).split()
+
+
 def format_label(label: TCLabel, image_name: str) -> str:
-    """Render ``label`` as a detached PDS3 label pointing at ``image_name``."""
+    """Render ``label`` as a detached PDS3 label pointing at ``image_name``.
+
+    Keywords of ``extra`` go where ``label.objects`` says they were read (top level, inside
+    IMAGE, or in their own OBJECT), with the units of ``label.units``.
+    """
 
     def line(key: str, value: Any, unit: str | None = None, indent: int = 0) -> str:
         text = _fmt(value)
@@ -501,49 +499,35 @@ def format_label(label: TCLabel, image_name: str) -> str:
             text = f"{text} <{unit}>"
         return f"{' ' * indent}{key:<32} = {text}"
 
+    def extras(obj: str | None, indent: int) -> list[str]:
+        rows = []
+        for key, value in sorted(label.extra.items()):
+            if key in _NOT_COPIED or label.objects.get(key) != obj:
+                continue
+            items = value if isinstance(value, list) else [value]
+            if all(isinstance(v, (str, int, float)) for v in items):
+                rows.append(line(key, value, label.units.get(key), indent))
+        return rows
+
     out = [
         line("PDS_VERSION_ID", "PDS3"),
         "/* kaguya-dem: TC Level-2B0 product (detached label) */",
         line("RECORD_TYPE", "UNDEFINED"),
         f'{"^IMAGE":<32} = ("{image_name}", 1 <BYTES>)',
-        line("PRODUCT_ID", label.product_id),
-        line("INSTRUMENT_ID", label.instrument_id),
-        line("REVOLUTION_NUMBER", label.revolution_number),
-        line("SWATH_MODE_ID", label.swath_mode_id),
-        line("FIRST_PIXEL_NUMBER", label.first_pixel_number),
-        line("CORRECTED_START_TIME", label.corrected_start_time),
-        line("SATELLITE_MOVING_DIRECTION", label.satellite_moving_direction),
+        *(line(k, getattr(label, k.lower())) for k in _PLAIN_TOP),
         line("SPACECRAFT_ALTITUDE", label.spacecraft_altitude_km, "km"),
-        line("ILLUMINATION_CONDITION", label.illumination_condition),
-        line("SCENE_CENTER_LATITUDE", label.scene_center_latitude, "deg"),
-        line("SCENE_CENTER_LONGITUDE", label.scene_center_longitude, "deg"),
     ]
     for corner, (lat, lon) in zip(_CORNER_KEYS, label.corners, strict=False):
         out.append(line(f"{corner}_LATITUDE", lat, "deg"))
         out.append(line(f"{corner}_LONGITUDE", lon, "deg"))
     out += [
-        line("INCIDENCE_ANGLE", label.incidence_angle, "deg"),
-        line("EMISSION_ANGLE", label.emission_angle, "deg"),
-        line("PHASE_ANGLE", label.phase_angle, "deg"),
-        line("SOLAR_AZIMUTH_ANGLE", label.solar_azimuth_angle, "deg"),
-        line("SCENE_AVERAGE_DN", label.scene_average_dn),
-        line("SCENE_STDEV_DN", label.scene_stdev_dn),
-    ]
-    for key, value in sorted(label.extra.items()):
-        if key in {
-            "RECORD_TYPE",
-            "PDS_VERSION_ID",
-            "BANDS",
-            "LINE_PREFIX_BYTES",
-            "LINE_SUFFIX_BYTES",
-        }:
-            continue
-        if isinstance(value, (str, int, float)) or (
-            isinstance(value, list) and all(isinstance(v, (str, int, float)) for v in value)
-        ):
-            out.append(line(key, value))
-    out += [
+        *(line(k, getattr(label, k.lower()), "deg") for k in _DEGREES_TOP),
+        line("Q_TABLE_ID", label.q_table_id or "N/A"),
+        line("HUFFMAN_TABLE_ID", label.huffman_table_id or "N/A"),
+        line("DATA_COMPRESSION_PERCENT_MEAN", label.data_compression_percent_mean),
+        *extras(None, 0),
         "OBJECT                           = IMAGE",
+        line("COMPRESSION_TYPE", label.compression_type or "N/A", indent=2),
         line("LINES", label.lines, indent=2),
         line("LINE_SAMPLES", label.line_samples, indent=2),
         line("BANDS", 1, indent=2),
@@ -551,25 +535,38 @@ def format_label(label: TCLabel, image_name: str) -> str:
         line("SAMPLE_BITS", label.sample_bits, indent=2),
         line("SCALING_FACTOR", float(label.scaling_factor), indent=2),
         line("OFFSET", float(label.offset), indent=2),
+        *(line(f"SCENE_{k}_DN", getattr(label, f"scene_{k.lower()}_dn"), indent=2) for k in
+          ("MAXIMUM", "MINIMUM", "AVERAGE", "STDEV")),  # fmt: skip
         line("INVALID_VALUE", [int(v) for v in label.invalid_values] or None, indent=2),
-        line("COMPRESSION_TYPE", label.compression_type or "N/A", indent=2),
-        line("Q_TABLE_ID", label.q_table_id or "N/A", indent=2),
-        line("HUFFMAN_TABLE_ID", label.huffman_table_id or "N/A", indent=2),
-        line("DATA_COMPRESSION_PERCENT_MEAN", label.data_compression_percent_mean, indent=2),
+        *extras("IMAGE", 2),
         "END_OBJECT                       = IMAGE",
-        "END",
-        "",
     ]
+    for obj in sorted({o for o in label.objects.values() if o != "IMAGE"}):
+        out += [f"{'OBJECT':<32} = {obj}", *extras(obj, 2), f"{'END_OBJECT':<32} = {obj}"]
+    out += ["END", ""]
     return "\n".join(out)
 
 
-def write_product(path_lbl: str | os.PathLike, dn: np.ndarray, label: TCLabel) -> TCLabel:
-    """Write ``dn`` as a TC product: a detached PDS3 label plus an MSB 16-bit image.
+def _statistic(old: float | None, new: float) -> float:
+    """``old`` where it equals ``new`` at the decimals ``old`` was printed with, else ``new``."""
+    text = "e" if old is None else repr(float(old))  # "2888.6": 1 decimal
+    if "e" not in text and "n" not in text:
+        if round(new, len(text.split(".")[1]) if "." in text else 0) == old:
+            return float(old)
+    return round(new, 3)
 
-    The image goes next to the label with the same stem and ``.img`` suffix. DN are stored
-    as ``round((dn - OFFSET) / SCALING_FACTOR)`` in signed 16-bit; NaN pixels get the first
-    INVALID_VALUE code. Both files are written atomically. ``read_image`` and GDAL's PDS
-    driver read the result back. Returns the label as written (size and type updated).
+
+def write_product(path_lbl: str | os.PathLike, dn: np.ndarray, label: TCLabel) -> TCLabel:
+    """Write stored DN ``dn`` as a TC product: a detached PDS3 label plus an MSB 16-bit image.
+
+    ``dn`` are stored DN as :func:`read_image` returns them; the image (same stem, ``.img``)
+    holds ``round(dn)`` in signed 16-bit (clipped above the lowest negative INVALID_VALUE),
+    NaN as the first INVALID_VALUE code. SCALING_FACTOR and OFFSET are written as ``label``
+    has them (they only relate DN to radiance: :func:`to_radiance`). SCENE_AVERAGE/STDEV/
+    MINIMUM/MAXIMUM_DN (and SCENE_MODE_DN, FILE_NAME where ``extra`` has them) describe the
+    written image; a label value equal to its new value at the decimals it was printed with is
+    kept, so writing what :func:`read_image` returned reproduces values and label. Both files
+    are written atomically; GDAL's PDS driver reads them. Returns the label as written.
     """
     path_lbl = Path(path_lbl)
     dn = np.asarray(dn, dtype=np.float64)
@@ -581,15 +578,21 @@ def write_product(path_lbl: str | os.PathLike, dn: np.ndarray, label: TCLabel) -
     written.sample_type, written.sample_bits = "MSB_INTEGER", 16
     written.invalid_values = invalid
     finite = np.isfinite(dn)
+    low = min(invalid) + 1 if min(invalid) < 0 else -32768
+    counts = np.clip(np.round(np.where(finite, dn, 0.0)), max(low, -32768), 32767)
     if finite.any():
-        written.scene_average_dn = round(float(dn[finite].mean()), 3)
-        written.scene_stdev_dn = round(float(dn[finite].std()), 3)
-    counts = np.round((np.where(finite, dn, 0.0) - written.offset) / written.scaling_factor)
-    lo = -32768 if min(invalid) < 0 else 0
-    counts = np.clip(counts, max(lo, min(invalid) + 1) if min(invalid) < 0 else lo, 32767)
+        valid = counts[finite]
+        written.scene_average_dn = _statistic(label.scene_average_dn, float(valid.mean()))
+        written.scene_stdev_dn = _statistic(label.scene_stdev_dn, float(valid.std()))
+        written.scene_minimum_dn, written.scene_maximum_dn = int(valid.min()), int(valid.max())
+        if "SCENE_MODE_DN" in written.extra:
+            values, n = np.unique(valid, return_counts=True)
+            written.extra["SCENE_MODE_DN"] = int(values[np.argmax(n)])
     counts = np.where(finite, counts, invalid[0]).astype(">i2")
 
     img_path = path_lbl.with_suffix(".img")
+    if "FILE_NAME" in written.extra:
+        written.extra["FILE_NAME"] = img_path.name
     written.path = str(path_lbl)
     atomic.write_bytes(img_path, counts.tobytes())
     atomic.write_text(path_lbl, format_label(written, img_path.name))

@@ -64,7 +64,7 @@ RECORD_TYPE = UNDEFINED
 PRODUCT_ID = TC2S2B0_01_06001S105E3450
 INSTRUMENT_ID = TC2
 REVOLUTION_NUMBER = 6001
-EXPOSURE_DURATION = (3.25 <ms>)
+LINE_EXPOSURE_DURATION = (3.25 <msec>)
 UPPER_LEFT_LATITUDE = -10.0 <deg>
 UPPER_LEFT_LONGITUDE = 344.8 <deg>
 UPPER_RIGHT_LATITUDE = -10.0 <deg>
@@ -161,13 +161,18 @@ def test_archive_dialect_detached_scaling_and_units(tmp_path):
     assert label.compression_type == "N/A"
     assert label.data_compression_percent_mean == 100.0
     assert label.incidence_angle == 45.0  # one-element list with units
-    assert label.extra["EXPOSURE_DURATION"] == 3.25
+    assert label.extra["LINE_EXPOSURE_DURATION"] == 3.25
+    assert label.units["LINE_EXPOSURE_DURATION"] == "msec"
+    assert label.scaling_factor == 2.0 and label.offset == 10.0
     assert not label.stereo_mode
     for path in (lbl, tmp_path / "tc2.img"):  # the label or the image
         dn, _ = pds.read_image(path)
         ok = np.isfinite(dn)
         assert (~ok).sum() == 2
-        np.testing.assert_allclose(dn[ok], counts[ok] * 2.0 + 10.0)
+        np.testing.assert_array_equal(dn[ok], counts[ok])  # stored DN, not scaled
+        radiance = pds.to_radiance(dn, label)
+        assert radiance.dtype == np.float32 and np.isnan(radiance[~ok]).all()
+        np.testing.assert_allclose(radiance[ok], counts[ok] * 2.0 + 10.0)
 
 
 def test_gzipped_detached_image(tmp_path):
@@ -176,7 +181,7 @@ def test_gzipped_detached_image(tmp_path):
     dn, _ = pds.read_image(lbl)
     dn2, _ = pds.read_image(tmp_path / "tc2.img.gz")
     np.testing.assert_array_equal(np.nan_to_num(dn), np.nan_to_num(dn2))
-    assert np.nanmax(dn) == counts.max() * 2.0 + 10.0
+    assert np.nanmax(dn) == counts.max()
 
 
 def test_lsb_samples(tmp_path):
@@ -205,7 +210,9 @@ def test_write_product_round_trip_and_gdal(tmp_path):
     np.testing.assert_array_equal(back[np.isfinite(dn)], np.round(dn[np.isfinite(dn)]))
     assert lab.corners == label.corners
     assert lab.satellite_moving_direction == -1 and lab.revolution_number == 100
-    assert lab.scene_average_dn == pytest.approx(float(np.nanmean(dn)), abs=1e-2)
+    stored = np.round(dn[np.isfinite(dn)]).astype(np.float64)  # statistics of what is stored
+    assert lab.scene_average_dn == round(float(stored.mean()), 3)
+    assert (lab.scene_minimum_dn, lab.scene_maximum_dn) == (stored.min(), stored.max())
     with rasterio.open(tmp_path / "p.lbl") as ds:  # GDAL's PDS driver
         assert (ds.height, ds.width) == (33, 17)
         assert ds.read(1)[0, 0] == round(float(dn[0, 0]))
