@@ -11,15 +11,11 @@ parser, which handles both):
 
 Images may be attached or detached, and detached images may be gzipped (``.img.gz``).
 
-Quantities. :func:`read_image` returns the **stored DN**: the integer sample values exactly as
-stored, as float32, with the label's INVALID_VALUE codes mapped to NaN. Every stage works on
-them (the values the onboard DCT coded, up to ``dn_per_count``). Level-2B0 labels declare the
-stored values a scaled radiance (``IMAGE_VALUE_TYPE = RADIANCE``, ``UNIT = W/m**2/micron/sr``,
-``SCALING_FACTOR = 0.013``, ``OFFSET = 0``): radiance is the separate, explicit
-:func:`to_radiance`, which no stage calls. :func:`write_product` stores DN as given and keeps
-SCALING_FACTOR and OFFSET as read, so writing what :func:`read_image` returned reproduces the
-stored values and the label. Unit, meaning and source of every label keyword the pipeline
-turns into a number: ``docs/pds.md``.
+Quantities. :func:`read_image` returns the **stored DN** (the integer sample values exactly,
+as float32, INVALID_VALUE codes as NaN); every stage works on them. Level-2B0 labels declare
+them a scaled radiance (``IMAGE_VALUE_TYPE = RADIANCE``, ``SCALING_FACTOR = 0.013``): radiance
+is the separate :func:`to_radiance`, which no stage calls. :func:`write_product` stores DN as
+given and keeps SCALING_FACTOR and OFFSET as read. Keywords, units, sources: ``docs/pds.md``.
 """
 
 from __future__ import annotations
@@ -64,16 +60,13 @@ _STR_FIELDS = {k.lower(): k for k in (
 _KNOWN_KEYS = frozenset(
     [*_FLOAT_FIELDS.values(), *_INT_FIELDS.values(), *_STR_FIELDS.values()]
     + "PRODUCT_ID INSTRUMENT_ID LINES LINE_SAMPLES SAMPLE_TYPE SAMPLE_BITS SCALING_FACTOR OFFSET "
-    "INVALID_VALUE Q_TABLE_ID COMPRESSION_TYPE ENCODING_TYPE SATELLITE_MOVING_DIRECTION".split()
+    "INVALID_VALUE Q_TABLE_ID COMPRESSION_TYPE ENCODING_TYPE SATELLITE_MOVING_DIRECTION BANDS".split()
     + [f"{c}_{a}" for c in _CORNER_KEYS for a in ("LATITUDE", "LONGITUDE")]
 )
 
-#: Keywords of ``extra`` the writer does not copy (it writes its own, or they describe a
-#: layout it does not write).
-_NOT_COPIED = frozenset(
-    "RECORD_TYPE PDS_VERSION_ID RECORD_BYTES FILE_RECORDS LABEL_RECORDS BANDS "
-    "LINE_PREFIX_BYTES LINE_SUFFIX_BYTES".split()
-)
+#: Keywords of ``extra`` the writer does not copy (it writes its own, or another layout).
+_NOT_COPIED = frozenset("RECORD_TYPE PDS_VERSION_ID RECORD_BYTES FILE_RECORDS LABEL_RECORDS "
+                        "LINE_PREFIX_BYTES LINE_SUFFIX_BYTES".split())  # fmt: skip
 
 
 @dataclass
@@ -143,11 +136,9 @@ class TCLabel:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly dict of all fields (plus ``compressed``)."""
-        out = asdict(self)
-        out["corners"] = [list(c) for c in self.corners]
-        out["invalid_values"] = list(self.invalid_values)
-        out["compressed"] = self.compressed
-        return out
+        corners, invalid = [list(c) for c in self.corners], list(self.invalid_values)
+        out = {**asdict(self), "corners": corners, "invalid_values": invalid}
+        return {**out, "compressed": self.compressed}
 
 
 # --- label parsing ---------------------------------------------------------------------
@@ -340,13 +331,9 @@ class _Located:
 
 def _find_detached_label(image_path: Path) -> Path | None:
     name = image_path.name
-    base = name[: -len(".gz")] if name.lower().endswith(".gz") else name
-    stem = base.rsplit(".", 1)[0]
-    for suffix in (".lbl", ".LBL", ".Lbl"):
-        candidate = image_path.with_name(stem + suffix)
-        if candidate.exists():
-            return candidate
-    return None
+    stem = (name[: -len(".gz")] if name.lower().endswith(".gz") else name).rsplit(".", 1)[0]
+    found = [c for x in (".lbl", ".LBL", ".Lbl") if (c := image_path.with_name(stem + x)).exists()]
+    return found[0] if found else None
 
 
 def _resolve_image_file(label_path: Path, name: str) -> Path:
@@ -413,14 +400,11 @@ def read_label(path: str | os.PathLike) -> TCLabel:
     return _locate(path).label
 
 
-def read_image(path: str | os.PathLike) -> tuple[np.ndarray, TCLabel]:
-    """Read a TC product's stored DN and its label.
-
-    Returns the stored sample values exactly, as float32 (SCALING_FACTOR and OFFSET are not
-    applied: :func:`to_radiance` does that), with INVALID_VALUE codes as NaN. ``path`` may be
-    the label or the image (attached or detached, gzipped or not). Raises
-    :class:`~kaguyadem.errors.ImageError` for a truncated image.
-    """
+def read_stored(path: str | os.PathLike) -> tuple[np.ndarray, TCLabel]:
+    """A TC product's stored sample values, unchanged (their own integer type, INVALID_VALUE
+    codes included), and its label. ``path`` may be the label or the image (attached or
+    detached, gzipped or not). Raises :class:`~kaguyadem.errors.ImageError` for a truncated
+    image."""
     located = _locate(path)
     label = located.label
     dtype = np.dtype(_SAMPLE_DTYPES[(label.sample_type, label.sample_bits)])
@@ -439,19 +423,23 @@ def read_image(path: str | os.PathLike) -> tuple[np.ndarray, TCLabel]:
         raise ImageError(msg, located.image_path)
     block = np.frombuffer(raw, np.uint8, label.lines * line_bytes, located.byte_offset)
     block = block.reshape(label.lines, line_bytes)[:, prefix : prefix + samples_bytes]
-    counts = np.ascontiguousarray(block).view(dtype).reshape(label.lines, label.line_samples)
+    return np.ascontiguousarray(block).view(dtype).reshape(label.shape), label
+
+
+def read_image(path: str | os.PathLike) -> tuple[np.ndarray, TCLabel]:
+    """A TC product's stored DN and its label: :func:`read_stored` as float32, codes as NaN.
+
+    SCALING_FACTOR and OFFSET are not applied (:func:`to_radiance` does that).
+    """
+    counts, label = read_stored(path)
     dn = counts.astype(np.float32)
-    if label.invalid_values:
-        dn[np.isin(counts, np.asarray(label.invalid_values, dtype=counts.dtype))] = np.nan
+    dn[np.isin(counts, label.invalid_values)] = np.nan
     return dn, label
 
 
 def to_radiance(dn: np.ndarray, label: TCLabel) -> np.ndarray:
-    """Radiance from stored DN: ``dn * SCALING_FACTOR + OFFSET`` as float32 (NaN stay NaN).
-
-    On Level-2B0 products this is radiance in the label's ``UNIT`` (W/m**2/micron/sr;
-    ``label.extra["UNIT"]``). No stage uses it: the pipeline works on stored DN throughout.
-    """
+    """Radiance from stored DN, ``dn * SCALING_FACTOR + OFFSET``, float32 (NaN stay NaN), in
+    the label's ``extra["UNIT"]`` (W/m**2/micron/sr on L2B0). No stage uses it."""
     dn = np.asarray(dn, dtype=np.float64)
     return (dn * float(label.scaling_factor) + float(label.offset)).astype(np.float32)
 
@@ -556,16 +544,21 @@ def _statistic(old: float | None, new: float) -> float:
     return round(new, 3)
 
 
-def write_product(path_lbl: str | os.PathLike, dn: np.ndarray, label: TCLabel) -> TCLabel:
+def write_product(
+    path_lbl: str | os.PathLike, dn: np.ndarray, label: TCLabel, *, codes: np.ndarray | None = None
+) -> TCLabel:
     """Write stored DN ``dn`` as a TC product: a detached PDS3 label plus an MSB 16-bit image.
 
     ``dn`` are stored DN as :func:`read_image` returns them; the image (same stem, ``.img``)
     holds ``round(dn)`` in signed 16-bit (clipped above the lowest negative INVALID_VALUE),
-    NaN as the first INVALID_VALUE code. SCALING_FACTOR and OFFSET are written as ``label``
+    NaN as the first INVALID_VALUE code, or as the code ``codes`` (the :func:`read_stored`
+    values ``dn`` came from) holds there. SCALING_FACTOR and OFFSET are written as ``label``
     has them (they only relate DN to radiance: :func:`to_radiance`). SCENE_AVERAGE/STDEV/
-    MINIMUM/MAXIMUM_DN (and SCENE_MODE_DN, FILE_NAME where ``extra`` has them) describe the
+    MINIMUM/MAXIMUM_DN (and SCENE_MODE_DN, INVALID_PIXELS, FILE_NAME where ``extra`` has them)
+    describe the
     written image; a label value equal to its new value at the decimals it was printed with is
-    kept, so writing what :func:`read_image` returned reproduces values and label. Both files
+    kept, so writing what :func:`read_image` returned (with ``codes``) reproduces the stored
+    values and the label. Both files
     are written atomically; GDAL's PDS driver reads them. Returns the label as written.
     """
     path_lbl = Path(path_lbl)
@@ -588,7 +581,15 @@ def write_product(path_lbl: str | os.PathLike, dn: np.ndarray, label: TCLabel) -
         if "SCENE_MODE_DN" in written.extra:
             values, n = np.unique(valid, return_counts=True)
             written.extra["SCENE_MODE_DN"] = int(values[np.argmax(n)])
-    counts = np.where(finite, counts, invalid[0]).astype(">i2")
+    fill = np.full(dn.shape, invalid[0])
+    if codes is not None:
+        if np.shape(codes) != dn.shape:
+            raise ImageError(f"codes shape {np.shape(codes)} differs from image {dn.shape}", path_lbl)
+        fill = np.where(np.isin(codes, invalid), codes, fill)
+    counts = np.where(finite, counts, fill).astype(">i2")
+    n_invalid = written.extra.get("INVALID_PIXELS")
+    if isinstance(n_invalid, list) and len(n_invalid) == len(invalid):
+        written.extra["INVALID_PIXELS"] = [int(np.sum(~finite & (counts == c))) for c in invalid]
 
     img_path = path_lbl.with_suffix(".img")
     if "FILE_NAME" in written.extra:

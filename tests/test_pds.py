@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import gzip
 import json
+from pathlib import Path
+from string import Template
 
 import numpy as np
 import pytest
@@ -264,3 +266,175 @@ def test_cli_label_prints_json(tmp_path, capsys):
     assert cli_main(["label", str(tmp_path / "missing.lbl")]) == 1
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "missing.lbl" in err
+
+
+# --- real-like Level-2B0 products (SCALING_FACTOR = 0.013), both dialects -------------------
+DATA = Path(__file__).parent / "data"
+#: dialect -> (label template in tests/data, product id, attached label?)
+L2B0 = {
+    "jaxa": ("l2b0_jaxa.lbl.tmpl", "TC1W2B0_01_01234N123E0234", True),
+    "archive": ("l2b0_archive.lbl.tmpl", "TC2S2B0_01_05678S345E3012", False),
+}
+#: Compressed products: Q_TABLE_ID as reported for a real DCT product in issue 12; the real
+#: HUFFMAN_TABLE_ID / ENCODING_TYPE values were not found in any source (docs/pds.md).
+COMPRESSION = {
+    "uncompressed": {"q_table": "N/A", "huffman_table": "N/A", "encoding": "N/A", "percent": 100.0},
+    "dct": {"q_table": "SP_SPT_A", "huffman_table": "UNVERIFIED", "encoding": "UNVERIFIED",
+            "percent": 31.4},
+}  # fmt: skip
+SATURATED, MINUS = -20000, -21000
+
+
+def scene_dn(shape=(256, 256), mean_dn=820.0, seed=12, contrast=0.1) -> np.ndarray:
+    """A textured scene of stored DN in the 10-bit range: slope-shaded fractal relief + noise."""
+    rng = np.random.default_rng(seed)
+    f = np.hypot(np.fft.fftfreq(shape[0])[:, None], np.fft.fftfreq(shape[1])[None, :])
+    f[0, 0] = 1.0
+    height = np.fft.ifft2(np.fft.fft2(rng.standard_normal(shape)) / f**1.6).real
+    shade = np.gradient(height, axis=0)  # sun along the image lines
+    dn = mean_dn * (1.0 + contrast * shade / shade.std()) + rng.normal(0.0, 3.0, shape)
+    return np.clip(np.round(dn), 0, 1023)
+
+
+def write_l2b0(folder, dialect="archive", compression="uncompressed", stored=None):
+    """Write a real-like L2B0 product; return (path to read, stored int16 values)."""
+    template, product_id, attached = L2B0[dialect]
+    if stored is None:
+        stored = scene_dn().astype(np.int16)
+        stored[10:12, 200:203] = SATURATED
+        stored[100, 7] = MINUS
+    valid = stored[~np.isin(stored, (SATURATED, MINUS, -22000, -23000))]
+    values, n = np.unique(valid, return_counts=True)
+    comp = COMPRESSION[compression]
+    fields = {
+        "product_id": product_id, "lines": stored.shape[0], "samples": stored.shape[1],
+        "last_pixel": 296 + stored.shape[1], "q_table": comp["q_table"],
+        "huffman_table": comp["huffman_table"], "encoding": comp["encoding"],
+        "compression_percent": f"{comp['percent']:.1f}", "scene_max": int(valid.max()),
+        "scene_min": int(valid.min()), "scene_mean": f"{valid.mean():.1f}",
+        "scene_stdev": f"{valid.std():.1f}", "scene_mode": int(values[np.argmax(n)]),
+        "invalid_pixels": ", ".join(str(int((stored == c).sum())) for c in
+                                    (SATURATED, MINUS, -22000, -23000)),
+    }  # fmt: skip
+    text = Template((DATA / template).read_text())
+    image = stored.astype(">i2").tobytes()
+    folder.mkdir(parents=True, exist_ok=True)
+    if attached:
+        offset = 1
+        for _ in range(3):  # the offset's own digits change the label length
+            label = text.substitute(fields, pointer=f"{offset} <BYTES>").encode()
+            offset = len(label) + 1
+        path = folder / f"{product_id}.img"
+        path.write_bytes(label + image)
+        assert pds.read_label(path).product_id == product_id
+        return path, stored
+    (folder / f"{product_id}.img").write_bytes(image)
+    path = folder / f"{product_id}.lbl"
+    path.write_text(text.substitute(fields, pointer=f"({product_id}.img, 1 <BYTES>)"))
+    return path, stored
+
+
+@pytest.mark.parametrize("compression", sorted(COMPRESSION))
+@pytest.mark.parametrize("dialect", sorted(L2B0))
+def test_l2b0_stored_dn_read_exactly(tmp_path, dialect, compression):
+    path, stored = write_l2b0(tmp_path, dialect, compression)
+    dn, label = pds.read_image(path)
+    invalid = np.isin(stored, (SATURATED, MINUS))
+    assert dn.dtype == np.float32 and np.isnan(dn).sum() == invalid.sum() == 7
+    np.testing.assert_array_equal(dn[~invalid], stored[~invalid])  # stored DN, not 0.013 x DN
+    assert np.nanmean(dn) == pytest.approx(820.0, rel=0.01)
+    assert (label.scaling_factor, label.offset) == (0.013, 0.0)
+    assert label.extra["IMAGE_VALUE_TYPE"] == "RADIANCE"
+    assert label.extra["UNIT"] == "W/m**2/micron/sr" and label.objects["UNIT"] == "IMAGE"
+    radiance = pds.to_radiance(dn, label)
+    assert radiance.dtype == np.float32 and np.isnan(radiance[invalid]).all()
+    np.testing.assert_allclose(radiance[~invalid], stored[~invalid] * 0.013, rtol=1e-6)
+    assert label.compressed == (compression == "dct")
+    assert label.q_table_id == (None if compression == "uncompressed" else "SP_SPT_A")
+    assert label.data_compression_percent_mean == COMPRESSION[compression]["percent"]
+    raw, _ = pds.read_stored(path)
+    assert raw.dtype == np.dtype(">i2")
+    np.testing.assert_array_equal(raw, stored)
+
+
+@pytest.mark.parametrize("compression", sorted(COMPRESSION))
+@pytest.mark.parametrize("dialect", sorted(L2B0))
+def test_l2b0_write_product_round_trip(tmp_path, dialect, compression):
+    path, stored = write_l2b0(tmp_path / "in", dialect, compression)
+    dn, label = pds.read_image(path)
+    codes, _ = pds.read_stored(path)
+    out = tmp_path / "out" / f"{label.product_id}.lbl"
+    out.parent.mkdir()
+    written = pds.write_product(out, dn, label, codes=codes)
+    back, again = pds.read_stored(out)
+    np.testing.assert_array_equal(back, stored)  # identical stored values, codes included
+    ignore = {"path"}
+    assert {k: v for k, v in again.to_dict().items() if k not in ignore} == {
+        k: v for k, v in label.to_dict().items() if k not in ignore
+    }
+    assert again.to_dict() == {**written.to_dict(), "path": str(out)}
+    assert "SCALING_FACTOR                   = 0.013" in out.read_text()
+    assert again.units["RAD_CNV_COEF"] == "W/m**2/micron/sr"
+    assert again.objects["DARK_VALID_MINIMUM"] == "PROCESSING_PARAMETERS"
+    # without the codes every invalid pixel is written as the first code (SATURATION)
+    pds.write_product(out, dn, label)
+    back, plain = pds.read_stored(out)
+    assert (back == SATURATED).sum() == 7 and plain.extra["INVALID_PIXELS"] == [7, 0, 0, 0]
+
+
+def test_write_product_statistics_describe_the_written_image(tmp_path):
+    path, stored = write_l2b0(tmp_path / "in")
+    dn, label = pds.read_image(path)
+    written = pds.write_product(tmp_path / "half.lbl", dn / 2, label)
+    valid = np.round(dn[np.isfinite(dn)] / 2)
+    assert written.scene_average_dn == round(float(valid.mean()), 3) != label.scene_average_dn
+    assert (written.scene_minimum_dn, written.scene_maximum_dn) == (valid.min(), valid.max())
+    values, n = np.unique(valid, return_counts=True)
+    assert written.extra["SCENE_MODE_DN"] == values[np.argmax(n)]
+    assert written.extra["FILE_NAME"] == "half.img"
+    assert written.scaling_factor == 0.013  # kept, not re-derived from the values
+    with pytest.raises(ImageError, match="codes shape"):
+        pds.write_product(tmp_path / "bad.lbl", dn, label, codes=stored[:5])
+
+
+@pytest.mark.parametrize("mean_dn", [400.0, 820.0])
+def test_cli_compress_l2b0_changes_stored_dn_little(tmp_path, mean_dn):
+    stored = scene_dn(mean_dn=mean_dn).astype(np.int16)
+    path, _ = write_l2b0(tmp_path / "in", "archive", "uncompressed", stored=stored)
+    out = tmp_path / "out" / "compressed.lbl"
+    assert cli_main(["compress", str(path), "--table", "SF008S_A", "--out", str(out)]) == 0
+    after, label = pds.read_image(out)
+    assert label.q_table_id == "SF008S_A" and label.scaling_factor == 0.013
+    before = stored.astype(np.float64)
+    rms_pct = 100 * np.sqrt(np.mean((after - before) ** 2)) / before.mean()
+    # measured 0.78 % at mean 400 DN and 0.38 % at 820 DN (SF008S_A steps 2-20 DN); issue 12's
+    # acceptance: <= 1 % at mean DN >= 400 (reading 0.013 x DN gave 102 % on a real product)
+    assert 0.1 < rms_pct <= 1.0
+    assert np.nanmean(after) == pytest.approx(mean_dn, rel=0.01)
+
+
+def test_l2b0_tiles_and_dn_bands_see_stored_dn(tmp_path):
+    from kaguyadem.constants import dn_band
+    from kaguyadem.tiles import make_tiles, tile_rows
+
+    path, _ = write_l2b0(tmp_path)
+    dn, _ = pds.read_image(path)
+    zero = np.zeros_like(dn)
+    arrays, _ = make_tiles(dn, dn, zero, zero, size=64, stride=64, pair="p", table="SF008S_A")
+    rows = tile_rows(arrays, "p.npz")
+    assert len(rows) == 16
+    for row in rows.itertuples():
+        tile = dn[row.row : row.row + 64, row.col : row.col + 64]
+        assert row.mean_dn == pytest.approx(float(np.nanmean(tile)), rel=1e-6)
+    bands = {dn_band(m) for m in rows.mean_dn}
+    assert bands <= {"388-776", ">=776"} and ">=776" in bands  # 0.013 x DN would be "<155"
+    assert dn_band(float(np.nanmean(pds.to_radiance(dn, pds.read_label(path))))) == "<155"
+
+
+def test_cli_label_shows_scaling_factor(tmp_path, capsys):
+    path, _ = write_l2b0(tmp_path, "jaxa", "dct")
+    assert cli_main(["label", str(path)]) == 0
+    fields = json.loads(capsys.readouterr().out)
+    assert fields["scaling_factor"] == 0.013 and fields["offset"] == 0.0
+    assert fields["compressed"] is True and fields["q_table_id"] == "SP_SPT_A"
+    assert fields["units"]["LINE_EXPOSURE_DURATION"] == "msec"
