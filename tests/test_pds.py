@@ -438,3 +438,69 @@ def test_cli_label_shows_scaling_factor(tmp_path, capsys):
     assert fields["scaling_factor"] == 0.013 and fields["offset"] == 0.0
     assert fields["compressed"] is True and fields["q_table_id"] == "SP_SPT_A"
     assert fields["units"]["LINE_EXPOSURE_DURATION"] == "msec"
+
+
+#: Keyword values written in the two templates (tests/data), as the pipeline must read them.
+AUDIT = {
+    "jaxa": {
+        "corners": [(12.30125, 23.4025), (12.30075, 23.48175), (12.3845, 23.403), (12.384, 23.48225)],
+        "centre": (12.342625, 23.442375), "altitude_km": 104.382, "moving": -1,
+        "angles": (41.25, 97.41), "exposure": ("MIDDLE", 3.25), "revolution": 1234,
+    },
+    "archive": {
+        "corners": [(-34.51225, 301.118), (-34.513, 301.2125), (-34.58975, 301.11725),
+                    (-34.5905, 301.21175)],
+        "centre": (-34.551375, 301.164875), "altitude_km": 83.617, "moving": 1,
+        "angles": (58.73, 262.519), "exposure": ("LONG", 6.5), "revolution": 5678,
+    },
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("dialect", sorted(L2B0))
+def test_l2b0_keywords_the_pipeline_uses(tmp_path, dialect):
+    """Each label keyword the pipeline turns into a number, with its unit (docs/pds.md)."""
+    from kaguyadem.constants import TC_ADC_BITS, TC_IFOV_RAD, TC_LOOK_ANGLE_DEG, gsd_m
+    from kaguyadem.dem import geotransform_from_corners
+
+    path, stored = write_l2b0(tmp_path, dialect, "uncompressed")
+    label, want = pds.read_label(path), AUDIT[dialect]
+    # corners (deg, UL UR LL LR as (lat, lon), east longitude 0..360) -> pairs, GeoTIFF georef
+    assert label.corners == want["corners"]
+    transform, misfit = geotransform_from_corners(label.corners, label.shape)
+    assert transform @ (0, 0) == pytest.approx(want["corners"][0][::-1], abs=misfit + 1e-9)
+    assert (label.scene_center_latitude, label.scene_center_longitude) == want["centre"]
+    # SPACECRAFT_ALTITUDE (km) -> GSD (m) = altitude x IFOV; ~10 m per pixel at 100 km
+    assert label.spacecraft_altitude_km == want["altitude_km"]
+    assert gsd_m(label.spacecraft_altitude_km) == pytest.approx(want["altitude_km"] * 0.0966)
+    # SATELLITE_MOVING_DIRECTION: "-1" (quoted, JAXA) / +1 (archive) -> the height sign
+    assert label.satellite_moving_direction == want["moving"]
+    assert (label.incidence_angle, label.solar_azimuth_angle) == want["angles"]  # deg
+    assert label.revolution_number == want["revolution"]
+    # INVALID_VALUE codes in INVALID_TYPE order; DARK_VALID_MINIMUM kept, unused
+    assert label.invalid_values == (-20000, -21000, -22000, -23000)
+    assert label.extra["INVALID_TYPE"] == ["SATURATION", "MINUS", "DUMMY_DEFECT", "OTHER"]
+    assert label.extra["DARK_VALID_MINIMUM"] == -5
+    assert label.objects["DARK_VALID_MINIMUM"] == "PROCESSING_PARAMETERS"
+    # scene statistics are of the stored DN (what read_image returns)
+    valid = stored[~np.isin(stored, label.invalid_values)].astype(np.float64)
+    assert (label.scene_minimum_dn, label.scene_maximum_dn) == (valid.min(), valid.max())
+    assert label.scene_average_dn == round(valid.mean(), 1)
+    assert label.scene_stdev_dn == round(valid.std(), 1)
+    # exposure keywords (msec): kept with units, used by no stage
+    mode, exposure_ms = want["exposure"]
+    assert label.extra["EXPOSURE_MODE_ID"] == mode
+    assert label.extra["LINE_EXPOSURE_DURATION"] == exposure_ms
+    assert label.units["LINE_EXPOSURE_DURATION"] == label.units["LINE_SAMPLING_INTERVAL"] == "msec"
+    # SCALING_FACTOR maps the int16 maximum to the label's radiance saturation threshold
+    saturation = pds.to_radiance(np.array([32767.0]), label)[0]
+    assert saturation == pytest.approx(label.extra["RADIANCE_SATURATION_THRESHOLD"], rel=1e-6)
+    assert label.units["RADIANCE_SATURATION_THRESHOLD"] == label.extra["UNIT"]
+    # the camera constants agree with the label's sensor description (7 um pixels, 72.45 /
+    # 72.63 mm focal lengths, +/-15 deg slant, 10-bit A/D)
+    text = " ".join(str(label.extra["SENSOR_DESCRIPTION2"]).split())
+    assert "Pixel size:7x7[micron^2]" in text and "Slant angle:+/-15[degree]" in text
+    assert "Focal length:72.45/72.63[mm]" in text and "A/D rate:10[bit]" in text
+    for focal_mm in (72.45, 72.63):
+        assert TC_IFOV_RAD == pytest.approx(7e-3 / focal_mm, rel=3e-3)
+    assert TC_LOOK_ANGLE_DEG == 15.0
+    assert label.extra["L2A_SATURATION_THRESHOLD"] == 2**TC_ADC_BITS - 1
