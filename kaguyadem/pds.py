@@ -54,13 +54,13 @@ _FLOAT_FIELDS = {k.lower(): k for k in (
 } | {"spacecraft_altitude_km": "SPACECRAFT_ALTITUDE"}  # fmt: skip
 _INT_FIELDS = {k.lower(): k for k in (
     "REVOLUTION_NUMBER FIRST_PIXEL_NUMBER SCENE_MINIMUM_DN SCENE_MAXIMUM_DN").split()}  # fmt: skip
-_STR_FIELDS = {k.lower(): k for k in (
-    "SWATH_MODE_ID HUFFMAN_TABLE_ID ILLUMINATION_CONDITION CORRECTED_START_TIME").split()}  # fmt: skip
+_STR_FIELDS = {k.lower(): k for k in "SWATH_MODE_ID Q_TABLE_ID HUFFMAN_TABLE_ID "
+               "ILLUMINATION_CONDITION CORRECTED_START_TIME".split()}  # fmt: skip
 #: Keywords read into :class:`TCLabel` fields; the rest go to ``extra``.
 _KNOWN_KEYS = frozenset(
     [*_FLOAT_FIELDS.values(), *_INT_FIELDS.values(), *_STR_FIELDS.values()]
     + "PRODUCT_ID INSTRUMENT_ID LINES LINE_SAMPLES SAMPLE_TYPE SAMPLE_BITS SCALING_FACTOR OFFSET "
-    "INVALID_VALUE Q_TABLE_ID COMPRESSION_TYPE ENCODING_TYPE SATELLITE_MOVING_DIRECTION BANDS".split()
+    "INVALID_VALUE COMPRESSION_TYPE ENCODING_TYPE SATELLITE_MOVING_DIRECTION BANDS".split()
     + [f"{c}_{a}" for c in _CORNER_KEYS for a in ("LATITUDE", "LONGITUDE")]
 )
 
@@ -308,7 +308,6 @@ def _label_from_flat(flat: dict[str, Any], where: dict[str, str], path: Path) ->
         scaling_factor=1.0 if scaling is None else scaling,
         offset=0.0 if offset is None else offset,
         invalid_values=invalid_values,
-        q_table_id=_as_str(get("Q_TABLE_ID")),
         compression_type=compression,
         corners=corners,
         **{f: _as_float(get(k), k, path) for f, k in _FLOAT_FIELDS.items()},
@@ -584,7 +583,8 @@ def write_product(
     fill = np.full(dn.shape, invalid[0])
     if codes is not None:
         if np.shape(codes) != dn.shape:
-            raise ImageError(f"codes shape {np.shape(codes)} differs from image {dn.shape}", path_lbl)
+            msg = f"codes shape {np.shape(codes)} differs from image {dn.shape}"
+            raise ImageError(msg, path_lbl)
         fill = np.where(np.isin(codes, invalid), codes, fill)
     counts = np.where(finite, counts, fill).astype(">i2")
     n_invalid = written.extra.get("INVALID_PIXELS")
