@@ -4,6 +4,14 @@ from __future__ import annotations
 
 import os
 
+#: Keywords of an uncompressed product that describe its (lack of) compression: a simulated
+#: compressed product must not claim them (real compressed labels carry their own values).
+_UNCOMPRESSED_ONLY = (
+    "DATA_COMPRESSION_PERCENT_MAX",
+    "DATA_COMPRESSION_PERCENT_MIN",
+    "ENCODING_COMPRESSION_PERCENT",
+)
+
 
 def compress_product(
     in_path: str | os.PathLike,
@@ -22,6 +30,7 @@ def compress_product(
     from .. import jpeg, pds
     from ..errors import ImageError
 
+    codes, _ = pds.read_stored(in_path)
     dn, label = pds.read_image(in_path)
     if label.compressed:
         raise ImageError(f"already compressed (Q_TABLE_ID={label.q_table_id})", in_path)
@@ -34,12 +43,13 @@ def compress_product(
         huffman_table_id=label.huffman_table_id or "N/A",
         data_compression_percent_mean=None,
         extra={
-            **label.extra,
+            **{k: v for k, v in label.extra.items() if k not in _UNCOMPRESSED_ONLY},
             "KAGUYADEM_SIMULATED_FROM": label.product_id,
             "KAGUYADEM_TABLE_SOURCE": jpeg.table_source(table),
         },
     )
-    pds.write_product(out_lbl, out, new_label)
+    # invalid pixels keep their own INVALID_VALUE codes (saturation, minus, defects, ...)
+    pds.write_product(out_lbl, out, new_label, codes=codes)
 
 
 def compress_stage(
