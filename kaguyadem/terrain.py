@@ -26,6 +26,23 @@ import numpy as np
 import scipy.fft
 from scipy.special import i0e
 
+#: Shortest LOLA slope baseline (m): neighbouring spots of the five-spot pattern are ~25 m
+#: apart (Smith et al. 2010, GRL 37, L18204; Rosenburg et al. 2011, JGR 116, E02001).
+LOLA_BASELINE_M: float = 25.0
+#: Median absolute slope (deg) at :data:`LOLA_BASELINE_M`, typical of each terrain type
+#: (Rosenburg et al. 2011, global median-slope maps and their maria/highlands histograms;
+#: Kreslavsky et al. 2013, Icarus 226, 52, for the same contrast at hectometre scales).
+LOLA_MEDIAN_SLOPE_DEG: dict[str, float] = {"mare": 3.0, "highland": 8.0}
+#: Band around the typical value that the synthetic slopes must fall in (the spread of the
+#: regional medians within each terrain type in those maps).
+LOLA_MEDIAN_SLOPE_RANGE_DEG: dict[str, tuple[float, float]] = {
+    "mare": (2.0, 4.5),
+    "highland": (5.5, 11.0),
+}
+#: Hurst exponent at baselines below the breakover (Rosenburg et al. 2011: ~0.95 in the
+#: highlands, lower, ~0.8, in the maria).
+LOLA_HURST: dict[str, float] = {"mare": 0.8, "highland": 0.95}
+
 #: Trask (1966) equilibrium: cumulative N(>D) = EQUILIBRIUM_COEFF * D**EQUILIBRIUM_SLOPE per m^2.
 EQUILIBRIUM_COEFF: float = 10.0**-1.1
 EQUILIBRIUM_SLOPE: float = -2.0
@@ -277,12 +294,18 @@ def stamp_craters(
 
 # --- fractal relief --------------------------------------------------------------------
 def fractal_surface(
-    rng: np.random.Generator, shape: tuple[int, int], hurst: float = 0.85
+    rng: np.random.Generator,
+    shape: tuple[int, int],
+    hurst: float = 0.85,
+    corner_px: float | None = None,
 ) -> np.ndarray:
     """Zero-mean random surface with a power-law spectrum ``P(k) ~ k**-(2 hurst + 2)``.
 
-    FFT synthesis on a fast FFT size (periodic), cropped to ``shape``; float32, normalised to
-    unit RMS difference between neighbouring rows.
+    With ``corner_px`` the spectrum is ``(k**2 + k_c**2)**-(hurst + 1)`` (``k_c = 1 /
+    corner_px``): self-affine (``sigma(L) ~ L**hurst``) below the corner wavelength and
+    flattening above it, the breakover of lunar deviograms. FFT synthesis on a fast FFT size
+    (periodic), cropped to ``shape``; float32, normalised to unit RMS difference between
+    neighbouring rows.
     """
     ny, nx = shape
     fy, fx = scipy.fft.next_fast_len(ny + 8, real=True), scipy.fft.next_fast_len(nx + 8, real=True)
@@ -291,6 +314,8 @@ def fractal_surface(
     ky = scipy.fft.fftfreq(fy).astype(np.float32)[:, None]
     kx = scipy.fft.rfftfreq(fx).astype(np.float32)[None, :]
     k2 = ky * ky + kx * kx
+    if corner_px:
+        k2 += np.float32(1.0 / float(corner_px) ** 2)
     k2[0, 0] = np.inf
     spec *= k2 ** np.float32(-(hurst + 1.0) / 2.0)
     surf = scipy.fft.irfft2(spec, s=(fy, fx), workers=1)[:ny, :nx].astype(np.float32)
@@ -317,18 +342,48 @@ def fractal_relief(
     relief_m: float,
     hurst: float = 0.85,
     baseline_m: float = 1000.0,
+    corner_m: float | None = None,
 ) -> np.ndarray:
     """Fractal height field (m) with RMS height difference ``relief_m`` at ``baseline_m``.
 
-    On grids shorter than two baselines the scale is set at a quarter of the grid and
-    extrapolated with the fractal scaling ``sigma(L) ~ L**hurst``.
+    On grids shorter than four baselines the scale is set at a quarter of the grid and
+    extrapolated with the fractal scaling ``sigma(L) ~ L**hurst``; ``corner_m``: the
+    corner wavelength of :func:`fractal_surface` (None: pure power law).
     """
-    surf = fractal_surface(rng, shape, hurst)
+    corner_px = None if corner_m is None else float(corner_m) / gsd_m
+    surf = fractal_surface(rng, shape, hurst, corner_px)
     lag = baseline_m / gsd_m
-    fit_lag = int(min(lag, max(1, min(shape) // 4)))
+    fit_lag = int(min(round(lag), max(1, min(shape) // 4)))
+    fit_lag = max(fit_lag, 1)
     target = relief_m * (fit_lag / lag) ** hurst
     measured = rms_height_difference(surf, fit_lag)
     return surf * np.float32(target / measured if measured > 0 else 0.0)
+
+
+def slopes_deg(height_m: np.ndarray, spacing_m: float, baseline_m: float) -> np.ndarray:
+    """Absolute point-to-point slopes (deg) at ``baseline_m`` along rows and columns.
+
+    The lag is ``round(baseline_m / spacing_m)`` samples (at least 1), as LOLA profile
+    slopes are differences of two shots a baseline apart. Returns the flattened slopes of
+    both directions (float64).
+    """
+    lag = max(1, int(round(baseline_m / spacing_m)))
+    h = np.asarray(height_m, dtype=np.float64)
+    base = lag * spacing_m
+    parts = [np.abs(h[lag:] - h[:-lag]).ravel(), np.abs(h[:, lag:] - h[:, :-lag]).ravel()]
+    return np.degrees(np.arctan(np.concatenate(parts) / base))
+
+
+def median_abs_slope_deg(height_m: np.ndarray, spacing_m: float, baseline_m: float) -> float:
+    """Median absolute slope (deg) at ``baseline_m`` (:func:`slopes_deg`), as LOLA maps it."""
+    return float(np.median(slopes_deg(height_m, spacing_m, baseline_m)))
+
+
+def rms_slope_deg(height_m: np.ndarray, spacing_m: float, baseline_m: float) -> float:
+    """RMS slope (deg): ``atan(sigma(L) / L)`` at the baseline ``L`` (:func:`slopes_deg`)."""
+    lag = max(1, int(round(baseline_m / spacing_m)))
+    sigma = rms_height_difference(np.asarray(height_m, dtype=np.float64), lag)
+    return float(np.degrees(np.arctan(sigma / (lag * spacing_m))))
 
 
 def smooth_random_field(

@@ -358,9 +358,12 @@ def test_make_catalog_spreads_scenes(tmp_path):
     lats = sorted(m["params"]["latitude"] for m in metas)
     bins = [int((lat + 70.0) // (140.0 / 3)) for lat in lats]
     assert bins == [0, 1, 2]  # one scene per latitude third
-    incs = sorted(m["params"]["incidence_deg"] for m in metas)
-    assert [int((i - 30.0) // (55.0 / 3)) for i in incs] == [0, 1, 2]
     assert all(m["params"]["d0_px"] == 8.0 for m in metas)
+    assert [m["params"]["catalog_class"] for m in metas] == [
+        "dark mare",
+        "bright highland",
+        "dark highland",
+    ]
     # deterministic: the catalog parameters of a scene depend only on (seed, index, n)
     assert synth.catalog_scene_params(5, 1, 3) == synth.catalog_scene_params(5, 1, 3)
     assert synth.catalog_scene_params(5, 1, 3)[0] != synth.catalog_scene_params(5, 2, 3)[0]
