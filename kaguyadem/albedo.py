@@ -39,12 +39,30 @@ HALO_MAX_DIAMETER_PX: float = 16.0
 TEXTURE_BAND_PX: tuple[float, float] = (0.5, 5.0)
 
 
+def gaussian_blur(image: np.ndarray, sigma: float, border: int = cv2.BORDER_REFLECT) -> np.ndarray:
+    """Gaussian blur (float32); wide kernels (``sigma > 6``) run on a decimated grid.
+
+    Above 6 px the image is area-averaged by ``f = floor(sigma / 3)``, blurred by
+    ``sqrt(sigma^2 - f^2 / 4) / f`` (the area average itself blurs by ~``f / 2``) and
+    resized back (bilinear); the result is within ~1 % of the exact blur, ample for
+    texture fields (the same field is seen by both views).
+    """
+    img = np.ascontiguousarray(image, dtype=np.float32)
+    if sigma <= 6.0:
+        return cv2.GaussianBlur(img, (0, 0), sigma, borderType=border)
+    f = int(sigma // 3)
+    ny, nx = img.shape
+    small = cv2.resize(img, (max(1, nx // f), max(1, ny // f)), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(
+        small, (0, 0), math.sqrt(max(sigma**2 - f * f / 4.0, 1.0)) / f, borderType=border
+    )
+    return cv2.resize(small, (nx, ny), interpolation=cv2.INTER_LINEAR)
+
+
 def _band_noise(rng: np.random.Generator, shape: tuple[int, int], lo_f: float, hi_f: float):
     """Zero-mean, unit-std white noise band-passed between Gaussians ``lo_f < hi_f`` (px)."""
     white = rng.standard_normal(shape, dtype=np.float32)
-    a = cv2.GaussianBlur(white, (0, 0), lo_f, borderType=cv2.BORDER_REFLECT)
-    b = cv2.GaussianBlur(white, (0, 0), hi_f, borderType=cv2.BORDER_REFLECT)
-    band = a - b
+    band = gaussian_blur(white, lo_f) - gaussian_blur(white, hi_f)
     std = float(band.std())
     return band / np.float32(std if std > 0 else 1.0)
 
@@ -89,7 +107,7 @@ def crater_halos(
         sigma = max(sigma, 0.5)
         impulses = np.zeros(shape, np.float32)
         np.add.at(impulses, (rr[m], cc[m]), (bright[m] * 2.0 * math.pi * sigma**2))
-        out += cv2.GaussianBlur(impulses, (0, 0), sigma, borderType=cv2.BORDER_CONSTANT)
+        out += gaussian_blur(impulses, sigma, cv2.BORDER_CONSTANT)
     return out
 
 

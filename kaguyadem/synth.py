@@ -124,8 +124,8 @@ _TYPE_DEFAULTS: dict[str, dict[str, float | None]] = {
         "crater_density": 1.0,
         "crater_d_max_px": 30.0,
         "albedo_variation": 0.03,
-        "albedo_texture": 0.05,
-        "fresh_brightening": 0.4,
+        "albedo_texture": 0.06,
+        "fresh_brightening": 0.5,
     },
     "highland": {
         "relief_m": 4.3,
@@ -207,7 +207,7 @@ def _resolve_params(seed: int, shape: tuple[int, int], scene: Mapping[str, Any])
         "incidence_deg": float(rng.uniform(30.0, 85.0)),
         "sun_azimuth_deg": float(rng.uniform(0.0, 360.0)),
         "target_mean_dn": float(math.exp(rng.uniform(math.log(150.0), math.log(3000.0)))),
-        "relief_factor": float(math.exp(rng.uniform(math.log(0.7), math.log(1.4)))),
+        "relief_factor": float(math.exp(rng.uniform(math.log(0.8), math.log(1.25)))),
         "latitude": float(rng.uniform(-70.0, 70.0)),
         "longitude": float(rng.uniform(0.0, 360.0)),
         "revolution": int(rng.integers(500, 8000)),
@@ -224,7 +224,7 @@ def _resolve_params(seed: int, shape: tuple[int, int], scene: Mapping[str, Any])
     for key in ("hurst", "corner_m", "crater_density", "albedo_variation", "albedo_texture"):
         p[key] = float(scene.get(key, typ[key]))
     p["fresh_brightening"] = float(scene.get("fresh_brightening", typ["fresh_brightening"]))
-    p["crater_d_min_px"] = float(scene.get("crater_d_min_px", 0.6))
+    p["crater_d_min_px"] = float(scene.get("crater_d_min_px", 0.8))
     d_max = typ["crater_d_max_px"]
     p["crater_d_max_px"] = float(
         scene.get("crater_d_max_px", min(shape) / 3.0 if d_max is None else d_max)
@@ -254,8 +254,8 @@ def _resolve_params(seed: int, shape: tuple[int, int], scene: Mapping[str, Any])
         raise KaguyaDemError(f"oversample must be 1, 2, 3 or 4, got {p['oversample']!r}")
     if not isinstance(p["noise"], bool):
         raise KaguyaDemError(f"noise must be true or false, got {p['noise']!r}")
-    if not (p["relief_m"] >= 0 and 0 < p["hurst"] <= 1 and p["corner_m"] > 0):
-        raise KaguyaDemError("relief_m must be >= 0, hurst in (0, 1] and corner_m > 0")
+    if not (p["relief_m"] >= 0 and 0 < p["hurst"] < 2 and p["corner_m"] > 0):
+        raise KaguyaDemError("relief_m must be >= 0, hurst in (0, 2) and corner_m > 0")
     if not 0 < p["crater_d_min_px"] < p["crater_d_max_px"]:
         raise KaguyaDemError("need 0 < crater_d_min_px < crater_d_max_px")
     p["oversample"] = int(p["oversample"])
@@ -462,9 +462,9 @@ def make_pair(seed: int, shape: tuple[int, int] = (512, 512), **scene: Any) -> S
     ``scene`` keywords (defaults drawn from the seed where not given): ``scene_type``
     ("mare"/"highland"), ``incidence_deg`` (30-85), ``sun_azimuth_deg`` (clockwise from
     north, 0-360), ``target_mean_dn`` (log-uniform 150-3000), ``relief_m`` (RMS height
-    difference of the fractal relief at the 25 m LOLA baseline; type default x 0.7-1.4),
+    difference of the fractal relief at the 25 m LOLA baseline; type default x 0.8-1.25),
     ``hurst`` and ``corner_m`` (its Hurst exponent and corner wavelength),
-    ``crater_density`` (factor on the equilibrium SFD), ``crater_d_min_px`` (0.6: below
+    ``crater_density`` (factor on the equilibrium SFD), ``crater_d_min_px`` (0.8: below
     the pixel), ``crater_d_max_px`` (mare 30, highland a third of the smaller side),
     ``albedo_variation`` (regional), ``albedo_texture`` (1-10 px), ``fresh_brightening``
     (fresh-crater halos), ``d0_px`` (97.0), ``moving_direction`` (+1: TC1 looks forward),

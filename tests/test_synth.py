@@ -367,3 +367,169 @@ def test_make_catalog_spreads_scenes(tmp_path):
     # deterministic: the catalog parameters of a scene depend only on (seed, index, n)
     assert synth.catalog_scene_params(5, 1, 3) == synth.catalog_scene_params(5, 1, 3)
     assert synth.catalog_scene_params(5, 1, 3)[0] != synth.catalog_scene_params(5, 2, 3)[0]
+
+
+# --------------------------------------------------------------------------- consistency
+def _flat_and_smooth_error(pair: synth.SyntheticPair) -> tuple[np.ndarray, np.ndarray]:
+    """(d_u - truth) of the current matcher (relaxed validity) and the |grad truth| < 0.02 mask."""
+    from kaguyadem import stereo
+
+    d_u, _ = stereo.match_with_quality(
+        pair.tc1_dn, pair.tc2_dn, {"converge_px": 1.0, "min_texture_snr": 0.0, "threads": 1}
+    )
+    truth = pair.disparity_px.astype(np.float64)
+    gy, gx = np.gradient(truth)
+    ok = np.isfinite(d_u) & np.isfinite(truth) & (np.hypot(gy, gx) < 0.02)
+    return (d_u - truth)[ok], ok
+
+
+def test_noise_free_flat_ground_views_are_exact_shifts():
+    """Integer d0 on flat ground: TC2 is TC1 moved by d0 lines, to float32 rounding."""
+    # measured: ratio std / mean 1e-7 or below (float32)
+    pair = synth.make_pair(
+        3, (96, 80), scene_type="mare", relief_m=0.0, crater_density=0.0, d0_px=12.0, noise=False
+    )
+    assert np.all(pair.disparity_px[np.isfinite(pair.disparity_px)] == pytest.approx(12.0))
+    tc1, tc2 = pair.tc1_dn, pair.tc2_dn
+    assert tc1.std() / tc1.mean() > 0.03  # the albedo texture alone
+    # the same texture, up to the phase-angle gain of each view (Lunar-Lambert L(alpha))
+    ratio = tc2[: 96 - 12] / tc1[12:]
+    assert ratio.std() < 2e-5 * ratio.mean()
+    assert ratio.mean() == pytest.approx(1.0, abs=0.1)
+    assert not np.array_equal(tc1, np.round(tc1))  # noise=False: no A/D rounding
+
+
+@pytest.mark.parametrize(
+    ("scene", "sd_max"),
+    [
+        # flat ground, fractional d0: measured SD 0.0020 px, mean 0.0015 px (256^2, seed 2)
+        ({"relief_m": 0.0, "crater_density": 0.0}, 0.006),
+        # smooth rolling terrain (no craters, Hurst 1.5: no pixel-scale roughness), truth
+        # range 0.80 px: measured SD 0.0063 px, mean 0.0009 px; the rest is the matcher (window centroid
+        # and interpolation bias), not the renderer: it does not change with oversample
+        ({"relief_m": 0.15, "hurst": 1.5, "corner_m": 5000.0, "crater_density": 0.0}, 0.01),
+    ],
+)
+def test_noise_free_smooth_terrain_matches_truth(scene, sd_max):
+    pair = synth.make_pair(
+        2,
+        (256, 256),
+        scene_type="mare",
+        incidence_deg=45.0,
+        target_mean_dn=200.0,
+        d0_px=20.37,
+        noise=False,
+        **scene,
+    )
+    err, ok = _flat_and_smooth_error(pair)
+    assert ok.mean() > 0.5
+    assert float(np.std(err)) <= sd_max
+    assert abs(float(np.mean(err))) <= sd_max
+
+
+# --------------------------------------------------------------------------- realism
+@pytest.mark.parametrize("scene_type", ["mare", "highland"])
+def test_slopes_at_the_lola_baseline(scene_type):
+    """Median |slope| at the 25 m LOLA baseline inside the published band of the type."""
+    # measured (seeds 1-3): mare 3.02, 2.38, 2.77 deg; highland 8.19, 6.13, 7.43 deg
+    lo, hi = terrain.LOLA_MEDIAN_SLOPE_RANGE_DEG[scene_type]
+    medians = []
+    for seed in (1, 2, 3):
+        height, spacing = synth.make_terrain(seed, (256, 256), scene_type=scene_type)
+        assert spacing == pytest.approx(10.0 / 3)
+        medians.append(terrain.median_abs_slope_deg(height, spacing, terrain.LOLA_BASELINE_M))
+    assert all(lo <= m <= hi for m in medians), medians
+    typical = terrain.LOLA_MEDIAN_SLOPE_DEG[scene_type]
+    assert np.median(medians) == pytest.approx(typical, rel=0.35)
+
+
+def test_highlands_rougher_than_maria_at_all_baselines():
+    mare, spacing = synth.make_terrain(4, (256, 256), scene_type="mare", relief_m=1.4)
+    high, _ = synth.make_terrain(4, (256, 256), scene_type="highland", relief_m=4.3)
+    # measured: 10 m 3.6 / 8.6 deg, 25 m 2.7 / 7.4, 100 m 1.6 / 5.5, 500 m 0.45 / 2.6
+    for baseline in (10.0, 25.0, 100.0, 500.0):
+        m = terrain.median_abs_slope_deg(mare, spacing, baseline)
+        h = terrain.median_abs_slope_deg(high, spacing, baseline)
+        assert h > 2.0 * m, (baseline, m, h)
+    # craters below the pixel: the population reaches below one 10 m pixel
+    pop = terrain.crater_population(np.random.default_rng(0), (300, 300), spacing, 2.4, 90.0)
+    assert pop.diameter_m.min() < 10.0
+
+
+@pytest.mark.parametrize("scene_type", ["mare", "highland"])
+def test_scene_contrast_like_tc(scene_type):
+    """std/mean of a lit scene spans ~0.1-0.3 (paper Table II image: 298 / 1552 = 0.19)."""
+    # measured: mare 0.124, 0.134; highland 0.20, 0.19
+    ratios = []
+    for seed, inc in ((1, 40.0), (2, 55.0)):
+        pair = synth.make_pair(
+            seed, (160, 160), scene_type=scene_type, incidence_deg=inc, noise=False
+        )
+        ratios.append(float(pair.tc1_dn.std() / pair.tc1_dn.mean()))
+    assert all(0.1 <= r <= 0.3 for r in ratios), ratios
+    assert pair.params["std_over_mean"] == pytest.approx(ratios[-1])
+
+
+def test_noise_keyword_and_oversample_are_validated():
+    a = synth.make_pair(5, (64, 64), noise=False)
+    b = synth.make_pair(5, (64, 64), noise=True)
+    np.testing.assert_array_equal(a.disparity_px, b.disparity_px)
+    assert 0 < np.mean(np.abs(a.tc1_dn - b.tc1_dn)) < 0.2 * a.tc1_dn.mean()
+    assert a.params["noise"] is False and a.params["oversample"] == 3
+    with pytest.raises(KaguyaDemError, match="noise must be true or false"):
+        synth.make_pair(5, (64, 64), noise="no")
+    with pytest.raises(KaguyaDemError, match="oversample must be"):
+        synth.make_pair(5, (64, 64), oversample=5)
+    coarse = synth.make_pair(5, (64, 64), oversample=2)
+    assert coarse.params["fine_grid_shape"][1] == 2 * coarse.params["dem_grid_shape"][1]
+
+
+# --------------------------------------------------------------------------- catalog mix
+def _is_dark_lit(params) -> bool:
+    return 150.0 <= params["target_mean_dn"] <= 300.0 and 35.0 <= params["incidence_deg"] <= 60.0
+
+
+@pytest.mark.parametrize("n", [3, 4, 5, 6, 7, 8, 12])
+def test_catalog_mix_and_dark_test_pair(n):
+    from kaguyadem import tiles
+
+    params = [synth.catalog_scene_params(2025, i, n)[1] for i in range(n)]
+    dark = [_is_dark_lit(p) for p in params]
+    assert 2 * sum(dark) >= n
+    assert {p["scene_type"] for p in params} == {"mare", "highland"}
+    assert {p["moving_direction"] for p in params} == {1, -1}
+    dns = [p["target_mean_dn"] for p in params]
+    assert min(dns) < 300.0 and max(dns) > 1300.0 and max(dns) <= 2000.0
+    # the pair ids sort in index order, and the default grouped split holds out a dark pair
+    ids = [
+        synth.product_id("TC1", p["revolution"], p["latitude"], p["longitude"]).split("_")[-1]
+        if "longitude" in p
+        else f"{p['revolution']:05d}"
+        for p in params
+    ]
+    assert ids == sorted(ids)
+    held = tiles.test_pairs(ids, seed=0, test_fraction=0.1, min_test_pairs=2)
+    assert any(dark[ids.index(h)] for h in held)
+
+
+def test_default_config_catalog_puts_a_dark_pair_in_the_test_split():
+    from pathlib import Path
+
+    import yaml
+
+    from kaguyadem import tiles
+
+    cfg = yaml.safe_load((Path(__file__).parents[1] / "config" / "config.yaml").read_text())
+    syn, split = cfg["synthetic"], cfg["split"]
+    n = int(syn["n_pairs"])
+    params = [synth.catalog_scene_params(syn["seed"], i, n, **syn["scene"])[1] for i in range(n)]
+    ids = [f"{p['revolution']:05d}" for p in params]
+    held = tiles.test_pairs(
+        ids,
+        by=split["by"],
+        test_fraction=split["test_fraction"],
+        min_test_pairs=split["min_test_pairs"],
+        seed=split["seed"],
+    )
+    assert any(_is_dark_lit(params[ids.index(h)]) for h in held)
+    assert 2 * sum(_is_dark_lit(p) for p in params) >= n
