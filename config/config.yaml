@@ -8,6 +8,10 @@ catalog:
 
 # The synthetic generator (used when catalog.source is "synthetic").
 synthetic:
+  # the catalog cycles dark mare (160-280 DN), bright highland (1300-2000 DN), dark highland
+  # (160-280 DN) and mid mare (450-800 DN), incidence 30-70 deg, both moving directions
+  # (kaguyadem.synth_catalog): with n_pairs >= 3 at least half the pairs are dark but lit
+  # (the paper's regime) and the grouped split (split.seed 0) holds out a dark pair
   n_pairs: 5
   shape: [320, 320]      # lines x samples of each image (3208 x 4656 also works)
   seed: 2025

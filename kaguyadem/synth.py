@@ -414,6 +414,18 @@ def _views_step(
     return views
 
 
+def _sensor_step(
+    p: Mapping[str, Any], views: Mapping[str, Mapping[str, Any]], seeds: list[Any]
+) -> tuple[tuple[np.ndarray, float], tuple[np.ndarray, float], float]:
+    """DN images and saturated fractions of both views (one exposure, from TC1), the exposure."""
+    scale = expose(views["TC1"]["radiance"], p["target_mean_dn"])
+    out = [
+        sensor_dn(np.random.default_rng(seed), views[name]["radiance"], scale, p["noise"])
+        for name, seed in zip(("TC1", "TC2"), seeds, strict=True)
+    ]
+    return out[0], out[1], scale
+
+
 def _truth_step(lay: _Layout, height: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Truth disparity (NaN invalid), DEM and validity in TC1 geometry (pixel centres)."""
     rows1, h_c = truth_rows(
@@ -442,7 +454,7 @@ def _truth_step(lay: _Layout, height: np.ndarray) -> tuple[np.ndarray, np.ndarra
 def _timer(seed: int, big: bool) -> tuple[dict[str, float], Callable[[str], None], Any]:
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=6, desc=f"synth seed {seed}", disable=not big, leave=False)
+    bar = tqdm(total=7, desc=f"synth seed {seed}", disable=not big, leave=False)
     timings: dict[str, float] = {}
     clock = [time.perf_counter()]
 
@@ -496,13 +508,8 @@ def make_pair(seed: int, shape: tuple[int, int] = (512, 512), **scene: Any) -> S
     stage("views")
     disparity, dem, valid = _truth_step(lay, height)
     del height
-    scale = expose(views["TC1"]["radiance"], p["target_mean_dn"])
-    tc1, sat1 = sensor_dn(
-        np.random.default_rng(seeds[3]), views["TC1"]["radiance"], scale, p["noise"]
-    )
-    tc2, sat2 = sensor_dn(
-        np.random.default_rng(seeds[4]), views["TC2"]["radiance"], scale, p["noise"]
-    )
+    stage("truth")
+    (tc1, sat1), (tc2, sat2), scale = _sensor_step(p, views, seeds[3:5])
     stage("sensor")
     labels = pair_labels(
         p,
