@@ -19,7 +19,8 @@ uncompressed (``d_u``) and compressed (``d_c``) pair with the CURRENT matcher's 
 
 ``--acceptance`` adds issue 14's acceptance case (768 x 768, mare, 200 DN, incidence 45,
 noise-free); ``--timings`` times :func:`~kaguyadem.synth.make_pair` at 320^2 and 768^2
-(``--full-size``: also 3208 x 4656). Wall times on a shared machine are noisy.
+(``--full-size``: also 3208 x 4656), wall and CPU seconds (wall times on a shared machine
+are noisy; the CPU time is what one free core would take).
 """
 
 from __future__ import annotations
@@ -145,11 +146,12 @@ def main(argv: list[str] | None = None) -> int:
         synth.make_pair(0, (64, 64))  # build the crater profile table once
         for shape in shapes:
             for scene_type in ("mare", "highland"):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 pair = synth.make_pair(args.seed, shape, scene_type=scene_type, d0_px=12.4)
-                wall = time.perf_counter() - t0
+                wall, cpu = time.perf_counter() - t0, time.process_time() - c0
                 print(
-                    f"make_pair {shape[0]}x{shape[1]} {scene_type}: {wall:.2f} s "
+                    f"make_pair {shape[0]}x{shape[1]} {scene_type}: {wall:.2f} s wall, "
+                    f"{cpu:.2f} s CPU "
                     f"(oversample {pair.params['oversample']}, {pair.params['n_craters']} "
                     f"craters; steps {pair.timings_s})",
                     flush=True,
