@@ -161,6 +161,7 @@ _PARAM_KEYS = (
     "revolution",
     "altitude_km",
     "oversample",
+    "psf_sigma_px",
     "noise",
 )
 
@@ -239,6 +240,7 @@ def _resolve_params(seed: int, shape: tuple[int, int], scene: Mapping[str, Any])
     p["altitude_km"] = float(scene.get("altitude_km", DEFAULT_ALTITUDE_KM))
     default_s = SUPERSAMPLE if shape[0] * shape[1] <= LARGE_IMAGE_PX else 2
     p["oversample"] = scene.get("oversample", default_s)
+    p["psf_sigma_px"] = float(scene.get("psf_sigma_px", PSF_SIGMA_PX))
     p["noise"] = scene.get("noise", True)
     if p["moving_direction"] not in (1, -1):
         raise KaguyaDemError(f"moving_direction must be +1 or -1, got {p['moving_direction']}")
@@ -258,6 +260,8 @@ def _resolve_params(seed: int, shape: tuple[int, int], scene: Mapping[str, Any])
         raise KaguyaDemError("relief_m must be >= 0, hurst in (0, 2) and corner_m > 0")
     if not 0 < p["crater_d_min_px"] < p["crater_d_max_px"]:
         raise KaguyaDemError("need 0 < crater_d_min_px < crater_d_max_px")
+    if not 0.0 <= p["psf_sigma_px"] <= 3.0:
+        raise KaguyaDemError(f"psf_sigma_px must be in [0, 3], got {p['psf_sigma_px']}")
     p["oversample"] = int(p["oversample"])
     return p
 
@@ -313,6 +317,7 @@ def _make_layout(p: Mapping[str, Any], shape: tuple[int, int]) -> _Layout:
     baseline = terrain.LOLA_BASELINE_M
     est_h = 3.0 * p["relief_m"] * (min(scene_m, p["corner_m"]) / baseline) ** p["hurst"]
     est_h += 0.3 * p["crater_d_max_px"] * gsd
+    blur_px = int(math.ceil(4.0 * p["psf_sigma_px"]))  # the MTF's reach beyond the image
     return _Layout(
         n_lines=n_lines,
         n_samples=n_samples,
@@ -323,8 +328,8 @@ def _make_layout(p: Mapping[str, Any], shape: tuple[int, int]) -> _Layout:
         sign2=-p["moving_direction"],
         d0_total=d0_total,
         dx=p["offset_samples"],
-        margin=int(math.ceil(k * est_h)) + 8,
-        mx=int(math.ceil(abs(p["offset_samples"]))) + 6,
+        margin=int(math.ceil(k * est_h)) + 8 + blur_px,
+        mx=int(math.ceil(abs(p["offset_samples"]))) + 6 + blur_px,
     )
 
 
@@ -354,7 +359,7 @@ def _terrain_step(
         )
         terrain.stamp_craters(height, craters, fine)
         height -= np.float32(np.median(height))
-        need = int(math.ceil(lay.k * float(np.abs(height).max()))) + 4
+        need = int(math.ceil(lay.k * float(np.abs(height).max()))) + 4 + int(4 * p["psf_sigma_px"])
         if need <= lay.margin:
             return height, craters
         lay.margin = need + 8
@@ -409,6 +414,7 @@ def _views_step(
             n_lines=lay.n_lines,
             col0_px=col0,
             n_samples=lay.n_samples,
+            psf_sigma_px=p["psf_sigma_px"],
         )
         views[name] = {"radiance": radiance, "phase": phase_angle_deg(sun, view_vector(look))}
     return views
@@ -483,7 +489,8 @@ def make_pair(seed: int, shape: tuple[int, int] = (512, 512), **scene: Any) -> S
     ``offset_lines`` and ``offset_samples`` (whole-scene TC2 offsets of an unrectified
     pair, 0), ``latitude``, ``longitude`` (scene centre, deg), ``revolution``,
     ``altitude_km`` (103.52: GSD 10 m), ``oversample`` (fine ground samples per pixel and
-    axis: 3, or 2 above 4 Mpx) and ``noise`` (True; False: no shot/read noise and no A/D
+    axis: 3, or 2 above 4 Mpx), ``psf_sigma_px`` (0.5: the Gaussian MTF, see
+    :mod:`kaguyadem.render`) and ``noise`` (True; False: no shot/read noise and no A/D
     rounding, see :func:`kaguyadem.sensor.sensor_dn`).
     """
     shape = (int(shape[0]), int(shape[1]))
@@ -533,7 +540,6 @@ def make_pair(seed: int, shape: tuple[int, int] = (512, 512), **scene: Any) -> S
             "stereo_px_per_m": 2.0 * tan_look / gsd,
             "dem_grid_shape": [lay.ny, lay.nx],
             "fine_grid_shape": list(lay.fine_shape),
-            "psf_sigma_px": PSF_SIGMA_PX,
             "n_craters": len(craters),
             "counts_per_radiance": scale,
             "dn_per_count": DN_PER_COUNT,

@@ -1,17 +1,36 @@
 """Synthetic lunar terrain: fractal relief plus an equilibrium crater population.
 
-The height field is built on a regular grid at the image GSD:
+The height field is built on a regular grid (in :mod:`kaguyadem.synth` the fine ground
+grid, 2-4 samples per 10 m image pixel):
 
 * **fractal relief** - a random field with a power-law spectrum (FFT synthesis, Hurst
-  exponent ``hurst``), scaled so that the RMS height difference at a 1 km baseline is
-  ``relief_m``;
+  exponent ``hurst``) that flattens above a corner wavelength ``corner_m`` (the breakover
+  of lunar deviograms), scaled so that the RMS height difference at a baseline (in the
+  scenes the 25 m LOLA baseline) is ``relief_m``;
 * **craters** - diameters drawn from the equilibrium size-frequency distribution of small
   lunar craters (Trask 1966: cumulative ``N(>D) = 10**-1.1 * D**-2`` per m^2, ``D`` in m),
-  with the fresh-crater profile of Fassett & Thomson (2014, eq. 4: flat floor, polynomial
-  inner wall, rim at ``~0.037 D``) whose floor is set by the size-dependent fresh
-  depth/diameter of Stopar et al. (2017), an outer flank decaying as ``(r/R)**-3`` and a
-  spread of degradation states (shallower and smoothed). Craters are stamped in batches on
-  local windows (vectorised gather + ``np.add.at``), so hundreds of thousands are cheap.
+  down to below the image pixel, with the fresh-crater profile of Fassett & Thomson (2014,
+  eq. 4: flat floor, polynomial inner wall, rim at ``~0.037 D``) whose floor is set by the
+  size-dependent fresh depth/diameter of Stopar et al. (2017), an outer flank decaying as
+  ``(r/R)**-3`` and a spread of degradation states (shallower and smoothed). Craters are
+  stamped in batches on local windows (vectorised gather + ``np.add.at``), so hundreds of
+  thousands are cheap.
+
+Pixel-scale roughness targets (the scene types' defaults in :mod:`kaguyadem.synth` are set
+to them; a test checks the synthetic slopes at the stated baseline):
+
+* baseline: 25 m, the shortest LOLA slope baseline (neighbouring spots of the five-spot
+  pattern; Smith et al. 2010, GRL 37, L18204; Rosenburg et al. 2011, JGR 116, E02001);
+* median absolute slope at 25 m: maria ~3 deg (band 2-4.5), highlands ~8 deg (band
+  5.5-11): the contrast of the maria and highlands in the global median-slope maps and
+  histograms of Rosenburg et al. (2011), consistent with the hectometre-scale roughness
+  contrast of Kreslavsky et al. (2013, Icarus 226, 52). These are typical values read from
+  those maps, not a tabulated figure: the bands are wide on purpose;
+* Hurst exponent below the breakover: ~0.95 in the highlands, lower (~0.8) in the maria
+  (Rosenburg et al. 2011).
+
+:func:`slopes_deg`, :func:`median_abs_slope_deg` and :func:`rms_slope_deg` measure a grid
+the way LOLA profiles are reduced (differences of two points one baseline apart).
 
 Rows are axis 0 (image lines, along track), columns axis 1 (samples).
 """
@@ -26,15 +45,13 @@ import numpy as np
 import scipy.fft
 from scipy.special import i0e
 
-#: Shortest LOLA slope baseline (m): neighbouring spots of the five-spot pattern are ~25 m
-#: apart (Smith et al. 2010, GRL 37, L18204; Rosenburg et al. 2011, JGR 116, E02001).
+#: Shortest LOLA slope baseline (m), see the module docstring.
 LOLA_BASELINE_M: float = 25.0
 #: Median absolute slope (deg) at :data:`LOLA_BASELINE_M`, typical of each terrain type
-#: (Rosenburg et al. 2011, global median-slope maps and their maria/highlands histograms;
-#: Kreslavsky et al. 2013, Icarus 226, 52, for the same contrast at hectometre scales).
+#: (Rosenburg et al. 2011; see the module docstring).
 LOLA_MEDIAN_SLOPE_DEG: dict[str, float] = {"mare": 3.0, "highland": 8.0}
 #: Band around the typical value that the synthetic slopes must fall in (the spread of the
-#: regional medians within each terrain type in those maps).
+#: regional medians within each terrain type in those maps, approximate).
 LOLA_MEDIAN_SLOPE_RANGE_DEG: dict[str, tuple[float, float]] = {
     "mare": (2.0, 4.5),
     "highland": (5.5, 11.0),

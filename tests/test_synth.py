@@ -385,7 +385,7 @@ def _flat_and_smooth_error(pair: synth.SyntheticPair) -> tuple[np.ndarray, np.nd
 
 def test_noise_free_flat_ground_views_are_exact_shifts():
     """Integer d0 on flat ground: TC2 is TC1 moved by d0 lines, to float32 rounding."""
-    # measured: ratio std / mean 1e-7 or below (float32)
+    # measured: ratio std / mean 1.7e-7 (float32 rounding)
     pair = synth.make_pair(
         3, (96, 80), scene_type="mare", relief_m=0.0, crater_density=0.0, d0_px=12.0, noise=False
     )
@@ -394,23 +394,28 @@ def test_noise_free_flat_ground_views_are_exact_shifts():
     assert tc1.std() / tc1.mean() > 0.03  # the albedo texture alone
     # the same texture, up to the phase-angle gain of each view (Lunar-Lambert L(alpha))
     ratio = tc2[: 96 - 12] / tc1[12:]
-    assert ratio.std() < 2e-5 * ratio.mean()
+    assert ratio.std() < 5e-7 * ratio.mean()
     assert ratio.mean() == pytest.approx(1.0, abs=0.1)
     assert not np.array_equal(tc1, np.round(tc1))  # noise=False: no A/D rounding
 
 
 @pytest.mark.parametrize(
-    ("scene", "sd_max"),
+    ("scene", "sd_max", "mean_max"),
     [
-        # flat ground, fractional d0: measured SD 0.0020 px, mean 0.0015 px (256^2, seed 2)
-        ({"relief_m": 0.0, "crater_density": 0.0}, 0.006),
+        # flat ground, fractional d0: measured SD 0.0020 px, mean 0.0016 px (256^2, seed 2)
+        ({"relief_m": 0.0, "crater_density": 0.0}, 0.006, 0.0048),
         # smooth rolling terrain (no craters, Hurst 1.5: no pixel-scale roughness), truth
-        # range 0.80 px: measured SD 0.0063 px, mean 0.0009 px; the rest is the matcher (window centroid
-        # and interpolation bias), not the renderer: it does not change with oversample
-        ({"relief_m": 0.15, "hurst": 1.5, "corner_m": 5000.0, "crater_density": 0.0}, 0.01),
+        # range 0.81 px: measured SD 0.0063 px, mean 0.0010 px; the excess over flat ground
+        # is the matcher (window centroid, interpolation bias), not the renderer: it does not
+        # change with oversample or with a view-independent (Lambert) photometry
+        (
+            {"relief_m": 0.15, "hurst": 1.5, "corner_m": 5000.0, "crater_density": 0.0},
+            0.01,
+            0.003,
+        ),
     ],
 )
-def test_noise_free_smooth_terrain_matches_truth(scene, sd_max):
+def test_noise_free_smooth_terrain_matches_truth(scene, sd_max, mean_max):
     pair = synth.make_pair(
         2,
         (256, 256),
@@ -424,14 +429,14 @@ def test_noise_free_smooth_terrain_matches_truth(scene, sd_max):
     err, ok = _flat_and_smooth_error(pair)
     assert ok.mean() > 0.5
     assert float(np.std(err)) <= sd_max
-    assert abs(float(np.mean(err))) <= sd_max
+    assert abs(float(np.mean(err))) <= mean_max
 
 
 # --------------------------------------------------------------------------- realism
 @pytest.mark.parametrize("scene_type", ["mare", "highland"])
 def test_slopes_at_the_lola_baseline(scene_type):
     """Median |slope| at the 25 m LOLA baseline inside the published band of the type."""
-    # measured (seeds 1-3): mare 3.02, 2.38, 2.77 deg; highland 8.19, 6.13, 7.43 deg
+    # measured (seeds 1-3): mare 3.06, 2.27, 2.85 deg; highland 8.24, 6.09, 7.51 deg
     lo, hi = terrain.LOLA_MEDIAN_SLOPE_RANGE_DEG[scene_type]
     medians = []
     for seed in (1, 2, 3):
@@ -446,7 +451,7 @@ def test_slopes_at_the_lola_baseline(scene_type):
 def test_highlands_rougher_than_maria_at_all_baselines():
     mare, spacing = synth.make_terrain(4, (256, 256), scene_type="mare", relief_m=1.4)
     high, _ = synth.make_terrain(4, (256, 256), scene_type="highland", relief_m=4.3)
-    # measured: 10 m 3.6 / 8.6 deg, 25 m 2.7 / 7.4, 100 m 1.6 / 5.5, 500 m 0.45 / 2.6
+    # measured: 10 m 3.6 / 8.4 deg, 25 m 2.75 / 7.2, 100 m 1.6 / 5.3, 500 m 0.44 / 2.5
     for baseline in (10.0, 25.0, 100.0, 500.0):
         m = terrain.median_abs_slope_deg(mare, spacing, baseline)
         h = terrain.median_abs_slope_deg(high, spacing, baseline)
@@ -459,7 +464,7 @@ def test_highlands_rougher_than_maria_at_all_baselines():
 @pytest.mark.parametrize("scene_type", ["mare", "highland"])
 def test_scene_contrast_like_tc(scene_type):
     """std/mean of a lit scene spans ~0.1-0.3 (paper Table II image: 298 / 1552 = 0.19)."""
-    # measured: mare 0.124, 0.134; highland 0.20, 0.19
+    # measured: mare 0.127, 0.148; highland 0.209, 0.213
     ratios = []
     for seed, inc in ((1, 40.0), (2, 55.0)):
         pair = synth.make_pair(
@@ -480,6 +485,11 @@ def test_noise_keyword_and_oversample_are_validated():
         synth.make_pair(5, (64, 64), noise="no")
     with pytest.raises(KaguyaDemError, match="oversample must be"):
         synth.make_pair(5, (64, 64), oversample=5)
+    with pytest.raises(KaguyaDemError, match="psf_sigma_px must be"):
+        synth.make_pair(5, (64, 64), psf_sigma_px=-1.0)
+    # a wider MTF needs a wider margin: it still renders (here with a cross-track offset)
+    blurred = synth.make_pair(5, (64, 64), psf_sigma_px=2.5, offset_samples=1.5)
+    assert np.diff(blurred.tc1_dn, axis=1).std() < np.diff(a.tc1_dn, axis=1).std()
     coarse = synth.make_pair(5, (64, 64), oversample=2)
     assert coarse.params["fine_grid_shape"][1] == 2 * coarse.params["dem_grid_shape"][1]
 
