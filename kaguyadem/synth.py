@@ -359,7 +359,8 @@ def _terrain_step(
         )
         terrain.stamp_craters(height, craters, fine)
         height -= np.float32(np.median(height))
-        need = int(math.ceil(lay.k * float(np.abs(height).max()))) + 4 + int(4 * p["psf_sigma_px"])
+        blur_px = int(math.ceil(4.0 * p["psf_sigma_px"]))
+        need = int(math.ceil(lay.k * float(np.abs(height).max()))) + 4 + blur_px
         if need <= lay.margin:
             return height, craters
         lay.margin = need + 8
@@ -369,6 +370,7 @@ def _terrain_step(
 def _albedo_step(
     p: Mapping[str, Any], lay: _Layout, craters: terrain.CraterPopulation, seed: Any
 ) -> np.ndarray:
+    """Albedo (relative, float32) on the fine grid: regional, 1-10 px texture, crater halos."""
     return _albedo.albedo_field(
         np.random.default_rng(seed),
         lay.fine_shape,
@@ -381,7 +383,10 @@ def _albedo_step(
     )
 
 
-def _illumination_step(p: Mapping[str, Any], lay: _Layout, height: np.ndarray):
+def _illumination_step(
+    p: Mapping[str, Any], lay: _Layout, height: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vector toward the sun and the lit fraction (cast shadows) on the fine grid."""
     sun = sun_vector(p["incidence_deg"], p["sun_azimuth_deg"])
     lit = cast_shadow_fraction(height, lay.fine_gsd, p["incidence_deg"], p["sun_azimuth_deg"])
     return sun, lit
@@ -395,6 +400,7 @@ def _views_step(
     sun: np.ndarray,
     lit: np.ndarray,
 ) -> dict[str, dict[str, Any]]:
+    """Noise-free radiance (image grid) and phase angle of TC1 and TC2 (:func:`render_view`)."""
     views = {}
     for name, look, start, col0 in (
         ("TC1", lay.sign1, lay.start1, float(lay.mx)),
