@@ -1,0 +1,62 @@
+"""Sub-pixel stereo matching of Terrain Camera pairs along the line (y) direction.
+
+Conventions: image axis 0 is the line (y, along-track) axis, where
+the stereo parallax lies; disparity ``d`` is in the left (TC1) image geometry with
+``left[y, x] ~= right[y - d, x]``; float32, NaN where invalid.
+
+Pipeline of :func:`match_pair` (the workflow's entry point):
+
+1. :func:`estimate_offset`: the global (lines, samples) offset of the pair by phase
+   correlation on a downsampled pair, refined at full resolution by a Fourier-shift
+   least-squares fit (TC1/TC2 scenes are offset by hundreds to thousands of lines).
+2. :func:`crop_to_overlap`: remove the integer offset (with a search margin).
+3. Coarse disparity: OpenCV StereoSGBM on transposed (lines become OpenCV's horizontal
+   axis), 8-bit scaled, block-averaged (``coarse_scale``) images, searched
+   +-``search_px`` around the global offset, with SGBM's own left-right check; holes are
+   filled smoothly for the refinement's start (and stay invalid).
+4. Cross-track offset: a central crop is refined (step 5) with the phase-correlation
+   offset and the global cross-track offset is re-fitted jointly with the along-track terms
+   (``cross_track_rounds``); the right image is resampled across track by it (8-tap
+   Lanczos) when it exceeds ``min_cross_track_px``.
+5. Sub-pixel refinement on the full-precision DN (:func:`refine_disparity`): dense
+   Lucas-Kanade along y with per-window brightness gain and offset (a ZNCC-like model
+   ``right(y - d) = alpha * left(y) + beta``), box-filtered closed-form normal equations,
+   exact B-spline warping of the right image (quintic by default; no 1/32-px quantization
+   as in ``cv2.remap``) with the matching B-spline derivative of the left image (so
+   Gauss-Newton steps neither over- nor undershoot), a first-order term that makes every
+   window behave as if warped by its centre pixel's disparity, step clamping
+   (``max_step_px``), a +-``max_refine_px`` cap around the coarse value and validity tests
+   (window fully valid, texture over noise, gain, convergence, ZNCC, predicted precision,
+   optional refined left-right consistency). It runs in cache-sized tiles on ``threads``
+   threads, a handful of whole-tile OpenCV/numpy operations per iteration.
+
+The returned disparity is relative to the original (uncropped) frames: for a valid pixel,
+``left[Y, X] ~= right[Y - disparity_px[Y, X], X - info["cross_track_px"]]``.
+
+Modules: :mod:`.params` (parameters, result types), :mod:`.offset` (global offset, overlap
+crop), :mod:`.coarse` (SGBM), :mod:`.splines` and :mod:`.refine` (sub-pixel refinement),
+:mod:`.crosstrack` (cross-track offset), :mod:`.pipeline` (:func:`match_pair`).
+"""
+
+from __future__ import annotations
+
+from .crosstrack import shift_columns
+from .offset import crop_to_overlap, estimate_offset
+from .params import MatchParams, MatchResult, Offset, Overlap, make_params
+from .pipeline import match, match_pair, match_with_quality
+from .refine import refine_disparity
+
+__all__ = [
+    "MatchParams",
+    "MatchResult",
+    "Offset",
+    "Overlap",
+    "crop_to_overlap",
+    "estimate_offset",
+    "make_params",
+    "match",
+    "match_pair",
+    "match_with_quality",
+    "refine_disparity",
+    "shift_columns",
+]

@@ -1,0 +1,322 @@
+"""Sub-pixel refinement: dense window Lucas-Kanade along y (:func:`refine_disparity`)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ..errors import ImageError
+from .common import _as_image, _fill_holes, _filled, _NumThreads, _presmooth, _robust_noise
+from .params import MatchParams, make_params
+from .splines import _SPLINES, _bspline_coefficients
+
+
+class _Refiner:
+    """Dense window Lucas-Kanade along y; see :func:`refine_disparity`."""
+
+    def __init__(
+        self,
+        left: np.ndarray,
+        lvalid: np.ndarray,
+        right: np.ndarray,
+        rvalid: np.ndarray,
+        p: MatchParams,
+    ) -> None:
+        self.p = p
+        self.L = left
+        self.lvalid_u8 = lvalid.view(np.uint8)
+        self.h, self.w = left.shape
+        self.hr = right.shape[0]
+        order = p.spline_order
+        self.order = order
+        self.half = (order - 1) // 2
+        self.coef = _bspline_coefficients(right, order)
+        _, self.poly, deriv = _SPLINES[order]
+        # y derivative of the left image's B-spline interpolant (consistent with the warp of
+        # the right image, so that Gauss-Newton steps neither over- nor undershoot)
+        # (prefilter then derivative in one FIR: correlations compose by convolution)
+        grad_fir = np.convolve(_SPLINES[order][0].astype(np.float64), deriv)
+        self.G = cv2.filter2D(
+            left,
+            cv2.CV_32F,
+            grad_fir.astype(np.float32).reshape(-1, 1),
+            borderType=cv2.BORDER_REFLECT_101,
+        )
+        # a warped sample at row n uses rows n-half .. n+half+1: all of them must be valid
+        self.rvalid_taps = cv2.erode(
+            rvalid.astype(np.uint8),
+            np.ones((order + 1, 1), np.uint8),
+            anchor=(0, self.half),
+            borderType=cv2.BORDER_CONSTANT,
+            borderValue=0,
+        )
+        self.noise = _robust_noise(left, lvalid)
+        lv = left[lvalid] if not lvalid.all() else left.ravel()
+        rvv = right[rvalid] if not rvalid.all() else right.ravel()
+        sl = float(np.std(lv[:: max(1, lv.size // 200_000)])) if lv.size else 1.0
+        sr = float(np.std(rvv[:: max(1, rvv.size // 200_000)])) if rvv.size else 1.0
+        #: global gain of right over left (std ratio); used in the first-order window term
+        self.gain0 = sr / sl if sl > 0 and sr > 0 else 1.0
+        r = p.window // 2
+        self.r = r
+        self.margin = r + 2 if p.tile_margin is None else p.tile_margin
+        if p.weighting == "box":
+            self.n_eff = float(p.window * p.window)
+        else:
+            sig = p.window / 5.0
+            self.n_eff = 4.0 * math.pi * sig * sig
+
+    def _filt(self, a: np.ndarray) -> np.ndarray:
+        k = self.p.window
+        if self.p.weighting == "box":
+            return cv2.blur(a, (k, k), borderType=cv2.BORDER_REFLECT_101)
+        return cv2.GaussianBlur(a, (k, k), k / 5.0, borderType=cv2.BORDER_REFLECT_101)
+
+    def tile(
+        self,
+        y0: int,
+        y1: int,
+        x0: int,
+        x1: int,
+        d0_full: np.ndarray,
+        cvalid_full: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Refine the tile [y0:y1, x0:x1], computed with ``self.margin`` px of context."""
+        p = self.p
+        m = self.margin
+        ys, ye = max(0, y0 - m), min(self.h, y1 + m)
+        xs, xe = max(0, x0 - m), min(self.w, x1 + m)
+        hh, ww = ye - ys, xe - xs
+        f = self._filt
+        f32 = np.float32
+        # --- left: centred DN, y gradient and the (constant) inverse normal matrix
+        L = self.L[ys:ye, xs:xe]
+        L = L - f32(np.mean(L))
+        G = self.G[ys:ye, xs:xe]
+        mL = f(L)
+        mG = f(G)
+        vLL = f(L * L) - mL * mL
+        cLG = f(L * G) - mL * mG
+        vGG = f(G * G) - mG * mG
+        det = vLL * vGG - cLG * cLG
+        good_det = det > 1e-6 * (vLL * vGG + 1e-12)
+        det[~good_det] = 1.0
+        inv_det = f32(1.0) / det
+        i11 = vGG * inv_det
+        i12 = cLG * inv_det
+        i12 *= f32(-1.0)
+        i22 = vLL * inv_det
+        # --- right: B-spline polynomial planes for the rows the tile can reach
+        d0 = d0_full[ys:ye, xs:xe]
+        dlo = float(d0.min()) - p.max_refine_px
+        dhi = float(d0.max()) + p.max_refine_px
+        order, half = self.order, self.half
+        r0 = max(0, int(math.floor(ys - dhi)) - half - 1)
+        r1 = min(self.hr, int(math.floor(ye - 1 - dlo)) + half + 3)
+        ph = r1 - r0 - order  # plane row j <-> tap row n = r0 + half + j
+        if ph < 1:
+            nan = np.full((y1 - y0, x1 - x0), np.nan, np.float32)
+            return nan, np.zeros_like(nan), nan.copy(), np.zeros(nan.shape, bool)
+        coef = self.coef[r0:r1, xs:xe]
+        cr = f32(np.mean(coef))
+        planes = [
+            cv2.filter2D(
+                coef,
+                cv2.CV_32F,
+                self.poly[m].astype(np.float32).reshape(-1, 1),
+                anchor=(0, 0),
+                borderType=cv2.BORDER_REPLICATE,
+            )[:ph]
+            for m in range(order + 1)
+        ]
+        planes[0] -= cr
+        mx = np.broadcast_to(np.arange(ww, dtype=np.float32), (hh, ww)).copy()
+        # disparities are handled relative to cd (a value of the tile) for float32 precision
+        cd = f32(round(float(d0[hh // 2, ww // 2])))
+        yrel = np.arange(ys - r0 - half, ye - r0 - half, dtype=np.float32)[:, None] - cd
+        jmax = f32(ph - 1)
+
+        def warp(dr: np.ndarray, need_inside: bool) -> tuple[np.ndarray, np.ndarray, Any]:
+            q = yrel - dr
+            j = np.floor(q)
+            q -= j  # fractional part t
+            inside = ((j >= 0) & (j <= jmax)) if need_inside else None
+            np.clip(j, 0, jmax, out=j)
+            v = cv2.remap(planes[order], mx, j, cv2.INTER_NEAREST)
+            for m in range(order - 1, -1, -1):
+                v *= q
+                v += cv2.remap(planes[m], mx, j, cv2.INTER_NEAREST)
+            return v, j, inside
+
+        # --- iterations; the last one also gives gain, ZNCC and precision of the window
+        d0r = d0 - cd
+        dr = d0r.copy()
+        g0 = f32(self.gain0)
+        g_a = G * g0  # the first-order window term uses the global gain
+        lo_d = d0r - f32(p.max_refine_px)
+        hi_d = d0r + f32(p.max_refine_px)
+        min_a = f32(0.05 * self.gain0)
+        for it in range(p.iterations):
+            last = it == p.iterations - 1
+            qv, jq, inside = warp(dr, last)
+            corr = g_a * dr
+            qv += corr  # qv ~= right(y' - d[p]) over the window of p (first order)
+            mq = f(qv)
+            c_lq = f(L * qv)
+            c_lq -= mL * mq
+            c_gq = f(G * qv)
+            c_gq -= mG * mq
+            a_new = i11 * c_lq
+            a_new += i12 * c_gq
+            gam = i12 * c_lq
+            gam += i22 * c_gq
+            if last:
+                # regression residual of qv on (left, 1, gradient); invariant to the
+                # per-window constant times the gradient that separates qv from the exact warp
+                v_qq = f(qv * qv)
+                v_qq -= mq * mq
+                res_var = v_qq - a_new * c_lq - gam * c_gq
+                np.maximum(res_var, 0.0, out=res_var)
+                # ZNCC of the left window with the warp at this window's own disparity:
+                # remove the first-order term g0 * dr[p] * G from qv (it depends on the
+                # tile's reference cd, which made the quality jump at tile seams)
+                gd = dr * g0
+                cov = c_lq - gd * cLG
+                var_q = v_qq - 2.0 * gd * c_gq + gd * gd * vGG
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    zncc = cov / np.sqrt(np.maximum(vLL * var_q, 1e-20))
+                    sigma = np.sqrt(res_var * np.maximum(i22, 0) / self.n_eff) / np.abs(a_new)
+                a_f = a_new.copy()
+                rok = cv2.remap(
+                    self.rvalid_taps[r0 + half : r0 + half + ph, xs:xe], mx, jq, cv2.INTER_NEAREST
+                )
+            np.maximum(a_new, min_a, out=a_new)
+            corr = dr * g0
+            gam -= corr
+            gam /= a_new
+            step = np.clip(gam, -p.max_step_px, p.max_step_px, out=gam)
+            dr += step
+            np.clip(dr, lo_d, hi_d, out=dr)
+        # --- validity (on the tile's core)
+        k = p.window
+        win_ok = self.lvalid_u8[ys:ye, xs:xe] & rok & inside.view(np.uint8)
+        win_ok = cv2.erode(
+            win_ok, np.ones((k, k), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=1
+        )
+        core = np.s_[y0 - ys : y1 - ys, x0 - xs : x1 - xs]
+        dr, d0r, step, zncc, sigma, a_f = (x[core] for x in (dr, d0r, step, zncc, sigma, a_f))
+        valid = win_ok[core].view(bool)
+        valid &= good_det[core]
+        valid &= vLL[core] >= f32((p.min_texture_snr * self.noise) ** 2)
+        valid &= (a_f > g0 / 4.0) & (a_f < g0 * 4.0)
+        valid &= np.abs(step) <= p.converge_px
+        valid &= np.abs(dr - d0r) < p.max_refine_px - 1e-3
+        valid &= zncc >= p.min_zncc
+        valid &= sigma <= p.max_sigma_px
+        if cvalid_full is not None:
+            valid &= cvalid_full[y0:y1, x0:x1]
+        np.clip(zncc, 0.0, 1.0, out=zncc)
+        dr += cd
+        return dr, zncc, sigma, valid
+
+    def run(
+        self,
+        d0: np.ndarray,
+        cvalid: np.ndarray | None,
+        pool: ThreadPoolExecutor | None,
+        out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        add: float = 0.0,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Refine ``d0``; returns (disparity + add, quality, sigma), written into ``out``."""
+        h, w = self.h, self.w
+
+        def spans(n: int, size: int) -> list[tuple[int, int]]:
+            res = [(a, min(n, a + size)) for a in range(0, n, size)]
+            if len(res) > 1 and res[-1][1] - res[-1][0] < size // 4:
+                last = res.pop()
+                res[-1] = (res[-1][0], last[1])
+            return res
+
+        tiles = [
+            (a, b, c, e)
+            for a, b in spans(h, self.p.tile_lines)
+            for c, e in spans(w, self.p.tile_samples)
+        ]
+        if out is None:  # np.full: pages touched sequentially before the tile writes
+            out = (
+                np.full((h, w), np.nan, np.float32),
+                np.full((h, w), 0.0, np.float32),
+                np.full((h, w), np.nan, np.float32),
+            )
+        d_out, q_out, s_out = out
+        r = self.r
+        f32 = np.float32
+
+        def work(t: tuple[int, int, int, int]) -> None:
+            a, b, c, e = t
+            d, q, sg, valid = self.tile(a, b, c, e, d0, cvalid)
+            # image borders (reflected windows) are invalid
+            if a < r:
+                valid[: r - a] = False
+            if b > h - r:
+                valid[h - r - a :] = False
+            if c < r:
+                valid[:, : r - c] = False
+            if e > w - r:
+                valid[:, w - r - c :] = False
+            nan_or_zero = np.where(valid, f32(0.0), f32(np.nan))
+            d += f32(add)
+            np.add(d, nan_or_zero, out=d_out[a:b, c:e])
+            np.multiply(q, valid, out=q_out[a:b, c:e])
+            np.add(sg, nan_or_zero, out=s_out[a:b, c:e])
+
+        if pool is None:
+            for t in tiles:
+                work(t)
+        else:
+            list(pool.map(work, tiles))
+        return d_out, q_out, s_out
+
+
+def refine_disparity(
+    left: np.ndarray,
+    right: np.ndarray,
+    initial_px: np.ndarray,
+    params: MatchParams | Mapping[str, Any] | None = None,
+    **overrides: Any,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sub-pixel refinement of an initial disparity (``left[y, x] ~= right[y - d, x]``).
+
+    ``left`` and ``right`` are DN images of the same width (heights may differ; rows are
+    indexed from 0 in both). For each pixel the model ``right(y' - d) = alpha*left(y') + beta``
+    over a ``window`` x ``window`` neighbourhood (per-window gain and offset, hence
+    ZNCC-like) is linearised with the left image's y gradient and solved in closed form from
+    box-filtered products; the right image is warped by an exact cubic B-spline; a
+    first-order term makes each window act as if shifted by its centre pixel's disparity
+    (no smoothing of the field through its neighbours). Steps are clamped to
+    ``max_step_px``, the result to ``initial +- max_refine_px``.
+
+    Returns ``(disparity_px, quality, sigma_px)``: NaN / 0 / NaN where invalid (see
+    :class:`MatchParams` for the tests). ``quality`` is the ZNCC of the refined window.
+    """
+    p = make_params(params, **overrides)
+    lf, lvalid = _filled(_as_image(left, "left"))
+    rf, rvalid = _filled(_as_image(right, "right"))
+    if lf.shape[1] != rf.shape[1]:
+        raise ImageError(f"left and right widths differ ({lf.shape[1]} vs {rf.shape[1]})")
+    init = np.asarray(initial_px, dtype=np.float32)
+    if init.shape != lf.shape:
+        raise ImageError(f"initial disparity shape {init.shape} != left shape {lf.shape}")
+    ivalid = np.isfinite(init)
+    init = _fill_holes(np.where(ivalid, init, 0).astype(np.float32), ivalid)
+    with _NumThreads(p.threads):
+        lf_s = _presmooth(lf, p.presmooth_sigma)
+        rf_s = _presmooth(rf, p.presmooth_sigma)
+        ref = _Refiner(lf_s, lvalid, rf_s, rvalid, p)
+    with _NumThreads(1), ThreadPoolExecutor(p.threads) as pool:
+        return ref.run(init, ivalid, pool if p.threads > 1 else None)
