@@ -21,6 +21,9 @@ class MatchParams:
     Attributes:
         window: side (px, odd) of the square refinement window.
         weighting: ``"box"`` (uniform window, fast) or ``"gaussian"`` (sigma = window / 5).
+        affine: slope-following refinement: each window solves for the disparity and its
+            two gradients (dd/dy, dd/dx; a plane), so that sloped terrain is not biased by
+            the texture's distribution in the window (False: fronto-parallel windows).
         search_px: along-track search range (+- px, full resolution) of the coarse matcher
             around the global offset; must cover the terrain-induced disparity variation.
         coarse_scale: downsampling factor of the coarse SGBM (1, 2 or 4).
@@ -58,6 +61,7 @@ class MatchParams:
 
     window: int = 15
     weighting: str = "box"
+    affine: bool = True
     search_px: int = 32
     coarse_scale: int = 2
     sgbm_block: int = 5

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -14,6 +15,141 @@ from ..errors import ImageError
 from .common import _as_image, _fill_holes, _filled, _NumThreads, _presmooth, _robust_noise
 from .params import MatchParams, make_params
 from .splines import _SPLINES, _bspline_coefficients
+
+
+@dataclass
+class _WindowSystem:
+    """Per-pixel window normal matrix of the regression of the warped right image on
+    ``(left, 1, G[, G u, G v])`` (``G`` the left y gradient, ``u, v`` the line and sample
+    offsets from the window centre), reduced to the rows of gain and disparity term.
+
+    With the slope terms (``affine``) the 4 x 4 centred covariance ``[[A, B], [B^T, D]]``
+    (A: left and gradient, D: the two slope terms) is solved by its Schur complement: the
+    gain and disparity term are ``S^-1 ((c_l, c_g) - K (c_u, c_v))`` with ``K = B D^-1`` and
+    ``S = A - K B^T``; ``s11, s12, s22`` are ``S^-1``.
+    """
+
+    mL: np.ndarray
+    mG: np.ndarray
+    vLL: np.ndarray
+    cLG: np.ndarray
+    vGG: np.ndarray
+    s11: np.ndarray
+    s12: np.ndarray
+    s22: np.ndarray
+    good: np.ndarray
+    affine: bool
+    Y: Any = None
+    X: Any = None
+    GY: Any = None
+    GX: Any = None
+    mGu: Any = None
+    mGv: Any = None
+    k11: Any = None
+    k12: Any = None
+    k21: Any = None
+    k22: Any = None
+    b13: Any = None
+    b14: Any = None
+    b23: Any = None
+    b24: Any = None
+    d11: Any = None
+    d12: Any = None
+    d22: Any = None
+
+
+def _window_system(
+    L: np.ndarray, G: np.ndarray, f: Callable[[np.ndarray], np.ndarray], affine: bool
+) -> _WindowSystem:
+    """Window moments and the reduced inverse normal matrix (see :class:`_WindowSystem`).
+
+    ``L`` is the (tile-centred) left DN, ``G`` its y gradient, ``f`` the window filter. The
+    slope moments use coordinates centred in the tile, ``f(G * Y) - Y * f(G)`` etc.,
+    accumulated in float64 (they cancel by about the tile size over the window size).
+    """
+    f32 = np.float32
+    mL = f(L)
+    mG = f(G)
+    vLL = f(L * L) - mL * mL
+    cLG = f(L * G) - mL * mG
+    vGG = f(G * G) - mG * mG
+    if not affine:
+        det = vLL * vGG - cLG * cLG
+        good = det > 1e-6 * (vLL * vGG + 1e-12)
+        det[~good] = 1.0
+        inv = f32(1.0) / det
+        return _WindowSystem(
+            mL, mG, vLL, cLG, vGG, vGG * inv, -cLG * inv, vLL * inv, good, False
+        )
+    hh, ww = L.shape
+    Y = np.arange(hh, dtype=np.float64)[:, None] - hh // 2
+    X = np.arange(ww, dtype=np.float64)[None, :] - ww // 2
+    L64, G64 = L.astype(np.float64), G.astype(np.float64)
+    GY, GX = G64 * Y, G64 * X
+    G2 = G64 * G64
+    LG = L64 * G64
+    sG = f(G64)
+    mGu = f(GY) - Y * sG
+    mGv = f(GX) - X * sG
+    sLG, sG2 = f(LG), f(G2)
+    sG2Y, sG2X = f(G2 * Y), f(G2 * X)
+    mL64, mG64 = mL.astype(np.float64), mG.astype(np.float64)
+    # covariances of L, G with the slope terms, and of the slope terms
+    c13 = f(LG * Y) - Y * sLG - mL64 * mGu
+    c14 = f(LG * X) - X * sLG - mL64 * mGv
+    c23 = sG2Y - Y * sG2 - mG64 * mGu
+    c24 = sG2X - X * sG2 - mG64 * mGv
+    c33 = f(G2 * Y * Y) - 2.0 * Y * sG2Y + Y * Y * sG2 - mGu * mGu
+    c34 = f(G2 * (X * Y)) - X * sG2Y - Y * sG2X + (X * Y) * sG2 - mGu * mGv
+    c44 = f(G2 * X * X) - 2.0 * X * sG2X + X * X * sG2 - mGv * mGv
+    det_d = c33 * c44 - c34 * c34
+    good = det_d > 1e-6 * (c33 * c44 + 1e-30)
+    det_d[~good] = 1.0
+    d11, d12, d22 = c44 / det_d, -c34 / det_d, c33 / det_d
+    # K = B D^-1 with B = [[c13, c14], [c23, c24]]
+    k11 = c13 * d11 + c14 * d12
+    k12 = c13 * d12 + c14 * d22
+    k21 = c23 * d11 + c24 * d12
+    k22 = c23 * d12 + c24 * d22
+    a11 = vLL - (k11 * c13 + k12 * c14)
+    a12 = cLG - (k11 * c23 + k12 * c24)
+    a22 = vGG - (k21 * c23 + k22 * c24)
+    det = a11 * a22 - a12 * a12
+    good &= det > 1e-6 * (np.abs(a11 * a22) + 1e-30)
+    det[~good] = 1.0
+
+    def c(a: np.ndarray) -> np.ndarray:
+        return a.astype(f32)
+
+    return _WindowSystem(
+        mL,
+        mG,
+        vLL,
+        cLG,
+        vGG,
+        c(a22 / det),
+        c(-a12 / det),
+        c(a11 / det),
+        good,
+        True,
+        Y=c(Y),
+        X=c(X),
+        GY=c(GY),
+        GX=c(GX),
+        mGu=c(mGu),
+        mGv=c(mGv),
+        k11=c(k11),
+        k12=c(k12),
+        k21=c(k21),
+        k22=c(k22),
+        b13=c(c13),
+        b14=c(c14),
+        b23=c(c23),
+        b24=c(c24),
+        d11=c(d11),
+        d12=c(d12),
+        d22=c(d22),
+    )
 
 
 class _Refiner:
@@ -94,23 +230,13 @@ class _Refiner:
         hh, ww = ye - ys, xe - xs
         f = self._filt
         f32 = np.float32
-        # --- left: centred DN, y gradient and the (constant) inverse normal matrix
+        # --- left: centred DN, y gradient and the (constant) window normal matrix
         L = self.L[ys:ye, xs:xe]
         L = L - f32(np.mean(L))
         G = self.G[ys:ye, xs:xe]
-        mL = f(L)
-        mG = f(G)
-        vLL = f(L * L) - mL * mL
-        cLG = f(L * G) - mL * mG
-        vGG = f(G * G) - mG * mG
-        det = vLL * vGG - cLG * cLG
-        good_det = det > 1e-6 * (vLL * vGG + 1e-12)
-        det[~good_det] = 1.0
-        inv_det = f32(1.0) / det
-        i11 = vGG * inv_det
-        i12 = cLG * inv_det
-        i12 *= f32(-1.0)
-        i22 = vLL * inv_det
+        sysm = _window_system(L, G, f, p.affine)
+        mL, mG, vLL, cLG, vGG = sysm.mL, sysm.mG, sysm.vLL, sysm.cLG, sysm.vGG
+        good_det = sysm.good
         # --- right: B-spline polynomial planes for the rows the tile can reach
         d0 = d0_full[ys:ye, xs:xe]
         dlo = float(d0.min()) - p.max_refine_px
@@ -169,18 +295,39 @@ class _Refiner:
             mq = f(qv)
             c_lq = f(L * qv)
             c_lq -= mL * mq
-            c_gq = f(G * qv)
-            c_gq -= mG * mq
-            a_new = i11 * c_lq
-            a_new += i12 * c_gq
-            gam = i12 * c_lq
-            gam += i22 * c_gq
+            s_gq = f(G * qv)
+            c_gq = s_gq - mG * mq
+            if sysm.affine:
+                # slope terms: covariances of qv with G * (y' - y) and G * (x' - x)
+                c_uq = f(sysm.GY * qv)
+                c_uq -= sysm.Y * s_gq
+                c_uq -= sysm.mGu * mq
+                c_vq = f(sysm.GX * qv)
+                c_vq -= sysm.X * s_gq
+                c_vq -= sysm.mGv * mq
+                # eliminate the slope terms: (c_l, c_g) - K (c_u, c_v)
+                e_l = c_lq - sysm.k11 * c_uq - sysm.k12 * c_vq
+                e_g = c_gq - sysm.k21 * c_uq - sysm.k22 * c_vq
+            else:
+                e_l, e_g = c_lq, c_gq
+            a_new = sysm.s11 * e_l
+            a_new += sysm.s12 * e_g
+            gam = sysm.s12 * e_l
+            gam += sysm.s22 * e_g
             if last:
-                # regression residual of qv on (left, 1, gradient); invariant to the
-                # per-window constant times the gradient that separates qv from the exact warp
+                # regression residual of qv on (left, 1, gradient[, slope terms]); invariant
+                # to the per-window constant times the gradient that separates qv from the
+                # exact warp
                 v_qq = f(qv * qv)
                 v_qq -= mq * mq
                 res_var = v_qq - a_new * c_lq - gam * c_gq
+                if sysm.affine:
+                    # slope parameters theta_b = D^-1 ((c_u, c_v) - B^T (a, gam))
+                    b_u = c_uq - sysm.b13 * a_new - sysm.b23 * gam
+                    b_v = c_vq - sysm.b14 * a_new - sysm.b24 * gam
+                    t_u = sysm.d11 * b_u + sysm.d12 * b_v
+                    t_v = sysm.d12 * b_u + sysm.d22 * b_v
+                    res_var -= t_u * c_uq + t_v * c_vq
                 np.maximum(res_var, 0.0, out=res_var)
                 # ZNCC of the left window with the warp at this window's own disparity:
                 # remove the first-order term g0 * dr[p] * G from qv (it depends on the
@@ -190,7 +337,7 @@ class _Refiner:
                 var_q = v_qq - 2.0 * gd * c_gq + gd * gd * vGG
                 with np.errstate(invalid="ignore", divide="ignore"):
                     zncc = cov / np.sqrt(np.maximum(vLL * var_q, 1e-20))
-                    sigma = np.sqrt(res_var * np.maximum(i22, 0) / self.n_eff) / np.abs(a_new)
+                    sigma = np.sqrt(res_var * np.maximum(sysm.s22, 0) / self.n_eff) / np.abs(a_new)
                 a_f = a_new.copy()
                 rok = cv2.remap(
                     self.rvalid_taps[r0 + half : r0 + half + ph, xs:xe], mx, jq, cv2.INTER_NEAREST
