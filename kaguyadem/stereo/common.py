@@ -119,3 +119,43 @@ def _sample_rows(field_: np.ndarray, yq: np.ndarray) -> np.ndarray:
     out = a + t * (b - a)
     out[~inside] = np.nan
     return out
+
+
+def _noise_model(dn: np.ndarray, valid: np.ndarray, bins: int = 8) -> tuple[float, float]:
+    """Signal-dependent noise ``var(DN) = var0 + var_per_dn * DN`` (shot + read noise).
+
+    From the cross-track second difference ``d2 = a[x-1] - 2 a[x] + a[x+1]`` (white noise:
+    ``var(d2) = 6 var``), binned by the local mean DN in ``bins`` quantile bins; each bin's
+    variance is a robust (MAD) estimate, the line is a least-squares fit through them with
+    both terms >= 0. Falls back to a constant (:func:`_robust_noise`) with too few pixels.
+    """
+    step = max(1, dn.size // 400_000)
+    rows = dn[::step]
+    vrows = valid[::step]
+    d2 = rows[:, :-2] - 2.0 * rows[:, 1:-1] + rows[:, 2:]
+    mean = (rows[:, :-2] + rows[:, 1:-1] + rows[:, 2:]) / 3.0
+    ok = vrows[:, :-2] & vrows[:, 1:-1] & vrows[:, 2:]
+    v, m = d2[ok].astype(np.float64), mean[ok].astype(np.float64)
+    if v.size < 64 * bins:
+        s = _robust_noise(dn, valid)
+        return s * s, 0.0
+    edges = np.quantile(m, np.linspace(0.0, 1.0, bins + 1))
+    idx = np.clip(np.searchsorted(edges, m, side="right") - 1, 0, bins - 1)
+    xs, ys = [], []
+    for b in range(bins):
+        sel = v[idx == b]
+        if sel.size < 32:
+            continue
+        mad = float(np.median(np.abs(sel - np.median(sel))))
+        xs.append(float(np.median(m[idx == b])))
+        ys.append((1.4826 * mad) ** 2 / 6.0)
+    x, y = np.asarray(xs), np.asarray(ys)
+    if x.size >= 2 and np.ptp(x) > 0:
+        slope, icpt = np.polyfit(x, y, 1)
+        if slope < 0:
+            slope, icpt = 0.0, float(np.median(y))
+        elif icpt < 0:
+            slope, icpt = float(np.sum(x * y) / np.sum(x * x)), 0.0
+    else:
+        slope, icpt = 0.0, float(np.median(y)) if y.size else 1.0
+    return max(float(icpt), 1e-6), max(float(slope), 0.0)

@@ -35,7 +35,9 @@ class MatchParams:
         iterations: refinement iterations.
         max_step_px: clamp of each refinement step (damping).
         max_refine_px: cap on |refined - coarse|; pixels that hit it are invalid.
-        converge_px: a pixel is valid only if its last step was below this.
+        converge_px, converge_sigma: a pixel is valid only if its last step was below
+            ``converge_px + converge_sigma * sigma_px`` (steps at the noise level are not a
+            failure).
         min_zncc: minimum ZNCC of the refined window.
         min_texture_snr: minimum window DN standard deviation over the image noise.
         max_sigma_px: maximum predicted 1-sigma precision of the refined disparity.
@@ -72,6 +74,7 @@ class MatchParams:
     max_step_px: float = 0.5
     max_refine_px: float = 1.0
     converge_px: float = 0.01
+    converge_sigma: float = 1.0
     min_zncc: float = 0.5
     min_texture_snr: float = 1.5
     max_sigma_px: float = 0.25
@@ -107,6 +110,8 @@ class MatchParams:
             raise bad(f"sgbm_mode must be one of {sorted(_SGBM_MODES)}, got {self.sgbm_mode!r}")
         if self.iterations < 1:
             raise bad(f"iterations must be >= 1, got {self.iterations}")
+        if self.converge_sigma < 0:
+            raise bad(f"converge_sigma must be >= 0, got {self.converge_sigma}")
         for name in ("max_step_px", "max_refine_px", "converge_px", "max_sigma_px"):
             if not getattr(self, name) > 0:
                 raise bad(f"{name} must be > 0, got {getattr(self, name)}")
@@ -232,6 +237,9 @@ class MatchResult:
             least-squares fit: residual variance times the inverse normal matrix (NaN
             where invalid). It ignores the correlation of the residuals, so it is a lower
             bound for compression noise.
+        rejected: pixel counts of TC1 per rejection reason (``no_overlap``: no counterpart
+            in TC2 at the global offset, then :data:`kaguyadem.stereo.refine.REASONS`);
+            also ``info["rejected"]``.
         info: offset_lines, offset_samples, offset_score (:func:`estimate_offset`),
             offset_lines_int (the integer line offset removed), cross_track_px (the sample
             offset applied), valid_fraction, coarse_valid_fraction, noise_dn, gain, overlap
@@ -242,3 +250,4 @@ class MatchResult:
     quality: np.ndarray
     sigma_px: np.ndarray
     info: dict[str, Any] = field(default_factory=dict)
+    rejected: dict[str, int] = field(default_factory=dict)

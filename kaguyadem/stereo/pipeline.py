@@ -12,11 +12,11 @@ import numpy as np
 
 from ..errors import PairError
 from .coarse import _coarse_sgbm
-from .common import _as_image, _filled, _NumThreads, _presmooth, _sample_rows
+from .common import _as_image, _filled, _noise_model, _NumThreads, _presmooth, _sample_rows
 from .crosstrack import _cross_track_update, shift_columns
 from .offset import crop_to_overlap, estimate_offset
 from .params import MatchParams, MatchResult, Offset, make_params
-from .refine import _Refiner
+from .refine import REASONS, _Refiner, count_reasons
 
 
 def _match_core(
@@ -75,13 +75,16 @@ def _match_core(
     with _NumThreads(p.threads):
         lf_s = _presmooth(lf, p.presmooth_sigma)
         rf_s = _presmooth(rf, p.presmooth_sigma)
-        ref = _Refiner(lf_s, lvalid, rf_s, rvalid, p)
+        noise = _noise_model(lf, lvalid)
+        ref = _Refiner(lf_s, lvalid, rf_s, rvalid, p, noise=noise)
+    codes = np.zeros((h, w), np.uint8)
     with _NumThreads(1):
-        d, quality, sigma = ref.run(d0, cvalid, use_pool, out=out, add=add)
+        d, quality, sigma = ref.run(d0, cvalid, use_pool, out=out, add=add, codes=codes)
     info = {
         "coarse_valid_fraction": float(np.count_nonzero(cvalid) / cvalid.size),
         "noise_dn": ref.noise,
         "gain": ref.gain0,
+        "noise_var_dn2": [float(noise[0]), float(noise[1])],
         "cross_track_residual_px": float(cross_px),
     }
     if p.lr_check == "refined":
@@ -95,9 +98,11 @@ def _match_core(
         rel = np.where(np.isfinite(d), yy - d, -10.0)  # right row seen by each left pixel
         back = _sample_rows(e, rel)
         bad = ~(np.abs(d - np.float32(add) + back) <= p.lr_tolerance_px)
+        codes[bad & (codes == 0)] = REASONS.index("left_right") + 1
         d[bad] = np.nan
         quality[bad] = 0.0
         sigma[bad] = np.nan
+    info["rejected"] = count_reasons(codes)
     return info
 
 
@@ -160,6 +165,8 @@ def match_pair(
             ov.residual_samples if p.cross_track else 0.0,
         )
     cross = float(ov.offset_samples) + core_info.pop("cross_track_residual_px")
+    rejected = {"no_overlap": int(disparity.size - ov.lines_n * ov.samples_n)}
+    rejected.update(core_info.pop("rejected"))
     info: dict[str, Any] = {
         "offset_lines": off.lines,
         "offset_samples": off.samples,
@@ -168,11 +175,14 @@ def match_pair(
         "cross_track_px": cross,
         "valid_fraction": float(np.count_nonzero(np.isfinite(disparity)) / disparity.size),
         **core_info,
+        "rejected": rejected,
         "overlap": ov.as_dict(),
         "seconds": time.perf_counter() - t0,
         "params": dataclasses.asdict(p),
     }
-    return MatchResult(disparity_px=disparity, quality=quality, sigma_px=sigma, info=info)
+    return MatchResult(
+        disparity_px=disparity, quality=quality, sigma_px=sigma, info=info, rejected=rejected
+    )
 
 
 def match(

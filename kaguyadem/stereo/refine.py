@@ -12,7 +12,15 @@ import cv2
 import numpy as np
 
 from ..errors import ImageError
-from .common import _as_image, _fill_holes, _filled, _NumThreads, _presmooth, _robust_noise
+from .common import (
+    _as_image,
+    _fill_holes,
+    _filled,
+    _noise_model,
+    _NumThreads,
+    _presmooth,
+    _robust_noise,
+)
 from .params import MatchParams, make_params
 from .splines import _SPLINES, _bspline_coefficients
 
@@ -152,6 +160,29 @@ def _window_system(
     )
 
 
+#: rejection reasons of the refinement, in the order they are tested (a pixel counts under
+#: the first that applies): window touches missing data or the image border; no texture
+#: (singular window system, or gradient energy not above the image noise); rejected by the
+#: coarse matcher's left-right / uniqueness check; refinement hit +-max_refine_px (wrong
+#: start); gain outside [g0/4, 4 g0]; last step over converge_px + converge_sigma * sigma;
+#: ZNCC under min_zncc; sigma over max_sigma_px; refined left-right check; outlier against
+#: the neighbourhood median.
+REASONS: tuple[str, ...] = (
+    "no_data",
+    "no_texture",
+    "left_right_coarse",
+    "refine_limit",
+    "gain",
+    "not_converged",
+    "low_zncc",
+    "imprecise",
+    "left_right",
+    "outlier",
+)
+#: cap of the errors-in-variables factors (window variance over its noise-free part)
+_RHO_MAX = 25.0
+
+
 class _Refiner:
     """Dense window Lucas-Kanade along y; see :func:`refine_disparity`."""
 
@@ -162,6 +193,7 @@ class _Refiner:
         right: np.ndarray,
         rvalid: np.ndarray,
         p: MatchParams,
+        noise: tuple[float, float] | None = None,
     ) -> None:
         self.p = p
         self.L = left
@@ -192,6 +224,16 @@ class _Refiner:
             borderValue=0,
         )
         self.noise = _robust_noise(left, lvalid)
+        #: noise variance of the (unsmoothed) left DN: var0 + var_per_dn * DN
+        self.noise_var = _noise_model(left, lvalid) if noise is None else noise
+        # noise variance factors of the smoothed left DN and of its gradient G (white noise
+        # through the presmoothing and the gradient FIR: sums of squared impulse responses)
+        delta = np.zeros((65, 65), np.float32)
+        delta[32, 32] = 1.0
+        ds = _presmooth(delta, p.presmooth_sigma)
+        self.h_l2 = float(np.sum(ds.astype(np.float64) ** 2))
+        dg = cv2.filter2D(ds, cv2.CV_32F, grad_fir.astype(np.float32).reshape(-1, 1))
+        self.h_g2 = float(np.sum(dg.astype(np.float64) ** 2))
         lv = left[lvalid] if not lvalid.all() else left.ravel()
         rvv = right[rvalid] if not rvalid.all() else right.ravel()
         sl = float(np.std(lv[:: max(1, lv.size // 200_000)])) if lv.size else 1.0
@@ -232,11 +274,35 @@ class _Refiner:
         f32 = np.float32
         # --- left: centred DN, y gradient and the (constant) window normal matrix
         L = self.L[ys:ye, xs:xe]
-        L = L - f32(np.mean(L))
+        l_mean = f32(np.mean(L))
+        L = L - l_mean
         G = self.G[ys:ye, xs:xe]
         sysm = _window_system(L, G, f, p.affine)
         mL, mG, vLL, cLG, vGG = sysm.mL, sysm.mG, sysm.vLL, sysm.cLG, sysm.vGG
         good_det = sysm.good
+        # errors in variables: the left DN and its gradient carry the image noise, which
+        # inflates their window variances (and shrinks the fitted gain and disparity step by
+        # the same factors rho >= 1); the steps are scaled back and sigma accounts for it
+        var0, var1 = self.noise_var
+        nvar_model = mL + l_mean
+        nvar_model *= f32(var1)
+        nvar_model += f32(var0)  # noise variance of the left DN at each window's mean DN
+        rho_max = f32(_RHO_MAX)
+        h_l2, h_g2 = f32(self.h_l2), f32(self.h_g2)
+
+        k3 = 3 * p.window
+
+        def smooth(a: np.ndarray) -> np.ndarray:
+            return cv2.blur(a, (k3, k3), borderType=cv2.BORDER_REFLECT_101)
+
+        def rhos(nvar: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            # window variances over their noise-free parts, from 3x-window averages (the
+            # difference of two noisy variances is too noisy in a single window)
+            v_g, v_l, nv = smooth(vGG), smooth(vLL), smooth(nvar)
+            sig_g = v_g - nv * h_g2
+            rho_g = v_g / np.maximum(sig_g, v_g / rho_max)
+            rho_l = v_l / np.maximum(v_l - nv * h_l2, v_l / rho_max)
+            return rho_g, rho_l, sig_g <= v_g / rho_max
         # --- right: B-spline polynomial planes for the rows the tile can reach
         d0 = d0_full[ys:ye, xs:xe]
         dlo = float(d0.min()) - p.max_refine_px
@@ -247,7 +313,8 @@ class _Refiner:
         ph = r1 - r0 - order  # plane row j <-> tap row n = r0 + half + j
         if ph < 1:
             nan = np.full((y1 - y0, x1 - x0), np.nan, np.float32)
-            return nan, np.zeros_like(nan), nan.copy(), np.zeros(nan.shape, bool)
+            no_data = np.full(nan.shape, REASONS.index("no_data") + 1, np.uint8)
+            return nan, np.zeros_like(nan), nan.copy(), no_data
         coef = self.coef[r0:r1, xs:xe]
         cr = f32(np.mean(coef))
         planes = [
@@ -329,6 +396,15 @@ class _Refiner:
                     t_v = sysm.d12 * b_u + sysm.d22 * b_v
                     res_var -= t_u * c_uq + t_v * c_vq
                 np.maximum(res_var, 0.0, out=res_var)
+                # left noise: the noise model, unless the residual (both images' noise) is
+                # smaller (the model also counts fine texture as noise)
+                nvar = np.minimum(nvar_model, res_var / (f32(1.0) + a_new * a_new) / h_l2)
+                rho_g, rho_l, no_signal = rhos(nvar)
+                # the least-squares residual misses the part of the left noise that the
+                # attenuated gain absorbed: add it back; degrees of freedom of the fit
+                a_f = a_new * rho_l
+                res_var += a_f * a_f * nvar * h_l2 * (1.0 - 1.0 / rho_l)
+                res_var *= f32(self.n_eff / max(self.n_eff - (5 if sysm.affine else 3), 1.0))
                 # ZNCC of the left window with the warp at this window's own disparity:
                 # remove the first-order term g0 * dr[p] * G from qv (it depends on the
                 # tile's reference cd, which made the quality jump at tile seams)
@@ -337,8 +413,8 @@ class _Refiner:
                 var_q = v_qq - 2.0 * gd * c_gq + gd * gd * vGG
                 with np.errstate(invalid="ignore", divide="ignore"):
                     zncc = cov / np.sqrt(np.maximum(vLL * var_q, 1e-20))
-                    sigma = np.sqrt(res_var * np.maximum(sysm.s22, 0) / self.n_eff) / np.abs(a_new)
-                a_f = a_new.copy()
+                    sigma = np.sqrt(res_var * np.maximum(sysm.s22, 0) / self.n_eff)
+                    sigma *= rho_g / np.abs(a_f)
                 rok = cv2.remap(
                     self.rvalid_taps[r0 + half : r0 + half + ph, xs:xe], mx, jq, cv2.INTER_NEAREST
                 )
@@ -357,19 +433,25 @@ class _Refiner:
         )
         core = np.s_[y0 - ys : y1 - ys, x0 - xs : x1 - xs]
         dr, d0r, step, zncc, sigma, a_f = (x[core] for x in (dr, d0r, step, zncc, sigma, a_f))
-        valid = win_ok[core].view(bool)
-        valid &= good_det[core]
-        valid &= vLL[core] >= f32((p.min_texture_snr * self.noise) ** 2)
-        valid &= (a_f > g0 / 4.0) & (a_f < g0 * 4.0)
-        valid &= np.abs(step) <= p.converge_px
-        valid &= np.abs(dr - d0r) < p.max_refine_px - 1e-3
-        valid &= zncc >= p.min_zncc
-        valid &= sigma <= p.max_sigma_px
+        # rejection reasons, the first that applies (REASONS order)
+        code = np.zeros(dr.shape, np.uint8)
+
+        def reject(reason: str, bad: np.ndarray) -> None:
+            code[(code == 0) & bad] = REASONS.index(reason) + 1
+
+        reject("no_data", ~win_ok[core].view(bool))
+        reject("no_texture", ~good_det[core] | no_signal[core])
+        reject("no_texture", vLL[core] < f32((p.min_texture_snr * self.noise) ** 2))
         if cvalid_full is not None:
-            valid &= cvalid_full[y0:y1, x0:x1]
+            reject("left_right_coarse", ~cvalid_full[y0:y1, x0:x1])
+        reject("refine_limit", ~(np.abs(dr - d0r) < p.max_refine_px - 1e-3))
+        reject("gain", ~((a_f > g0 / 4.0) & (a_f < g0 * 4.0)))
+        reject("not_converged", ~(np.abs(step) <= p.converge_px + p.converge_sigma * sigma))
+        reject("low_zncc", ~(zncc >= p.min_zncc))
+        reject("imprecise", ~(sigma <= p.max_sigma_px))
         np.clip(zncc, 0.0, 1.0, out=zncc)
         dr += cd
-        return dr, zncc, sigma, valid
+        return dr, zncc, sigma, code
 
     def run(
         self,
@@ -378,8 +460,13 @@ class _Refiner:
         pool: ThreadPoolExecutor | None,
         out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
         add: float = 0.0,
+        codes: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Refine ``d0``; returns (disparity + add, quality, sigma), written into ``out``."""
+        """Refine ``d0``; returns (disparity + add, quality, sigma), written into ``out``.
+
+        ``codes`` (uint8, optional) receives each pixel's rejection reason (0: valid, else
+        1 + index in :data:`REASONS`).
+        """
         h, w = self.h, self.w
 
         def spans(n: int, size: int) -> list[tuple[int, int]]:
@@ -403,24 +490,28 @@ class _Refiner:
         d_out, q_out, s_out = out
         r = self.r
         f32 = np.float32
+        border = REASONS.index("no_data") + 1
 
         def work(t: tuple[int, int, int, int]) -> None:
             a, b, c, e = t
-            d, q, sg, valid = self.tile(a, b, c, e, d0, cvalid)
+            d, q, sg, code = self.tile(a, b, c, e, d0, cvalid)
             # image borders (reflected windows) are invalid
             if a < r:
-                valid[: r - a] = False
+                code[: r - a] = border
             if b > h - r:
-                valid[h - r - a :] = False
+                code[h - r - a :] = border
             if c < r:
-                valid[:, : r - c] = False
+                code[:, : r - c] = border
             if e > w - r:
-                valid[:, w - r - c :] = False
+                code[:, w - r - c :] = border
+            valid = code == 0
             nan_or_zero = np.where(valid, f32(0.0), f32(np.nan))
             d += f32(add)
             np.add(d, nan_or_zero, out=d_out[a:b, c:e])
             np.multiply(q, valid, out=q_out[a:b, c:e])
             np.add(sg, nan_or_zero, out=s_out[a:b, c:e])
+            if codes is not None:
+                codes[a:b, c:e] = code
 
         if pool is None:
             for t in tiles:
@@ -428,6 +519,12 @@ class _Refiner:
         else:
             list(pool.map(work, tiles))
         return d_out, q_out, s_out
+
+
+def count_reasons(codes: np.ndarray) -> dict[str, int]:
+    """Pixel counts per rejection reason of a code array of :meth:`_Refiner.run`."""
+    counts = np.bincount(codes.ravel(), minlength=len(REASONS) + 1)
+    return {name: int(counts[i + 1]) for i, name in enumerate(REASONS)}
 
 
 def refine_disparity(
