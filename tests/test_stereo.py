@@ -209,6 +209,10 @@ def test_unmatchable_inputs_raise_pair_error() -> None:
         st.match_pair(flat, flat)
     with pytest.raises(PairError, match="no valid pixels"):
         st.match_pair(np.full((64, 64), np.nan), np.full((64, 64), np.nan))
+    # two independent noise images: nothing corresponds, (almost) everything is rejected as
+    # wrong (coarse left-right check, refinement limit, gain, ZNCC, isolated specks)
     rng = np.random.default_rng(0)
-    white = rng.random((96, 96)).astype(np.float32) * 100  # no texture above the noise
-    assert np.isnan(st.match(white, white)).all()
+    a, b = (rng.random((256, 256)).astype(np.float32) * 100 for _ in range(2))
+    res = st.match_pair(a, b, estimate_offset=False)
+    assert res.info["valid_fraction"] < 0.01  # measured 0.0024
+    assert sum(res.rejected.values()) + np.isfinite(res.disparity_px).sum() == a.size

@@ -39,8 +39,14 @@ class MatchParams:
             ``converge_px + converge_sigma * sigma_px`` (steps at the noise level are not a
             failure).
         min_zncc: minimum ZNCC of the refined window.
-        min_texture_snr: minimum window DN standard deviation over the image noise.
+        max_gain_ratio: the window's gain (noise-corrected) must lie within a factor of this
+            of the global gain (right over left DN standard deviation).
+        min_texture_snr: minimum window DN standard deviation over the image noise (0: no
+            test; dark or faint windows are kept with their larger sigma_px).
         max_sigma_px: maximum predicted 1-sigma precision of the refined disparity.
+        outlier_px, outlier_sigma: a pixel whose disparity differs from the median of its
+            valid 5 x 5 neighbours by more than ``outlier_px + outlier_sigma * sigma_px`` is
+            an outlier (invalid); outlier_px <= 0 disables the test.
         lr_check: ``"coarse"`` (SGBM internal check only), ``"refined"`` (also refine
             right->left and compare at full precision) or ``"none"``.
         lr_tolerance_px: tolerance of the refined left-right check.
@@ -74,10 +80,13 @@ class MatchParams:
     max_step_px: float = 0.5
     max_refine_px: float = 1.0
     converge_px: float = 0.01
-    converge_sigma: float = 1.0
-    min_zncc: float = 0.5
-    min_texture_snr: float = 1.5
-    max_sigma_px: float = 0.25
+    converge_sigma: float = 3.0
+    min_zncc: float = 0.1
+    max_gain_ratio: float = 10.0
+    min_texture_snr: float = 0.0
+    max_sigma_px: float = 1.0
+    outlier_px: float = 0.5
+    outlier_sigma: float = 4.0
     lr_check: str = "coarse"
     lr_tolerance_px: float = 0.25
     estimate_offset: bool = True
@@ -110,6 +119,8 @@ class MatchParams:
             raise bad(f"sgbm_mode must be one of {sorted(_SGBM_MODES)}, got {self.sgbm_mode!r}")
         if self.iterations < 1:
             raise bad(f"iterations must be >= 1, got {self.iterations}")
+        if not self.max_gain_ratio > 1:
+            raise bad(f"max_gain_ratio must be > 1, got {self.max_gain_ratio}")
         if self.converge_sigma < 0:
             raise bad(f"converge_sigma must be >= 0, got {self.converge_sigma}")
         for name in ("max_step_px", "max_refine_px", "converge_px", "max_sigma_px"):

@@ -86,9 +86,7 @@ def _window_system(
         good = det > 1e-6 * (vLL * vGG + 1e-12)
         det[~good] = 1.0
         inv = f32(1.0) / det
-        return _WindowSystem(
-            mL, mG, vLL, cLG, vGG, vGG * inv, -cLG * inv, vLL * inv, good, False
-        )
+        return _WindowSystem(mL, mG, vLL, cLG, vGG, vGG * inv, -cLG * inv, vLL * inv, good, False)
     hh, ww = L.shape
     Y = np.arange(hh, dtype=np.float64)[:, None] - hh // 2
     X = np.arange(ww, dtype=np.float64)[None, :] - ww // 2
@@ -281,8 +279,10 @@ class _Refiner:
         mL, mG, vLL, cLG, vGG = sysm.mL, sysm.mG, sysm.vLL, sysm.cLG, sysm.vGG
         good_det = sysm.good
         # errors in variables: the left DN and its gradient carry the image noise, which
-        # inflates their window variances (and shrinks the fitted gain and disparity step by
-        # the same factors rho >= 1); the steps are scaled back and sigma accounts for it
+        # inflates their window variances by factors rho >= 1 (and shrinks the fitted gain
+        # by rho_l). sigma is the Cramer-Rao precision of the shift with the noise-free
+        # gradient energy: sigma^2 = var(residual) / (alpha^2 * sum(G^2) / rho_g), where
+        # var(residual) holds both images' noise and alpha = gain * rho_l
         var0, var1 = self.noise_var
         nvar_model = mL + l_mean
         nvar_model *= f32(var1)
@@ -295,14 +295,15 @@ class _Refiner:
         def smooth(a: np.ndarray) -> np.ndarray:
             return cv2.blur(a, (k3, k3), borderType=cv2.BORDER_REFLECT_101)
 
-        def rhos(nvar: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        def rhos(nvar: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             # window variances over their noise-free parts, from 3x-window averages (the
             # difference of two noisy variances is too noisy in a single window)
             v_g, v_l, nv = smooth(vGG), smooth(vLL), smooth(nvar)
             sig_g = v_g - nv * h_g2
             rho_g = v_g / np.maximum(sig_g, v_g / rho_max)
             rho_l = v_l / np.maximum(v_l - nv * h_l2, v_l / rho_max)
-            return rho_g, rho_l, sig_g <= v_g / rho_max
+            return rho_g, rho_l
+
         # --- right: B-spline polynomial planes for the rows the tile can reach
         d0 = d0_full[ys:ye, xs:xe]
         dlo = float(d0.min()) - p.max_refine_px
@@ -399,7 +400,7 @@ class _Refiner:
                 # left noise: the noise model, unless the residual (both images' noise) is
                 # smaller (the model also counts fine texture as noise)
                 nvar = np.minimum(nvar_model, res_var / (f32(1.0) + a_new * a_new) / h_l2)
-                rho_g, rho_l, no_signal = rhos(nvar)
+                rho_g, rho_l = rhos(nvar)
                 # the least-squares residual misses the part of the left noise that the
                 # attenuated gain absorbed: add it back; degrees of freedom of the fit
                 a_f = a_new * rho_l
@@ -414,7 +415,7 @@ class _Refiner:
                 with np.errstate(invalid="ignore", divide="ignore"):
                     zncc = cov / np.sqrt(np.maximum(vLL * var_q, 1e-20))
                     sigma = np.sqrt(res_var * np.maximum(sysm.s22, 0) / self.n_eff)
-                    sigma *= rho_g / np.abs(a_f)
+                    sigma *= np.sqrt(rho_g) / np.abs(a_f)
                 rok = cv2.remap(
                     self.rvalid_taps[r0 + half : r0 + half + ph, xs:xe], mx, jq, cv2.INTER_NEAREST
                 )
@@ -440,12 +441,13 @@ class _Refiner:
             code[(code == 0) & bad] = REASONS.index(reason) + 1
 
         reject("no_data", ~win_ok[core].view(bool))
-        reject("no_texture", ~good_det[core] | no_signal[core])
+        reject("no_texture", ~good_det[core])
         reject("no_texture", vLL[core] < f32((p.min_texture_snr * self.noise) ** 2))
         if cvalid_full is not None:
             reject("left_right_coarse", ~cvalid_full[y0:y1, x0:x1])
         reject("refine_limit", ~(np.abs(dr - d0r) < p.max_refine_px - 1e-3))
-        reject("gain", ~((a_f > g0 / 4.0) & (a_f < g0 * 4.0)))
+        g_lo, g_hi = g0 / f32(p.max_gain_ratio), g0 * f32(p.max_gain_ratio)
+        reject("gain", ~((a_f > g_lo) & (a_f < g_hi)))
         reject("not_converged", ~(np.abs(step) <= p.converge_px + p.converge_sigma * sigma))
         reject("low_zncc", ~(zncc >= p.min_zncc))
         reject("imprecise", ~(sigma <= p.max_sigma_px))

@@ -1,0 +1,41 @@
+"""Outlier test of a refined disparity field against its neighbourhood median."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def outlier_mask(
+    disparity_px: np.ndarray,
+    sigma_px: np.ndarray,
+    outlier_px: float,
+    outlier_sigma: float,
+    size: int = 5,
+    min_support: float = 0.3,
+) -> np.ndarray:
+    """Pixels whose disparity departs from the median of their ``size`` x ``size`` window.
+
+    ``disparity_px`` and ``sigma_px`` are float32 (NaN invalid). A valid pixel is an outlier
+    when ``|d - median| > outlier_px + outlier_sigma * sigma_px``; invalid neighbours are
+    replaced by the mean of the valid ones in a 7 x 7 box before the median. A valid pixel
+    with fewer than ``min_support`` of its 7 x 7 box valid is an outlier too (isolated
+    specks: chance matches among rejected pixels). Returns a bool mask (False where invalid).
+    """
+    d = np.asarray(disparity_px, dtype=np.float32)
+    valid = np.isfinite(d)
+    if outlier_px <= 0 or not valid.any():
+        return np.zeros(d.shape, bool)
+    base = float(np.median(d[valid]))
+    rel = np.where(valid, d - np.float32(base), np.float32(0.0)).astype(np.float32)
+    v = valid.astype(np.float32)
+    num = cv2.blur(rel, (7, 7), borderType=cv2.BORDER_REFLECT_101)
+    den = cv2.blur(v, (7, 7), borderType=cv2.BORDER_REFLECT_101)
+    filled = np.where(valid, rel, num / np.maximum(den, np.float32(1e-6))).astype(np.float32)
+    med = cv2.medianBlur(filled, size)
+    with np.errstate(invalid="ignore"):
+        tol = np.float32(outlier_px) + np.float32(outlier_sigma) * np.nan_to_num(
+            np.asarray(sigma_px, dtype=np.float32), nan=0.0
+        )
+        far = np.abs(rel - med) > tol
+    return valid & (far | (den < np.float32(min_support)))
