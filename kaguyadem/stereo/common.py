@@ -129,7 +129,7 @@ def _noise_model(dn: np.ndarray, valid: np.ndarray, bins: int = 8) -> tuple[floa
     variance is a robust (MAD) estimate, the line is a least-squares fit through them with
     both terms >= 0. Falls back to a constant (:func:`_robust_noise`) with too few pixels.
     """
-    step = max(1, dn.size // 400_000)
+    step = max(1, dn.size // 100_000)
     rows = dn[::step]
     vrows = valid[::step]
     d2 = rows[:, :-2] - 2.0 * rows[:, 1:-1] + rows[:, 2:]
@@ -147,7 +147,7 @@ def _noise_model(dn: np.ndarray, valid: np.ndarray, bins: int = 8) -> tuple[floa
         if sel.size < 32:
             continue
         mad = float(np.median(np.abs(sel - np.median(sel))))
-        xs.append(float(np.median(m[idx == b])))
+        xs.append(float(0.5 * (edges[b] + edges[b + 1])))
         ys.append((1.4826 * mad) ** 2 / 6.0)
     x, y = np.asarray(xs), np.asarray(ys)
     if x.size >= 2 and np.ptp(x) > 0:

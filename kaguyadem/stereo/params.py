@@ -76,7 +76,7 @@ class MatchParams:
     sgbm_uniqueness: int = 5
     sgbm_mode: str = "3way"
     coarse_lr_px: float = 1.0
-    iterations: int = 4
+    iterations: int = 3
     max_step_px: float = 0.5
     max_refine_px: float = 1.0
     converge_px: float = 0.01

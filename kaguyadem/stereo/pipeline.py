@@ -43,6 +43,7 @@ def _match_core(
     with _NumThreads(p.threads):
         d0, cvalid = _coarse_sgbm(lf, lvalid, rf, rvalid, center_px, p)
     h, w = lf.shape
+    noise = _noise_model(lf, lvalid)
     if p.cross_track and abs(cross_px) >= 0.25 * p.min_cross_track_px:
         # refine a central crop with the initial offset, then fit the cross-track offset.
         # Crop frame: left_sub[y] = left[y + y0] ~= right[y - (d - y0)], so the crop's
@@ -57,7 +58,7 @@ def _match_core(
                 r_shift = shift_columns(r_sub, cross_px) if abs(cross_px) > 1e-3 else r_sub
                 rs_f, rs_v = _filled(r_shift)
                 rs_v &= rv_sub
-                probe = _Refiner(lf[sub], lvalid[sub], rs_f, rs_v, p)
+                probe = _Refiner(lf[sub], lvalid[sub], rs_f, rs_v, p, noise=noise)
             with _NumThreads(1):
                 d_sub, _, _ = probe.run(d_init, cvalid[sub], use_pool)
             del probe
@@ -76,7 +77,6 @@ def _match_core(
     with _NumThreads(p.threads):
         lf_s = _presmooth(lf, p.presmooth_sigma)
         rf_s = _presmooth(rf, p.presmooth_sigma)
-        noise = _noise_model(lf, lvalid)
         ref = _Refiner(lf_s, lvalid, rf_s, rvalid, p, noise=noise)
     codes = np.zeros((h, w), np.uint8)
     with _NumThreads(1):
@@ -92,7 +92,7 @@ def _match_core(
         del d0, ref
         with _NumThreads(p.threads):
             e0, evalid = _coarse_sgbm(rf, rvalid, lf, lvalid, -center_px, p)
-            back_ref = _Refiner(rf_s, rvalid, lf_s, lvalid, p)
+            back_ref = _Refiner(rf_s, rvalid, lf_s, lvalid, p, noise=_noise_model(rf, rvalid))
         with _NumThreads(1):
             e, _, _ = back_ref.run(e0, evalid, use_pool)
         yy = np.arange(d.shape[0], dtype=np.float32)[:, None] + np.float32(add)

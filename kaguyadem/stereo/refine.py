@@ -72,15 +72,19 @@ def _window_system(
     """Window moments and the reduced inverse normal matrix (see :class:`_WindowSystem`).
 
     ``L`` is the (tile-centred) left DN, ``G`` its y gradient, ``f`` the window filter. The
-    slope moments use coordinates centred in the tile, ``f(G * Y) - Y * f(G)`` etc.,
-    accumulated in float64 (they cancel by about the tile size over the window size).
+    slope moments use coordinates centred in the tile, ``f(G * Y) - Y * f(G)`` etc. (float32:
+    they cancel by at most (tile size / window size)^2 ~ 1e3, the filter sums in float64).
     """
     f32 = np.float32
+    G2 = G * G
+    LG = L * G
     mL = f(L)
     mG = f(G)
+    sLG = f(LG)
+    sG2 = f(G2)
     vLL = f(L * L) - mL * mL
-    cLG = f(L * G) - mL * mG
-    vGG = f(G * G) - mG * mG
+    cLG = sLG - mL * mG
+    vGG = sG2 - mG * mG
     if not affine:
         det = vLL * vGG - cLG * cLG
         good = det > 1e-6 * (vLL * vGG + 1e-12)
@@ -88,30 +92,26 @@ def _window_system(
         inv = f32(1.0) / det
         return _WindowSystem(mL, mG, vLL, cLG, vGG, vGG * inv, -cLG * inv, vLL * inv, good, False)
     hh, ww = L.shape
-    Y = np.arange(hh, dtype=np.float64)[:, None] - hh // 2
-    X = np.arange(ww, dtype=np.float64)[None, :] - ww // 2
-    L64, G64 = L.astype(np.float64), G.astype(np.float64)
-    GY, GX = G64 * Y, G64 * X
-    G2 = G64 * G64
-    LG = L64 * G64
-    sG = f(G64)
-    mGu = f(GY) - Y * sG
-    mGv = f(GX) - X * sG
-    sLG, sG2 = f(LG), f(G2)
-    sG2Y, sG2X = f(G2 * Y), f(G2 * X)
-    mL64, mG64 = mL.astype(np.float64), mG.astype(np.float64)
+    Y = np.arange(hh, dtype=f32)[:, None] - f32(hh // 2)
+    X = np.arange(ww, dtype=f32)[None, :] - f32(ww // 2)
+    GY, GX = G * Y, G * X
+    G2Y, G2X = G2 * Y, G2 * X
+    mGu = f(GY) - Y * mG
+    mGv = f(GX) - X * mG
+    sG2Y, sG2X = f(G2Y), f(G2X)
     # covariances of L, G with the slope terms, and of the slope terms
-    c13 = f(LG * Y) - Y * sLG - mL64 * mGu
-    c14 = f(LG * X) - X * sLG - mL64 * mGv
-    c23 = sG2Y - Y * sG2 - mG64 * mGu
-    c24 = sG2X - X * sG2 - mG64 * mGv
-    c33 = f(G2 * Y * Y) - 2.0 * Y * sG2Y + Y * Y * sG2 - mGu * mGu
-    c34 = f(G2 * (X * Y)) - X * sG2Y - Y * sG2X + (X * Y) * sG2 - mGu * mGv
-    c44 = f(G2 * X * X) - 2.0 * X * sG2X + X * X * sG2 - mGv * mGv
+    c13 = f(LG * Y) - Y * sLG - mL * mGu
+    c14 = f(LG * X) - X * sLG - mL * mGv
+    c23 = sG2Y - Y * sG2 - mG * mGu
+    c24 = sG2X - X * sG2 - mG * mGv
+    c33 = f(G2Y * Y) - f32(2.0) * Y * sG2Y + (Y * Y) * sG2 - mGu * mGu
+    c34 = f(G2Y * X) - X * sG2Y - Y * sG2X + (X * Y) * sG2 - mGu * mGv
+    c44 = f(G2X * X) - f32(2.0) * X * sG2X + (X * X) * sG2 - mGv * mGv
     det_d = c33 * c44 - c34 * c34
     good = det_d > 1e-6 * (c33 * c44 + 1e-30)
     det_d[~good] = 1.0
-    d11, d12, d22 = c44 / det_d, -c34 / det_d, c33 / det_d
+    inv_d = f32(1.0) / det_d
+    d11, d12, d22 = c44 * inv_d, -c34 * inv_d, c33 * inv_d
     # K = B D^-1 with B = [[c13, c14], [c23, c24]]
     k11 = c13 * d11 + c14 * d12
     k12 = c13 * d12 + c14 * d22
@@ -123,38 +123,35 @@ def _window_system(
     det = a11 * a22 - a12 * a12
     good &= det > 1e-6 * (np.abs(a11 * a22) + 1e-30)
     det[~good] = 1.0
-
-    def c(a: np.ndarray) -> np.ndarray:
-        return a.astype(f32)
-
+    inv = f32(1.0) / det
     return _WindowSystem(
         mL,
         mG,
         vLL,
         cLG,
         vGG,
-        c(a22 / det),
-        c(-a12 / det),
-        c(a11 / det),
+        a22 * inv,
+        -a12 * inv,
+        a11 * inv,
         good,
         True,
-        Y=c(Y),
-        X=c(X),
-        GY=c(GY),
-        GX=c(GX),
-        mGu=c(mGu),
-        mGv=c(mGv),
-        k11=c(k11),
-        k12=c(k12),
-        k21=c(k21),
-        k22=c(k22),
-        b13=c(c13),
-        b14=c(c14),
-        b23=c(c23),
-        b24=c(c24),
-        d11=c(d11),
-        d12=c(d12),
-        d22=c(d22),
+        Y=Y,
+        X=X,
+        GY=GY,
+        GX=GX,
+        mGu=mGu,
+        mGv=mGv,
+        k11=k11,
+        k12=k12,
+        k21=k21,
+        k22=k22,
+        b13=c13,
+        b14=c14,
+        b23=c23,
+        b24=c24,
+        d11=d11,
+        d12=d12,
+        d22=d22,
     )
 
 

@@ -26,7 +26,8 @@ def outlier_mask(
     valid = np.isfinite(d)
     if outlier_px <= 0 or not valid.any():
         return np.zeros(d.shape, bool)
-    base = float(np.median(d[valid]))
+    vals = d[valid]
+    base = float(np.median(vals[:: max(1, vals.size // 100_000)]))
     rel = np.where(valid, d - np.float32(base), np.float32(0.0)).astype(np.float32)
     v = valid.astype(np.float32)
     num = cv2.blur(rel, (7, 7), borderType=cv2.BORDER_REFLECT_101)
