@@ -12,7 +12,13 @@ Prints ONE table: per test case and method the error SD, RMS, median and 99th pe
 * ``synth pair``: a rendered pair from :func:`kaguyadem.synth.make_pair` with its truth
   disparity (if that module is importable; size ``--synth-size``), and ``synth (box
   truth)``: the same against the truth averaged over a 15 x 15 window (the matching
-  window), which removes the sub-window relief no window matcher can resolve.
+  window), which removes the sub-window relief no window matcher can resolve;
+* ``synth 7``: ``make_pair(7, shape=(1024, 1024))`` (its seed-drawn scene: dark, DN ~240).
+
+After the table, a comparison with OpenCV SGBM (5 paths) per case: the time ratio
+(kaguyadem / SGBM, same threads), the RMS error of both on the pixels valid in both and its
+ratio (SGBM / kaguyadem), and the valid fractions; kaguyadem's RMS predicted sigma_px and
+its rejection counts.
 
 The OpenCV matchers get the same global line offset as kaguyadem (the right image is shifted
 by it and they search +-32 px around it, 64 disparities) on transposed 8-bit images (lines
@@ -169,15 +175,50 @@ def _region(shape: tuple[int, int], truth: np.ndarray, top: int, border: int = 2
     return reg & np.isfinite(truth)
 
 
+def _versus_sgbm(
+    case: str,
+    res: stereo.MatchResult,
+    seconds: float,
+    sgbm: np.ndarray,
+    sgbm_seconds: float,
+    truth: np.ndarray,
+    region: np.ndarray,
+) -> dict:
+    ek = (res.disparity_px - truth)[region]
+    es = (sgbm - truth)[region]
+    both = np.isfinite(ek) & np.isfinite(es)
+    rk = float(np.sqrt(np.mean(ek[both].astype(np.float64) ** 2))) if both.any() else math.nan
+    rs = float(np.sqrt(np.mean(es[both].astype(np.float64) ** 2))) if both.any() else math.nan
+    sig = res.sigma_px[region]
+    return {
+        "case": case,
+        "time_ratio": seconds / sgbm_seconds,
+        "rms_k": rk,
+        "rms_s": rs,
+        "rms_ratio": rs / rk if rk > 0 else math.inf,
+        "valid_k": float(np.isfinite(ek).mean()),
+        "valid_s": float(np.isfinite(es).mean()),
+        "valid_both": float(both.mean()),
+        "rms_sigma": float(np.sqrt(np.nanmean(sig.astype(np.float64) ** 2))),
+        "rejected": res.rejected,
+    }
+
+
 def run_case(
-    case: str, left: np.ndarray, right: np.ndarray, truth: np.ndarray, top: int, threads: int
+    case: str,
+    left: np.ndarray,
+    right: np.ndarray,
+    truth: np.ndarray,
+    top: int,
+    threads: int,
+    versus: list[dict] | None = None,
 ) -> list[dict]:
     rows = []
     region = _region(left.shape, truth, top)
     t0 = time.perf_counter()
     res = stereo.match_pair(left, right, threads=threads)
-    t1 = time.perf_counter()
-    rows.append(_row(case, "kaguyadem", res.disparity_px, truth, region, t1 - t0))
+    kag_seconds = time.perf_counter() - t0
+    rows.append(_row(case, "kaguyadem", res.disparity_px, truth, region, kag_seconds))
     offset = int(res.info["offset_lines_int"])
     for method, name in (
         ("sgbm", "OpenCV SGBM"),
@@ -187,6 +228,10 @@ def run_case(
         t0 = time.perf_counter()
         d = opencv_match(left, right, offset, method)
         rows.append(_row(case, name, d, truth, region, time.perf_counter() - t0))
+        if method == "sgbm" and versus is not None:
+            versus.append(
+                _versus_sgbm(case, res, kag_seconds, d, rows[-1]["seconds"], truth, region)
+            )
     return rows
 
 
@@ -207,13 +252,20 @@ def main() -> None:
     print(f"test image {h + s + 1}x{w} generated in {time.perf_counter() - t0:.1f} s", flush=True)
     rows: list[dict] = []
     left, right = image[:h], image[s : s + h]
+    versus: list[dict] = []
     rows += run_case(
-        f"int {s}", left, right, np.full((h, w), float(s), np.float32), s, args.threads
+        f"int {s}", left, right, np.full((h, w), float(s), np.float32), s, args.threads, versus
     )
     shifted = fourier_shift_lines(image, 0.3)
     right_f = shifted[s : s + h]
     rows += run_case(
-        f"frac {s}.3", left, right_f, np.full((h, w), s + 0.3, np.float32), s + 1, args.threads
+        f"frac {s}.3",
+        left,
+        right_f,
+        np.full((h, w), s + 0.3, np.float32),
+        s + 1,
+        args.threads,
+        versus,
     )
     rng = np.random.default_rng(2)
     noise_l = rng.standard_normal((h, w)).astype(np.float32) * 10.0
@@ -225,6 +277,7 @@ def main() -> None:
         np.full((h, w), s + 0.3, np.float32),
         s + 1,
         args.threads,
+        versus,
     )
     del image, shifted
     try:
@@ -239,7 +292,7 @@ def main() -> None:
         print(f"synthetic pair {sh}x{sw} rendered in {time.perf_counter() - t0:.1f} s", flush=True)
         top = int(math.ceil(pair.d0_px)) + 8
         rows += run_case(
-            "synth pair", pair.tc1_dn, pair.tc2_dn, pair.disparity_px, top, args.threads
+            "synth pair", pair.tc1_dn, pair.tc2_dn, pair.disparity_px, top, args.threads, versus
         )
         # the same against the truth averaged over the 15 px matching window: separates the
         # resolution error (sub-window relief) from the matching error
@@ -248,6 +301,13 @@ def main() -> None:
         num = cv2.blur(np.where(ok > 0, t, 0).astype(np.float32), (15, 15))
         box = np.where(ok > 0, num / np.maximum(cv2.blur(ok, (15, 15)), 1e-6), np.nan)
         rows += run_case("synth (box truth)", pair.tc1_dn, pair.tc2_dn, box, top, args.threads)
+        t0 = time.perf_counter()
+        pair7 = synth.make_pair(7, (1024, 1024))
+        print(f"synthetic pair 7 (1024x1024) rendered in {time.perf_counter() - t0:.1f} s")
+        top7 = int(math.ceil(pair7.d0_px)) + 8
+        rows += run_case(
+            "synth 7", pair7.tc1_dn, pair7.tc2_dn, pair7.disparity_px, top7, args.threads, versus
+        )
     else:
         print("kaguyadem.synth.make_pair not available: no rendered-pair case")
     if not pandora_available():
@@ -264,6 +324,21 @@ def main() -> None:
             f"{r['case']:<18} {r['method']:<18} {r['sd']:8.4f} {r['rms']:8.4f} {r['med']:8.4f} "
             f"{r['p99']:8.4f} {r['invalid']:8.1f} {r['seconds']:8.2f} {r['mpix_s']:7.2f}"
         )
+    print("\nkaguyadem vs OpenCV SGBM (RMS on the pixels valid in both; ratio = SGBM / kaguyadem)")
+    head = (
+        f"{'case':<18} {'time x':>7} {'RMS kag':>8} {'RMS SGBM':>9} {'RMS x':>7} "
+        f"{'valid kag':>9} {'valid SGBM':>10} {'both':>6} {'RMS sigma':>9}"
+    )
+    print(head)
+    print("-" * len(head))
+    for v in versus:
+        print(
+            f"{v['case']:<18} {v['time_ratio']:7.2f} {v['rms_k']:8.4f} {v['rms_s']:9.4f} "
+            f"{v['rms_ratio']:7.1f} {v['valid_k']:9.3f} {v['valid_s']:10.3f} "
+            f"{v['valid_both']:6.3f} {v['rms_sigma']:9.4f}"
+        )
+    for v in versus:
+        print(f"{v['case']}: kaguyadem rejected {v['rejected']}")
 
 
 if __name__ == "__main__":

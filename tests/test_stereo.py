@@ -216,3 +216,144 @@ def test_unmatchable_inputs_raise_pair_error() -> None:
     res = st.match_pair(a, b, estimate_offset=False)
     assert res.info["valid_fraction"] < 0.01  # measured 0.0024
     assert sum(res.rejected.values()) + np.isfinite(res.disparity_px).sum() == a.size
+
+
+# ------------------------------------------------------------------ slopes, sigma, darkness
+def _slanted_pair(
+    shape: tuple[int, int],
+    *,
+    amp_px: float,
+    period_px: float,
+    d0_px: float = 12.4,
+    mean_dn: float = 1200.0,
+    contrast: float = 1.0,
+    noise: bool = True,
+    seed: int = 1,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A consistent pair with a smooth, sloped disparity field and its truth.
+
+    ``left = T`` (a shaded fractal texture, 0.7 px PSF), ``right[y', x] = T(y' + dR(y', x), x)``
+    sampled by a quintic spline (band-limited texture: exact to ~1e-4 px) with
+    ``dR = d0 + amp sin(2 pi y' / P) cos(2 pi x / 1.3 P)``; the truth in the left geometry
+    solves ``y = y' + dR(y')``. Shot + read noise (``DN / 6 + 4``) and integer DN when
+    ``noise``.
+    """
+    from scipy import ndimage
+
+    h, w = shape
+    pad = int(d0_px + amp_px) + 20
+    rng = np.random.default_rng(seed)
+    height = _fractal((h + 2 * pad, w + 2 * pad), 4.0, rng) * 12.0
+    gy, gx = np.gradient(height)
+    tex = np.clip(0.5 - 0.7 * gx - 0.3 * gy, 0.02, None) / np.sqrt(1 + gx**2 + gy**2)
+    tex = cv2.GaussianBlur(tex, (0, 0), 0.7)
+    tex = mean_dn * (1.0 + contrast * (tex / tex.mean() - 1.0))
+    coef = ndimage.spline_filter(tex, order=5)
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+
+    def d_right(y2: np.ndarray) -> np.ndarray:
+        return d0_px + amp_px * np.sin(2 * np.pi * y2 / period_px) * np.cos(
+            2 * np.pi * xx / (1.3 * period_px)
+        )
+
+    left = tex[pad : pad + h, pad : pad + w].copy()
+    right = ndimage.map_coordinates(
+        coef, [yy + d_right(yy) + pad, xx + pad], order=5, prefilter=False
+    )
+    y2 = yy - d0_px
+    for _ in range(30):
+        y2 = yy - d_right(y2)
+    truth = d_right(y2)
+    if noise:
+        for img in (left, right):
+            img += rng.standard_normal(img.shape) * np.sqrt(np.maximum(img, 0) / 6.0 + 4.0)
+            np.round(img, out=img)
+    return left.astype(np.float32), right.astype(np.float32), truth.astype(np.float32)
+
+
+def _band_stats(
+    res: st.MatchResult, truth: np.ndarray, bands: tuple[float, ...], border: int = 24
+) -> list[tuple[float, float, float, float]]:
+    """Per |grad d| band: (valid fraction, RMS error, RMS sigma, share |e| < 2 sigma).
+
+    The error is taken against the truth averaged over the 15 x 15 matching window: the
+    curvature of the field (up to 0.0035 px/px^2 here, ~0.03 px over a window) is a
+    resolution limit of any window matcher, not the slope error tested here.
+    """
+    gy, gx = np.gradient(truth.astype(np.float64))
+    grad = np.hypot(gy, gx)[border:-border, border:-border]
+    box = cv2.blur(truth, (15, 15), borderType=cv2.BORDER_REFLECT_101)
+    e = (res.disparity_px - box)[border:-border, border:-border]
+    s = res.sigma_px[border:-border, border:-border]
+    out = []
+    for lo, hi in zip(bands[:-1], bands[1:], strict=True):
+        m = (grad >= lo) & (grad < hi)
+        ok = m & np.isfinite(e)
+        ee, ss = e[ok], s[ok]
+        out.append(
+            (
+                ok.sum() / m.sum(),
+                float(np.sqrt(np.mean(ee**2))),
+                float(np.sqrt(np.mean(ss**2))),
+                float(np.mean(np.abs(ee) < 2 * ss)),
+            )
+        )
+    return out
+
+
+BANDS = (0.0, 0.05, 0.1, 0.2)
+
+
+def test_affine_windows_follow_slopes() -> None:
+    # demo-sized pair, |grad d| up to ~0.2 px/px, noise-free
+    left, right, truth = _slanted_pair((320, 320), amp_px=8.0, period_px=300.0, noise=False)
+    aff = _band_stats(st.match_pair(left, right, estimate_offset=False), truth, BANDS)
+    flat = _band_stats(
+        st.match_pair(left, right, estimate_offset=False, affine=False), truth, BANDS
+    )
+    for valid, rms, _, _ in aff:
+        assert valid > 0.95
+        assert rms < 0.024  # measured 0.0077, 0.0083, 0.0063 px (bands 0-0.05-0.1-0.2)
+    assert flat[-1][1] > 5 * aff[-1][1]  # fronto-parallel windows: 0.127 px at 0.1-0.2 px/px
+
+
+def test_sigma_is_calibrated_on_noisy_slopes() -> None:
+    # noise-limited: the error is within 1.5 x the predicted sigma in every slope band and
+    # ~95 % of the errors are within 2 sigma (bright and dark, faint texture)
+    for mean_dn, contrast in ((1200.0, 1.0), (200.0, 0.3)):
+        left, right, truth = _slanted_pair(
+            (320, 320), amp_px=8.0, period_px=300.0, mean_dn=mean_dn, contrast=contrast
+        )
+        res = st.match_pair(left, right, estimate_offset=False)
+        for valid, rms, rms_sigma, within in _band_stats(res, truth, BANDS):
+            assert valid > 0.95
+            assert rms < 1.5 * rms_sigma  # measured ratio 1.09-1.22 (DN 1200), 1.10-1.42 (200)
+            assert 0.8 < within < 0.995  # measured 0.89-0.92 (DN 1200), 0.87-0.92 (DN 200)
+
+
+def test_dark_faint_pixels_are_kept() -> None:
+    # DN 200 and a faint texture (window SNR ~1, as dark mare): kept, with a larger sigma
+    left, right, truth = _slanted_pair(
+        (320, 320), amp_px=4.0, period_px=300.0, mean_dn=200.0, contrast=0.17
+    )
+    res = st.match_pair(left, right, estimate_offset=False)
+    e = (res.disparity_px - truth)[24:-24, 24:-24]
+    assert np.isfinite(e).mean() > 0.85  # measured 0.997
+    # measured RMS error 0.137 px, RMS sigma 0.133 px
+    assert float(np.sqrt(np.nanmean(e**2))) < 1.5 * float(np.sqrt(np.nanmean(res.sigma_px**2)))
+    assert sum(res.rejected.values()) + np.isfinite(res.disparity_px).sum() == left.size
+
+
+def test_dark_rendered_mare_is_matched() -> None:
+    synth = pytest.importorskip("kaguyadem.synth")
+    pair = synth.make_pair(
+        11, (256, 256), scene_type="mare", target_mean_dn=200.0, incidence_deg=45.0
+    )
+    res = st.match_pair(pair.tc1_dn, pair.tc2_dn)
+    top = int(np.ceil(pair.d0_px)) + 8
+    region = np.zeros(pair.tc1_dn.shape, bool)
+    region[top:-24, 24:-24] = True
+    region &= np.isfinite(pair.disparity_px)
+    assert np.isfinite(res.disparity_px[region]).mean() > 0.85  # measured 0.98
+    assert set(res.rejected) >= {"no_overlap", "no_data", "left_right_coarse", "outlier"}
+    assert res.info["rejected"] == res.rejected
