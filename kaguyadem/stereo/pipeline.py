@@ -53,12 +53,14 @@ def _match_core(
         sub = np.s_[y0 : y0 + ch, x0 : x0 + cw]
         r_sub, rv_sub = _filled(np.ascontiguousarray(right[:, x0 : x0 + cw]))
         d_init = d0[sub] - np.float32(y0)
+        # the probe only feeds the cross-track fit: fronto-parallel windows (cheaper)
+        p_probe = dataclasses.replace(p, affine=False)
         for _ in range(p.cross_track_rounds):
             with _NumThreads(p.threads):
                 r_shift = shift_columns(r_sub, cross_px) if abs(cross_px) > 1e-3 else r_sub
                 rs_f, rs_v = _filled(r_shift)
                 rs_v &= rv_sub
-                probe = _Refiner(lf[sub], lvalid[sub], rs_f, rs_v, p, noise=noise)
+                probe = _Refiner(lf[sub], lvalid[sub], rs_f, rs_v, p_probe, noise=noise)
             with _NumThreads(1):
                 d_sub, _, _ = probe.run(d_init, cvalid[sub], use_pool)
             del probe
@@ -140,7 +142,7 @@ def match_pair(
     right = _as_image(tc2, "tc2")
     with _NumThreads(p.threads):
         if p.estimate_offset:
-            off = estimate_offset(left, right)
+            off = estimate_offset(left, right, refine_size=256)
         else:
             off = Offset(0.0, 0.0, float("nan"))
     if not p.cross_track:
