@@ -159,6 +159,10 @@ def test_different_heights_and_shape(image: np.ndarray) -> None:
     e = _errors(res.disparity_px, 9)
     assert e.size > 0.7 * left.size and float(np.abs(e).max()) < 0.05
     assert 0 < res.info["valid_fraction"] <= 1
+    d, q, sigma = st.match_with_sigma(left, right)
+    np.testing.assert_array_equal(d, res.disparity_px)
+    np.testing.assert_array_equal(sigma, res.sigma_px)
+    assert (np.isfinite(sigma) == np.isfinite(d)).all() and float(np.nanmax(sigma)) < 0.05
 
 
 def test_params_validation() -> None:

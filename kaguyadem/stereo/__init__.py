@@ -20,22 +20,38 @@ Pipeline of :func:`match_pair` (the workflow's entry point):
    Lanczos) when it exceeds ``min_cross_track_px``.
 5. Sub-pixel refinement on the full-precision DN (:func:`refine_disparity`): dense
    Lucas-Kanade along y with per-window brightness gain and offset (a ZNCC-like model
-   ``right(y - d) = alpha * left(y) + beta``), box-filtered closed-form normal equations,
-   exact B-spline warping of the right image (quintic by default; no 1/32-px quantization
-   as in ``cv2.remap``) with the matching B-spline derivative of the left image (so
-   Gauss-Newton steps neither over- nor undershoot), a first-order term that makes every
+   ``right(y - d(y, x)) = alpha * left(y) + beta``) and, by default (``affine``), a
+   slope-following window: ``d`` is a plane over the window (the disparity and its two
+   gradients are solved for, as in affine-adaptive or slanted-plane refinement), so that
+   the error does not grow with |grad d|. Box-filtered closed-form normal equations (the
+   4 x 4 window system reduced by its Schur complement), exact B-spline warping of the
+   right image (quintic by default; no 1/32-px quantization as in ``cv2.remap``) with the
+   matching B-spline derivative of the left image, a first-order term that makes every
    window behave as if warped by its centre pixel's disparity, step clamping
-   (``max_step_px``), a +-``max_refine_px`` cap around the coarse value and validity tests
-   (window fully valid, texture over noise, gain, convergence, ZNCC, predicted precision,
-   optional refined left-right consistency). It runs in cache-sized tiles on ``threads``
-   threads, a handful of whole-tile OpenCV/numpy operations per iteration.
+   (``max_step_px``) and a +-``max_refine_px`` cap around the coarse value. It runs in
+   cache-sized tiles on ``threads`` threads.
+6. Precision and validity: ``sigma_px`` is the precision predicted from the image noise
+   and gradients (a signal-dependent noise model of the left image, the window residual
+   for both images' noise, and the gradient energy corrected for the noise it carries:
+   errors in variables), not fitted to errors. Pixels are rejected for being wrong, not
+   for being dark; each rejected pixel counts under the first reason that applies
+   (:data:`kaguyadem.stereo.refine.REASONS`, ``MatchResult.rejected``): missing data,
+   singular window system, the coarse left-right check, the refinement cap, gain,
+   convergence (``converge_px + converge_sigma * sigma``), ZNCC, ``max_sigma_px``, the
+   optional refined left-right check (``lr_check="refined"``) and outliers against the
+   5 x 5 median or isolated specks (:func:`kaguyadem.stereo.validity.outlier_mask`).
 
 The returned disparity is relative to the original (uncropped) frames: for a valid pixel,
 ``left[Y, X] ~= right[Y - disparity_px[Y, X], X - info["cross_track_px"]]``.
 
+Resolution: a window matcher measures the disparity averaged over its window; relief
+below the window (15 px) is a resolution limit, not a matching error (on the rendered
+scenes of :mod:`kaguyadem.synth` it is ~0.1-0.25 px RMS against the point truth).
+
 Modules: :mod:`.params` (parameters, result types), :mod:`.offset` (global offset, overlap
-crop), :mod:`.coarse` (SGBM), :mod:`.splines` and :mod:`.refine` (sub-pixel refinement),
-:mod:`.crosstrack` (cross-track offset), :mod:`.pipeline` (:func:`match_pair`).
+crop), :mod:`.coarse` (SGBM), :mod:`.splines`, :mod:`.window` and :mod:`.refine` (sub-pixel
+refinement, precision), :mod:`.validity` (outlier test), :mod:`.crosstrack` (cross-track offset),
+:mod:`.pipeline` (:func:`match_pair`).
 """
 
 from __future__ import annotations
@@ -43,7 +59,7 @@ from __future__ import annotations
 from .crosstrack import shift_columns
 from .offset import crop_to_overlap, estimate_offset
 from .params import MatchParams, MatchResult, Offset, Overlap, make_params
-from .pipeline import match, match_pair, match_with_quality
+from .pipeline import match, match_pair, match_with_quality, match_with_sigma
 from .refine import refine_disparity
 
 __all__ = [
@@ -57,6 +73,7 @@ __all__ = [
     "match",
     "match_pair",
     "match_with_quality",
+    "match_with_sigma",
     "refine_disparity",
     "shift_columns",
 ]

@@ -244,10 +244,11 @@ class MatchResult:
             frames: ``left[Y, X] ~= right[Y - d, X - info["cross_track_px"]]``.
         quality: float32 in [0, 1]: the ZNCC between the left window and the right image
             warped by the refined disparity (0 where invalid).
-        sigma_px: float32 predicted 1-sigma precision of the disparity (px) from the
-            least-squares fit: residual variance times the inverse normal matrix (NaN
-            where invalid). It ignores the correlation of the residuals, so it is a lower
-            bound for compression noise.
+        sigma_px: float32 predicted 1-sigma precision of the disparity (px) from the image
+            noise and gradients (NaN where invalid): the window residual variance (both
+            images' noise) over the window's gradient energy corrected for the noise it
+            carries (see :mod:`kaguyadem.stereo.refine`). It ignores the correlation of
+            the residuals (compression noise) and the relief below the window.
         rejected: pixel counts of TC1 per rejection reason (``no_overlap``: no counterpart
             in TC2 at the global offset, then :data:`kaguyadem.stereo.refine.REASONS`);
             also ``info["rejected"]``.

@@ -218,3 +218,16 @@ def match_with_quality(
     (0 where invalid). See :func:`match_pair`."""
     res = match_pair(left, right, params, **overrides)
     return res.disparity_px, res.quality
+
+
+def match_with_sigma(
+    left: np.ndarray,
+    right: np.ndarray,
+    params: MatchParams | Mapping[str, Any] | None = None,
+    **overrides: Any,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(disparity_px, quality, sigma_px)``; ``sigma_px`` is the predicted 1-sigma precision
+    (px, NaN where invalid; see :class:`~kaguyadem.stereo.params.MatchResult`). See
+    :func:`match_pair`."""
+    res = match_pair(left, right, params, **overrides)
+    return res.disparity_px, res.quality, res.sigma_px
