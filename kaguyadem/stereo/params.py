@@ -39,6 +39,9 @@ class MatchParams:
             ``converge_px + converge_sigma * sigma_px`` (steps at the noise level are not a
             failure).
         min_zncc: minimum ZNCC of the refined window.
+        min_zncc_ratio: the ZNCC must also reach this fraction of the ZNCC that the image
+            noise allows (the noise-free share of the left window variance): dark windows
+            with their low ZNCC are kept, chance matches of unrelated texture are not.
         max_gain_ratio: the window's gain (noise-corrected) must lie within a factor of this
             of the global gain (right over left DN standard deviation).
         min_texture_snr: minimum window DN standard deviation over the image noise (0: no
@@ -82,6 +85,7 @@ class MatchParams:
     converge_px: float = 0.01
     converge_sigma: float = 3.0
     min_zncc: float = 0.1
+    min_zncc_ratio: float = 0.5
     max_gain_ratio: float = 10.0
     min_texture_snr: float = 0.0
     max_sigma_px: float = 1.0
@@ -119,6 +123,8 @@ class MatchParams:
             raise bad(f"sgbm_mode must be one of {sorted(_SGBM_MODES)}, got {self.sgbm_mode!r}")
         if self.iterations < 1:
             raise bad(f"iterations must be >= 1, got {self.iterations}")
+        if not 0 <= self.min_zncc_ratio < 1:
+            raise bad(f"min_zncc_ratio must be in [0, 1), got {self.min_zncc_ratio}")
         if not self.max_gain_ratio > 1:
             raise bad(f"max_gain_ratio must be > 1, got {self.max_gain_ratio}")
         if self.converge_sigma < 0:

@@ -44,11 +44,11 @@ from .window import _window_system
 
 #: rejection reasons of the refinement, in the order they are tested (a pixel counts under
 #: the first that applies): window touches missing data or the image border; no texture
-#: (singular window system, or gradient energy not above the image noise); rejected by the
-#: coarse matcher's left-right / uniqueness check; refinement hit +-max_refine_px (wrong
-#: start); gain outside [g0/4, 4 g0]; last step over converge_px + converge_sigma * sigma;
-#: ZNCC under min_zncc; sigma over max_sigma_px; refined left-right check; outlier against
-#: the neighbourhood median.
+#: (singular window system); rejected by the coarse matcher's left-right / uniqueness
+#: check; refinement hit +-max_refine_px (wrong start); gain outside max_gain_ratio; last
+#: step over converge_px + converge_sigma * sigma; ZNCC under min_zncc or min_zncc_ratio of
+#: what the noise allows; sigma over max_sigma_px; refined left-right check; outlier
+#: against the neighbourhood median or isolated.
 REASONS: tuple[str, ...] = (
     "no_data",
     "no_texture",
@@ -317,7 +317,9 @@ class _Refiner:
             win_ok, np.ones((k, k), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=1
         )
         core = np.s_[y0 - ys : y1 - ys, x0 - xs : x1 - xs]
-        dr, d0r, step, zncc, sigma, a_f = (x[core] for x in (dr, d0r, step, zncc, sigma, a_f))
+        dr, d0r, step, zncc, sigma, a_f, rho_l = (
+            x[core] for x in (dr, d0r, step, zncc, sigma, a_f, rho_l)
+        )
         # rejection reasons, the first that applies (REASONS order)
         code = np.zeros(dr.shape, np.uint8)
 
@@ -333,7 +335,10 @@ class _Refiner:
         g_lo, g_hi = g0 / f32(p.max_gain_ratio), g0 * f32(p.max_gain_ratio)
         reject("gain", ~((a_f > g_lo) & (a_f < g_hi)))
         reject("not_converged", ~(np.abs(step) <= p.converge_px + p.converge_sigma * sigma))
-        reject("low_zncc", ~(zncc >= p.min_zncc))
+        # a correct match reaches the ZNCC that the noise allows (~ 1 / rho_l, the noise-free
+        # share of the window variance); a chance match of unrelated texture does not
+        zncc_min = np.maximum(f32(p.min_zncc), f32(p.min_zncc_ratio) / rho_l)
+        reject("low_zncc", ~(zncc >= zncc_min))
         reject("imprecise", ~(sigma <= p.max_sigma_px))
         np.clip(zncc, 0.0, 1.0, out=zncc)
         dr += cd
