@@ -220,6 +220,11 @@ def test_unmatchable_inputs_raise_pair_error() -> None:
     res = st.match_pair(a, b, estimate_offset=False)
     assert res.info["valid_fraction"] < 0.01  # measured 0.0024
     assert sum(res.rejected.values()) + np.isfinite(res.disparity_px).sum() == a.size
+    # two unrelated textured scenes: chance matches fail the noise-relative ZNCC test; the
+    # workflow refuses pairs with under 5 % matched
+    res = st.match_pair(textured((256, 256), seed=1), textured((256, 256), seed=2))
+    assert res.info["valid_fraction"] < 0.05  # measured 0.015
+    assert res.rejected["low_zncc"] > 0
 
 
 # ------------------------------------------------------------------ slopes, sigma, darkness
