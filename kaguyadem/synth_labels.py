@@ -22,6 +22,9 @@ _EPOCH = _dt.datetime(2007, 10, 19, 0, 0, 0)  # start of the ~100 km circular or
 _ORBIT_PERIOD_S = 7078.0
 _GM_MOON = 4.9028e12
 
+#: SCALING_FACTOR of real TC Level-2B0 products (DN to radiance, W/m^2/um/sr).
+L2B0_SCALING_FACTOR = 0.013
+
 
 def product_id(sensor: str, revolution: int, latitude: float, longitude: float) -> str:
     """Real-style L2B0 stereo product id, e.g. ``TC1W2B0_01_02936N034E0938``."""
@@ -99,7 +102,9 @@ def pair_labels(
             instrument_id=name,
             lines=n_lines,
             line_samples=n_samples,
-            scaling_factor=1.0,
+            # as real L2B0 products: stored DN x 0.013 = radiance (W/m^2/um/sr); every stage
+            # works on the stored DN, so this only exercises the real scaling end to end
+            scaling_factor=L2B0_SCALING_FACTOR,
             offset=0.0,
             invalid_values=DEFAULT_INVALID_VALUES,
             revolution_number=p["revolution"],
