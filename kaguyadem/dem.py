@@ -1,4 +1,4 @@
-"""Digital elevation models from TC stereo disparity: heights, GeoTIFFs, slopes, metrics, plots.
+"""Digital elevation models from TC stereo disparity: heights, slopes, metrics, plots.
 
 Geometry: TC1 and TC2 look ``look_angle_deg`` (15 deg) fore and aft. With disparity ``d`` in
 TC1 geometry (``left[y, x] ~= right[y - d, x]``) the height above the reference surface is
@@ -11,15 +11,18 @@ sign of the height term flips). For real pairs this is a *relative* DEM (absolut
 camera models or LOLA); :func:`remove_plane` takes out the remaining tilt and offset.
 
 Image axis 0 = line (y), axis 1 = sample (x). Height arrays are float32, NaN = invalid.
+
+The GeoTIFF I/O (:func:`write_geotiff`, :func:`read_geotiff`, :func:`lunar_crs`,
+:func:`geotransform_from_corners`, ...) lives in :mod:`kaguyadem.geotiff` and is re-exported
+here: DEMs are Cloud-Optimized GeoTIFFs, float32, NaN nodata, band unit ``m``, longitudes in
+-180..180. :func:`write_hillshade_geotiff` writes the hillshade GeoTIFF beside a hillshade PNG.
 """
 
 from __future__ import annotations
 
 import math
 import os
-import warnings
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -27,6 +30,15 @@ import numpy as np
 from . import atomic
 from .constants import DN_BANDS, TC_LOOK_ANGLE_DEG, dn_band
 from .errors import ImageError, KaguyaDemError
+from .geotiff import (  # noqa: F401 - the GeoTIFF I/O, re-exported (see kaguyadem.geotiff)
+    COG_BLOCK_PX,
+    gcps_from_corners,
+    geotransform_from_corners,
+    lunar_crs,
+    read_geotiff,
+    wrap_longitude_deg,
+    write_geotiff,
+)
 
 #: Slope baselines (m) reported by :func:`dem_metrics`.
 SLOPE_BASELINES_M: tuple[float, ...] = (10.0, 30.0)
@@ -37,10 +49,6 @@ DN_BAND_BOX_PX: int = 32
 #: Band labels in the order of :data:`kaguyadem.constants.DN_BANDS`.
 DN_BAND_NAMES: tuple[str, ...] = ("<155", "155-388", "388-776", ">=776")
 
-_MOON_2000_WKT = (
-    'GEOGCS["Moon 2000",DATUM["D_Moon_2000",SPHEROID["Moon_2000_IAU_IAG",1737400.0,0.0]],'
-    'PRIMEM["Reference_Meridian",0.0],UNIT["Degree",0.0174532925199433]]'
-)
 
 # --------------------------------------------------------------------------- geometry
 
@@ -131,192 +139,6 @@ def remove_plane(height_m: np.ndarray) -> tuple[np.ndarray, tuple[float, float, 
     return out, (float(a), float(b), float(c))
 
 
-# --------------------------------------------------------------------------- GeoTIFF
-
-
-def lunar_crs() -> Any:
-    """A rasterio CRS for the IAU Moon sphere (R = 1737.4 km), geographic lon/lat degrees.
-
-    ``IAU_2015:30100`` when the installed PROJ knows it (PROJ >= 8.2; PROJ 9.7.1 in the
-    project venv does), else the WKT GEOGCS "Moon 2000", else ``+proj=longlat +R=1737400``.
-    """
-    from rasterio.crs import CRS
-    from rasterio.errors import CRSError
-
-    for make in (
-        lambda: CRS.from_user_input("IAU_2015:30100"),
-        lambda: CRS.from_wkt(_MOON_2000_WKT),
-        lambda: CRS.from_proj4("+proj=longlat +R=1737400 +no_defs"),
-    ):
-        try:
-            return make()
-        except CRSError:
-            continue
-    raise KaguyaDemError("the installed PROJ cannot build a lunar CRS")
-
-
-def _unwrap_lon(lon: np.ndarray) -> np.ndarray:
-    return lon[0] + (lon - lon[0] + 180.0) % 360.0 - 180.0
-
-
-def _corner_pixels(shape: Sequence[int]) -> np.ndarray:
-    h, w = int(shape[0]), int(shape[1])
-    return np.array([[0.0, 0.0], [0.0, w], [h, 0.0], [h, w]])  # (row, col): UL, UR, LL, LR
-
-
-def geotransform_from_corners(
-    corners: Sequence[tuple[float, float]], shape: Sequence[int]
-) -> tuple[Any, float]:
-    """Least-squares affine (pixel -> lon, lat) from a label's four corner coordinates.
-
-    ``corners`` are ``(lat, lon)`` in degrees in the order UL, UR, LL, LR, at the pixel
-    corners ``(0,0)``, ``(0,W)``, ``(H,0)``, ``(H,W)`` (``(row, col)``) of an image of
-    ``shape = (H, W)``. Map x = longitude, y = latitude; longitudes are unwrapped relative to
-    UL so that scenes across the 0/360 meridian stay continuous. Returns the
-    ``affine.Affine`` and the largest corner misfit in degrees (0 for a parallelogram).
-    """
-    from affine import Affine
-
-    pts = np.asarray(corners, dtype=np.float64)
-    if pts.shape != (4, 2) or not np.all(np.isfinite(pts)):
-        raise KaguyaDemError(f"need four finite (lat, lon) corners, got {np.asarray(corners)!r}")
-    lat, lon = pts[:, 0], _unwrap_lon(pts[:, 1])
-    rc = _corner_pixels(shape)
-    design = np.column_stack([rc[:, 1], rc[:, 0], np.ones(4)])  # col, row, 1
-    (a, b, c), *_ = np.linalg.lstsq(design, lon, rcond=None)
-    (d, e, f), *_ = np.linalg.lstsq(design, lat, rcond=None)
-    fit = design @ np.column_stack([[a, b, c], [d, e, f]])
-    residual = float(np.max(np.hypot(fit[:, 0] - lon, fit[:, 1] - lat)))
-    return Affine(a, b, c, d, e, f), residual
-
-
-def gcps_from_corners(corners: Sequence[tuple[float, float]], shape: Sequence[int]) -> list[Any]:
-    """Four rasterio ground control points (UL, UR, LL, LR) for :func:`write_geotiff`.
-
-    Same conventions as :func:`geotransform_from_corners`; use them where the corner misfit of
-    an affine is too large (e.g. near the poles).
-    """
-    from rasterio.control import GroundControlPoint
-
-    pts = np.asarray(corners, dtype=np.float64)
-    if pts.shape != (4, 2):
-        raise KaguyaDemError(f"need four (lat, lon) corners, got {np.asarray(corners)!r}")
-    lon = _unwrap_lon(pts[:, 1])
-    ids = ("UL", "UR", "LL", "LR")
-    return [
-        GroundControlPoint(row=r, col=c, x=float(x), y=float(y), id=i)
-        for (r, c), x, y, i in zip(_corner_pixels(shape), lon, pts[:, 0], ids, strict=True)
-    ]
-
-
-def _overview_factors(shape: tuple[int, int]) -> list[int]:
-    """2, 4, 8 as long as the overview keeps at least 8 pixels on its short side."""
-    return [f for f in (2, 4, 8) if min(shape) // f >= 8]
-
-
-def write_geotiff(
-    path: str | os.PathLike,
-    array: np.ndarray,
-    *,
-    transform: Any | None = None,
-    gcps: Sequence[Any] | None = None,
-    crs: Any | None = None,
-    nodata: float = -32768.0,
-    overviews: bool = True,
-    tags: dict[str, Any] | None = None,
-) -> None:
-    """Write a float32 GeoTIFF atomically (tiled 256, deflate + predictor 3, overviews).
-
-    ``array`` is 2-D (one band) or ``(bands, H, W)``; NaN is written as ``nodata``.
-    Georeferencing is an affine ``transform`` or ``gcps`` (not both); ``crs`` defaults to
-    :func:`lunar_crs` when either is given. Overviews 2, 4, 8 (average resampling, nodata
-    aware) are built where the image keeps >= 8 px on its short side. ``tags`` become GDAL
-    metadata items (values stringified). Raises :class:`KaguyaDemError` naming the file or
-    folder on failure.
-    """
-    import rasterio
-    from rasterio.enums import Resampling
-    from rasterio.errors import NotGeoreferencedWarning, RasterioError
-
-    data = np.asarray(array, dtype=np.float32)
-    if data.ndim == 2:
-        data = data[None]
-    if data.ndim != 3 or data.shape[1] == 0 or data.shape[2] == 0:
-        raise ImageError(f"write_geotiff needs a 2-D or (bands, H, W) array, got {data.shape}")
-    if transform is not None and gcps is not None:
-        raise KaguyaDemError("give either transform or gcps, not both", path)
-    if crs is None and (transform is not None or gcps is not None):
-        crs = lunar_crs()
-    nodata = float(nodata)
-    data = np.where(np.isnan(data), np.float32(nodata), data) if not np.isnan(nodata) else data
-    bands, h, w = data.shape
-    profile: dict[str, Any] = {
-        "driver": "GTiff",
-        "width": w,
-        "height": h,
-        "count": bands,
-        "dtype": "float32",
-        "nodata": nodata,
-        "tiled": True,
-        "blockxsize": 256,
-        "blockysize": 256,
-        "compress": "deflate",
-        "predictor": 3,
-        "BIGTIFF": "IF_SAFER",
-    }
-    if transform is not None:
-        profile["transform"] = transform
-    if gcps is not None:
-        profile["gcps"] = list(gcps)
-    if crs is not None and (transform is not None or gcps is not None):
-        profile["crs"] = crs
-    with atomic.atomic_path(path, suffix=".tif") as tmp:
-        try:
-            with rasterio.Env(GDAL_PAM_ENABLED="NO"), warnings.catch_warnings():
-                warnings.simplefilter("ignore", NotGeoreferencedWarning)  # pixel-only rasters
-                with rasterio.open(tmp, "w", **profile) as dst:
-                    dst.write(data)
-                    if tags:
-                        dst.update_tags(**{str(k): str(v) for k, v in tags.items()})
-                    factors = _overview_factors((h, w)) if overviews else []
-                    if factors:
-                        dst.build_overviews(factors, Resampling.average)
-                        dst.update_tags(ns="rio_overview", resampling="average")
-        except RasterioError as exc:
-            raise KaguyaDemError(f"cannot write GeoTIFF ({exc})", path) from exc
-
-
-def read_geotiff(path: str | os.PathLike) -> tuple[np.ndarray, dict[str, Any]]:
-    """Read a GeoTIFF: float32 array (2-D for one band) with NaN for nodata, and its profile.
-
-    The profile is rasterio's (``crs``, ``transform``, ``nodata``, ...) plus ``gcps`` and
-    ``gcps_crs``, ``overviews`` (factors of band 1) and ``tags``.
-    """
-    import rasterio
-    from rasterio.errors import NotGeoreferencedWarning, RasterioError
-
-    path = Path(path)
-    if not path.is_file():
-        raise ImageError("GeoTIFF not found", path)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", NotGeoreferencedWarning)
-            src = rasterio.open(path)
-        with src:
-            data = src.read().astype(np.float32)
-            profile = dict(src.profile)
-            gcps, gcps_crs = src.gcps
-            profile["gcps"], profile["gcps_crs"] = list(gcps or []), gcps_crs
-            profile["overviews"] = src.overviews(1)
-            profile["tags"] = src.tags()
-            nodata = src.nodata
-    except RasterioError as exc:
-        raise ImageError(f"cannot read GeoTIFF ({exc})", path) from exc
-    if nodata is not None and not np.isnan(nodata):
-        data[data == np.float32(nodata)] = np.nan
-    return (data[0] if data.shape[0] == 1 else data), profile
-
-
 # --------------------------------------------------------------------------- terrain
 
 
@@ -394,6 +216,55 @@ def hillshade(
     light = (math.sin(az) * math.cos(alt), math.cos(az) * math.cos(alt), math.sin(alt))
     shade = (-dz_de * light[0] - dz_dn * light[1] + light[2]) / np.sqrt(1.0 + dz_de**2 + dz_dn**2)
     return np.clip(shade, 0.0, 1.0).astype(np.float32)
+
+
+def hillshade_bytes(shade: np.ndarray) -> np.ndarray:
+    """A hillshade in ``[0, 1]`` (NaN = no data) as uint8 ``1..255``, 0 for no data.
+
+    The convention of ``gdaldem hillshade`` (Byte, nodata 0).
+    """
+    s = np.asarray(shade, dtype=np.float64)
+    out = np.zeros(s.shape, dtype=np.uint8)
+    ok = np.isfinite(s)
+    out[ok] = np.rint(1.0 + 254.0 * np.clip(s[ok], 0.0, 1.0)).astype(np.uint8)
+    return out
+
+
+def write_hillshade_geotiff(
+    path: str | os.PathLike,
+    dems: dict[str, np.ndarray],
+    spacing_m: float,
+    *,
+    transform: Any | None = None,
+    gcps: Sequence[Any] | None = None,
+    crs: Any | None = None,
+    azimuth_deg: float = 315.0,
+    altitude_deg: float = 45.0,
+) -> None:
+    """Hillshades of one or more DEMs of one grid as a Byte COG, one band per DEM.
+
+    The GeoTIFF beside a hillshade PNG (:func:`plot_hillshades`): band ``i``
+    is :func:`hillshade` of the ``i``-th DEM of ``dems`` (heights in m, grid spacing
+    ``spacing_m``), stored as :func:`hillshade_bytes` (1..255, nodata 0, no stretch), the
+    band description is its key. Georeferencing as in :func:`write_geotiff`; the light's
+    azimuth and altitude are written as tags.
+    """
+    if not dems:
+        raise KaguyaDemError("write_hillshade_geotiff needs at least one DEM", path)
+    shades = [hillshade(z, spacing_m, azimuth_deg, altitude_deg) for z in dems.values()]
+    if len({s.shape for s in shades}) != 1:
+        raise ImageError(f"DEMs of different shapes: {[s.shape for s in shades]}")
+    write_geotiff(
+        path,
+        np.stack([hillshade_bytes(s) for s in shades]),
+        transform=transform,
+        gcps=gcps,
+        crs=crs,
+        nodata=0.0,
+        tags={"azimuth_deg": azimuth_deg, "altitude_deg": altitude_deg, "spacing_m": spacing_m},
+        descriptions=list(dems),
+        dtype="uint8",
+    )
 
 
 # --------------------------------------------------------------------------- metrics

@@ -1,8 +1,9 @@
-"""Tests for kaguyadem.dem: geometry, GeoTIFF I/O, slopes, metrics and plots."""
+"""Tests for kaguyadem.dem and kaguyadem.geotiff: geometry, COG I/O, slopes, metrics, plots."""
 
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 import pandas as pd
@@ -113,29 +114,149 @@ def test_geotransform_from_corners_reproduces_corners():
     assert residual < 1e-9 and t.a == pytest.approx(0.002)
 
 
-def test_geotiff_round_trip_crs_nodata_overviews(tmp_path):
-    height = _terrain((300, 280))
+def _tiff_ifds(path):
+    """(offset, tags) of every IFD of a TIFF or BigTIFF, in file order of the IFD chain.
+
+    ``tags`` maps the tag number to its tuple of integer values (only integer types read).
+    """
+    data = path.read_bytes()
+    order = {b"II": "<", b"MM": ">"}[data[:2]]
+    magic = struct.unpack(order + "H", data[2:4])[0]
+    big = magic == 43
+    assert magic in (42, 43), f"{path}: not a TIFF"
+    sizes = {1: "B", 3: "H", 4: "I", 16: "Q"}  # BYTE, SHORT, LONG, LONG8
+    offset = struct.unpack(order + ("Q" if big else "I"), data[8:16] if big else data[4:8])[0]
+    ifds = []
+    while offset:
+        n_fmt, entry, next_fmt = ("Q", 20, "Q") if big else ("H", 12, "I")
+        n = struct.unpack_from(order + n_fmt, data, offset)[0]
+        head = 8 if big else 2
+        tags = {}
+        for i in range(n):
+            pos = offset + head + i * entry
+            if big:
+                tag, typ, count = struct.unpack_from(order + "HHQ", data, pos)
+                value_pos, inline = pos + 12, 8
+            else:
+                tag, typ, count = struct.unpack_from(order + "HHI", data, pos)
+                value_pos, inline = pos + 8, 4
+            if typ not in sizes:
+                continue
+            fmt = order + sizes[typ] * count
+            if struct.calcsize(fmt) > inline:
+                value_pos = struct.unpack_from(order + ("Q" if big else "I"), data, value_pos)[0]
+            tags[tag] = struct.unpack_from(fmt, data, value_pos)
+        ifds.append((offset, tags))
+        offset = struct.unpack_from(order + next_fmt, data, offset + head + n * entry)[0]
+    return ifds
+
+
+def cog_problems(path):
+    """Why ``path`` is not a Cloud-Optimized GeoTIFF (empty list: it is one).
+
+    The checks of GDAL's ``validate_cloud_optimized_geotiff.py``, re-implemented on the
+    raw IFDs: the file is tiled; the main image's IFD comes first and near the start; every
+    IFD precedes every tile's data; the overviews (in IFD order, largest first) have their
+    data stored from the smallest to the largest, all before the full-resolution image;
+    the tiles of each level are in increasing file order. Plus GDAL's ``LAYOUT=COG`` flag.
+    """
+    problems = []
+    ifds = _tiff_ifds(path)
+    images = [(off, t) for off, t in ifds if not (t.get(254, (0,))[0] & 4)]  # no masks
+    first_data = []
+    for level, (off, tags) in enumerate(images):
+        if 322 not in tags or 324 not in tags:
+            problems.append(f"IFD {level} is not tiled")
+            continue
+        offsets = [o for o in tags[324] if o]
+        if offsets != sorted(offsets):
+            problems.append(f"IFD {level}: tiles not in increasing file order")
+        first_data.append(min(offsets) if offsets else None)
+        if off > min(o for o in tags[324] if o):
+            problems.append(f"IFD {level} is after image data")
+    if ifds[0][0] > 1024:
+        problems.append(f"main IFD at byte {ifds[0][0]}, not at the start of the file")
+    if [o for o, _ in ifds] != sorted(o for o, _ in ifds):
+        problems.append("IFDs not in increasing file order")
+    widths = [t.get(256, (0,))[0] for _, t in images]
+    if widths != sorted(widths, reverse=True):
+        problems.append("overviews not from the largest to the smallest")
+    starts = [s for s in first_data if s is not None]
+    if starts != sorted(starts, reverse=True):
+        problems.append("image data not stored from the smallest overview to the main image")
+    with rasterio.open(path) as src:
+        if src.tags(ns="IMAGE_STRUCTURE").get("LAYOUT") != "COG":
+            problems.append("GDAL does not report LAYOUT=COG")
+    return problems
+
+
+def _plain_tiled_geotiff(path, array):
+    """A tiled GeoTIFF with overviews added afterwards (their IFDs and data at the end)."""
+    from rasterio.enums import Resampling
+
+    with rasterio.open(
+        path,
+        "w",
+        driver="GTiff",
+        width=array.shape[1],
+        height=array.shape[0],
+        count=1,
+        dtype="float32",
+        tiled=True,
+        blockxsize=256,
+        blockysize=256,
+        compress="deflate",
+    ) as dst:
+        dst.write(array[None])
+        dst.build_overviews([2, 4], Resampling.average)
+
+
+def test_cog_validator_rejects_a_plain_tiled_geotiff(tmp_path):
+    height = _terrain((600, 560))
+    _plain_tiled_geotiff(tmp_path / "plain.tif", height)
+    problems = cog_problems(tmp_path / "plain.tif")
+    # the old writer's layout: overview IFDs and data after the main image
+    assert any("smallest overview" in p for p in problems), problems
+    assert any("LAYOUT=COG" in p for p in problems), problems
+    dem.write_geotiff(tmp_path / "cog.tif", height)
+    assert cog_problems(tmp_path / "cog.tif") == []
+
+
+def test_geotiff_is_cog_with_crs_nan_nodata_unit_and_overviews(tmp_path):
+    height = _terrain((600, 560))
     height[10:20, 30:50] = np.nan
     transform, _ = dem.geotransform_from_corners(CORNERS, height.shape)
     path = tmp_path / "dem.tif"
-    dem.write_geotiff(path, height, transform=transform, tags={"PRODUCT": "unit-test"})
+    dem.write_geotiff(
+        path, height, transform=transform, tags={"PRODUCT": "unit-test", "units": "m"}
+    )
     back, profile = dem.read_geotiff(path)
     assert back.dtype == np.float32 and back.shape == height.shape
     np.testing.assert_array_equal(np.isnan(back), np.isnan(height))
     np.testing.assert_array_equal(back[~np.isnan(back)], height[~np.isnan(height)])
-    assert profile["nodata"] == -32768.0
+    assert math.isnan(profile["nodata"])
     assert profile["crs"] == dem.lunar_crs() and profile["crs"].is_geographic
     assert "1737400" in profile["crs"].to_wkt()
     assert profile["transform"].almost_equals(transform)
-    assert profile["overviews"] == [2, 4, 8]
+    # the COG driver halves until the overview fits one 256 px tile: 300x280, 150x140
+    assert profile["overviews"] == [2, 4]
     assert profile["tags"]["PRODUCT"] == "unit-test"
+    assert profile["units"] == ("m",) and profile["layout"] == "COG"
+    assert cog_problems(path) == []
     with rasterio.open(path) as src:
         structure = src.tags(ns="IMAGE_STRUCTURE")
         assert structure["COMPRESSION"] == "DEFLATE" and structure["PREDICTOR"] == "3"
         assert src.block_shapes == [(256, 256)] and src.dtypes == ("float32",)
-        raw = src.read(1)
-        assert np.sum(raw == -32768.0) == 200
+        assert np.isnan(src.read(1)).sum() == 200  # NaN on disk, no sentinel
+        # the 2x overview (nodata-aware average) is NaN where its source pixels all are
+        ovr = src.read(1, out_shape=(300, 280))
+        assert np.isfinite(ovr[6:9, 16:24]).sum() < ovr[6:9, 16:24].size
     assert [p.name for p in tmp_path.iterdir()] == ["dem.tif"]  # no temp or sidecar left
+    # an explicit unit wins over the tag; a finite nodata is still possible
+    dem.write_geotiff(path, height, units="px", nodata=-32768.0, overviews=False)
+    back, profile = dem.read_geotiff(path)
+    assert profile["units"] == ("px",) and profile["nodata"] == -32768.0
+    assert profile["overviews"] == [] and np.isnan(back[15, 40]) and cog_problems(path) == []
 
 
 def test_geotiff_gcps_small_and_multiband(tmp_path):
@@ -144,19 +265,91 @@ def test_geotiff_gcps_small_and_multiband(tmp_path):
     dem.write_geotiff(tmp_path / "g.tif", small, gcps=gcps)
     back, profile = dem.read_geotiff(tmp_path / "g.tif")
     np.testing.assert_array_equal(back, small)
-    assert profile["overviews"] == []  # too small for a 2x overview with >= 8 px
+    assert profile["overviews"] == []  # smaller than one tile
     assert len(profile["gcps"]) == 4 and profile["gcps_crs"] == dem.lunar_crs()
     lr = profile["gcps"][3]
     assert (lr.row, lr.col, lr.x, lr.y) == (12, 30, 30.5, 9.3)
+    assert cog_problems(tmp_path / "g.tif") == []
     stack = np.stack([small, 2 * small])
-    dem.write_geotiff(tmp_path / "m.tif", stack, overviews=False)
+    dem.write_geotiff(
+        tmp_path / "m.tif", stack, overviews=False, descriptions=["residual", "uncertainty"]
+    )
     back, _ = dem.read_geotiff(tmp_path / "m.tif")
     assert back.shape == (2, 12, 30)
     np.testing.assert_array_equal(back[1], 2 * small)
+    with rasterio.open(tmp_path / "m.tif") as src:
+        assert src.descriptions == ("residual", "uncertainty")
     with pytest.raises(KaguyaDemError):
         dem.write_geotiff(
             tmp_path / "x.tif", small, transform=rasterio.Affine.identity(), gcps=gcps
         )
+    with pytest.raises(KaguyaDemError):
+        dem.write_geotiff(tmp_path / "x.tif", small, descriptions=["a", "b"])
+    with pytest.raises(ImageError):
+        dem.write_geotiff(tmp_path / "x.tif", small, dtype="uint8")  # not integers
+    assert not (tmp_path / "x.tif").exists()
+
+
+def test_longitudes_are_written_in_minus_180_to_180():
+    np.testing.assert_allclose(
+        dem.wrap_longitude_deg([0.0, 179.9, 180.0, 270.0, 359.9, -190.0]),
+        [0.0, 179.9, -180.0, -90.0, -0.1, 170.0],
+        atol=1e-9,
+    )
+    east = [(lat, lon + 180.0) for lat, lon in CORNERS]  # 210.0 .. 210.6 east = -150 .. -149.4
+    t, _ = dem.geotransform_from_corners(east, (400, 300))
+    assert t.c == pytest.approx(-150.0) and (t @ (300, 400))[0] == pytest.approx(-149.5)
+    gcps = dem.gcps_from_corners(east, (400, 300))
+    assert [g.x for g in gcps] == pytest.approx([-150.0, -149.4, -150.1, -149.5])
+    # across 0/360: continuous, UL in [-180, 180)
+    wrap = [(1.0, 359.9), (1.0, 0.1), (0.0, 359.9), (0.0, 0.1)]
+    t, _ = dem.geotransform_from_corners(wrap, (100, 100))
+    assert t.c == pytest.approx(-0.1) and (t @ (100, 0))[0] == pytest.approx(0.1)
+    # across 180: continuous past 180 rather than a jump to -180
+    date_line = [(1.0, 179.9), (1.0, 180.1), (0.0, 179.9), (0.0, 180.1)]
+    t, _ = dem.geotransform_from_corners(date_line, (100, 100))
+    assert t.c == pytest.approx(179.9) and t.a == pytest.approx(0.002)
+
+
+def test_hillshade_geotiff_beside_the_png(tmp_path):
+    ref = _terrain((300, 270), seed=4)
+    noisy = ref + np.random.default_rng(2).normal(0, 3, ref.shape).astype(np.float32)
+    noisy[:5] = np.nan
+    transform, _ = dem.geotransform_from_corners(CORNERS, ref.shape)
+    path = tmp_path / "hillshade.tif"
+    dem.write_hillshade_geotiff(
+        path, {"compressed": noisy, "reference": ref}, 10.0, transform=transform
+    )
+    assert cog_problems(path) == []
+    with rasterio.open(path) as src:
+        assert src.dtypes == ("uint8", "uint8") and src.nodata == 0
+        assert src.descriptions == ("compressed", "reference")
+        assert src.crs == dem.lunar_crs() and src.transform.almost_equals(transform)
+        raw = src.read()
+    expected = dem.hillshade_bytes(dem.hillshade(ref, 10.0))
+    np.testing.assert_array_equal(raw[1], expected)
+    assert raw[1].min() >= 1  # 0 is reserved for no data
+    # NaN heights (and their gradient neighbours) are no data
+    assert (raw[0][:5] == 0).all() and (raw[0][6:] > 0).all()
+    np.testing.assert_array_equal(
+        dem.hillshade_bytes(np.array([0.0, 0.5, 1.0, np.nan])), [1, 128, 255, 0]
+    )
+    with pytest.raises(ImageError):
+        dem.write_hillshade_geotiff(tmp_path / "x.tif", {"a": ref, "b": ref[:10]}, 10.0)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["hillshade.tif"]
+
+
+def test_synthetic_truth_dem_is_a_cog_in_metres(tmp_path):
+    from kaguyadem import synth
+
+    pair = synth.make_pair(3, (64, 64))
+    paths = synth.write_pair(pair, tmp_path)
+    for key, unit in (("truth_dem", "m"), ("truth_disparity", "px")):
+        assert cog_problems(paths[key]) == [], key
+        back, profile = dem.read_geotiff(paths[key])
+        assert math.isnan(profile["nodata"]) and profile["units"] == (unit,)
+        assert profile["crs"] == dem.lunar_crs() and profile["dtype"] == "float32"
+        assert -180.0 <= profile["transform"].c < 180.0
 
 
 def test_lunar_crs_is_moon_sphere():
