@@ -1,20 +1,41 @@
-"""Small figures shared by several stages (all saved atomically as PNG).
+"""Small figures shared by several stages (all saved atomically, PNG or JPEG by suffix).
 
 :func:`disparity_preview` is drawn with OpenCV rather than matplotlib: the workflow makes one
 per disparity map (pairs x 33 variants), and matplotlib's layout and rendering cost ~1 s a
-figure, more than matching a demo-sized pair.
+figure, more than matching a demo-sized pair. Previews are thumbnails (panels of
+:data:`PREVIEW_PANEL_PX` px); the HTML report shows :func:`disparity_sheet` instead, one
+image per pair with every variant's difference to the uncompressed disparity, so that the
+report stays small (165 full-size previews made 94 MB of a 146 MB report).
+
+OpenCV is imported on first use, so ``import kaguyadem.plots`` costs nothing.
 """
 
 from __future__ import annotations
 
+import math
 import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
 
-import cv2
 import numpy as np
 
 from . import atomic
+from .errors import ImageError, KaguyaDemError
 
-_COLORMAPS = {"gray": None, "viridis": cv2.COLORMAP_VIRIDIS, "magma": cv2.COLORMAP_MAGMA}
+#: Width (px) of each panel of :func:`disparity_preview`.
+PREVIEW_PANEL_PX: int = 200
+
+#: JPEG quality of the figures written with a ``.jpg``/``.jpeg`` suffix.
+JPEG_QUALITY: int = 85
+
+_FONT_SCALE = 0.4
+
+
+def _cv2() -> Any:
+    import cv2
+
+    return cv2
 
 
 def _stretch(image: np.ndarray, lo: float = 1.0, hi: float = 99.0) -> tuple[float, float]:
@@ -25,46 +46,109 @@ def _stretch(image: np.ndarray, lo: float = 1.0, hi: float = 99.0) -> tuple[floa
     return float(a), float(b if b > a else a + 1.0)
 
 
+def _diverging_lut() -> np.ndarray:
+    """A 256-entry blue-white-red BGR lookup table (negative blue, zero white, positive red)."""
+    t = np.linspace(-1.0, 1.0, 256)
+    blue = np.array([180.0, 90.0, 30.0])  # BGR of a dark blue
+    red = np.array([40.0, 40.0, 200.0])  # BGR of a dark red
+    white = np.array([255.0, 255.0, 255.0])
+    lut = np.where(
+        (t < 0)[:, None],
+        white + (-t)[:, None] * (blue - white),
+        white + t[:, None] * (red - white),
+    )
+    return np.rint(lut).astype(np.uint8).reshape(256, 1, 3)
+
+
 def _colour(values: np.ndarray, vmin: float, vmax: float, cmap: str) -> np.ndarray:
-    """float image -> BGR uint8 with a colour map; NaN -> white."""
+    """float image -> BGR uint8 with a colour map; NaN -> white (grey for ``diverging``)."""
+    cv2 = _cv2()
     scaled = np.clip((np.nan_to_num(values, nan=vmin) - vmin) / (vmax - vmin), 0, 1)
     grey = (scaled * 255).astype(np.uint8)
-    code = _COLORMAPS[cmap]
-    bgr = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR) if code is None else cv2.applyColorMap(grey, code)
-    bgr[~np.isfinite(values)] = 255
+    if cmap == "gray":
+        bgr = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+    elif cmap == "diverging":
+        bgr = cv2.applyColorMap(grey, _diverging_lut())
+    else:
+        code = {"viridis": cv2.COLORMAP_VIRIDIS, "magma": cv2.COLORMAP_MAGMA}[cmap]
+        bgr = cv2.applyColorMap(grey, code)
+    bgr[~np.isfinite(values)] = 160 if cmap == "diverging" else 255
     return bgr
 
 
-def _panel(title: str, values: np.ndarray, cmap: str, unit: str, width: int) -> np.ndarray:
-    vmin, vmax = _stretch(values)
-    scale = width / values.shape[1]
-    height = max(1, int(round(values.shape[0] * scale)))
-    img = cv2.resize(
-        _colour(values, vmin, vmax, cmap), (width, height), interpolation=cv2.INTER_NEAREST
+def _text(image: np.ndarray, text: str, xy: tuple[int, int], scale: float = _FONT_SCALE) -> None:
+    cv2 = _cv2()
+    cv2.putText(image, text, xy, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 1, cv2.LINE_AA)
+
+
+def _text_width(text: str, scale: float = _FONT_SCALE) -> int:
+    cv2 = _cv2()
+    (width, _), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+    return int(width)
+
+
+def _resized(bgr: np.ndarray, width: int) -> np.ndarray:
+    """``bgr`` scaled to ``width`` px wide (area averaging when shrinking)."""
+    cv2 = _cv2()
+    height = max(1, int(round(bgr.shape[0] * width / bgr.shape[1])))
+    shrink = width < bgr.shape[1]
+    return cv2.resize(
+        bgr, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_NEAREST
     )
-    head = np.full((34, width, 3), 255, np.uint8)
-    valid = 100.0 * float(np.isfinite(values).mean())
-    cv2.putText(
-        head,
-        f"{title} ({valid:.0f}% valid)",
-        (4, 22),
-        cv2.FONT_HERSHEY_SIMPLEX,
-        0.5,
-        (0, 0, 0),
-        1,
-        cv2.LINE_AA,
-    )
-    bar = _colour(np.tile(np.linspace(vmin, vmax, width), (12, 1)), vmin, vmax, cmap)
-    foot = np.full((22, width, 3), 255, np.uint8)
-    cv2.putText(
-        foot, f"{vmin:.4g}", (2, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA
-    )
-    right = f"{vmax:.4g} {unit}".strip()
-    (tw, _), _ = cv2.getTextSize(right, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)
-    cv2.putText(
-        foot, right, (width - tw - 2, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA
-    )
-    return np.vstack([head, img, bar, foot])
+
+
+def _colour_bar(vmin: float, vmax: float, cmap: str, unit: str, width: int) -> np.ndarray:
+    bar = _colour(np.tile(np.linspace(vmin, vmax, width), (10, 1)), vmin, vmax, cmap)
+    foot = np.full((18, width, 3), 255, np.uint8)
+    _text(foot, f"{vmin:.3g}", (2, 13))
+    right = f"{vmax:.3g} {unit}".strip()
+    _text(foot, right, (width - _text_width(right) - 2, 13))
+    return np.vstack([bar, foot])
+
+
+def _panel(
+    title: str,
+    values: np.ndarray,
+    cmap: str,
+    unit: str,
+    width: int,
+    limits: tuple[float, float] | None = None,
+) -> np.ndarray:
+    vmin, vmax = limits if limits is not None else _stretch(values)
+    img = _resized(_colour(values, vmin, vmax, cmap), width)
+    head = np.full((22, width, 3), 255, np.uint8)
+    _text(head, title, (3, 15))
+    return np.vstack([head, img, _colour_bar(vmin, vmax, cmap, unit, width)])
+
+
+def _encode(path: str | os.PathLike, bgr: np.ndarray) -> None:
+    """Write ``bgr`` as PNG, or as JPEG (:data:`JPEG_QUALITY`) for a .jpg/.jpeg path."""
+    cv2 = _cv2()
+    suffix = Path(path).suffix.lower()
+    if suffix in (".jpg", ".jpeg"):
+        ok, data = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    elif suffix == ".png":
+        ok, data = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, 6])
+    else:
+        raise KaguyaDemError(f"figure must be .png, .jpg or .jpeg, not {suffix!r}", path)
+    if not ok:  # pragma: no cover - OpenCV always encodes uint8 BGR
+        raise RuntimeError("image encoding failed")
+    atomic.write_bytes(path, data.tobytes())
+
+
+def _row(panels: Sequence[np.ndarray], gap: int = 6) -> np.ndarray:
+    height = max(p.shape[0] for p in panels)
+    row: list[np.ndarray] = []
+    for p in panels:
+        pad = np.full((height - p.shape[0], p.shape[1], 3), 255, np.uint8)
+        row += [np.vstack([p, pad]), np.full((height, gap, 3), 255, np.uint8)]
+    return np.hstack(row[:-1])
+
+
+def _with_title(body: np.ndarray, title: str) -> np.ndarray:
+    header = np.full((24, body.shape[1], 3), 255, np.uint8)
+    _text(header, title, (4, 17), 0.5)
+    return np.vstack([header, body])
 
 
 def disparity_preview(
@@ -74,25 +158,90 @@ def disparity_preview(
     quality: np.ndarray | None = None,
     *,
     title: str = "",
-    width: int = 360,
+    width: int = PREVIEW_PANEL_PX,
 ) -> None:
-    """TC1 | disparity (px) | quality side by side, each with its colour scale (1-99 %)."""
+    """Thumbnail: TC1 | disparity (px) | quality side by side, each with its 1-99 % scale.
+
+    Each panel is ``width`` px wide (area-averaged when the image is larger). The format
+    follows the suffix of ``path``: ``.png`` (lossless) or ``.jpg`` (quality
+    :data:`JPEG_QUALITY`, ~3x smaller for noisy maps).
+    """
+    valid = 100.0 * float(np.isfinite(disparity_px).mean())
     panels = [
         _panel("TC1", dn, "gray", "DN", width),
-        _panel("disparity", disparity_px, "viridis", "px", width),
+        _panel(f"disparity ({valid:.0f}% valid)", disparity_px, "viridis", "px", width),
     ]
     if quality is not None:
         panels.append(_panel("quality", quality, "magma", "", width))
-    height = max(p.shape[0] for p in panels)
-    gap = np.full((height, 8, 3), 255, np.uint8)
-    row = []
-    for p in panels:
-        pad = np.full((height - p.shape[0], width, 3), 255, np.uint8)
-        row += [np.vstack([p, pad]), gap]
-    body = np.hstack(row[:-1])
-    header = np.full((30, body.shape[1], 3), 255, np.uint8)
-    cv2.putText(header, title, (6, 21), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
-    ok, png = cv2.imencode(".png", np.vstack([header, body]))
-    if not ok:  # pragma: no cover - OpenCV always encodes uint8 BGR
-        raise RuntimeError("PNG encoding failed")
-    atomic.write_bytes(path, png.tobytes())
+    _encode(path, _with_title(_row(panels), title))
+
+
+def disparity_sheet(
+    path: str | os.PathLike,
+    disparities_px: Mapping[str, np.ndarray],
+    *,
+    reference: str = "uncompressed",
+    title: str = "",
+    tile_px: int = 128,
+    columns: int = 8,
+) -> dict[str, float]:
+    """One image of a pair's disparity maps: the reference, then each variant minus it.
+
+    The first tile is ``disparities_px[reference]`` (viridis, 1-99 % stretch); every other
+    tile is that variant's difference to the reference (blue-white-red, one symmetric scale
+    for all: +- the 99th percentile of |difference| pooled over the variants; grey where
+    either map is NaN), titled with its name and RMS difference in px. Tiles are ``tile_px`` wide,
+    ``columns`` to a row. Format by suffix as in :func:`disparity_preview`. Returns the RMS
+    difference (px) of each variant.
+    """
+    if reference not in disparities_px:
+        raise KaguyaDemError(f"disparity sheet needs the {reference!r} map", path)
+    ref = np.asarray(disparities_px[reference], dtype=np.float32)
+    diffs: dict[str, np.ndarray] = {}
+    for name, disp in disparities_px.items():
+        if name == reference:
+            continue
+        d = np.asarray(disp, dtype=np.float32)
+        if d.shape != ref.shape:
+            raise ImageError(f"{name}: disparity {d.shape} differs from {reference} {ref.shape}")
+        diffs[name] = d - ref
+    pooled = [np.abs(d[np.isfinite(d)]) for d in diffs.values()]
+    pooled_all = np.concatenate(pooled) if pooled else np.zeros(0)
+    lim = float(np.percentile(pooled_all, 99)) if pooled_all.size else 1.0
+    lim = lim if lim > 0 else 1.0
+    rms = {
+        name: float(np.sqrt(np.mean(d[np.isfinite(d)] ** 2))) if np.isfinite(d).any() else math.nan
+        for name, d in diffs.items()
+    }
+    tiles = [_panel(reference, ref, "viridis", "px", tile_px)]
+    tiles += [
+        _panel(f"{name} {rms[name]:.3f}", d, "diverging", "px", tile_px, (-lim, lim))
+        for name, d in diffs.items()
+    ]
+    rows = [_row(tiles[i : i + columns]) for i in range(0, len(tiles), columns)]
+    width = max(r.shape[1] for r in rows)
+    gap = np.full((6, width, 3), 255, np.uint8)
+    body: list[np.ndarray] = []
+    for r in rows:
+        body += [np.hstack([r, np.full((r.shape[0], width - r.shape[1], 3), 255, np.uint8)]), gap]
+    _encode(path, _with_title(np.vstack(body[:-1]), title))
+    return rms
+
+
+def write_disparity_sheet(
+    *,
+    disparities: Sequence[str],
+    variants: Sequence[str],
+    sheet: str,
+    title: str = "",
+) -> dict[str, float]:
+    """:func:`disparity_sheet` of disparity GeoTIFFs (``variants[i]`` names ``disparities[i]``).
+
+    The workflow's report figure of one pair (``variants`` includes ``"uncompressed"``).
+    """
+    from .geotiff import read_geotiff
+
+    if len(disparities) != len(variants):
+        raise KaguyaDemError(f"{len(disparities)} disparity files for {len(variants)} variants")
+    maps = {str(v): read_geotiff(p)[0] for v, p in zip(variants, disparities, strict=True)}
+    return disparity_sheet(sheet, maps, title=title)

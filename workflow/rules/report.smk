@@ -1,4 +1,41 @@
 # Stage 7: the headline numbers (results/summary.md); `snakemake --report` builds the HTML.
+#
+# The HTML report (`make demo` writes results/report.html) embeds every file flagged with
+# report(). To keep it small enough for a browser (<= 20 MB), the disparity maps enter it
+# as one JPEG sheet per pair (rule disparity_sheet), not as one preview per map.
+
+
+report: "../report/workflow.rst"
+
+
+def disparity_sheets(wildcards=None):
+    return expand("results/report/disparity/{pair}.jpg", pair=pair_ids())
+
+
+rule disparity_sheet:
+    input:
+        disparities=lambda wc: [disparity_file(wc.pair, v) for v in ["uncompressed", *TABLES]],
+    output:
+        sheet=report(
+            "results/report/disparity/{pair}.jpg",
+            caption="../report/disparity_sheet.rst",
+            category="3. Disparity",
+            labels={"pair": "{pair}", "figure": "disparity sheet"},
+        ),
+    params:
+        variants=["uncompressed", *TABLES],
+    log:
+        rule_log("disparity_sheet", "pair"),
+    benchmark:
+        rule_benchmark("disparity_sheet", "pair")
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    conda:
+        "../../envs/kaguyadem.yaml"
+    script:
+        "../scripts/disparity_sheet.py"
 
 
 rule report:
@@ -12,6 +49,7 @@ rule report:
         dem="results/dem/metrics.csv",
         apply=all_apply,
         models=all_models,
+        sheets=disparity_sheets,
     output:
         summary=report(
             "results/summary.md",
