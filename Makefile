@@ -24,9 +24,11 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 ## demo: the whole workflow on the bundled synthetic default, then the HTML report
+# The console shows a line per finished job, warnings and errors (kaguyadem/console.py);
+# the full output, every job's description included, is in .snakemake/log/.
 demo: setup
-	$(SNAKEMAKE) --cores $(CORES) --rerun-incomplete
-	$(SNAKEMAKE) --cores 1 --report results/report.html
+	set -o pipefail; $(SNAKEMAKE) --cores $(CORES) --rerun-incomplete 2>&1 | $(BIN)/python -m kaguyadem.console
+	set -o pipefail; $(SNAKEMAKE) --cores 1 --report results/report.html 2>&1 | $(BIN)/python -m kaguyadem.console
 	@echo
 	@echo "Done. Start with results/summary.md and results/report.html"
 	@cat results/summary.md

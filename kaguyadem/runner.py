@@ -2,10 +2,17 @@
 
 Every ``workflow/scripts/*.py`` is a ``main(...)`` of plain arguments, called as
 ``run(main, snakemake, ...)`` under ``if "snakemake" in globals():``. :func:`run` sends
-log records to the rule's ``log:`` file, limits the thread pools to the rule's
-``threads:``, and turns a :class:`~kaguyadem.errors.KaguyaDemError` into a one-line message
-on stderr (and in the log) with exit status 1. Outputs are written atomically by the
-library, so a failed job leaves nothing partial behind.
+everything the job prints and logs to the rule's ``log:`` file, limits the thread pools to
+the rule's ``threads:``, and turns a :class:`~kaguyadem.errors.KaguyaDemError` into a
+one-line message ``error: <path>: <problem>`` on stderr (and in the log) with exit status 1.
+Outputs are written atomically by the library, so a failed job leaves nothing partial behind.
+
+Console: with a log file, a job shows on the console only its warnings and errors (log
+records of level WARNING and above, the one-line error, the traceback of an unexpected
+failure); its progress lines and plain output go to the log file only, so that a workflow
+of hundreds of jobs prints a line per job (Snakemake's), not walls of job output.
+
+This module imports only the standard library (it runs before every job's real work).
 """
 
 from __future__ import annotations
@@ -21,26 +28,30 @@ from .errors import KaguyaDemError
 
 log = logging.getLogger("kaguyadem")
 
+_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
+
 
 def set_threads(threads: int | None) -> None:
-    """Limit OpenCV, BLAS/OpenMP and torch to ``threads`` threads (if given)."""
+    """Limit OpenCV, BLAS/OpenMP and torch to ``threads`` threads (if given).
+
+    Sets the environment variables the libraries read when they load (OpenCV's
+    ``OPENCV_FOR_THREADS_NUM`` included) and calls their setters if they are loaded already,
+    so nothing is imported here.
+    """
     if not threads:
         return
     threads = max(1, int(threads))
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = str(threads)
-    try:
-        import cv2
-
-        cv2.setNumThreads(threads)
-    except ImportError:  # pragma: no cover
-        pass
+    os.environ["OPENCV_FOR_THREADS_NUM"] = str(threads)
+    if "cv2" in sys.modules:
+        sys.modules["cv2"].setNumThreads(threads)
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(threads)
 
 
 class _Tee:
-    """A text stream that writes to several streams (the console and the rule's log)."""
+    """A text stream that writes to several streams."""
 
     def __init__(self, *streams: Any) -> None:
         self.streams = streams
@@ -58,23 +69,48 @@ class _Tee:
         return False
 
 
-def setup_logging(log_path: str | None = None, level: int = logging.INFO) -> None:
-    """Log records to stderr; with ``log_path``, stdout and stderr also go to that file.
+def setup_logging(
+    log_path: str | None = None,
+    level: int = logging.INFO,
+    console_level: int | None = None,
+) -> None:
+    """Log records to stderr; with ``log_path``, everything also (or only) to that file.
 
-    So a rule's ``log:`` file holds everything its job printed (progress, per-epoch
-    summaries, warnings and the final error line), and the console still shows it.
+    Without ``log_path`` (the CLI) records of ``level`` and above go to stderr. With it, the
+    job's stdout and stderr are redirected into the file, records of ``level`` and above are
+    written there, and only records of ``console_level`` and above (default WARNING) also
+    reach the console. So a rule's ``log:`` file holds everything its job printed
+    (progress, per-epoch summaries, warnings and the final error line).
     """
-    if log_path:
-        os.makedirs(os.path.dirname(log_path) or ".", exist_ok=True)
-        fh = open(log_path, "a", buffering=1)  # noqa: SIM115 - lives as long as the job
-        sys.stdout = _Tee(sys.__stdout__, fh)
-        sys.stderr = _Tee(sys.__stderr__, fh)
+    if not log_path:
+        logging.basicConfig(
+            level=level,
+            format=_FORMAT,
+            handlers=[logging.StreamHandler(sys.stderr)],
+            force=True,
+        )
+        return
+    os.makedirs(os.path.dirname(log_path) or ".", exist_ok=True)
+    fh = open(log_path, "a", buffering=1)  # noqa: SIM115 - lives as long as the job
+    sys.stdout = _Tee(fh)
+    sys.stderr = _Tee(fh)
+    to_file = logging.StreamHandler(fh)
+    to_file.setLevel(level)
+    to_console = logging.StreamHandler(sys.__stderr__)
+    to_console.setLevel(logging.WARNING if console_level is None else console_level)
     logging.basicConfig(
-        level=level,
-        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
-        handlers=[logging.StreamHandler(sys.stderr)],
+        level=min(level, to_console.level),
+        format=_FORMAT,
+        handlers=[to_file, to_console],
         force=True,
     )
+
+
+def _to_console_and_log(text: str) -> None:
+    """``text`` (one line) on the real stderr and, if redirected, in the job's log."""
+    print(text, file=sys.stderr, flush=True)
+    if sys.stderr is not sys.__stderr__:
+        print(text, file=sys.__stderr__, flush=True)
 
 
 def run(main: Callable[..., Any], snakemake: Any | None = None, /, **kwargs: Any) -> Any:
@@ -88,13 +124,12 @@ def run(main: Callable[..., Any], snakemake: Any | None = None, /, **kwargs: Any
     if snakemake is not None:
         log_path = snakemake.log[0] if len(snakemake.log) else None
         threads = getattr(snakemake, "threads", None)
-    setup_logging(log_path)
     set_threads(threads)
+    setup_logging(log_path)
     try:
         return main(**kwargs)
     except KaguyaDemError as exc:
-        log.error("%s", exc)
-        print(f"error: {exc}", file=sys.stderr)
+        _to_console_and_log(f"error: {exc}")
         sys.exit(1)
     except Exception:
         log.error("unexpected failure:\n%s", traceback.format_exc())
