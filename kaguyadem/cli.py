@@ -1,5 +1,6 @@
 """The ``kaguyadem`` command line.
 
+    kaguyadem --version                        # the package version
     kaguyadem label PATH                       # a product's label fields as JSON
     kaguyadem synth --out DIR --pairs N --size H W --seed S
     kaguyadem compress IN.lbl --table NAME --out OUT.lbl
@@ -124,7 +125,10 @@ def _load_yaml(path: str) -> dict[str, Any]:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``kaguyadem`` command."""
+    from . import __version__
+
     parser = argparse.ArgumentParser(prog="kaguyadem", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("label", help="print a TC product's label fields as JSON")

@@ -8,10 +8,6 @@
 report: "../report/workflow.rst"
 
 
-def disparity_sheets(wildcards=None):
-    return expand("results/report/disparity/{pair}.jpg", pair=pair_ids())
-
-
 rule disparity_sheet:
     input:
         disparities=lambda wc: [disparity_file(wc.pair, v) for v in ["uncompressed", *TABLES]],
@@ -32,8 +28,6 @@ rule disparity_sheet:
     resources:
         mem_mb=1000,
         runtime=5,
-    conda:
-        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/disparity_sheet.py"
 
@@ -49,7 +43,7 @@ rule report:
         dem="results/dem/metrics.csv",
         apply=all_apply,
         models=all_models,
-        sheets=disparity_sheets,
+        sheets=lambda wc: expand("results/report/disparity/{pair}.jpg", pair=pair_ids()),
     output:
         summary=report(
             "results/summary.md",
@@ -64,7 +58,5 @@ rule report:
     resources:
         mem_mb=1000,
         runtime=5,
-    conda:
-        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/report.py"
