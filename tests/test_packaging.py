@@ -1,7 +1,8 @@
 """Install and packaging: licence, version, declared dependencies, cheap imports.
 
-The supported install is pip into ``.venv`` (``make setup``); there is no conda environment
-(README, "Install").
+The supported install is pip into ``.venv`` (``make setup``); the conda environment of
+``envs/`` is untested (README, "Install"; tests/test_envs.py only checks that it lists the
+same packages).
 """
 
 from __future__ import annotations
@@ -86,7 +87,3 @@ def test_library_glue_imports_no_heavy_package():
         [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
     )
     assert out.stdout.strip() == ""
-
-
-def test_no_conda_environment_is_shipped():
-    assert not (ROOT / "envs").exists() or not any((ROOT / "envs").iterdir())

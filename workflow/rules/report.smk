@@ -28,6 +28,8 @@ rule disparity_sheet:
     resources:
         mem_mb=1000,
         runtime=5,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/disparity_sheet.py"
 
@@ -58,5 +60,7 @@ rule report:
     resources:
         mem_mb=1000,
         runtime=5,
+    conda:
+        "../../envs/kaguyadem.yaml"
     script:
         "../scripts/report.py"
