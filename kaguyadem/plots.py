@@ -114,10 +114,13 @@ def _panel(
     width: int,
     limits: tuple[float, float] | None = None,
 ) -> np.ndarray:
+    """A titled (one line per ``\\n``), resized colour image with its colour bar."""
     vmin, vmax = limits if limits is not None else _stretch(values)
     img = _resized(_colour(values, vmin, vmax, cmap), width)
-    head = np.full((22, width, 3), 255, np.uint8)
-    _text(head, title, (3, 15))
+    lines = title.split("\n")
+    head = np.full((8 + 14 * len(lines), width, 3), 255, np.uint8)
+    for i, line in enumerate(lines):
+        _text(head, line, (3, 15 + 14 * i))
     return np.vstack([head, img, _colour_bar(vmin, vmax, cmap, unit, width)])
 
 
@@ -190,7 +193,7 @@ def disparity_sheet(
     The first tile is ``disparities_px[reference]`` (viridis, 1-99 % stretch); every other
     tile is that variant's difference to the reference (blue-white-red, one symmetric scale
     for all: +- the 99th percentile of |difference| pooled over the variants; grey where
-    either map is NaN), titled with its name and RMS difference in px. Tiles are ``tile_px`` wide,
+    either map is NaN), titled with its name and RMS difference (px) on a second line. Tiles are ``tile_px`` wide,
     ``columns`` to a row. Format by suffix as in :func:`disparity_preview`. Returns the RMS
     difference (px) of each variant.
     """
@@ -213,9 +216,9 @@ def disparity_sheet(
         name: float(np.sqrt(np.mean(d[np.isfinite(d)] ** 2))) if np.isfinite(d).any() else math.nan
         for name, d in diffs.items()
     }
-    tiles = [_panel(reference, ref, "viridis", "px", tile_px)]
+    tiles = [_panel(f"{reference}\ndisparity", ref, "viridis", "px", tile_px)]
     tiles += [
-        _panel(f"{name} {rms[name]:.3f}", d, "diverging", "px", tile_px, (-lim, lim))
+        _panel(f"{name}\nRMS {rms[name]:.3f} px", d, "diverging", "px", tile_px, (-lim, lim))
         for name, d in diffs.items()
     ]
     rows = [_row(tiles[i : i + columns]) for i in range(0, len(tiles), columns)]

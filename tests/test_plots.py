@@ -69,7 +69,7 @@ def test_disparity_sheet_differences_and_layout(tmp_path):
     image = cv2.imread(str(tmp_path / "s.jpg"))
     # 10 tiles, 4 a row: 3 rows; 4 tiles of 64 px and 3 gaps of 6 px
     assert image.shape[1] == 4 * 64 + 3 * 6
-    tile_h = 22 + 64 + 28
+    tile_h = 36 + 64 + 28  # two title lines, the map, the colour bar
     assert image.shape[0] == 24 + 3 * tile_h + 2 * 6
     with pytest.raises(KaguyaDemError):
         plots.disparity_sheet(tmp_path / "x.jpg", {"T0": ref})
