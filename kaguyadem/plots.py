@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -179,9 +179,21 @@ def disparity_preview(
     _encode(path, _with_title(_row(panels), title))
 
 
+#: At most this many |difference| values per variant set the sheet's colour scale.
+_SCALE_SAMPLES = 200_000
+
+
+def _shrink(values: np.ndarray, width: int) -> np.ndarray:
+    """A float map area-averaged to ``width`` px wide (NaN where a cell touches NaN)."""
+    if values.shape[1] <= width:
+        return values
+    height = max(1, int(round(values.shape[0] * width / values.shape[1])))
+    return _cv2().resize(values, (width, height), interpolation=_cv2().INTER_AREA)
+
+
 def disparity_sheet(
     path: str | os.PathLike,
-    disparities_px: Mapping[str, np.ndarray],
+    disparities_px: Mapping[str, np.ndarray] | Iterable[tuple[str, np.ndarray]],
     *,
     reference: str = "uncompressed",
     title: str = "",
@@ -190,36 +202,42 @@ def disparity_sheet(
 ) -> dict[str, float]:
     """One image of a pair's disparity maps: the reference, then each variant minus it.
 
-    The first tile is ``disparities_px[reference]`` (viridis, 1-99 % stretch); every other
-    tile is that variant's difference to the reference (blue-white-red, one symmetric scale
-    for all: +- the 99th percentile of |difference| pooled over the variants; grey where
-    either map is NaN), titled with its name and RMS difference (px) on a second line. Tiles are ``tile_px`` wide,
-    ``columns`` to a row. Format by suffix as in :func:`disparity_preview`. Returns the RMS
-    difference (px) of each variant.
+    ``disparities_px`` maps variant names to disparity maps (px) of one grid, the
+    ``reference`` first; an iterable of ``(name, map)`` pairs is read one map at a time, so
+    full-size scenes need memory for two maps only. The first tile is the reference
+    (viridis, 1-99 % stretch); every other tile is that variant's difference to it
+    (blue-white-red, one symmetric scale for all: +- the 99th percentile of |difference|
+    pooled over the variants; grey where either map is NaN), titled with its name and RMS
+    difference (px) on a second line. Tiles are ``tile_px`` wide, ``columns`` to a row.
+    Format by suffix as in :func:`disparity_preview`. Returns the RMS difference (px) of
+    each variant.
     """
-    if reference not in disparities_px:
-        raise KaguyaDemError(f"disparity sheet needs the {reference!r} map", path)
-    ref = np.asarray(disparities_px[reference], dtype=np.float32)
-    diffs: dict[str, np.ndarray] = {}
-    for name, disp in disparities_px.items():
-        if name == reference:
-            continue
+    items = iter(disparities_px.items() if isinstance(disparities_px, Mapping) else disparities_px)
+    first = next(items, None)
+    if first is None or first[0] != reference:
+        raise KaguyaDemError(f"disparity sheet needs the {reference!r} map first", path)
+    ref = np.asarray(first[1], dtype=np.float32)
+    small: dict[str, np.ndarray] = {}
+    rms: dict[str, float] = {}
+    samples: list[np.ndarray] = []
+    for name, disp in items:
         d = np.asarray(disp, dtype=np.float32)
         if d.shape != ref.shape:
             raise ImageError(f"{name}: disparity {d.shape} differs from {reference} {ref.shape}")
-        diffs[name] = d - ref
-    pooled = [np.abs(d[np.isfinite(d)]) for d in diffs.values()]
-    pooled_all = np.concatenate(pooled) if pooled else np.zeros(0)
-    lim = float(np.percentile(pooled_all, 99)) if pooled_all.size else 1.0
+        diff = d - ref
+        finite = np.abs(diff[np.isfinite(diff)])
+        rms[name] = (
+            float(np.sqrt(np.mean(finite.astype(np.float64) ** 2))) if finite.size else math.nan
+        )
+        samples.append(finite[:: max(1, finite.size // _SCALE_SAMPLES)])
+        small[name] = _shrink(diff, tile_px)
+    pooled = np.concatenate(samples) if samples else np.zeros(0)
+    lim = float(np.percentile(pooled, 99)) if pooled.size else 1.0
     lim = lim if lim > 0 else 1.0
-    rms = {
-        name: float(np.sqrt(np.mean(d[np.isfinite(d)] ** 2))) if np.isfinite(d).any() else math.nan
-        for name, d in diffs.items()
-    }
     tiles = [_panel(f"{reference}\ndisparity", ref, "viridis", "px", tile_px)]
     tiles += [
         _panel(f"{name}\nRMS {rms[name]:.3f} px", d, "diverging", "px", tile_px, (-lim, lim))
-        for name, d in diffs.items()
+        for name, d in small.items()
     ]
     rows = [_row(tiles[i : i + columns]) for i in range(0, len(tiles), columns)]
     width = max(r.shape[1] for r in rows)
@@ -240,11 +258,12 @@ def write_disparity_sheet(
 ) -> dict[str, float]:
     """:func:`disparity_sheet` of disparity GeoTIFFs (``variants[i]`` names ``disparities[i]``).
 
-    The workflow's report figure of one pair (``variants`` includes ``"uncompressed"``).
+    The workflow's report figure of one pair: ``variants[0]`` is ``"uncompressed"``, the
+    reference. The maps are read one at a time.
     """
     from .geotiff import read_geotiff
 
     if len(disparities) != len(variants):
         raise KaguyaDemError(f"{len(disparities)} disparity files for {len(variants)} variants")
-    maps = {str(v): read_geotiff(p)[0] for v, p in zip(variants, disparities, strict=True)}
+    maps = ((str(v), read_geotiff(p)[0]) for v, p in zip(variants, disparities, strict=True))
     return disparity_sheet(sheet, maps, title=title)

@@ -71,8 +71,16 @@ def test_disparity_sheet_differences_and_layout(tmp_path):
     assert image.shape[1] == 4 * 64 + 3 * 6
     tile_h = 36 + 64 + 28  # two title lines, the map, the colour bar
     assert image.shape[0] == 24 + 3 * tile_h + 2 * 6
+    # the same from a generator of (name, map): one map in memory at a time
+    again = plots.disparity_sheet(
+        tmp_path / "g.jpg", iter(maps.items()), title="pair", tile_px=64, columns=4
+    )
+    assert again == rms
+    assert (tmp_path / "g.jpg").read_bytes() == (tmp_path / "s.jpg").read_bytes()
     with pytest.raises(KaguyaDemError):
         plots.disparity_sheet(tmp_path / "x.jpg", {"T0": ref})
+    with pytest.raises(KaguyaDemError):  # the reference must come first
+        plots.disparity_sheet(tmp_path / "x.jpg", {"T0": ref, "uncompressed": ref})
     with pytest.raises(ImageError):
         plots.disparity_sheet(tmp_path / "x.jpg", {"uncompressed": ref, "T0": ref[:10]})
     assert not (tmp_path / "x.jpg").exists()
