@@ -1,6 +1,8 @@
-# Conda environment for `snakemake --use-conda` (rules use the library from this checkout).
-# Keep the pip list identical to [project.dependencies] in pyproject.toml
-# (tests/test_envs.py checks it).
+# Conda environment for `snakemake --sdm conda` (rules use the library from this checkout).
+# UNTESTED: no conda channel is reachable from this project's machines or CI, so
+# `snakemake --sdm conda` has never resolved or run it; pip + .venv (`make setup`) is the
+# supported install (README, "Install"). Keep the pip list identical to
+# [project.dependencies] in pyproject.toml (tests/test_envs.py checks it).
 name: kaguyadem
 channels:
   - conda-forge
@@ -15,6 +17,7 @@ dependencies:
       - opencv-python-headless>=4.8
       - torch==2.13.0
       - rasterio>=1.3
+      - affine>=2.3
       - pandas>=2.0
       - pvl>=1.3
       - matplotlib>=3.8

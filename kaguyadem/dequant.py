@@ -31,7 +31,7 @@ Conventions (the same as :func:`kaguyadem.jpeg.compress`):
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 

@@ -126,7 +126,7 @@ LEAF_OUTPUTS = [
     [
         "compressed/*/*/TC2.img",
         "disparity/*/*/info.json",
-        "disparity/*/*/preview.png",
+        "disparity/*/*/preview.jpg",
         "shift_experiment.png",
         "tiles/shards/*/*.json",
         "tiles/counts.csv",

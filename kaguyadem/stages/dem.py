@@ -125,8 +125,10 @@ def dem_compare_stage(
     hillshade: str,
     errors: str,
     truth_dem: str | None = None,
+    hillshade_tif: str | None = None,
 ) -> pd.DataFrame:
-    """DEM quality (RMSE, NMAD, slope error at 10/30 m, per DN band) and the figures."""
+    """DEM quality (RMSE, NMAD, slope error at 10/30 m, per DN band) and the figures
+    (``hillshade_tif``: the hillshades as a georeferenced GeoTIFF, one band per DEM)."""
     import pandas as pd
 
     from .. import pds
@@ -160,6 +162,11 @@ def dem_compare_stage(
     if truth_dem:
         panels["truth"] = refs["truth"]
     plot_hillshades(hillshade, panels, spacing, suptitle=f"{pair} — {table}: hillshades")
+    if hillshade_tif:
+        from ..dem import write_hillshade_geotiff
+        from ..height import georef
+
+        write_hillshade_geotiff(hillshade_tif, panels, spacing, **georef(label, ref.shape))
     err_h, err_s = error_maps(dems, ref, spacing, baseline_m=30.0)
     plot_error_maps(
         errors,
@@ -191,6 +198,7 @@ def apply_stage(
     dem: str,
     hillshade: str,
     info: str,
+    hillshade_tif: str | None = None,
     method: str | None = None,
     model_dir: str | None = None,
     prior: str | None = None,
@@ -200,7 +208,8 @@ def apply_stage(
     infer_config: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Correct a compressed TC pair and write the corrected disparity (``disparity``), the
-    DEM (``dem``), a hillshade figure (``hillshade``) and ``info`` JSON.
+    DEM (``dem``), a hillshade figure (``hillshade``; ``hillshade_tif`` the same as a
+    GeoTIFF) and ``info`` JSON.
 
     ``method="dequant"`` needs no model: both images are dequantized with ``prior`` (the
     workflow's fitted prior of the table; the Laplacian prior when None or fitted for another
@@ -265,6 +274,12 @@ def apply_stage(
         hinfo["gsd_m"],
         suptitle=f"{l1.product_id} ({table}) corrected with {method}",
     )
+    if hillshade_tif:
+        from ..dem import write_hillshade_geotiff
+
+        write_hillshade_geotiff(
+            hillshade_tif, {"compressed": height_c, "corrected": height}, hinfo["gsd_m"], **ref
+        )
     summary = {
         "tc1": str(tc1),
         "tc2": str(tc2),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -134,3 +135,24 @@ def report_stage(*, results_dir: str, summary: str) -> str:
     text = "\n".join(parts)
     atomic.write_text(summary, text)
     return text
+
+
+def disparity_sheet_stage(
+    *,
+    disparities: Sequence[str],
+    variants: Sequence[str],
+    sheet: str,
+    title: str = "",
+) -> dict[str, float]:
+    """The report's figure of one pair (:func:`kaguyadem.plots.disparity_sheet`) from its
+    disparity GeoTIFFs; ``variants[i]`` names ``disparities[i]``, ``variants[0]`` is the
+    uncompressed reference. The maps are read one at a time. Returns each table's RMS
+    difference to the reference (px)."""
+    from ..errors import KaguyaDemError
+    from ..geotiff import read_geotiff
+    from ..plots import disparity_sheet
+
+    if len(disparities) != len(variants):
+        raise KaguyaDemError(f"{len(disparities)} disparity files for {len(variants)} variants")
+    maps = ((str(v), read_geotiff(p)[0]) for v, p in zip(variants, disparities, strict=True))
+    return disparity_sheet(sheet, maps, title=title)

@@ -53,6 +53,12 @@ set-resources:
   shift_experiment:  # known-shift experiment on a few scenes
     mem_mb: 8000
     runtime: 60
+  dequant_prior:     # the dequantization prior of one table (training pairs' images)
+    mem_mb: 8000
+    runtime: 30
+  dequant:           # dequantize one compressed pair and rematch it
+    mem_mb: 16000
+    runtime: 60
   tile:              # rectify one compressed pair and cut it into tiles
     mem_mb: 8000
     runtime: 30
@@ -87,6 +93,9 @@ set-resources:
   apply_pair:        # correct one user-supplied pair end to end (CPU)
     mem_mb: 16000
     runtime: 120
+  disparity_sheet:   # the report's disparity figure of one pair (all tables)
+    mem_mb: 2000
+    runtime: 10
   report:            # summary tables and figures over all pairs
     mem_mb: 8000
     runtime: 30

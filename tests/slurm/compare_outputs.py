@@ -35,6 +35,7 @@ import numpy as np
 
 DEFAULT_EXCLUDES: tuple[str, ...] = (
     "*.png",
+    "*.jpg",
     "*.html",
     "*.pdf",
     "*.log",

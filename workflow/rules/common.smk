@@ -1,5 +1,6 @@
 # Configuration validation, the pair table and every input function of the workflow.
 
+import os
 import sys
 from pathlib import Path
 from types import SimpleNamespace
@@ -62,10 +63,20 @@ def rule_benchmark(rule, *wildcards):
 
 
 # --- the pair table (checkpoint output) ------------------------------------------------
+_PAIRS_CACHE = {}
+
+
 def pairs_frame():
+    """The pair table, read once per version of results/pairs.csv (input functions ask for
+    it hundreds of times while the DAG is built)."""
     from kaguyadem.pairs import read_pairs
 
-    return read_pairs(checkpoints.select_pairs.get().output.pairs)
+    path = checkpoints.select_pairs.get().output.pairs
+    key = (str(path), os.stat(path).st_mtime_ns)
+    if key not in _PAIRS_CACHE:
+        _PAIRS_CACHE.clear()
+        _PAIRS_CACHE[key] = read_pairs(path)
+    return _PAIRS_CACHE[key]
 
 
 def pair_ids(wildcards=None):

@@ -61,6 +61,7 @@ rule dem_compare:
             category="7. DEMs",
             labels={"pair": "{pair}", "table": "{table}", "figure": "errors"},
         ),
+        hillshade_tif="results/dem/{pair}/{table}/hillshade.tif",
     params:
         methods=DEM_METHODS,
     log:
@@ -116,6 +117,7 @@ rule apply_pair:
             caption="../report/apply.rst",
             category="8. Apply",
         ),
+        hillshade_tif="results/apply/{name}/hillshade.tif",
         info="results/apply/{name}/info.json",
     params:
         method=config["apply"]["model"],

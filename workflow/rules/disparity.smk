@@ -9,13 +9,7 @@ rule disparity:
         disparity="results/disparity/{pair}/{variant}/disparity.tif",
         quality="results/disparity/{pair}/{variant}/quality.tif",
         info="results/disparity/{pair}/{variant}/info.json",
-        preview=report(
-            "results/disparity/{pair}/{variant}/preview.png",
-            caption="../report/disparity.rst",
-            category="3. Disparity",
-            subcategory="{pair}",
-            labels={"pair": "{pair}", "variant": "{variant}"},
-        ),
+        preview="results/disparity/{pair}/{variant}/preview.jpg",
     params:
         stereo=config["stereo"],
     log:

@@ -17,6 +17,7 @@ if "snakemake" in globals():
         disparity=sm.output.disparity,
         dem=sm.output.dem,
         hillshade=sm.output.hillshade,
+        hillshade_tif=sm.output.hillshade_tif,
         info=sm.output.info,
         force=sm.params.force,
         stereo=sm.params.stereo,

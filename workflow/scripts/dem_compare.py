@@ -17,5 +17,6 @@ if "snakemake" in globals():
         table=sm.wildcards.table,
         metrics=sm.output.metrics,
         hillshade=sm.output.hillshade,
+        hillshade_tif=sm.output.hillshade_tif,
         errors=sm.output.errors,
     )
