@@ -4,7 +4,11 @@ For each (pair, table) the compressed TC2 is warped into TC1 geometry with the c
 disparity, so a network sees ``tc1_c`` and ``tc2_c_rectified`` lined up pixel for pixel,
 plus ``d_c``; the target is ``r = d_c - d_u``. Scenes are cut into ``size x size`` tiles
 (``stride`` apart, the last row/column of tiles flush with the scene edge); tiles with too
-few valid pixels are dropped (and counted).
+few valid pixels are dropped (and counted). Each tile keeps its scene origin (``rows``,
+``cols``), so a model can compute the 8 x 8 JPEG grid phase of every pixel (the scene's pixel
+(0, 0) is a block corner of both images). Optional planes (:data:`OPTIONAL_ARRAYS`: the
+matcher's quality and sigma, the dequantized images and their disparity) are stored when
+given. The full shard contract is in ``docs/tiles.md``.
 
 Storage: one compressed ``.npz`` shard per (pair, table) holding all of its tiles (layout in
 :data:`SHARD_ARRAYS`), so a training loop opens one shard at a time and never loads the whole
@@ -38,6 +42,17 @@ log = logging.getLogger(__name__)
 #: Per-tile arrays of a shard (N, T, T); the ``*_true`` ones only for synthetic pairs.
 SHARD_ARRAYS = ("tc1", "tc2r", "disp_c", "disp_u", "residual", "mask")
 TRUTH_ARRAYS = ("residual_true", "disp_true", "dem_true")
+#: Optional per-tile planes (N, T, T) in TC1 geometry, stored only when given to
+#: :func:`make_tiles`: the compressed pair's matcher ZNCC ``quality`` (0 invalid) and 1-sigma
+#: ``sigma_px``; the dequantized TC1 (``tc1_dq``), the dequantized TC2 rectified with
+#: ``disp_c`` like ``tc2r`` (``tc2r_dq``), and the disparity of the dequantized pair
+#: (``disp_dq``; ``disp_c - disp_dq`` is the ``dequant`` correction).
+OPTIONAL_ARRAYS = ("quality", "sigma_px", "tc1_dq", "tc2r_dq", "disp_dq")
+#: Default thresholds of :func:`clean_mask`.
+CLEAN_MAX_MAD = 5.0
+CLEAN_MIN_QUALITY = 0.55
+#: Scale of a normal distribution's MAD (so ``MAD_TO_SD * MAD`` estimates the SD).
+MAD_TO_SD = 1.4826
 
 INDEX_COLUMNS = [
     "tile_id",
@@ -109,11 +124,19 @@ def make_tiles(
     table: str = "",
     disp_true: np.ndarray | None = None,
     dem_true: np.ndarray | None = None,
+    quality: np.ndarray | None = None,
+    sigma_px: np.ndarray | None = None,
+    tc1_dq: np.ndarray | None = None,
+    tc2_dq: np.ndarray | None = None,
+    disp_dq: np.ndarray | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Cut one (pair, table) into tiles; return the shard arrays and a summary.
 
-    All inputs are full scenes in TC1 geometry except ``tc2_c`` (TC2 geometry), which is
-    rectified here with ``disp_c``.
+    All inputs are full scenes in TC1 geometry except ``tc2_c`` and ``tc2_dq`` (TC2
+    geometry), which are rectified here with ``disp_c``. ``quality`` / ``sigma_px`` (the
+    compressed pair's matcher outputs) and the dequantized planes ``tc1_dq``, ``tc2_dq``,
+    ``disp_dq`` are optional and stored as :data:`OPTIONAL_ARRAYS` when given; they do not
+    change the validity mask.
     """
     shape = np.shape(tc1_c)
     for name, arr in (("disp_c", disp_c), ("disp_u", disp_u)):
@@ -138,6 +161,19 @@ def make_tiles(
         planes["residual_true"] = (dc - dt).astype(np.float32)
     if dem_true is not None:
         planes["dem_true"] = np.asarray(dem_true, np.float32)
+    optional = {
+        "quality": quality,
+        "sigma_px": sigma_px,
+        "tc1_dq": tc1_dq,
+        "tc2r_dq": None if tc2_dq is None else rectify(tc2_dq, disp_c),
+        "disp_dq": disp_dq,
+    }
+    for name, arr in optional.items():
+        if arr is None:
+            continue
+        if np.shape(arr) != shape:
+            raise KaguyaDemError(f"{name} shape {np.shape(arr)} differs from TC1 {shape}")
+        planes[name] = np.asarray(arr, np.float32)
 
     kept: list[tuple[int, int]] = []
     dropped = 0
@@ -223,6 +259,55 @@ def tile_rows(arrays: dict[str, np.ndarray], shard: str) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=INDEX_COLUMNS[:-1])
 
 
+# --- target hygiene --------------------------------------------------------------------------
+def clean_mask(
+    residual_px: np.ndarray,
+    quality: np.ndarray | None = None,
+    *,
+    valid: np.ndarray | None = None,
+    max_mad: float = CLEAN_MAX_MAD,
+    min_quality: float | None = CLEAN_MIN_QUALITY,
+) -> np.ndarray:
+    """Pixels whose residual is a usable target: not an outlier, not a low-quality match.
+
+    Parameters
+    ----------
+    residual_px : residual ``d_c - d_u`` (px), any shape; NaN is never clean.
+    quality : matcher ZNCC of the compressed pair (same shape) or None (no quality test).
+    valid : optional extra validity mask (same shape).
+    max_mad : a pixel is an outlier when ``|r - median(r)| > max_mad * 1.4826 * MAD(r)``
+        (median and MAD over the finite, valid pixels of the array given: call it per
+        scene or per tile). ``1.4826 * MAD`` is the SD of a normal distribution, so the
+        default 5 cuts at ~5 sigma. ``inf`` disables the test.
+    min_quality : pixels with ``quality < min_quality`` are not clean (None disables).
+
+    Returns
+    -------
+    Boolean array of ``residual_px``'s shape. A measured scene (dark highland, DN 200,
+    SF008S_A, relaxed matcher) loses 0.1-0.3 % of its pixels to the MAD test.
+    """
+    r = np.asarray(residual_px, dtype=np.float64)
+    ok = np.isfinite(r)
+    if valid is not None:
+        ok &= np.asarray(valid).astype(bool)
+    if quality is not None:
+        q = np.asarray(quality, dtype=np.float64)
+        if q.shape != r.shape:
+            raise ValueError(f"quality shape {q.shape} differs from the residual {r.shape}")
+        if min_quality is not None:
+            ok &= np.isfinite(q) & (q >= float(min_quality))
+    if not ok.any() or not np.isfinite(max_mad):
+        return ok
+    vals = r[ok]
+    med = float(np.median(vals))
+    mad = MAD_TO_SD * float(np.median(np.abs(vals - med)))
+    if mad <= 0:
+        return ok
+    with np.errstate(invalid="ignore"):
+        ok &= np.abs(r - med) <= float(max_mad) * mad
+    return ok
+
+
 # --- the split ---------------------------------------------------------------------------
 def test_pairs(
     pair_ids: Sequence[str],
@@ -258,8 +343,9 @@ def assign_split(
     seed: int = 0,
     holdout_tables: Sequence[str] = (),
     pair_ids: Sequence[str] | None = None,
+    val_pairs: int = 0,
 ) -> pd.DataFrame:
-    """Add the ``split`` column: ``train``, ``test`` or ``unused``.
+    """Add the ``split`` column: ``train``, ``val``, ``test`` or ``unused``.
 
     Grouped by pair (default) all tiles of a pair, across all tables, land on one side.
     Tiles of ``holdout_tables`` never train: on test pairs they are ``test`` (to measure
@@ -268,6 +354,9 @@ def assign_split(
     ``pair_ids``: all selected pairs (default: the pairs present in ``index``); the test
     pairs are drawn from this list, so they do not change when a pair yields no tile, and
     they agree with :func:`test_pairs` on the pair table (used for the full-scene DEMs).
+    ``val_pairs``: that many of the non-test pairs (drawn with ``seed + 1``, at least one pair
+    always trains) become ``val``: the trainer validates on them and never trains on them
+    (pair-grouped split only; 0 keeps the old train/test split).
     """
     out = index.copy()
     holdout = set(holdout_tables)
@@ -291,6 +380,13 @@ def assign_split(
         is_test = out["pair"].isin(tests).to_numpy()
     in_holdout = out["table"].isin(holdout).to_numpy()
     split = np.where(is_test, "test", "train").astype(object)
+    if by != "tile" and int(val_pairs) > 0:
+        rest = sorted(set(out.loc[~is_test, "pair"].astype(str)))
+        n_val = min(int(val_pairs), len(rest) - 1)
+        if n_val > 0:
+            order = np.random.default_rng(seed + 1).permutation(len(rest))
+            vals = {rest[i] for i in order[:n_val]}
+            split[out["pair"].astype(str).isin(vals).to_numpy() & ~is_test] = "val"
     split[in_holdout & ~is_test] = "unused"
     out["split"] = split
     return out
@@ -332,6 +428,7 @@ def compute_stats(index: pd.DataFrame, tiles_dir: str | os.PathLike, size: int) 
         "n_train": int((index["split"] == "train").sum()),
         "n_test": int((index["split"] == "test").sum()),
         "n_unused": int((index["split"] == "unused").sum()),
+        "n_val": int((index["split"] == "val").sum()),
         "n_train_pairs": int(train["pair"].nunique()),
         "n_test_pairs": int(index.loc[index["split"] == "test", "pair"].nunique()),
     }

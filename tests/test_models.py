@@ -9,17 +9,21 @@ from scipy import ndimage
 
 from kaguyadem.errors import ConfigError
 from kaguyadem.models import METHODS, build_model, lpf_residual, predict_residual_px
-from kaguyadem.models.base import masked_loss, pad_to_multiple
+from kaguyadem.models.base import masked_loss, pad_to_multiple, select_aux
 from kaguyadem.models.features import (
+    AUX_ALWAYS,
+    aux_channel_slices,
     feature_halo_px,
     make_inputs,
     make_target,
     nan_gaussian,
+    phase_planes,
 )
 from kaguyadem.models.tiledata import tile_sample
+from kaguyadem.tiles import clean_mask
 
 STATS = {"dn_median": 300.0, "dn_log_mean": 5.6, "dn_log_std": 0.6, "residual_sd": 0.2}
-TINY = {"channels": [8, 16, 32], "groups": 4}
+TINY = {"channels": [8, 16, 32], "groups": 4, "aux": []}
 
 
 def _scene(rng: np.random.Generator, h: int = 64, w: int = 64) -> dict[str, np.ndarray]:
@@ -120,8 +124,124 @@ def test_tile_sample_crop_features_equal_full_tile_and_flip_negates():
     np.testing.assert_allclose(flipped["cond"][0], crop["cond"][0].flip(-2), atol=1e-6)
     np.testing.assert_allclose(flipped["target"], -crop["target"].flip(-2))
     side = tile_sample(arrays, 0, STATS, y0=16, x0=24, crop=32, flip_samples=True)
-    np.testing.assert_allclose(side["cond"], crop["cond"].flip(-1), atol=1e-6)
+    # mirrored before the Gaussians: equal up to float32 summation order (measured 5e-6)
+    np.testing.assert_allclose(side["cond"], crop["cond"].flip(-1), atol=2e-5)
     np.testing.assert_allclose(side["target"], crop["target"].flip(-1))
+
+
+def _aux(sample_or_batch, name, batch_axis=False):
+    sl = aux_channel_slices(sample_or_batch["aux_names"])[name]
+    aux = sample_or_batch["aux"]
+    return aux[:, sl] if batch_axis else aux[sl]
+
+
+def test_phase_planes_follow_the_scene_grid_and_the_disparity():
+    rng = np.random.default_rng(5)
+    s = _scene(rng, 24, 16)
+    s["disp_c"] = np.full((24, 16), 3.0, np.float32)  # integer disparity: TC2 phase = y - 3
+    f = make_inputs(s["tc1"], s["tc2r"], s["disp_c"], None, STATS, origin_yx=(13, 6))
+    assert f["aux_names"] == AUX_ALWAYS
+    y = np.arange(24)[:, None] * np.ones((1, 16))
+    x = np.ones((24, 1)) * np.arange(16)[None]
+    np.testing.assert_allclose(
+        _aux(f, "phase1_y", True)[0], phase_planes(((13 + y) % 8)[None])[0], atol=1e-6
+    )
+    np.testing.assert_allclose(
+        _aux(f, "phase1_x", True)[0], phase_planes(((6 + x) % 8)[None])[0], atol=1e-6
+    )
+    np.testing.assert_allclose(
+        _aux(f, "phase2_y", True)[0], phase_planes(((13 + y - 3) % 8)[None])[0], atol=1e-5
+    )
+    # the basis separates the 8 block positions; a shift by a whole block changes nothing
+    enc = phase_planes(np.arange(8.0)[None, :, None])[0, :, :, 0]
+    assert np.linalg.matrix_rank(enc.T) == 7 and len({tuple(np.round(c, 6)) for c in enc.T}) == 8
+    g = make_inputs(s["tc1"], s["tc2r"], s["disp_c"], None, STATS, origin_yx=(21, 14))
+    np.testing.assert_allclose(g["aux"].numpy(), f["aux"].numpy(), atol=1e-5)
+
+
+def test_tile_sample_phase_uses_the_tile_origin_and_mirrors_about_a_block_edge():
+    rng = np.random.default_rng(6)
+    s = _scene(rng, 64, 64)
+    arrays = {k: v[None] for k, v in s.items()}
+    arrays["residual"] = (0.1 * rng.normal(size=(1, 64, 64))).astype(np.float32)
+    arrays["mask"] = np.ones((1, 64, 64), np.uint8)
+    arrays["table_q"] = np.arange(1, 65, dtype=np.int32)
+    arrays["rows"], arrays["cols"] = np.array([13]), np.array([5])
+    arrays["quality"] = np.full((1, 64, 64), 0.9, np.float32)
+    arrays["disp_dq"] = (arrays["disp_c"] - 0.5 * arrays["residual"]).astype(np.float32)
+    crop = tile_sample(arrays, 0, STATS, y0=16, x0=24, crop=32)
+    assert crop["aux_names"] == (*AUX_ALWAYS, "quality", "disp_dq")
+    p_y = (13 + 16 + np.arange(32)) % 8
+    want = phase_planes(np.repeat(p_y[None, :, None], 32, axis=2))[0]
+    np.testing.assert_allclose(_aux(crop, "phase1_y"), want, atol=1e-6)
+    # disp_dq plane = (disp_c - disp_dq) / residual_sd, the dequant correction
+    np.testing.assert_allclose(
+        _aux(crop, "disp_dq")[0], 0.5 * crop["target"][0], rtol=1e-4, atol=1e-5
+    )
+    flipped = tile_sample(arrays, 0, STATS, y0=16, x0=24, crop=32, flip_lines=True)
+    # the pixel at block position p lands at 7 - p (a mirror about a block edge)
+    want_f = phase_planes(np.repeat((7 - p_y[::-1])[None, :, None], 32, axis=2))[0]
+    np.testing.assert_allclose(_aux(flipped, "phase1_y"), want_f, atol=1e-6)
+    np.testing.assert_allclose(_aux(flipped, "disp_dq"), -_aux(crop, "disp_dq").flip(-2), atol=1e-5)
+    np.testing.assert_allclose(_aux(flipped, "quality"), _aux(crop, "quality"))
+
+
+def test_clean_mask_drops_outliers_and_low_quality_and_the_loss_ignores_them():
+    rng = np.random.default_rng(7)
+    r = rng.normal(0, 0.05, (40, 40))
+    r[5, 5], r[6, 7] = 2.0, np.nan
+    q = np.full(r.shape, 0.9)
+    q[10, 10] = 0.3
+    m = clean_mask(r, q)
+    assert not m[5, 5] and not m[6, 7] and not m[10, 10]
+    assert 0.99 < m.mean() < 1.0  # 5 x 1.4826 MAD of a normal keeps ~all the rest
+    assert clean_mask(r, q, min_quality=None)[10, 10]
+    assert clean_mask(r, None, max_mad=np.inf)[5, 5]
+    s = _scene(rng, 32, 32)
+    arrays = {k: v[None] for k, v in s.items()}
+    arrays["residual"] = r[None, :32, :32].astype(np.float32)
+    arrays["mask"] = np.ones((1, 32, 32), np.uint8)
+    arrays["table_q"] = np.arange(1, 65, dtype=np.int32)
+    arrays["quality"] = q[None, :32, :32].astype(np.float32)
+    smp = tile_sample(arrays, 0, STATS)
+    assert smp["loss_mask"][0, 5, 5] == 0 and smp["loss_mask"][0, 10, 10] == 0
+    assert smp["mask"][0, 5, 5] == 1 and smp["mask"][0, 10, 10] == 1  # inputs keep them
+
+
+def test_aux_unet_uses_the_planes_and_dequant_base_and_legacy_configs():
+    rng = np.random.default_rng(8)
+    s = _scene(rng, 32, 40)
+    dq = (s["disp_c"] - 0.05 * rng.normal(size=s["disp_c"].shape)).astype(np.float32)
+    f = make_inputs(s["tc1"], s["tc2r"], s["disp_c"], None, STATS, planes={"disp_dq": dq})
+    torch.manual_seed(0)
+    model = build_model("unet", {"channels": [8, 16], "groups": 4})
+    assert model.config["aux"] == list(AUX_ALWAYS)
+    assert model.stem.in_channels == 4 + 1 + sum(
+        sl.stop - sl.start for sl in aux_channel_slices(AUX_ALWAYS).values()
+    )
+    with pytest.raises(ValueError, match="aux"):
+        model.predict({"cond": f["cond"], "mask": f["mask"], "table": None})
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    a = model.predict(f)["residual"]
+    g = make_inputs(s["tc1"], s["tc2r"], s["disp_c"], None, STATS, origin_yx=(3, 0))
+    assert float((a - model.predict(g)["residual"]).abs().mean()) > 1e-4  # the phase matters
+    # base="disp_dq": the untrained model is exactly the dequant correction
+    based = build_model(
+        "unet", {"channels": [8, 16], "groups": 4, "aux": ["disp_dq"], "base": "disp_dq"}
+    )
+    want = (s["disp_c"] - dq) / STATS["residual_sd"]
+    np.testing.assert_allclose(based.predict(f)["residual"][0, 0], want, atol=1e-5)
+    with pytest.raises(ValueError, match="disp_dq"):
+        based.predict(g)
+    with pytest.raises(ValueError, match="base"):
+        build_model("unet", {"aux": [], "base": "disp_dq"})
+    assert select_aux(f, []) is None
+    # a model file from before the aux planes (no "aux" key) builds the 5-channel network
+    old = {"channels": [8, 16], "blocks": 1, "groups": 4, "loss": "charbonnier"}
+    legacy = build_model("unet", type(model).legacy_config(old))
+    assert legacy.stem.in_channels == 5 and legacy.config["aux"] == []
 
 
 @pytest.mark.parametrize("method", ["unet", "unet_tablecond"])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 import torch
@@ -13,7 +14,9 @@ from safetensors.torch import load_file
 
 import kaguyadem.train as train_mod
 from kaguyadem.errors import CheckpointError, ConfigError
+from kaguyadem.models.features import make_inputs
 from kaguyadem.models.tiledata import TileCropStream, split_train_val
+from kaguyadem.tiles import assign_split
 from kaguyadem.train import load_model, train
 
 TINY = {"channels": [8, 16], "groups": 4}
@@ -78,6 +81,8 @@ def test_training_lowers_loss_and_writes_outputs(trained):
         "epoch",
         "train_loss",
         "val_loss",
+        "val_r",
+        "val_slope",
         "lr",
         "seconds",
         "images_per_s",
@@ -210,11 +215,10 @@ def test_checkpoint_round_trip_same_output(trained):
     model, meta = load_model(trained.out_dir)
     again, _ = load_model(trained.out_dir / "model.safetensors")
     torch.manual_seed(0)
-    batch = {
-        "cond": torch.randn(2, 4, 40, 24),
-        "mask": torch.ones(2, 1, 40, 24),
-        "table": None,
-    }
+    rng = np.random.default_rng(0)
+    tc1 = (200 + 20 * rng.normal(size=(2, 40, 24))).astype(np.float32)
+    disp = (3 + 0.1 * rng.normal(size=(2, 40, 24))).astype(np.float32)
+    batch = make_inputs(tc1, tc1 + 1, disp, None, meta["stats"], origin_yx=(8, 0))
     a = model.predict(batch)["residual"]
     b = again.predict(batch)["residual"]
     assert torch.equal(a, b) and float(a.abs().max()) > 0  # trained: not the zero init
@@ -277,3 +281,40 @@ def test_bad_config_and_method(toy, tmp_path):
     timed = train_mod.resolve_config("unet", {"time_budget_min": 1.0})
     assert train_mod.learning_rate(timed, 60, 1000, 59.0) < 0.05 * timed["lr"]
     assert train_mod.resolve_config("unet", {"batch_size": 3})["batch"] == 3
+
+
+def test_validation_on_a_held_out_val_pair_with_metrics(toy, tmp_path):
+    index = assign_split(toy["index"].drop(columns="split"), min_test_pairs=1, val_pairs=1)
+    assert set(index["split"]) == {"train", "val", "test"}
+    by_pair = index.groupby("pair")["split"].nunique()
+    assert (by_pair == 1).all()  # whole pairs on one side
+    val_pair = index.loc[index["split"] == "val", "pair"].unique()
+    res = train(
+        "unet",
+        index,
+        toy["tiles_dir"],
+        toy["stats_json"],
+        tmp_path / "v",
+        config={**CFG, "epochs": 1},
+        threads=2,
+        device="cpu",
+        progress=False,
+    )
+    meta = json.loads(res.meta_path.read_text())
+    assert meta["train"]["val_pairs"] == list(val_pair)
+    assert val_pair[0] not in meta["train"]["train_pairs"]
+    # every train tile trains (nothing of the train split is held out)
+    assert meta["train"]["n_train_tiles"] == int((index["split"] == "train").sum())
+    val = meta["train"]["val"]
+    assert set(val) == {"loss", "r", "r2", "slope", "slope_target_on_pred"}
+    assert np.isfinite(val["r"]) and np.isfinite(val["slope"])
+    assert meta["train"]["collapsed"] == (val["slope"] < 0.5)
+    assert np.isfinite(res.log["val_r"].iloc[-1])
+
+
+def test_prediction_metrics():
+    t = np.linspace(-1, 1, 101)
+    m = train_mod.prediction_metrics(0.5 * t, t)
+    assert m["r"] == pytest.approx(1.0) and m["slope"] == pytest.approx(0.5)
+    assert m["slope_target_on_pred"] == pytest.approx(2.0) and m["r2"] == pytest.approx(0.75)
+    assert train_mod.prediction_metrics(np.zeros(101), t)["slope"] == 0.0

@@ -1,8 +1,11 @@
-"""The interface every learned residual model implements (see ``.agents/TILES.md``).
+"""The interface every learned residual model implements (see ``docs/tiles.md``).
 
 A model maps the conditioning tensors of :func:`kaguyadem.models.features.make_inputs`
 (``batch["cond"]`` (B, 4, H, W), ``batch["mask"]`` (B, 1, H, W), ``batch["table"]`` (B, 64) or
-None) to a residual in normalised units (multiply by ``stats["residual_sd"]`` for px).
+None, ``batch["aux"]`` (B, C, H, W) with its group names ``batch["aux_names"]``) to a residual
+in normalised units (multiply by ``stats["residual_sd"]`` for px). Training batches add
+``batch["target"]`` and ``batch["loss_mask"]`` (the valid pixels whose target is clean, see
+:func:`kaguyadem.tiles.clean_mask`; losses use it, falling back to ``mask``).
 ``kaguyadem.train`` only talks to models through this class.
 """
 
@@ -51,6 +54,15 @@ class ResidualModel(nn.Module):
         state dict as is.
         """
 
+    @classmethod
+    def legacy_config(cls, config: dict[str, Any]) -> dict[str, Any]:
+        """The constructor config of a model file written before a config key existed.
+
+        ``kaguyadem.train.load_model`` passes every stored ``model_config`` through this, so
+        older model files keep loading; the default returns it unchanged.
+        """
+        return dict(config)
+
     def n_parameters(self) -> int:
         """Number of trainable parameters."""
         return sum(p.numel() for p in self.parameters() if p.requires_grad)
@@ -79,6 +91,35 @@ def masked_loss(
         raise ValueError(f"unknown loss {kind!r} (use l1, l2 or charbonnier)")
     w = mask.float()
     return (loss * w).sum() / w.sum().clamp_min(1.0)
+
+
+def loss_mask(batch: dict[str, Any]) -> torch.Tensor:
+    """The pixels a training loss averages over: ``loss_mask`` when present, else ``mask``."""
+    m = batch.get("loss_mask")
+    return batch["mask"] if m is None else m
+
+
+def select_aux(batch: dict[str, Any], names: list[str] | tuple[str, ...]) -> torch.Tensor | None:
+    """The channels of the aux groups ``names`` from ``batch["aux"]`` (None when none asked).
+
+    Raises ``ValueError`` naming the first group the batch lacks.
+    """
+    from .features import aux_channel_slices
+
+    if not names:
+        return None
+    aux, have = batch.get("aux"), batch.get("aux_names")
+    if aux is None or have is None:
+        raise ValueError("this model needs aux planes: build the batch with features.make_inputs")
+    have = tuple(have[0]) if have and isinstance(have[0], (list, tuple)) else tuple(have)
+    slices = aux_channel_slices(have)
+    missing = [n for n in names if n not in slices]
+    if missing:
+        raise ValueError(
+            f"the batch lacks aux plane(s) {', '.join(missing)} (shard arrays missing or not "
+            "passed to make_inputs(planes=...))"
+        )
+    return torch.cat([aux[:, slices[n]] for n in names], dim=1)
 
 
 def pad_to_multiple(x: torch.Tensor, multiple: int) -> tuple[torch.Tensor, tuple[int, int]]:

@@ -1,4 +1,4 @@
-"""Network inputs and targets built from the per-tile arrays (see ``.agents/TILES.md``).
+"""Network inputs and targets built from the per-tile arrays (see ``docs/tiles.md``).
 
 :func:`make_inputs` turns the compressed TC1 image, the compressed TC2 image rectified into
 TC1 geometry, the compressed disparity and the validity mask into the conditioning tensor every
@@ -16,6 +16,29 @@ amplitude matters) and the DN level rides in its own plane. Invalid pixels are 0
 channel; the mask travels separately. Everything depends only on a neighbourhood of radius
 :func:`feature_halo_px`, so features of a crop with that much context equal the features of
 the full scene (used by :func:`kaguyadem.infer.predict_scene`).
+
+Beside ``cond``, :func:`make_inputs` builds ``aux``: planes that start from the physics of
+the compression, named in ``aux_names`` (groups of :data:`AUX_CHANNELS` channels each)::
+
+    phase1_y  TC1 8x8 grid phase along lines, p = (y0 + y) mod 8           (7 planes)
+    phase1_x  TC1 grid phase across, p = (x0 + x) mod 8                      (7 planes)
+    phase2_y  TC2 grid phase seen in TC1 geometry, p = (y0 + y - d_c) mod 8  (7 planes)
+    grad_y    TC1 line gradient (central difference) / (DN_DETAIL_FRACTION * dn_median)
+    diff      (tc1 - tc2r) / (DN_DETAIL_FRACTION * dn_median)
+    quality   (ZNCC - 0.75) / 0.1 of the compressed match           [shard array quality]
+    sigma     log(sigma_px / residual_sd)                           [shard array sigma_px]
+    tc1_dq    (tc1_dq - tc1) / (DQ_DN_FRACTION * dn_median)         [shard array tc1_dq]
+    tc2r_dq   (tc2r_dq - tc2r) / (DQ_DN_FRACTION * dn_median)       [shard array tc2r_dq]
+    disp_dq   (disp_c - disp_dq) / residual_sd: the dequant correction [shard array disp_dq]
+
+A phase ``p`` is encoded by the real Fourier basis of the 8 block positions
+(``cos, sin`` of ``2 pi k p / 8`` for k = 1, 2, 3, and ``cos(pi p)``), a complete basis of the
+functions of ``p`` with no ordering artefact at the block edge. ``(y0, x0)`` is the scene
+position of the array's pixel (0, 0) (``origin_yx``: the tile's ``rows``/``cols`` plus the
+crop offset); the scene's pixel (0, 0) is taken as a block corner of both images, and TC2's
+across-track phase as TC1's (``tiles.rectify`` warps along lines only). The first five groups
+are always built; the last five only when their array is passed in ``planes``. Invalid
+pixels are 0 in every aux plane.
 """
 
 from __future__ import annotations
@@ -40,6 +63,35 @@ TRUNCATE: float = 4.0
 N_COND: int = 4
 #: Number of quantization-table values.
 N_TABLE: int = 64
+#: JPEG block size (px).
+BLOCK_PX: int = 8
+#: Harmonics k of the phase encoding (cos and sin each) plus cos(pi p) (the Nyquist term).
+PHASE_HARMONICS: tuple[int, ...] = (1, 2, 3)
+#: Dequantization differences are expressed in units of this fraction of the median DN.
+DQ_DN_FRACTION: float = 0.01
+#: Channels of every aux plane group, in the order :func:`make_inputs` stacks them.
+AUX_CHANNELS: dict[str, int] = {
+    "phase1_y": 2 * len(PHASE_HARMONICS) + 1,
+    "phase1_x": 2 * len(PHASE_HARMONICS) + 1,
+    "phase2_y": 2 * len(PHASE_HARMONICS) + 1,
+    "grad_y": 1,
+    "diff": 1,
+    "quality": 1,
+    "sigma": 1,
+    "tc1_dq": 1,
+    "tc2r_dq": 1,
+    "disp_dq": 1,
+}
+#: Aux groups built from the four base arrays and the origin (always present).
+AUX_ALWAYS: tuple[str, ...] = ("phase1_y", "phase1_x", "phase2_y", "grad_y", "diff")
+#: Aux group -> the shard array it needs (built only when that array is passed).
+AUX_ARRAYS: dict[str, str] = {
+    "quality": "quality",
+    "sigma": "sigma_px",
+    "tc1_dq": "tc1_dq",
+    "tc2r_dq": "tc2r_dq",
+    "disp_dq": "disp_dq",
+}
 
 _EPS = 1e-6
 
@@ -148,6 +200,100 @@ def table_features(table_q: Any, batch: int) -> torch.Tensor:
     return torch.from_numpy(np.log(np.clip(q, 1.0, None)).astype(np.float32))
 
 
+def phase_planes(phase_px: np.ndarray) -> np.ndarray:
+    """(B, 7, H, W) Fourier encoding of a block phase ``p`` (px, any real, period 8).
+
+    Planes: ``cos, sin`` of ``2 pi k p / 8`` for k in :data:`PHASE_HARMONICS`, then
+    ``cos(pi p)``. On integer phases they span every function of the 8 block positions.
+    """
+    p = np.asarray(phase_px, dtype=np.float64)
+    w = 2.0 * np.pi / BLOCK_PX
+    out = []
+    for k in PHASE_HARMONICS:
+        out += [np.cos(w * k * p), np.sin(w * k * p)]
+    out.append(np.cos(np.pi * p))
+    return np.stack(out, axis=1).astype(np.float32)
+
+
+def _origins(origin_yx: Any, batch: int) -> tuple[np.ndarray, np.ndarray]:
+    """(B,) y and x origins from None, a (2,) pair or a (B, 2) array."""
+    if origin_yx is None:
+        return np.zeros(batch), np.zeros(batch)
+    o = np.asarray(origin_yx, dtype=np.float64)
+    o = o.reshape(1, 2) if o.size == 2 else o.reshape(-1, 2)
+    if o.shape[0] == 1:
+        o = np.repeat(o, batch, axis=0)
+    if o.shape[0] != batch:
+        raise ValueError(f"origin batch {o.shape[0]} does not match image batch {batch}")
+    return o[:, 0], o[:, 1]
+
+
+def aux_inputs(
+    tc1: np.ndarray,
+    tc2r: np.ndarray,
+    disp_c: np.ndarray,
+    ok: np.ndarray,
+    stats: Mapping[str, Any],
+    origin_yx: Any = None,
+    planes: Mapping[str, np.ndarray] | None = None,
+) -> tuple[np.ndarray, tuple[str, ...]]:
+    """The aux planes (B, C, H, W) of the module docstring and their group names.
+
+    ``tc1``, ``tc2r``, ``disp_c`` and ``ok`` are batched (B, H, W); ``planes`` maps shard
+    array names (:data:`AUX_ARRAYS` values) to (H, W) or (B, H, W) arrays.
+    """
+    b, h, w = tc1.shape
+    oy, ox = _origins(origin_yx, b)
+    yy = oy[:, None, None] + np.arange(h, dtype=np.float64)[None, :, None]
+    xx = ox[:, None, None] + np.arange(w, dtype=np.float64)[None, None, :]
+    dn_scale = DN_DETAIL_FRACTION * max(float(stats["dn_median"]), 1.0)
+    dq_scale = DQ_DN_FRACTION * max(float(stats["dn_median"]), 1.0)
+    res_sd = max(float(stats["residual_sd"]), _EPS)
+    groups: list[np.ndarray] = [
+        phase_planes(np.broadcast_to(yy, (b, h, w)) % BLOCK_PX),
+        phase_planes(np.broadcast_to(xx, (b, h, w)) % BLOCK_PX),
+        phase_planes(np.mod(yy - np.nan_to_num(disp_c, nan=0.0), BLOCK_PX)),
+    ]
+    grad = np.zeros_like(tc1)
+    with np.errstate(invalid="ignore"):
+        grad[:, 1:-1] = 0.5 * (tc1[:, 2:] - tc1[:, :-2]) / dn_scale
+        groups += [grad[:, None], ((tc1 - tc2r) / dn_scale)[:, None]]
+    names = list(AUX_ALWAYS)
+    for group, array in AUX_ARRAYS.items():
+        if planes is None or planes.get(array) is None:
+            continue
+        v = _batched(planes[array])
+        if v.shape != tc1.shape:
+            raise ValueError(f"aux array {array} shape {v.shape} differs from {tc1.shape}")
+        with np.errstate(invalid="ignore", divide="ignore"):
+            if group == "quality":
+                plane = (v - 0.75) / 0.1
+            elif group == "sigma":
+                plane = np.log(np.clip(v, 1e-4, None) / res_sd)
+            elif group == "tc1_dq":
+                plane = (v - tc1) / dq_scale
+            elif group == "tc2r_dq":
+                plane = (v - tc2r) / dq_scale
+            else:  # disp_dq
+                plane = (disp_c - v) / res_sd
+        groups.append(plane[:, None])
+        names.append(group)
+    aux = np.concatenate(groups, axis=1)
+    aux = np.where(ok[:, None] & np.isfinite(aux), aux, 0.0).astype(np.float32)
+    return aux, tuple(names)
+
+
+def aux_channel_slices(names: tuple[str, ...] | list[str]) -> dict[str, slice]:
+    """Channel slice of every aux group in a stack ordered as ``names``."""
+    out, start = {}, 0
+    for n in names:
+        if n not in AUX_CHANNELS:
+            raise ValueError(f"unknown aux plane group {n!r} (known: {', '.join(AUX_CHANNELS)})")
+        out[n] = slice(start, start + AUX_CHANNELS[n])
+        start += AUX_CHANNELS[n]
+    return out
+
+
 def make_inputs(
     tc1: np.ndarray,
     tc2r: np.ndarray,
@@ -155,7 +301,10 @@ def make_inputs(
     mask: np.ndarray | None,
     stats: Mapping[str, Any],
     table_q: Any = None,
-) -> dict[str, torch.Tensor | None]:
+    *,
+    origin_yx: Any = None,
+    planes: Mapping[str, np.ndarray] | None = None,
+) -> dict[str, Any]:
     """Conditioning tensors for a tile (H, W) or a batch of tiles (B, H, W).
 
     Parameters
@@ -166,10 +315,15 @@ def make_inputs(
     stats : the tile statistics (``dn_median``, ``dn_log_mean``, ``dn_log_std``,
         ``residual_sd``; optional ``disp_local_sigma_px``).
     table_q : quantization table, (64,) or (B, 64), or None.
+    origin_yx : scene position ``(y0, x0)`` of pixel (0, 0), (2,) or (B, 2); None: (0, 0).
+        Only the grid-phase planes use it (what matters is ``y0 mod 8`` and ``x0 mod 8``).
+    planes : optional shard arrays for the optional aux groups (``quality``, ``sigma_px``,
+        ``tc1_dq``, ``tc2r_dq``, ``disp_dq``), (H, W) or (B, H, W).
 
     Returns
     -------
-    ``{"cond": (B, 4, H, W) float32, "mask": (B, 1, H, W) float32, "table": (B, 64) | None}``.
+    ``{"cond": (B, 4, H, W) float32, "mask": (B, 1, H, W) float32, "table": (B, 64) | None,
+    "aux": (B, C, H, W) float32, "aux_names": tuple of group names}`` (module docstring).
     """
     t1 = _batched(tc1)
     t2 = _batched(tc2r)
@@ -190,10 +344,13 @@ def make_inputs(
         c3 = (np.log(np.clip(m1, 1.0, None)) - log_mean) / log_std
     cond = np.stack([c0, c1, c2, c3], axis=1)
     cond = np.where(ok[:, None] & np.isfinite(cond), cond, 0.0).astype(np.float32)
-    out: dict[str, torch.Tensor | None] = {
+    aux, aux_names = aux_inputs(t1, t2, dc, ok, stats, origin_yx, planes)
+    out: dict[str, Any] = {
         "cond": torch.from_numpy(np.ascontiguousarray(cond)),
         "mask": torch.from_numpy(ok[:, None].astype(np.float32)),
         "table": None if table_q is None else table_features(table_q, t1.shape[0]),
+        "aux": torch.from_numpy(np.ascontiguousarray(aux)),
+        "aux_names": aux_names,
     }
     return out
 

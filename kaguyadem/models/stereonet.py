@@ -55,7 +55,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..errors import ConfigError
-from .base import ResidualModel, pad_to_multiple
+from .base import ResidualModel, loss_mask, pad_to_multiple
 from .features import N_COND
 
 _DEFAULTS: dict[str, Any] = {
@@ -384,7 +384,7 @@ class StereoNetResidual(ResidualModel):
         n = len(outs) - 1
         gamma = float(self.config["loss_gamma"])
         weights = [float(self.config["init_weight"])] + [gamma ** (n - 1 - i) for i in range(n)]
-        w_mask = mask.to(cond.dtype)
+        w_mask = loss_mask(batch).to(cond.dtype)
         denom = w_mask.sum().clamp_min(1.0)
         total = cond.new_zeros(())
         for wt, delta in zip(weights, outs, strict=True):

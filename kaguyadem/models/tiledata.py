@@ -1,4 +1,4 @@
-"""Streaming access to the tile shards (``.agents/TILES.md``) for training and inference.
+"""Streaming access to the tile shards (``docs/tiles.md``) for training and inference.
 
 * :class:`ShardCache` opens ``.npz`` shards lazily and keeps the decoded arrays of the
   ``max_open`` most recently used shards (LRU); nothing ever loads all shards at once.
@@ -23,10 +23,14 @@ import pandas as pd
 import torch
 
 from ..errors import KaguyaDemError
+from ..tiles import CLEAN_MAX_MAD, CLEAN_MIN_QUALITY, OPTIONAL_ARRAYS, TRUTH_ARRAYS, clean_mask
 from .features import feature_halo_px, make_inputs, make_target
 
-#: Arrays a training sample needs from a shard.
-TRAIN_ARRAYS: tuple[str, ...] = ("tc1", "tc2r", "disp_c", "residual", "mask")
+#: Arrays a training sample needs from a shard (``rows``/``cols``: the tile origins).
+TRAIN_ARRAYS: tuple[str, ...] = ("tc1", "tc2r", "disp_c", "residual", "mask", "rows", "cols")
+#: Arrays a shard may lack: a sample then goes without them (truth, optional planes, and
+#: ``rows``/``cols``, origin 0, in shards written by hand).
+MAY_LACK: tuple[str, ...] = (*TRUTH_ARRAYS, "disp_u", "rows", "cols", *OPTIONAL_ARRAYS)
 #: Index columns this module relies on.
 INDEX_REQUIRED: tuple[str, ...] = ("tile_id", "pair", "table", "shard", "shard_index", "split")
 
@@ -83,14 +87,17 @@ class ShardCache:
     def __init__(self, tiles_dir: str | os.PathLike, max_open: int = 3) -> None:
         self.tiles_dir = Path(tiles_dir)
         self.max_open = max(1, int(max_open))
-        self._cache: OrderedDict[str, dict[str, np.ndarray]] = OrderedDict()
+        self._cache: OrderedDict[str, dict[str, np.ndarray | None]] = OrderedDict()
 
     def path(self, shard: str) -> Path:
         """Filesystem path of a shard given its index entry."""
         return self.tiles_dir / shard
 
-    def get(self, shard: str, names: Sequence[str] = TRAIN_ARRAYS) -> dict[str, np.ndarray]:
-        """Arrays ``names`` (and ``table_q``) of ``shard``; optional truth arrays may be absent."""
+    def get(
+        self, shard: str, names: Sequence[str] = (*TRAIN_ARRAYS, *OPTIONAL_ARRAYS)
+    ) -> dict[str, np.ndarray]:
+        """Arrays ``names`` (and ``table_q``) of ``shard``; those of :data:`MAY_LACK` may be
+        absent (then left out of the result)."""
         entry = self._cache.get(shard)
         if entry is None:
             entry = {}
@@ -107,7 +114,9 @@ class ShardCache:
                     for n in wanted:
                         if n in data.files:
                             entry[n] = data[n]
-                        elif n not in ("residual_true", "disp_true", "dem_true", "disp_u"):
+                        elif n in MAY_LACK:
+                            entry[n] = None  # absent: remembered, so the file is not reopened
+                        else:
                             raise KaguyaDemError(f"tile shard lacks array {n!r}", path)
             except KaguyaDemError:
                 self._cache.pop(shard, None)
@@ -118,7 +127,7 @@ class ShardCache:
             except Exception as exc:  # BadZipFile, ValueError, EOFError, zlib.error
                 self._cache.pop(shard, None)
                 raise KaguyaDemError(f"corrupt tile shard ({type(exc).__name__})", path) from exc
-        return {n: entry[n] for n in (*names, "table_q") if n in entry}
+        return {n: entry[n] for n in (*names, "table_q") if entry.get(n) is not None}
 
 
 def split_train_val(
@@ -190,6 +199,11 @@ def _crop_starts(offset: int, size: int, crop: int, align: int) -> np.ndarray:
     return starts if starts.size else np.array([0])
 
 
+def _flip(a: np.ndarray, axis: int, negate: bool = False) -> np.ndarray:
+    out = np.flip(a, axis=axis)
+    return -out if negate else out
+
+
 def tile_sample(
     arrays: Mapping[str, np.ndarray],
     k: int,
@@ -199,14 +213,26 @@ def tile_sample(
     crop: int | None = None,
     flip_lines: bool = False,
     flip_samples: bool = False,
-) -> dict[str, torch.Tensor]:
-    """One sample (no batch axis): ``cond`` (4,c,c), ``mask`` (1,c,c), ``table`` (64,),
-    ``target`` (1,c,c) for the crop ``[y0:y0+c, x0:x0+c]`` of tile ``k``.
+    *,
+    clean_max_mad: float = CLEAN_MAX_MAD,
+    clean_min_quality: float | None = CLEAN_MIN_QUALITY,
+) -> dict[str, Any]:
+    """One sample (no batch axis) for the crop ``[y0:y0+c, x0:x0+c]`` of tile ``k``.
+
+    Returns ``cond`` (4,c,c), ``mask`` (1,c,c), ``table`` (64,), ``aux`` (C,c,c),
+    ``aux_names``, ``target`` (1,c,c) and ``loss_mask`` (1,c,c): ``mask`` and the clean
+    target pixels (:func:`kaguyadem.tiles.clean_mask` over the whole tile with
+    ``clean_max_mad`` / ``clean_min_quality``; the quality test only when the shard has
+    ``quality``). The optional shard arrays (:data:`kaguyadem.tiles.OPTIONAL_ARRAYS`) present
+    in ``arrays`` become aux planes; the grid phases use the tile origin (``rows``/``cols``).
 
     Features are computed on the crop plus :func:`feature_halo_px` of context from the tile,
-    so they equal the features of the whole tile. ``flip_lines`` flips axis 0 (line
-    direction) and negates the disparity channel and the target (the parallax direction
-    reverses); ``flip_samples`` flips axis 1 (across track; nothing changes sign).
+    so they equal the features of the whole tile. ``flip_lines`` mirrors axis 0 (line
+    direction): the disparities (``disp_c``, ``disp_dq``) and the target change sign (the
+    parallax direction reverses); ``flip_samples`` mirrors axis 1 (across track; nothing
+    changes sign). The arrays are mirrored before the features are computed and the mirror
+    is taken about a block edge, so the grid-phase planes describe the mirrored scene (a
+    pixel at block position p lands at 7 - p, as a JPEG of the mirrored image would have it).
     """
     size_y, size_x = arrays["tc1"].shape[-2:]
     cy = size_y if crop is None else min(crop, size_y)
@@ -215,33 +241,55 @@ def tile_sample(
     wy0, wx0 = max(0, y0 - halo), max(0, x0 - halo)
     wy1, wx1 = min(size_y, y0 + cy + halo), min(size_x, x0 + cx + halo)
     win = (k, slice(wy0, wy1), slice(wx0, wx1))
-    mask = arrays["mask"][win]
+    row = int(arrays["rows"][k]) if "rows" in arrays else 0
+    col = int(arrays["cols"][k]) if "cols" in arrays else 0
+    quality = arrays.get("quality")
+    clean = clean_mask(
+        arrays["residual"][k],
+        None if quality is None else quality[k],
+        valid=arrays["mask"][k],
+        max_mad=clean_max_mad,
+        min_quality=clean_min_quality,
+    )
+    win_arrays = {n: arrays[n][win] for n in ("tc1", "tc2r", "disp_c", "mask", "residual")}
+    win_arrays["clean"] = clean[win[1:]]
+    for n in OPTIONAL_ARRAYS:
+        if n in arrays:
+            win_arrays[n] = arrays[n][win]
+    signed = ("disp_c", "residual", "disp_dq")
+    origin = [row + wy0, col + wx0]
+    sy = slice(y0 - wy0, y0 - wy0 + cy)
+    sx = slice(x0 - wx0, x0 - wx0 + cx)
+    if flip_lines:
+        win_arrays = {n: _flip(v, 0, n in signed) for n, v in win_arrays.items()}
+        origin[0] = -(row + wy1)
+        sy = slice((wy1 - wy0) - sy.stop, (wy1 - wy0) - sy.start)
+    if flip_samples:
+        win_arrays = {n: _flip(v, 1) for n, v in win_arrays.items()}
+        origin[1] = -(col + wx1)
+        sx = slice((wx1 - wx0) - sx.stop, (wx1 - wx0) - sx.start)
     feats = make_inputs(
-        arrays["tc1"][win],
-        arrays["tc2r"][win],
-        arrays["disp_c"][win],
-        mask,
+        win_arrays["tc1"],
+        win_arrays["tc2r"],
+        win_arrays["disp_c"],
+        win_arrays["mask"],
         stats,
         arrays["table_q"],
+        origin_yx=origin,
+        planes={n: win_arrays[n] for n in OPTIONAL_ARRAYS if n in win_arrays},
     )
-    sy, sx = slice(y0 - wy0, y0 - wy0 + cy), slice(x0 - wx0, x0 - wx0 + cx)
-    cond = feats["cond"][0][:, sy, sx]
-    m = feats["mask"][0][:, sy, sx]
-    res = arrays["residual"][k, y0 : y0 + cy, x0 : x0 + cx]
-    target = make_target(res, arrays["mask"][k, y0 : y0 + cy, x0 : x0 + cx], stats)[0]
-    m = m * torch.from_numpy(np.isfinite(res)[None].astype(np.float32))
-    if flip_lines:
-        cond = cond.flip(-2)
-        cond[2] = -cond[2]
-        m = m.flip(-2)
-        target = -target.flip(-2)
-    if flip_samples:
-        cond, m, target = cond.flip(-1), m.flip(-1), target.flip(-1)
+    res = win_arrays["residual"][sy, sx]
+    m = feats["mask"][0][:, sy, sx] * torch.from_numpy(np.isfinite(res)[None].astype(np.float32))
+    target = make_target(res, win_arrays["mask"][sy, sx], stats)[0]
+    clean_t = torch.from_numpy(np.ascontiguousarray(win_arrays["clean"][sy, sx])[None])
     return {
-        "cond": cond.contiguous(),
+        "cond": feats["cond"][0][:, sy, sx].contiguous(),
         "mask": m.contiguous(),
         "table": feats["table"][0],
+        "aux": feats["aux"][0][:, sy, sx].contiguous(),
+        "aux_names": feats["aux_names"],
         "target": target.contiguous(),
+        "loss_mask": (m * clean_t.float()).contiguous(),
     }
 
 
@@ -260,7 +308,8 @@ class TileCropStream(torch.utils.data.IterableDataset):
     harmless); ``flip_lines`` mirrors axis 0 (the line / parallax direction) and therefore
     negates the disparity channel and the residual target; both together give the 180-degree
     rotation. No DN scaling (the compression noise depends on DN). With several DataLoader
-    workers each takes every n-th chunk of the order.
+    workers each takes every n-th chunk of the order. ``clean_max_mad`` /
+    ``clean_min_quality``: the target hygiene of :func:`tile_sample` (its ``loss_mask``).
     """
 
     def __init__(
@@ -279,6 +328,8 @@ class TileCropStream(torch.utils.data.IterableDataset):
         shard_cache: int = 3,
         tries: int = 8,
         max_samples: int | None = None,
+        clean_max_mad: float = CLEAN_MAX_MAD,
+        clean_min_quality: float | None = CLEAN_MIN_QUALITY,
     ) -> None:
         super().__init__()
         self.tiles = tiles.reset_index(drop=True)
@@ -294,6 +345,8 @@ class TileCropStream(torch.utils.data.IterableDataset):
         self.shard_cache = int(shard_cache)
         self.tries = max(1, int(tries))
         self.max_samples = max_samples
+        self.clean_max_mad = float(clean_max_mad)
+        self.clean_min_quality = clean_min_quality
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -352,6 +405,8 @@ class TileCropStream(torch.utils.data.IterableDataset):
                 self.crop,
                 flip_lines=self.flip_lines and bool(flips[0]),
                 flip_samples=self.flip_samples and bool(flips[1]),
+                clean_max_mad=self.clean_max_mad,
+                clean_min_quality=self.clean_min_quality,
             )
 
 

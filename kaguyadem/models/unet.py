@@ -1,7 +1,11 @@
 """Deterministic residual U-Nets: ``unet`` and the table-conditioned ``unet_tablecond``.
 
 Input: the 4 conditioning channels of :func:`kaguyadem.models.features.make_inputs` (masked to 0
-at invalid pixels) plus the mask itself (5 channels). Output: the residual in normalised units.
+at invalid pixels), the mask itself, and the aux plane groups named in ``aux`` (by default the
+always-present physics planes: both images' 8x8 grid phases, the line gradient and the image
+difference). Output: the residual in normalised units; with ``base="disp_dq"`` the network
+predicts what is left after the ``dequant`` correction (the aux plane ``disp_dq`` is added to
+its output, so the untrained model equals ``dequant``).
 Fully convolutional: any H x W is padded (reflect) to a multiple of ``2**(levels-1)`` and
 cropped back. Residual blocks use GroupNorm + SiLU; downsampling is a stride-2 conv, upsampling
 is nearest-neighbour x2 + conv, with skip concatenation. The output conv is zero-initialised so
@@ -20,8 +24,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .base import ResidualModel, masked_loss, pad_to_multiple
-from .features import N_COND, N_TABLE
+from .base import ResidualModel, loss_mask, masked_loss, pad_to_multiple, select_aux
+from .features import AUX_ALWAYS, AUX_CHANNELS, N_COND, N_TABLE
+
+#: Aux plane groups a new U-Net sees by default (all computable from any shard).
+DEFAULT_AUX: tuple[str, ...] = AUX_ALWAYS
 
 #: log(q) is standardised with these before the table MLP (q ranges ~1..255).
 _LOGQ_CENTER = 3.0
@@ -75,6 +82,10 @@ class ResidualUNet(ResidualModel):
     loss_eps : Charbonnier epsilon in normalised residual units.
     table_cond : FiLM conditioning on the quantization table (set by ``unet_tablecond``).
     emb_dim : table-embedding width (only with ``table_cond``).
+    aux : aux plane groups (:data:`kaguyadem.models.features.AUX_CHANNELS`) fed beside
+        ``cond``; model files written before this option load with ``aux=[]``.
+    base : None, or ``"disp_dq"``: predict the residual left after ``dequant`` (that aux
+        plane is added to the output; it must then be listed in ``aux``).
     """
 
     method: ClassVar[str] = "unet"
@@ -90,8 +101,11 @@ class ResidualUNet(ResidualModel):
         loss_eps: float = 1.0,
         table_cond: bool = False,
         emb_dim: int = 64,
+        aux: tuple[str, ...] | list[str] = DEFAULT_AUX,
+        base: str | None = None,
     ) -> None:
         channels = [int(c) for c in channels]
+        aux = [str(a) for a in aux]
         super().__init__(
             channels=channels,
             blocks=int(blocks),
@@ -100,9 +114,18 @@ class ResidualUNet(ResidualModel):
             loss_eps=float(loss_eps),
             table_cond=bool(table_cond),
             emb_dim=int(emb_dim),
+            aux=aux,
+            base=base,
         )
         if len(channels) < 1:
             raise ValueError("channels must list at least one level")
+        unknown = [a for a in aux if a not in AUX_CHANNELS]
+        if unknown:
+            raise ValueError(f"unknown aux plane group(s) {', '.join(unknown)}")
+        if base is not None and (base != "disp_dq" or base not in aux):
+            raise ValueError(f"base must be None or 'disp_dq' (listed in aux), got {base!r}")
+        self.aux = aux
+        n_aux = sum(AUX_CHANNELS[a] for a in aux)
         self.multiple = 2 ** (len(channels) - 1)
         e = int(emb_dim) if table_cond else 0
         if table_cond:
@@ -111,7 +134,7 @@ class ResidualUNet(ResidualModel):
             )
         else:
             self.table_mlp = None
-        self.stem = nn.Conv2d(N_COND + 1, channels[0], 3, padding=1)
+        self.stem = nn.Conv2d(N_COND + 1 + n_aux, channels[0], 3, padding=1)
         self.enc = nn.ModuleList()
         self.down = nn.ModuleList()
         for i, c in enumerate(channels):
@@ -143,11 +166,31 @@ class ResidualUNet(ResidualModel):
             t = t.expand(batch, -1)
         return self.table_mlp((t - _LOGQ_CENTER) / _LOGQ_SCALE)
 
+    @classmethod
+    def legacy_config(cls, config: dict[str, Any]) -> dict[str, Any]:
+        """Model files from before the aux planes had 5 input channels: ``aux=[]``."""
+        out = dict(config)
+        out.setdefault("aux", [])
+        return out
+
     def forward(
-        self, cond: torch.Tensor, mask: torch.Tensor, table: torch.Tensor | None = None
+        self,
+        cond: torch.Tensor,
+        mask: torch.Tensor,
+        table: torch.Tensor | None = None,
+        aux: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """Normalised residual (B, 1, H, W) for any H, W (padded internally)."""
-        x = torch.cat([cond * mask, mask], dim=1)
+        """Normalised residual (B, 1, H, W) for any H, W (padded internally).
+
+        ``aux``: the channels of the configured aux groups, in ``config["aux"]`` order
+        (:func:`kaguyadem.models.base.select_aux`).
+        """
+        parts = [cond * mask, mask]
+        if self.aux:
+            if aux is None:
+                raise ValueError(f"{self.method} needs its aux planes ({', '.join(self.aux)})")
+            parts.append(aux.to(cond.dtype) * mask)
+        x = torch.cat(parts, dim=1)
         x, (h, w) = pad_to_multiple(x, self.multiple)
         # channels-last runs the oneDNN convolutions 4-7x faster on CPU
         x = x.contiguous(memory_format=torch.channels_last)
@@ -167,23 +210,31 @@ class ResidualUNet(ResidualModel):
             x = torch.cat([x, skip], dim=1)
             for blk in blocks:
                 x = blk(x, emb)
-        y = self.out(F.silu(self.out_norm(x)))
-        return y[..., :h, :w].contiguous()
+        y = self.out(F.silu(self.out_norm(x)))[..., :h, :w]
+        if self.config["base"] == "disp_dq" and aux is not None:
+            k = sum(AUX_CHANNELS[a] for a in self.aux[: self.aux.index("disp_dq")])
+            y = y + aux[:, k : k + 1].to(y.dtype) * mask
+        return y.contiguous()
+
+    def _run(self, batch: dict[str, Any]) -> torch.Tensor:
+        aux = select_aux(batch, self.aux)
+        return self(batch["cond"], batch["mask"], batch.get("table"), aux)
 
     def training_loss(self, batch: dict[str, Any]) -> torch.Tensor:
-        """Masked pixel loss (``config["loss"]``) of the prediction against ``batch["target"]``."""
-        pred = self(batch["cond"], batch["mask"], batch.get("table"))
+        """Masked pixel loss (``config["loss"]``) of the prediction against ``batch["target"]``
+        over :func:`kaguyadem.models.base.loss_mask` (clean valid pixels)."""
         return masked_loss(
-            pred, batch["target"], batch["mask"], self.config["loss"], self.config["loss_eps"]
+            self._run(batch),
+            batch["target"],
+            loss_mask(batch),
+            self.config["loss"],
+            self.config["loss_eps"],
         )
 
     @torch.no_grad()
     def predict(self, batch: dict[str, Any], **kw: Any) -> dict[str, torch.Tensor | None]:
         """``{"residual": (B,1,H,W) normalised, "uncertainty": None}`` (deterministic)."""
-        return {
-            "residual": self(batch["cond"], batch["mask"], batch.get("table")),
-            "uncertainty": None,
-        }
+        return {"residual": self._run(batch), "uncertainty": None}
 
 
 class TableCondUNet(ResidualUNet):
