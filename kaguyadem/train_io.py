@@ -21,7 +21,7 @@ import torch
 
 from . import atomic
 from .errors import CheckpointError, ConfigError
-from .models import build_model, model_class
+from .models import build_model
 from .models.base import ResidualModel
 
 FORMAT_CHECKPOINT = "kaguyadem-checkpoint-1"
@@ -287,8 +287,7 @@ def load_model(
     if meta.get("format") != FORMAT_MODEL or "method" not in meta:
         raise CheckpointError(f"not a {FORMAT_MODEL} file", js_path)
     try:
-        config = model_class(meta["method"]).legacy_config(meta.get("model_config") or {})
-        model = build_model(meta["method"], config)
+        model = build_model(meta["method"], meta.get("model_config") or {})
     except (TypeError, ValueError, ConfigError) as exc:
         raise CheckpointError(f"cannot build the model ({exc})", js_path) from exc
     st_path = js_path.parent / meta.get("weights", "model.safetensors")

@@ -2,8 +2,8 @@
 
 Each toy "pair" is a small scene whose TC1 texture drives both the terrain detail and the
 compression residual: ``residual`` = smooth noise modulated by the image texture, larger at low
-DN and for coarse quantization tables; ``disp_c = disp_u + residual``. Shards, index.csv and
-stats.json follow ``.agents/TILES.md``.
+DN and for coarse quantization tables; ``disp_c = disp_u + residual``. Shards also hold the
+optional matcher ``quality`` plane. Shards, index.csv and stats.json follow ``docs/tiles.md``.
 """
 
 from __future__ import annotations
@@ -39,6 +39,8 @@ def toy_scene(rng: np.random.Generator, size: int, scale: float, mean_dn: float)
         "residual": residual.astype(np.float32),
         "disp_true": disp_true.astype(np.float32),
         "residual_true": (disp_c - disp_true).astype(np.float32),
+        # no draw from rng here: the other arrays stay what they were before this plane
+        "quality": np.clip(0.95 - 0.1 * np.abs(tex), 0.0, 1.0).astype(np.float32),
     }
     # a few invalid pixels
     hole = rng.random((size, size)) < 0.01

@@ -23,7 +23,7 @@ from kaguyadem.models.tiledata import tile_sample
 from kaguyadem.tiles import clean_mask
 
 STATS = {"dn_median": 300.0, "dn_log_mean": 5.6, "dn_log_std": 0.6, "residual_sd": 0.2}
-TINY = {"channels": [8, 16, 32], "groups": 4, "aux": []}
+TINY = {"channels": [8, 16, 32], "groups": 4}
 
 
 def _scene(rng: np.random.Generator, h: int = 64, w: int = 64) -> dict[str, np.ndarray]:
@@ -214,8 +214,7 @@ def test_aux_unet_uses_the_planes_and_dequant_base_and_legacy_configs():
     dq = (s["disp_c"] - 0.05 * rng.normal(size=s["disp_c"].shape)).astype(np.float32)
     f = make_inputs(s["tc1"], s["tc2r"], s["disp_c"], None, STATS, planes={"disp_dq": dq})
     torch.manual_seed(0)
-    model = build_model("unet", {"channels": [8, 16], "groups": 4})
-    assert model.config["aux"] == list(AUX_ALWAYS)
+    model = build_model("unet", {"channels": [8, 16], "groups": 4, "aux": list(AUX_ALWAYS)})
     assert model.stem.in_channels == 4 + 1 + sum(
         sl.stop - sl.start for sl in aux_channel_slices(AUX_ALWAYS).values()
     )
@@ -240,7 +239,7 @@ def test_aux_unet_uses_the_planes_and_dequant_base_and_legacy_configs():
     assert select_aux(f, []) is None
     # a model file from before the aux planes (no "aux" key) builds the 5-channel network
     old = {"channels": [8, 16], "blocks": 1, "groups": 4, "loss": "charbonnier"}
-    legacy = build_model("unet", type(model).legacy_config(old))
+    legacy = build_model("unet", old)
     assert legacy.stem.in_channels == 5 and legacy.config["aux"] == []
 
 

@@ -19,7 +19,7 @@ from kaguyadem.models.tiledata import TileCropStream, split_train_val
 from kaguyadem.tiles import assign_split
 from kaguyadem.train import load_model, train
 
-TINY = {"channels": [8, 16], "groups": 4}
+TINY = {"channels": [8, 16], "groups": 4, "aux": ["phase1_y", "phase2_y", "grad_y"]}
 CFG = {
     "epochs": 2,
     "batch": 8,

@@ -54,15 +54,6 @@ class ResidualModel(nn.Module):
         state dict as is.
         """
 
-    @classmethod
-    def legacy_config(cls, config: dict[str, Any]) -> dict[str, Any]:
-        """The constructor config of a model file written before a config key existed.
-
-        ``kaguyadem.train.load_model`` passes every stored ``model_config`` through this, so
-        older model files keep loading; the default returns it unchanged.
-        """
-        return dict(config)
-
     def n_parameters(self) -> int:
         """Number of trainable parameters."""
         return sum(p.numel() for p in self.parameters() if p.requires_grad)

@@ -1,7 +1,8 @@
 """Deterministic residual U-Nets: ``unet`` and the table-conditioned ``unet_tablecond``.
 
 Input: the 4 conditioning channels of :func:`kaguyadem.models.features.make_inputs` (masked to 0
-at invalid pixels), the mask itself, and the aux plane groups named in ``aux`` (by default the
+at invalid pixels), the mask itself, and the aux plane groups named in ``aux`` (default none,
+the behaviour of model files written before the aux planes; :data:`PHYSICS_AUX` are the
 always-present physics planes: both images' 8x8 grid phases, the line gradient and the image
 difference). Output: the residual in normalised units; with ``base="disp_dq"`` the network
 predicts what is left after the ``dequant`` correction (the aux plane ``disp_dq`` is added to
@@ -27,8 +28,8 @@ from torch import nn
 from .base import ResidualModel, loss_mask, masked_loss, pad_to_multiple, select_aux
 from .features import AUX_ALWAYS, AUX_CHANNELS, N_COND, N_TABLE
 
-#: Aux plane groups a new U-Net sees by default (all computable from any shard).
-DEFAULT_AUX: tuple[str, ...] = AUX_ALWAYS
+#: The physics aux groups computable from any shard (``model: {aux: [...]}`` in the config).
+PHYSICS_AUX: tuple[str, ...] = AUX_ALWAYS
 
 #: log(q) is standardised with these before the table MLP (q ranges ~1..255).
 _LOGQ_CENTER = 3.0
@@ -83,7 +84,8 @@ class ResidualUNet(ResidualModel):
     table_cond : FiLM conditioning on the quantization table (set by ``unet_tablecond``).
     emb_dim : table-embedding width (only with ``table_cond``).
     aux : aux plane groups (:data:`kaguyadem.models.features.AUX_CHANNELS`) fed beside
-        ``cond``; model files written before this option load with ``aux=[]``.
+        ``cond``, e.g. :data:`PHYSICS_AUX`; default none (as model files written before
+        this option, which therefore load unchanged).
     base : None, or ``"disp_dq"``: predict the residual left after ``dequant`` (that aux
         plane is added to the output; it must then be listed in ``aux``).
     """
@@ -101,7 +103,7 @@ class ResidualUNet(ResidualModel):
         loss_eps: float = 1.0,
         table_cond: bool = False,
         emb_dim: int = 64,
-        aux: tuple[str, ...] | list[str] = DEFAULT_AUX,
+        aux: tuple[str, ...] | list[str] = (),
         base: str | None = None,
     ) -> None:
         channels = [int(c) for c in channels]
@@ -165,13 +167,6 @@ class ResidualUNet(ResidualModel):
         if t.shape[0] != batch:
             t = t.expand(batch, -1)
         return self.table_mlp((t - _LOGQ_CENTER) / _LOGQ_SCALE)
-
-    @classmethod
-    def legacy_config(cls, config: dict[str, Any]) -> dict[str, Any]:
-        """Model files from before the aux planes had 5 input channels: ``aux=[]``."""
-        out = dict(config)
-        out.setdefault("aux", [])
-        return out
 
     def forward(
         self,
