@@ -19,7 +19,7 @@ from kaguyadem.models.features import (
     nan_gaussian,
     phase_planes,
 )
-from kaguyadem.models.tiledata import tile_sample
+from kaguyadem.models.tiledata import crop_of_sample, tile_sample
 from kaguyadem.tiles import clean_mask
 
 STATS = {"dn_median": 300.0, "dn_log_mean": 5.6, "dn_log_std": 0.6, "residual_sd": 0.2}
@@ -184,6 +184,14 @@ def test_tile_sample_phase_uses_the_tile_origin_and_mirrors_about_a_block_edge()
     np.testing.assert_allclose(_aux(flipped, "phase1_y"), want_f, atol=1e-6)
     np.testing.assert_allclose(_aux(flipped, "disp_dq"), -_aux(crop, "disp_dq").flip(-2), atol=1e-5)
     np.testing.assert_allclose(_aux(flipped, "quality"), _aux(crop, "quality"))
+    # a crop sliced from the whole mirrored tile's sample equals the mirrored crop's sample
+    for fl, fs in [(False, False), (True, False), (False, True), (True, True)]:
+        whole = tile_sample(arrays, 0, STATS, flip_lines=fl, flip_samples=fs)
+        want = tile_sample(arrays, 0, STATS, 16, 24, 32, fl, fs)
+        got = crop_of_sample(whole, 16, 24, 32, fl, fs)
+        assert got["aux_names"] == want["aux_names"]
+        for key in ("cond", "aux", "mask", "target", "loss_mask"):
+            np.testing.assert_allclose(got[key], want[key], atol=2e-5, err_msg=key)
 
 
 def test_clean_mask_drops_outliers_and_low_quality_and_the_loss_ignores_them():

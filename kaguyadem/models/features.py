@@ -65,7 +65,8 @@ N_COND: int = 4
 N_TABLE: int = 64
 #: JPEG block size (px).
 BLOCK_PX: int = 8
-#: Harmonics k of the phase encoding (cos and sin each) plus cos(pi p) (the Nyquist term).
+#: Harmonics k of the phase encoding (cos and sin each) plus cos(pi p) (the Nyquist term);
+#: :func:`phase_planes` computes exactly these (by angle addition).
 PHASE_HARMONICS: tuple[int, ...] = (1, 2, 3)
 #: Dequantization differences are expressed in units of this fraction of the median DN.
 DQ_DN_FRACTION: float = 0.01
@@ -201,18 +202,19 @@ def table_features(table_q: Any, batch: int) -> torch.Tensor:
 
 
 def phase_planes(phase_px: np.ndarray) -> np.ndarray:
-    """(B, 7, H, W) Fourier encoding of a block phase ``p`` (px, any real, period 8).
+    """(B, 7, ...) Fourier encoding of a block phase ``p`` (px, any real, period 8).
 
-    Planes: ``cos, sin`` of ``2 pi k p / 8`` for k in :data:`PHASE_HARMONICS`, then
-    ``cos(pi p)``. On integer phases they span every function of the 8 block positions.
+    ``phase_px`` is (B, ...); planes: ``cos, sin`` of ``2 pi k p / 8`` for k = 1, 2, 3
+    (:data:`PHASE_HARMONICS`), then ``cos(pi p)``. On integer phases they span every
+    function of the 8 block positions. Harmonics come from the angle-addition recursion
+    (float32, ~1e-6 of the direct cosines).
     """
-    p = np.asarray(phase_px, dtype=np.float64)
-    w = 2.0 * np.pi / BLOCK_PX
-    out = []
-    for k in PHASE_HARMONICS:
-        out += [np.cos(w * k * p), np.sin(w * k * p)]
-    out.append(np.cos(np.pi * p))
-    return np.stack(out, axis=1).astype(np.float32)
+    theta = (2.0 * np.pi / BLOCK_PX) * np.asarray(phase_px, dtype=np.float32)
+    c1, s1 = np.cos(theta), np.sin(theta)
+    c2, s2 = 2.0 * c1 * c1 - 1.0, 2.0 * s1 * c1
+    c3, s3 = c1 * c2 - s1 * s2, s1 * c2 + c1 * s2
+    c4 = 2.0 * c2 * c2 - 1.0
+    return np.stack([c1, s1, c2, s2, c3, s3, c4], axis=1).astype(np.float32, copy=False)
 
 
 def _origins(origin_yx: Any, batch: int) -> tuple[np.ndarray, np.ndarray]:
@@ -244,15 +246,16 @@ def aux_inputs(
     """
     b, h, w = tc1.shape
     oy, ox = _origins(origin_yx, b)
-    yy = oy[:, None, None] + np.arange(h, dtype=np.float64)[None, :, None]
-    xx = ox[:, None, None] + np.arange(w, dtype=np.float64)[None, None, :]
+    y_line = oy[:, None] + np.arange(h, dtype=np.float64)[None]  # (B, H) scene lines
+    x_line = ox[:, None] + np.arange(w, dtype=np.float64)[None]  # (B, W) scene samples
     dn_scale = DN_DETAIL_FRACTION * max(float(stats["dn_median"]), 1.0)
     dq_scale = DQ_DN_FRACTION * max(float(stats["dn_median"]), 1.0)
     res_sd = max(float(stats["residual_sd"]), _EPS)
+    p2 = np.mod(y_line[:, :, None] - np.nan_to_num(disp_c, nan=0.0), BLOCK_PX)
     groups: list[np.ndarray] = [
-        phase_planes(np.broadcast_to(yy, (b, h, w)) % BLOCK_PX),
-        phase_planes(np.broadcast_to(xx, (b, h, w)) % BLOCK_PX),
-        phase_planes(np.mod(yy - np.nan_to_num(disp_c, nan=0.0), BLOCK_PX)),
+        np.broadcast_to(phase_planes(y_line % BLOCK_PX)[..., None], (b, 7, h, w)),
+        np.broadcast_to(phase_planes(x_line % BLOCK_PX)[:, :, None, :], (b, 7, h, w)),
+        phase_planes(p2),
     ]
     grad = np.zeros_like(tc1)
     with np.errstate(invalid="ignore"):

@@ -308,7 +308,10 @@ class TileCropStream(torch.utils.data.IterableDataset):
     harmless); ``flip_lines`` mirrors axis 0 (the line / parallax direction) and therefore
     negates the disparity channel and the residual target; both together give the 180-degree
     rotation. No DN scaling (the compression noise depends on DN). With several DataLoader
-    workers each takes every n-th chunk of the order. ``clean_max_mad`` /
+    workers each takes every n-th chunk of the order. With ``crops_per_tile`` > 1 the
+    crops of one visit of a tile share one mirror state and one feature computation of the
+    whole tile (:func:`crop_of_sample`): for 128-px tiles and 64-px crops that makes each
+    crop ~``crops_per_tile`` times cheaper. ``clean_max_mad`` /
     ``clean_min_quality``: the target hygiene of :func:`tile_sample` (its ``loss_mask``).
     """
 
@@ -386,6 +389,8 @@ class TileCropStream(torch.utils.data.IterableDataset):
         kidx = self.tiles["shard_index"].to_numpy().astype(int)
         rows = self.tiles["row"].to_numpy() if "row" in self.tiles else np.zeros(len(kidx), int)
         cols = self.tiles["col"].to_numpy() if "col" in self.tiles else np.zeros(len(kidx), int)
+        visit: tuple[int, int] | None = None  # (tile, visit number) of ``full``
+        full: dict[str, Any] = {}
         for i in range(min(limit, len(order))):
             # one generator draw sequence per sample keeps workers and restarts reproducible
             srng = np.random.default_rng([self.seed, self.epoch, i])
@@ -395,19 +400,44 @@ class TileCropStream(torch.utils.data.IterableDataset):
             arrays = cache.get(str(shards[t]))
             k = int(kidx[t])
             y0, x0 = self._pick_crop(arrays, k, int(rows[t]), int(cols[t]), srng)
-            flips = srng.random(2) < 0.5
-            yield tile_sample(
-                arrays,
-                k,
-                self.stats,
-                y0,
-                x0,
-                self.crop,
-                flip_lines=self.flip_lines and bool(flips[0]),
-                flip_samples=self.flip_samples and bool(flips[1]),
-                clean_max_mad=self.clean_max_mad,
-                clean_min_quality=self.clean_min_quality,
-            )
+            if self.crops_per_tile == 1:
+                flips = srng.random(2) < 0.5
+            else:  # the crops of one visit share its mirror state and its features
+                v = i // self.crops_per_tile
+                flips = np.random.default_rng([self.seed, self.epoch, v, 1]).random(2) < 0.5
+            fl = self.flip_lines and bool(flips[0])
+            fs = self.flip_samples and bool(flips[1])
+            kw = {"clean_max_mad": self.clean_max_mad, "clean_min_quality": self.clean_min_quality}
+            if self.crops_per_tile == 1:
+                yield tile_sample(arrays, k, self.stats, y0, x0, self.crop, fl, fs, **kw)
+                continue
+            if visit != (t, v):
+                full = tile_sample(arrays, k, self.stats, flip_lines=fl, flip_samples=fs, **kw)
+                visit = (t, v)
+            yield crop_of_sample(full, y0, x0, self.crop, fl, fs)
+
+
+def crop_of_sample(
+    full: Mapping[str, Any], y0: int, x0: int, crop: int, flip_lines: bool, flip_samples: bool
+) -> dict[str, Any]:
+    """The crop ``[y0:y0+c, x0:x0+c]`` (tile coordinates, before mirroring) of a whole-tile
+    sample of :func:`tile_sample` made with the same mirror flags.
+
+    Equals ``tile_sample(arrays, k, stats, y0, x0, crop, flip_lines, flip_samples)`` up to
+    float32 rounding (features depend on :func:`feature_halo_px` of context only), for the
+    cost of slicing: the crops of one tile visit share its features.
+    """
+    size_y, size_x = full["cond"].shape[-2:]
+    cy, cx = min(crop, size_y), min(crop, size_x)
+    ys = size_y - y0 - cy if flip_lines else y0
+    xs = size_x - x0 - cx if flip_samples else x0
+    out = {}
+    for name, v in full.items():
+        if torch.is_tensor(v) and v.ndim == 3:
+            out[name] = v[:, ys : ys + cy, xs : xs + cx].contiguous()
+        else:
+            out[name] = v
+    return out
 
 
 def steps_per_epoch(n_samples: int, batch: int, max_steps: int | None = None) -> int:
