@@ -87,7 +87,8 @@ class ResidualUNet(ResidualModel):
         ``cond``, e.g. :data:`PHYSICS_AUX`; default none (as model files written before
         this option, which therefore load unchanged).
     base : None, or ``"disp_dq"``: predict the residual left after ``dequant`` (that aux
-        plane is added to the output; it must then be listed in ``aux``).
+        plane, times a learned gain that starts at 1, is added to the output; it must then be
+        listed in ``aux``).
     """
 
     method: ClassVar[str] = "unet"
@@ -128,6 +129,9 @@ class ResidualUNet(ResidualModel):
             raise ValueError(f"base must be None or 'disp_dq' (listed in aux), got {base!r}")
         self.aux = aux
         n_aux = sum(AUX_CHANNELS[a] for a in aux)
+        # a learned gain on the base correction (starts at 1: the untrained model = dequant);
+        # one scalar calibrates an over- or under-correcting dequant within a few steps
+        self.base_gain = nn.Parameter(torch.ones(())) if base is not None else None
         self.multiple = 2 ** (len(channels) - 1)
         e = int(emb_dim) if table_cond else 0
         if table_cond:
@@ -208,7 +212,7 @@ class ResidualUNet(ResidualModel):
         y = self.out(F.silu(self.out_norm(x)))[..., :h, :w]
         if self.config["base"] == "disp_dq" and aux is not None:
             k = sum(AUX_CHANNELS[a] for a in self.aux[: self.aux.index("disp_dq")])
-            y = y + aux[:, k : k + 1].to(y.dtype) * mask
+            y = y + self.base_gain.to(y.dtype) * aux[:, k : k + 1].to(y.dtype) * mask
         return y.contiguous()
 
     def _run(self, batch: dict[str, Any]) -> torch.Tensor:
