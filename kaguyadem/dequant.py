@@ -15,12 +15,14 @@ Conventions (the same as :func:`kaguyadem.jpeg.compress`):
 
 * The grid phase ``phase_yx = (py, px)`` says where block rows/columns start: ``y = py + 8 i``.
   An image compressed by ``compress`` has phase ``(0, 0)``; a crop that drops ``c`` leading
-  lines of it has ``py = (-c) % 8``. Leading partial blocks (before ``py``/``px``) cannot be
-  transformed and are returned unchanged; trailing partial blocks are padded by edge
-  replication exactly as ``compress`` does (correct when the image ends where the compressed
-  image ended).
+  lines of it has ``py = (-c) % 8``. Only whole blocks are dequantized: partial blocks at
+  any edge (before ``py``/``px``, or the image's last lines/samples when its size is not
+  ``phase + 8 n``; ``compress`` padded those by edge replication, and the padding's
+  decompressed values are gone) are returned unchanged.
 * Level shift and clip range follow ``compress``'s ``max_dn`` / ``level_shift`` arguments
-  (default: shift 512, clip ``[0, 65535]``).
+  (default: shift 512, clip ``[0, 65535]``). With ``dn_per_count`` (``compress`` quantized raw
+  10-bit counts) the image is divided into counts, dequantized on the count scale (shift 512,
+  clip ``[0, 1023]``) and multiplied back.
 * Blocks holding a NaN, or a pixel at the clip limits (whose pre-clip value is lost), are
   returned unchanged. The decompressed DN were rounded to integers: the rounding error
   (<= 1/2 DN per pixel) moves coefficients off the lattice by far less than half a step for
@@ -31,7 +33,7 @@ Conventions (the same as :func:`kaguyadem.jpeg.compress`):
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -79,11 +81,12 @@ def level_shift_for(max_dn: float | None = None, level_shift: float | None = Non
 
 @dataclass(frozen=True)
 class BlockGrid:
-    """Where the 8x8 blocks of a ``(height, width)`` image lie for a grid phase.
+    """Where the whole 8x8 blocks of a ``(height, width)`` image lie for a grid phase.
 
     Block ``(i, j)`` covers lines ``y0 + 8 i .. y0 + 8 i + 7`` and samples
-    ``x0 + 8 j .. x0 + 8 j + 7``; the last row/column of blocks may extend past the image
-    (edge-replicated). ``y0, x0`` = the phase.
+    ``x0 + 8 j .. x0 + 8 j + 7`` (``y0, x0`` = the phase); only blocks wholly inside the image
+    are listed (partial blocks at any edge are not: their unseen pixels, or the coder's
+    padding of them, are unknown).
     """
 
     height: int
@@ -93,24 +96,24 @@ class BlockGrid:
 
     @property
     def shape(self) -> tuple[int, int]:
-        """Number of block rows and columns."""
-        return (-(-(self.height - self.y0) // 8), -(-(self.width - self.x0) // 8))
+        """Number of whole block rows and columns."""
+        return ((self.height - self.y0) // 8, (self.width - self.x0) // 8)
+
+    def _window(self) -> tuple[slice, slice]:
+        nby, nbx = self.shape
+        return slice(self.y0, self.y0 + 8 * nby), slice(self.x0, self.x0 + 8 * nbx)
 
     def blocks(self, image: np.ndarray) -> np.ndarray:
-        """(nby, nbx, 8, 8) float64 blocks of ``image`` (trailing edge replicated)."""
+        """(nby, nbx, 8, 8) float64 blocks of ``image``."""
         nby, nbx = self.shape
-        part = np.asarray(image, dtype=np.float64)[self.y0 :, self.x0 :]
-        ph, pw = 8 * nby - part.shape[0], 8 * nbx - part.shape[1]
-        padded = np.pad(part, ((0, ph), (0, pw)), mode="edge")
-        return padded.reshape(nby, 8, nbx, 8).transpose(0, 2, 1, 3)
+        part = np.asarray(image, dtype=np.float64)[self._window()]
+        return part.reshape(nby, 8, nbx, 8).transpose(0, 2, 1, 3)
 
     def paste(self, image: np.ndarray, blocks: np.ndarray) -> np.ndarray:
-        """A copy of ``image`` with the covered pixels replaced by ``blocks`` (cropped)."""
+        """A float32 copy of ``image`` with the block pixels replaced by ``blocks``."""
         nby, nbx = self.shape
         out = np.array(image, dtype=np.float32, copy=True)
-        full = blocks.transpose(0, 2, 1, 3).reshape(8 * nby, 8 * nbx)
-        h, w = self.height - self.y0, self.width - self.x0
-        out[self.y0 :, self.x0 :] = full[:h, :w]
+        out[self._window()] = blocks.transpose(0, 2, 1, 3).reshape(8 * nby, 8 * nbx)
         return out
 
 
@@ -122,8 +125,10 @@ def _grid(image: np.ndarray, phase_yx: Sequence[int]) -> BlockGrid:
     if not (0 <= py < 8 and 0 <= px < 8):
         raise ImageError(f"phase_yx must be in 0..7, got {(py, px)}")
     h, w = image.shape
-    if h - py < 1 or w - px < 1:
-        raise ImageError(f"image of shape {image.shape} holds no block for phase {(py, px)}")
+    if h - py < 8 or w - px < 8:
+        raise ImageError(
+            f"image of shape {image.shape} holds no whole 8x8 block for phase {(py, px)}"
+        )
     return BlockGrid(h, w, py, px)
 
 
@@ -148,7 +153,7 @@ def _as_table(table: str | np.ndarray) -> np.ndarray:
 def block_dct(
     dn: np.ndarray, phase_yx: Sequence[int] = (0, 0), *, level_shift: float | None = None
 ) -> np.ndarray:
-    """Orthonormal 8x8 DCT-II (JPEG's FDCT) of every block of ``dn`` in its grid.
+    """Orthonormal 8x8 DCT-II (JPEG's FDCT) of every whole block of ``dn`` in its grid.
 
     Parameters
     ----------
@@ -175,7 +180,9 @@ def block_idct(coeff: np.ndarray, *, level_shift: float | None = None) -> np.nda
     """Inverse of :func:`block_dct` on ``(..., 8, 8)`` coefficients (plus the level shift)."""
     c = jpeg.dct_matrix()
     shift = level_shift_for(None, level_shift)
-    return np.einsum("ua,...uv,vb->...ab", c, np.asarray(coeff, np.float64), c, optimize=True) + shift
+    return (
+        np.einsum("ua,...uv,vb->...ab", c, np.asarray(coeff, np.float64), c, optimize=True) + shift
+    )
 
 
 def quantization_levels(
@@ -208,8 +215,13 @@ def quantization_levels(
         clipped = ((blocks <= 0.0) | (blocks >= hi)).any(axis=(2, 3))
     usable = finite & ~clipped
     c = jpeg.dct_matrix()
-    coeff = np.einsum("ua,ijab,vb->ijuv", c, np.where(usable[..., None, None], blocks - shift, 0.0), c,
-                      optimize=True)
+    coeff = np.einsum(
+        "ua,ijab,vb->ijuv",
+        c,
+        np.where(usable[..., None, None], blocks - shift, 0.0),
+        c,
+        optimize=True,
+    )
     ratio = coeff / q
     levels = (np.sign(ratio) * np.floor(np.abs(ratio) + 0.5)).astype(np.int64)
     return levels, usable, grid
@@ -225,8 +237,9 @@ def _classes(prior: DequantPrior, activity: np.ndarray, usable: np.ndarray) -> n
     return np.minimum(activity_class(activity, edges), prior.n_activity_classes - 1)
 
 
-def _laplace_offsets(levels: np.ndarray, cls: np.ndarray, usable: np.ndarray, q: np.ndarray,
-                     n_classes: int) -> np.ndarray:
+def _laplace_offsets(
+    levels: np.ndarray, cls: np.ndarray, usable: np.ndarray, q: np.ndarray, n_classes: int
+) -> np.ndarray:
     """Per (class, u, v) offset from the image's own levels: (n_classes, 8, 8)."""
     out = np.zeros((n_classes, 8, 8))
     absk = np.abs(levels)
@@ -270,6 +283,16 @@ def coefficient_offsets(
     return np.where(usable[..., None, None], off, 0.0)
 
 
+def _check_dpc(dn_per_count: float) -> float:
+    if not float(dn_per_count) > 0:
+        raise ImageError(f"dn_per_count must be positive, got {dn_per_count}")
+    return float(dn_per_count)
+
+
+def _count_shift(level_shift: float | None) -> float:
+    return jpeg.DEFAULT_LEVEL_SHIFT if level_shift is None else float(level_shift)
+
+
 def dequantize(
     dn: np.ndarray,
     table: str | np.ndarray,
@@ -278,6 +301,7 @@ def dequantize(
     prior: DequantPrior | None = None,
     max_dn: float | None = None,
     level_shift: float | None = None,
+    dn_per_count: float | None = None,
 ) -> np.ndarray:
     """Dequantize a decompressed DCT image: every AC coefficient to its bin's conditional mean.
 
@@ -291,19 +315,32 @@ def dequantize(
         Grid phase; ``(0, 0)`` for an image as :func:`kaguyadem.jpeg.compress` returns it.
     prior : DequantPrior, optional
         Default: plain Laplacian, lambda per frequency from this image's levels.
-    max_dn, level_shift : float, optional
-        As given to :func:`kaguyadem.jpeg.compress` (clip range and level shift).
+    max_dn, level_shift, dn_per_count : float, optional
+        As given to :func:`kaguyadem.jpeg.compress` (clip range, level shift, DN per raw
+        count).
 
     Returns
     -------
     numpy.ndarray
-        float32 image of the same shape; unusable blocks (NaN, clipped) and leading partial
+        float32 image of the same shape; unusable blocks (NaN, clipped) and partial edge
         blocks unchanged, NaN where ``dn`` is NaN.
     """
     image = _as_dn(dn, "dn")
     if prior is not None and not isinstance(prior, DequantPrior):
         raise ImageError(f"prior must be a DequantPrior or None, got {type(prior).__name__}")
     q = _as_table(table)
+    if dn_per_count is not None:
+        dpc = _check_dpc(dn_per_count)
+        counts = dequantize(
+            np.rint(image / np.float32(dpc)),
+            q,
+            phase_yx=phase_yx,
+            prior=prior,
+            max_dn=float(jpeg.MAX_COUNT),
+            level_shift=_count_shift(level_shift),
+        )
+        hi_dn = jpeg.DEFAULT_MAX_DN if max_dn is None else float(max_dn)
+        return np.clip(counts * np.float32(dpc), 0.0, hi_dn).astype(np.float32)
     levels, usable, grid = quantization_levels(
         image, q, phase_yx, max_dn=max_dn, level_shift=level_shift
     )
@@ -326,13 +363,15 @@ def fit_prior(
     max_level: int = 4,
     max_dn: float | None = None,
     level_shift: float | None = None,
+    dn_per_count: float | None = None,
     shrink_count: float = 20.0,
     table_name: str | None = None,
 ) -> DequantPrior:
     """Fit a ``"fitted"`` prior from TRUE (uncompressed) training images for one table.
 
     Each image is compressed with :func:`kaguyadem.jpeg.compress` (``max_dn``,
-    ``level_shift``), its levels are read back as :func:`dequantize` reads them, and for every
+    ``level_shift``, ``dn_per_count``: use the workflow's compression settings), its levels
+    are read back as :func:`dequantize` reads them, and for every
     non-zero AC level the sign-relative position of the true coefficient in its bin,
     ``(F / q - k) sign(k)``, is averaged per activity class (quantile edges of the training
     blocks' non-zero AC count), frequency and ``|k|`` (``1 .. max_level``, the last bin
@@ -354,13 +393,22 @@ def fit_prior(
     q = _as_table(table)
     if int(n_activity_classes) < 1 or int(max_level) < 1:
         raise ImageError("n_activity_classes and max_level must be >= 1")
-    shift = level_shift_for(max_dn, level_shift)
+    if dn_per_count is None:
+        shift, work_max = level_shift_for(max_dn, level_shift), max_dn
+    else:
+        dpc = _check_dpc(dn_per_count)
+        shift, work_max = _count_shift(level_shift), float(jpeg.MAX_COUNT)
     acts, samples = [], []
     n_images = 0
     for img in images:
         truth = _as_dn(img, "training image")
-        comp = jpeg.compress(truth, q, max_dn=max_dn, level_shift=level_shift)
-        levels, usable, _ = quantization_levels(comp, q, max_dn=max_dn, level_shift=level_shift)
+        comp = jpeg.compress(
+            truth, q, max_dn=max_dn, level_shift=level_shift, dn_per_count=dn_per_count
+        )
+        if dn_per_count is not None:  # the coder's domain: raw counts
+            truth = np.clip(np.rint(truth / np.float32(dpc)), 0, jpeg.MAX_COUNT)
+            comp = np.rint(comp / np.float32(dpc))
+        levels, usable, _ = quantization_levels(comp, q, max_dn=work_max, level_shift=shift)
         f_true = block_dct(truth, level_shift=shift)
         ok = usable & np.isfinite(f_true).all(axis=(2, 3))
         acts.append(block_activity(levels)[ok])
@@ -403,6 +451,7 @@ def fit_prior(
             "n_blocks": int(activity.size),
             "max_dn": max_dn,
             "level_shift": shift,
+            "dn_per_count": dn_per_count,
             "shrink_count": float(shrink_count),
         },
     )
@@ -420,6 +469,7 @@ def dequant_disparity(
     phase2_yx: Sequence[int] = (0, 0),
     max_dn: float | None = None,
     level_shift: float | None = None,
+    dn_per_count: float | None = None,
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """Dequantize both compressed images of a pair (each in its own grid) and rematch.
 
@@ -435,7 +485,7 @@ def dequant_disparity(
         Prior of TC1 and of TC2 (``prior_tc2`` defaults to ``prior``; default plain Laplacian).
     phase1_yx, phase2_yx : (int, int)
         Grid phases of the two images.
-    max_dn, level_shift : float, optional
+    max_dn, level_shift, dn_per_count : float, optional
         As given to :func:`kaguyadem.jpeg.compress`.
 
     Returns
@@ -450,10 +500,9 @@ def dequant_disparity(
     from . import stereo
 
     p2 = prior if prior_tc2 is None else prior_tc2
-    tc1_dq = dequantize(tc1_c_dn, table, phase_yx=phase1_yx, prior=prior, max_dn=max_dn,
-                        level_shift=level_shift)
-    tc2_dq = dequantize(tc2_c_dn, table, phase_yx=phase2_yx, prior=p2, max_dn=max_dn,
-                        level_shift=level_shift)
+    kw = {"max_dn": max_dn, "level_shift": level_shift, "dn_per_count": dn_per_count}
+    tc1_dq = dequantize(tc1_c_dn, table, phase_yx=phase1_yx, prior=prior, **kw)
+    tc2_dq = dequantize(tc2_c_dn, table, phase_yx=phase2_yx, prior=p2, **kw)
     res = stereo.match_pair(tc1_dq, tc2_dq, match_params)
     extra = {
         "quality": res.quality,

@@ -56,8 +56,9 @@ _VERSION = 1
 _KINDS = ("laplace", "fitted")
 
 
-def laplace_lambda(n_zero: np.ndarray, n_nonzero: np.ndarray, sum_abs_level: np.ndarray,
-                   q: np.ndarray) -> np.ndarray:
+def laplace_lambda(
+    n_zero: np.ndarray, n_nonzero: np.ndarray, sum_abs_level: np.ndarray, q: np.ndarray
+) -> np.ndarray:
     """Maximum-likelihood ``lambda`` (1/DN) of a Laplacian seen only through its levels.
 
     With ``t = exp(-lambda q / 2)``, ``P(k = 0) = 1 - t`` and
@@ -110,7 +111,7 @@ def laplace_offset(lam: np.ndarray, q: np.ndarray) -> np.ndarray:
     ss = np.where(small | big, 1.0, s)
     mid = 1.0 / ss - 1.0 / np.expm1(ss) - 0.5
     out = np.where(small, -s / 12.0, np.where(big, 1.0 / np.maximum(s, 1.0) - 0.5, mid))
-    return np.clip(out, -0.5, 0.0)
+    return np.clip(np.where(s >= 1e9, -0.5, out), -0.5, 0.0)
 
 
 def block_activity(levels: np.ndarray) -> np.ndarray:
@@ -125,9 +126,7 @@ def activity_class(activity: np.ndarray, edges: np.ndarray | list[float]) -> np.
     e = np.asarray(edges, dtype=np.float64)
     if e.size == 0:
         return np.zeros(np.shape(activity), dtype=np.int64)
-    return np.searchsorted(e, np.asarray(activity, dtype=np.float64), side="right").astype(
-        np.int64
-    )
+    return np.searchsorted(e, np.asarray(activity, dtype=np.float64), side="right").astype(np.int64)
 
 
 def quantile_edges(activity: np.ndarray, n_classes: int) -> np.ndarray:
@@ -183,8 +182,13 @@ class DequantPrior:
 
     def __post_init__(self) -> None:
         if self.kind not in _KINDS:
-            raise ConfigError(f"dequant prior kind must be one of {', '.join(_KINDS)}, got {self.kind!r}")
-        if not isinstance(self.n_activity_classes, (int, np.integer)) or self.n_activity_classes < 1:
+            raise ConfigError(
+                f"dequant prior kind must be one of {', '.join(_KINDS)}, got {self.kind!r}"
+            )
+        if (
+            not isinstance(self.n_activity_classes, (int, np.integer))
+            or self.n_activity_classes < 1
+        ):
             raise ConfigError(
                 f"dequant prior n_activity_classes must be an integer >= 1, got {self.n_activity_classes!r}"
             )
@@ -248,7 +252,11 @@ class DequantPrior:
         try:
             edges = doc.get("activity_edges")
             arr = {}
-            for key, dtype in (("offsets", np.float64), ("counts", np.int64), ("table_q", np.float64)):
+            for key, dtype in (
+                ("offsets", np.float64),
+                ("counts", np.int64),
+                ("table_q", np.float64),
+            ):
                 v = doc.get(key)
                 arr[key] = None if v is None else np.asarray(v, dtype=dtype)
             meta = doc.get("meta") or {}
