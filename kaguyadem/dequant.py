@@ -34,207 +34,49 @@ Conventions (the same as :func:`kaguyadem.jpeg.compress`):
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from . import jpeg
+from .dequant_blocks import (
+    MIN_STEP,
+    BlockGrid,
+    as_dn_image,
+    as_qtable,
+    block_dct,
+    block_idct,
+    check_dn_per_count,
+    count_level_shift,
+    level_shift_for,
+    quantization_levels,
+)
 from .dequant_prior import (
     DequantPrior,
     activity_class,
     block_activity,
+    block_classes,
     laplace_lambda,
     laplace_offset,
     laplace_prior,
     quantile_edges,
 )
+from .dequant_sample import posterior_pair
 from .errors import ImageError, TableError
 
 __all__ = [
+    "MIN_STEP",
     "BlockGrid",
     "block_dct",
     "block_idct",
+    "coefficient_offsets",
     "dequant_disparity",
     "dequantize",
     "fit_prior",
+    "fit_residual_weights",
     "level_shift_for",
     "quantization_levels",
 ]
-
-#: Steps below this are not dequantized (pixel rounding makes their level ambiguous).
-MIN_STEP: float = 2.0
-
-
-def level_shift_for(max_dn: float | None = None, level_shift: float | None = None) -> float:
-    """The level shift :func:`kaguyadem.jpeg.compress` uses for these arguments.
-
-    ``level_shift`` if given; else ``2**(bit_length(ceil(max_dn)) - 1)`` when ``max_dn`` is
-    given; else :data:`kaguyadem.jpeg.DEFAULT_LEVEL_SHIFT` (512).
-    """
-    if level_shift is not None:
-        return float(level_shift)
-    if max_dn is not None:
-        return float(2 ** (max(int(np.ceil(float(max_dn))), 1).bit_length() - 1))
-    return float(jpeg.DEFAULT_LEVEL_SHIFT)
-
-
-@dataclass(frozen=True)
-class BlockGrid:
-    """Where the whole 8x8 blocks of a ``(height, width)`` image lie for a grid phase.
-
-    Block ``(i, j)`` covers lines ``y0 + 8 i .. y0 + 8 i + 7`` and samples
-    ``x0 + 8 j .. x0 + 8 j + 7`` (``y0, x0`` = the phase); only blocks wholly inside the image
-    are listed (partial blocks at any edge are not: their unseen pixels, or the coder's
-    padding of them, are unknown).
-    """
-
-    height: int
-    width: int
-    y0: int
-    x0: int
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        """Number of whole block rows and columns."""
-        return ((self.height - self.y0) // 8, (self.width - self.x0) // 8)
-
-    def _window(self) -> tuple[slice, slice]:
-        nby, nbx = self.shape
-        return slice(self.y0, self.y0 + 8 * nby), slice(self.x0, self.x0 + 8 * nbx)
-
-    def blocks(self, image: np.ndarray) -> np.ndarray:
-        """(nby, nbx, 8, 8) float64 blocks of ``image``."""
-        nby, nbx = self.shape
-        part = np.asarray(image, dtype=np.float64)[self._window()]
-        return part.reshape(nby, 8, nbx, 8).transpose(0, 2, 1, 3)
-
-    def paste(self, image: np.ndarray, blocks: np.ndarray) -> np.ndarray:
-        """A float32 copy of ``image`` with the block pixels replaced by ``blocks``."""
-        nby, nbx = self.shape
-        out = np.array(image, dtype=np.float32, copy=True)
-        out[self._window()] = blocks.transpose(0, 2, 1, 3).reshape(8 * nby, 8 * nbx)
-        return out
-
-
-def _grid(image: np.ndarray, phase_yx: Sequence[int]) -> BlockGrid:
-    try:
-        py, px = (int(v) for v in phase_yx)
-    except (TypeError, ValueError):
-        raise ImageError(f"phase_yx must be two integers, got {phase_yx!r}") from None
-    if not (0 <= py < 8 and 0 <= px < 8):
-        raise ImageError(f"phase_yx must be in 0..7, got {(py, px)}")
-    h, w = image.shape
-    if h - py < 8 or w - px < 8:
-        raise ImageError(
-            f"image of shape {image.shape} holds no whole 8x8 block for phase {(py, px)}"
-        )
-    return BlockGrid(h, w, py, px)
-
-
-def _as_dn(dn: Any, name: str = "image") -> np.ndarray:
-    a = np.asarray(dn)
-    if a.ndim != 2 or a.size == 0:
-        raise ImageError(f"{name} must be a non-empty 2-D array, got shape {a.shape}")
-    if not np.issubdtype(a.dtype, np.number) or np.iscomplexobj(a):
-        raise ImageError(f"{name} must be real-valued, got dtype {a.dtype}")
-    return a.astype(np.float32, copy=False)
-
-
-def _as_table(table: str | np.ndarray) -> np.ndarray:
-    if isinstance(table, str):
-        return jpeg.table(table).astype(np.float64)
-    q = np.asarray(table)
-    if q.shape != (8, 8) or not np.all(np.isfinite(q)) or np.any(q <= 0):
-        raise TableError(f"a quantization table must be 8x8 positive values, got shape {q.shape}")
-    return q.astype(np.float64)
-
-
-def block_dct(
-    dn: np.ndarray, phase_yx: Sequence[int] = (0, 0), *, level_shift: float | None = None
-) -> np.ndarray:
-    """Orthonormal 8x8 DCT-II (JPEG's FDCT) of every whole block of ``dn`` in its grid.
-
-    Parameters
-    ----------
-    dn : numpy.ndarray
-        2-D DN image (NaN allowed; a block holding NaN gives NaN coefficients).
-    phase_yx : (int, int)
-        Grid phase (see the module docstring).
-    level_shift : float, optional
-        Subtracted before the transform (default 512, as :func:`kaguyadem.jpeg.compress`).
-
-    Returns
-    -------
-    numpy.ndarray
-        float64 ``(nby, nbx, 8, 8)``: ``coeff[i, j, u, v]``, ``u`` vertical frequency.
-    """
-    image = _as_dn(dn)
-    grid = _grid(image, phase_yx)
-    shift = level_shift_for(None, level_shift)
-    c = jpeg.dct_matrix()
-    return np.einsum("ua,ijab,vb->ijuv", c, grid.blocks(image) - shift, c, optimize=True)
-
-
-def block_idct(coeff: np.ndarray, *, level_shift: float | None = None) -> np.ndarray:
-    """Inverse of :func:`block_dct` on ``(..., 8, 8)`` coefficients (plus the level shift)."""
-    c = jpeg.dct_matrix()
-    shift = level_shift_for(None, level_shift)
-    return (
-        np.einsum("ua,...uv,vb->...ab", c, np.asarray(coeff, np.float64), c, optimize=True) + shift
-    )
-
-
-def quantization_levels(
-    dn: np.ndarray,
-    table: str | np.ndarray,
-    phase_yx: Sequence[int] = (0, 0),
-    *,
-    max_dn: float | None = None,
-    level_shift: float | None = None,
-) -> tuple[np.ndarray, np.ndarray, BlockGrid]:
-    """Quantization levels ``k = round(F / q)`` of a decompressed image and usable blocks.
-
-    Returns
-    -------
-    levels : numpy.ndarray
-        int64 ``(nby, nbx, 8, 8)`` (0 in unusable blocks).
-    usable : numpy.ndarray
-        bool ``(nby, nbx)``: block fully finite and no pixel at the clip limits.
-    grid : BlockGrid
-        Where the blocks lie.
-    """
-    image = _as_dn(dn)
-    q = _as_table(table)
-    grid = _grid(image, phase_yx)
-    shift = level_shift_for(max_dn, level_shift)
-    hi = jpeg.DEFAULT_MAX_DN if max_dn is None else float(max_dn)
-    blocks = grid.blocks(image)
-    finite = np.isfinite(blocks).all(axis=(2, 3))
-    with np.errstate(invalid="ignore"):
-        clipped = ((blocks <= 0.0) | (blocks >= hi)).any(axis=(2, 3))
-    usable = finite & ~clipped
-    c = jpeg.dct_matrix()
-    coeff = np.einsum(
-        "ua,ijab,vb->ijuv",
-        c,
-        np.where(usable[..., None, None], blocks - shift, 0.0),
-        c,
-        optimize=True,
-    )
-    ratio = coeff / q
-    levels = (np.sign(ratio) * np.floor(np.abs(ratio) + 0.5)).astype(np.int64)
-    return levels, usable, grid
-
-
-def _classes(prior: DequantPrior, activity: np.ndarray, usable: np.ndarray) -> np.ndarray:
-    if prior.n_activity_classes <= 1:
-        return np.zeros(activity.shape, dtype=np.int64)
-    if prior.activity_edges is not None:
-        edges = np.asarray(prior.activity_edges)
-    else:
-        edges = quantile_edges(activity[usable], prior.n_activity_classes)
-    return np.minimum(activity_class(activity, edges), prior.n_activity_classes - 1)
 
 
 def _laplace_offsets(
@@ -262,10 +104,10 @@ def coefficient_offsets(
 
     0 for zero levels, the DC coefficient, steps below :data:`MIN_STEP` and unusable blocks.
     """
-    q = _as_table(table)
+    q = as_qtable(table)
     prior = laplace_prior() if prior is None else prior
     activity = block_activity(levels)
-    cls = _classes(prior, activity, usable)
+    cls = block_classes(prior, activity, usable)
     if prior.kind == "laplace":
         per = _laplace_offsets(levels, cls, usable, q, prior.n_activity_classes)
         off = per[cls]  # (nby, nbx, 8, 8)
@@ -281,16 +123,6 @@ def coefficient_offsets(
     off[..., 0, 0] = 0.0
     off = np.where(q >= MIN_STEP, off, 0.0)
     return np.where(usable[..., None, None], off, 0.0)
-
-
-def _check_dpc(dn_per_count: float) -> float:
-    if not float(dn_per_count) > 0:
-        raise ImageError(f"dn_per_count must be positive, got {dn_per_count}")
-    return float(dn_per_count)
-
-
-def _count_shift(level_shift: float | None) -> float:
-    return jpeg.DEFAULT_LEVEL_SHIFT if level_shift is None else float(level_shift)
 
 
 def dequantize(
@@ -325,19 +157,19 @@ def dequantize(
         float32 image of the same shape; unusable blocks (NaN, clipped) and partial edge
         blocks unchanged, NaN where ``dn`` is NaN.
     """
-    image = _as_dn(dn, "dn")
+    image = as_dn_image(dn, "dn")
     if prior is not None and not isinstance(prior, DequantPrior):
         raise ImageError(f"prior must be a DequantPrior or None, got {type(prior).__name__}")
-    q = _as_table(table)
+    q = as_qtable(table)
     if dn_per_count is not None:
-        dpc = _check_dpc(dn_per_count)
+        dpc = check_dn_per_count(dn_per_count)
         counts = dequantize(
             np.rint(image / np.float32(dpc)),
             q,
             phase_yx=phase_yx,
             prior=prior,
             max_dn=float(jpeg.MAX_COUNT),
-            level_shift=_count_shift(level_shift),
+            level_shift=count_level_shift(level_shift),
         )
         hi_dn = jpeg.DEFAULT_MAX_DN if max_dn is None else float(max_dn)
         return np.clip(counts * np.float32(dpc), 0.0, hi_dn).astype(np.float32)
@@ -390,18 +222,18 @@ def fit_prior(
     DequantPrior
         ``kind="fitted"``, with ``meta`` holding the number of images and blocks.
     """
-    q = _as_table(table)
+    q = as_qtable(table)
     if int(n_activity_classes) < 1 or int(max_level) < 1:
         raise ImageError("n_activity_classes and max_level must be >= 1")
     if dn_per_count is None:
         shift, work_max = level_shift_for(max_dn, level_shift), max_dn
     else:
-        dpc = _check_dpc(dn_per_count)
-        shift, work_max = _count_shift(level_shift), float(jpeg.MAX_COUNT)
+        dpc = check_dn_per_count(dn_per_count)
+        shift, work_max = count_level_shift(level_shift), float(jpeg.MAX_COUNT)
     acts, samples = [], []
     n_images = 0
     for img in images:
-        truth = _as_dn(img, "training image")
+        truth = as_dn_image(img, "training image")
         comp = jpeg.compress(
             truth, q, max_dn=max_dn, level_shift=level_shift, dn_per_count=dn_per_count
         )
@@ -470,8 +302,17 @@ def dequant_disparity(
     max_dn: float | None = None,
     level_shift: float | None = None,
     dn_per_count: float | None = None,
+    n_samples: int = 0,
+    seed: int = 0,
+    zero_bins: bool = True,
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """Dequantize both compressed images of a pair (each in its own grid) and rematch.
+
+    With ``n_samples = 0`` the pair of conditional-mean images (:func:`dequantize`) is
+    matched once. With ``n_samples = n > 0`` the disparity is the Monte Carlo posterior mean:
+    ``n`` antithetic pairs of posterior draws of both images
+    (:func:`kaguyadem.dequant_sample.posterior_pair`, ``mean +- deviation``), i.e. ``2 n``
+    matches, averaged per pixel (valid where at least half of them are).
 
     Parameters
     ----------
@@ -487,6 +328,12 @@ def dequant_disparity(
         Grid phases of the two images.
     max_dn, level_shift, dn_per_count : float, optional
         As given to :func:`kaguyadem.jpeg.compress`.
+    n_samples : int
+        Antithetic pairs of posterior draws (0: match the conditional means once).
+    seed : int
+        Seed of the draws (the result is deterministic for a seed).
+    zero_bins : bool
+        Draw the coefficients of level 0 too (see ``posterior_pair``).
 
     Returns
     -------
@@ -494,21 +341,96 @@ def dequant_disparity(
         float32 disparity ``d_dq`` of the dequantized pair in TC1 geometry (NaN invalid);
         the predicted residual of the compressed disparity ``d_c`` is ``d_c - d_dq``.
     extra : dict
-        ``quality`` (ZNCC, float32), ``sigma_px``, ``tc1_dq_dn`` and ``tc2_dq_dn`` (the
-        dequantized images) and ``info`` (the matcher's info dict).
+        ``quality`` (ZNCC, float32; the mean over the draws), ``sigma_px`` (the matcher's
+        for ``n_samples = 0``, else the SD of the draws' disparities: a posterior spread),
+        ``tc1_dq_dn`` and ``tc2_dq_dn`` (the conditional-mean images), ``n_matches`` and
+        ``info`` (the matcher's info dict of the last match).
     """
     from . import stereo
 
+    if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 0:
+        raise ImageError(f"n_samples must be an integer >= 0, got {n_samples!r}")
     p2 = prior if prior_tc2 is None else prior_tc2
     kw = {"max_dn": max_dn, "level_shift": level_shift, "dn_per_count": dn_per_count}
-    tc1_dq = dequantize(tc1_c_dn, table, phase_yx=phase1_yx, prior=prior, **kw)
-    tc2_dq = dequantize(tc2_c_dn, table, phase_yx=phase2_yx, prior=p2, **kw)
-    res = stereo.match_pair(tc1_dq, tc2_dq, match_params)
+    if n_samples == 0:
+        tc1_dq = dequantize(tc1_c_dn, table, phase_yx=phase1_yx, prior=prior, **kw)
+        tc2_dq = dequantize(tc2_c_dn, table, phase_yx=phase2_yx, prior=p2, **kw)
+        res = stereo.match_pair(tc1_dq, tc2_dq, match_params)
+        extra = {
+            "quality": res.quality,
+            "sigma_px": res.sigma_px,
+            "tc1_dq_dn": tc1_dq,
+            "tc2_dq_dn": tc2_dq,
+            "n_matches": 1,
+            "info": res.info,
+        }
+        return res.disparity_px, extra
+
+    rng = np.random.default_rng(seed)
+    total = sq = qual = count = None
+    for _ in range(int(n_samples)):
+        m1, e1 = posterior_pair(
+            tc1_c_dn, table, rng, phase_yx=phase1_yx, prior=prior, zero_bins=zero_bins, **kw
+        )
+        m2, e2 = posterior_pair(
+            tc2_c_dn, table, rng, phase_yx=phase2_yx, prior=p2, zero_bins=zero_bins, **kw
+        )
+        for sign in (1.0, -1.0):
+            res = stereo.match_pair(m1 + sign * e1, m2 + sign * e2, match_params)
+            d = res.disparity_px.astype(np.float64)
+            ok = np.isfinite(d)
+            d0 = np.where(ok, d, 0.0)
+            if total is None:
+                total, sq = np.zeros(d.shape), np.zeros(d.shape)
+                qual, count = np.zeros(d.shape), np.zeros(d.shape, np.int64)
+            total += d0
+            sq += d0 * d0
+            qual += res.quality
+            count += ok
+    n = 2 * int(n_samples)
+    valid = count * 2 >= n
+    c = np.maximum(count, 1)
+    mean = np.where(valid, total / c, np.nan).astype(np.float32)
+    var = np.maximum(sq / c - (total / c) ** 2, 0.0) * c / np.maximum(c - 1, 1)
     extra = {
-        "quality": res.quality,
-        "sigma_px": res.sigma_px,
-        "tc1_dq_dn": tc1_dq,
-        "tc2_dq_dn": tc2_dq,
+        "quality": (qual / n).astype(np.float32),
+        "sigma_px": np.where(valid, np.sqrt(var), np.nan).astype(np.float32),
+        "tc1_dq_dn": m1,
+        "tc2_dq_dn": m2,
+        "n_matches": n,
         "info": res.info,
     }
-    return res.disparity_px, extra
+    return mean, extra
+
+
+def fit_residual_weights(
+    features: Sequence[Sequence[np.ndarray]], residuals: Sequence[np.ndarray]
+) -> np.ndarray:
+    """Least-squares weights of predicted residuals against true ones, over training pairs.
+
+    For pair ``j`` with predictions ``features[j] = (f_1, ..., f_m)`` (px, e.g. ``d_c - d_dq``
+    and an LPF residual) and true residual ``residuals[j]`` (``d_c - d_u``), the weights
+    ``w`` minimise ``sum (r - sum_i w_i f_i)**2`` over every pixel where all are finite; the
+    corrected residual of a new pair is ``sum_i w_i f_i``. One feature gives a per-table gain
+    (the Monte Carlo ``dequant`` residual comes out too small by a stable factor).
+
+    Returns
+    -------
+    numpy.ndarray
+        float64 ``(m,)`` weights.
+    """
+    rows, target = [], []
+    if len(features) != len(residuals) or not features:
+        raise ImageError("fit_residual_weights needs one feature list per residual map")
+    m = len(features[0])
+    for feats, res in zip(features, residuals, strict=True):
+        if len(feats) != m or m == 0:
+            raise ImageError("every pair needs the same, non-zero number of features")
+        stack = np.stack([np.asarray(f, np.float64) for f in feats] + [np.asarray(res, np.float64)])
+        ok = np.isfinite(stack).all(axis=0)
+        rows.append(stack[:m, ok].T)
+        target.append(stack[m, ok])
+    a, b = np.concatenate(rows), np.concatenate(target)
+    if a.shape[0] < m:
+        raise ImageError("fit_residual_weights: too few finite pixels")
+    return np.linalg.lstsq(a, b, rcond=None)[0]

@@ -42,10 +42,12 @@ __all__ = [
     "PRIOR_FORMAT",
     "DequantPrior",
     "activity_class",
+    "block_classes",
     "block_activity",
     "laplace_lambda",
     "laplace_offset",
     "laplace_prior",
+    "quantile_edges",
     "read_prior",
     "write_prior",
 ]
@@ -276,6 +278,17 @@ class DequantPrior:
             raise ConfigError(exc.problem, path) from None
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"malformed dequant prior ({exc})", path) from None
+
+
+def block_classes(prior: DequantPrior, activity: np.ndarray, usable: np.ndarray) -> np.ndarray:
+    """Activity class of every block: the prior's edges, or the quantiles of the usable blocks."""
+    if prior.n_activity_classes <= 1:
+        return np.zeros(activity.shape, dtype=np.int64)
+    if prior.activity_edges is not None:
+        edges = np.asarray(prior.activity_edges)
+    else:
+        edges = quantile_edges(activity[usable], prior.n_activity_classes)
+    return np.minimum(activity_class(activity, edges), prior.n_activity_classes - 1)
 
 
 def laplace_prior(n_activity_classes: int = 1) -> DequantPrior:
