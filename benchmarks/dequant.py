@@ -17,9 +17,16 @@ cut in %, and the Pearson r between ``r_hat`` and ``d_c - d_u``. Methods:
 * ``dq fitted act4``: :func:`kaguyadem.dequant.fit_prior` per table on the TRUE training
   images (``--train-seeds``, both scene types and both DN levels pooled, as the workflow would
   fit one prior per table on its training split);
-* ``dq joint (exp.)``: an experiment kept here, not in the library because it loses: after
-  the Laplacian step each view is pulled 25 % toward the other view warped by ``d_c`` and
-  projected back into its own quantization bins (one POCS round), then rematched.
+* ``dq mcN``: the Monte Carlo posterior mean (``dequant_disparity(n_samples=N)``: ``N``
+  antithetic pairs of Laplacian posterior draws of both images, ``2 N`` matches);
+* ``dq mcN gain``: the same times one gain per table fitted on the training pairs
+  (:func:`kaguyadem.dequant.fit_residual_weights`, training pairs = ``--train-seeds`` of
+  every scene, table by table);
+* ``dq mcN + lpf``: per-table weights of the ``dq mcN`` and ``lpf`` residuals fitted on the
+  training pairs the same way;
+* ``dq joint (exp.)`` (``--joint``): an experiment kept here, not in the library because it
+  loses: after the Laplacian step each view is pulled 25 % toward the other view warped by
+  ``d_c`` and projected back into its own quantization bins (one POCS round), then rematched.
 """
 
 from __future__ import annotations
@@ -123,44 +130,84 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--train-seeds", type=int, nargs="+", default=[11, 12])
     ap.add_argument("--tables", nargs="+", default=["SF008S_A", "DRV_S050", "DRV_S100"])
-    ap.add_argument("--no-joint", action="store_true", help="skip the joint experiment")
+    ap.add_argument("--joint", action="store_true", help="also run the joint experiment")
+    ap.add_argument("--mc", type=int, default=8, help="antithetic pairs of the MC variant")
+    ap.add_argument(
+        "--scenes",
+        nargs="+",
+        default=[f"{s}:{d}" for s, d in SCENES],
+        help="scene_type:target_mean_dn cases",
+    )
     ap.add_argument("--per-pair", action="store_true", help="also print every pair's row")
     args = ap.parse_args()
     t0 = time.perf_counter()
     mp = stereo.make_params(converge_px=1.0, min_texture_snr=0.0, threads=1)
+    scenes = [(c.split(":")[0], float(c.split(":")[1])) for c in args.scenes]
+    mc = f"dq mc{args.mc}"
 
-    train = []
-    for scene, dn in SCENES:
+    def predictions(p: synth.SyntheticPair, tab: str, prior, mean_variants: bool):
+        c1, c2 = jpeg.compress(p.tc1_dn, tab), jpeg.compress(p.tc2_dn, tab)
+        d_c = stereo.match(c1, c2, mp)
+        preds = {"lpf": lpf_residual(d_c)}
+        if mean_variants:
+            for name, pr in (
+                ("dq laplace", None),
+                ("dq laplace act4", laplace_prior(4)),
+                ("dq fitted act4", prior),
+            ):
+                preds[name] = (
+                    d_c - dequant.dequant_disparity(c1, c2, tab, match_params=mp, prior=pr)[0]
+                )
+            if args.joint:
+                preds["dq joint (exp.)"] = d_c - joint_disparity(c1, c2, tab, d_c, mp)
+        if args.mc > 0:
+            d_mc, _ = dequant.dequant_disparity(c1, c2, tab, match_params=mp, n_samples=args.mc)
+            preds[mc] = d_c - d_mc
+        return d_c, preds
+
+    train = {}
+    for scene, dn in scenes:
         for s in args.train_seeds:
-            p = _pair(s, args.size, scene, dn)
-            train += [p.tc1_dn, p.tc2_dn]
-    priors = {t: dequant.fit_prior(train, t, n_activity_classes=4) for t in args.tables}
+            train[(scene, dn, s)] = _pair(s, args.size, scene, dn)
+    images = [im for p in train.values() for im in (p.tc1_dn, p.tc2_dn)]
+    priors = {t: dequant.fit_prior(images, t, n_activity_classes=4) for t in args.tables}
+    weights: dict[str, dict[str, np.ndarray]] = {}
+    if args.mc > 0:
+        for tab in args.tables:
+            feats, truths = [], []
+            for p in train.values():
+                d_u = stereo.match(p.tc1_dn, p.tc2_dn, mp)
+                d_c, preds = predictions(p, tab, priors[tab], False)
+                feats.append((preds[mc], preds["lpf"]))
+                truths.append(d_c - d_u)
+            weights[tab] = {
+                "gain": dequant.fit_residual_weights([f[:1] for f in feats], truths),
+                "blend": dequant.fit_residual_weights(feats, truths),
+            }
+            print(
+                f"{tab}: fitted gain {weights[tab]['gain'].round(3).tolist()}, "
+                f"blend (mc, lpf) {weights[tab]['blend'].round(3).tolist()}",
+                flush=True,
+            )
 
-    rows: dict[tuple[str, int, str, str], list[tuple[float, float, float, float]]] = {}
-    for scene, dn in SCENES:
+    rows: dict[tuple[str, float, str, str], list[tuple[float, float, float, float]]] = {}
+    for scene, dn in scenes:
         for seed in args.seeds:
             p = _pair(seed, args.size, scene, dn)
             d_u = stereo.match(p.tc1_dn, p.tc2_dn, mp)
             for tab in args.tables:
-                c1, c2 = jpeg.compress(p.tc1_dn, tab), jpeg.compress(p.tc2_dn, tab)
-                d_c = stereo.match(c1, c2, mp)
-                preds = {"lpf": lpf_residual(d_c)}
-                for name, prior in (
-                    ("dq laplace", None),
-                    ("dq laplace act4", laplace_prior(4)),
-                    ("dq fitted act4", priors[tab]),
-                ):
-                    d_dq, _ = dequant.dequant_disparity(c1, c2, tab, match_params=mp, prior=prior)
-                    preds[name] = d_c - d_dq
-                if not args.no_joint:
-                    preds["dq joint (exp.)"] = d_c - joint_disparity(c1, c2, tab, d_c, mp)
+                d_c, preds = predictions(p, tab, priors[tab], True)
+                if args.mc > 0:
+                    w = weights[tab]
+                    preds[mc + " gain"] = w["gain"][0] * preds[mc]
+                    preds[mc + " + lpf"] = w["blend"][0] * preds[mc] + w["blend"][1] * preds["lpf"]
                 valid = float(np.mean(np.isfinite(d_c) & np.isfinite(d_u)))
                 for name, r_hat in preds.items():
                     before, after, r = _score(d_c, d_u, r_hat)
                     rows.setdefault((scene, dn, tab, name), []).append((before, after, r, valid))
                     if args.per_pair:
                         print(
-                            f"{scene:8s} {dn:4d} seed {seed:2d} {tab:9s} {name:16s} "
+                            f"{scene:8s} {dn:4.0f} seed {seed:2d} {tab:9s} {name:16s} "
                             f"{before:.4f} {after:.4f} {100 * (1 - after / before):6.1f}% "
                             f"r={r:.3f}",
                             flush=True,
@@ -176,7 +223,7 @@ def main() -> None:
         a = np.mean(np.array(vals), axis=0)
         cut = np.mean([100 * (1 - v[1] / v[0]) for v in vals])
         print(
-            f"| {scene} | {dn} | {tab} | {name} | {a[0]:.4f} | {a[1]:.4f} | {cut:.1f} | "
+            f"| {scene} | {dn:.0f} | {tab} | {name} | {a[0]:.4f} | {a[1]:.4f} | {cut:.1f} | "
             f"{a[2]:.3f} | {a[3]:.2f} |"
         )
     print(f"\n{time.perf_counter() - t0:.0f} s")

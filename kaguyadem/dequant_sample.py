@@ -14,9 +14,9 @@ coefficient uniform in its bin.
 ``"laplace"`` prior, and, for a ``"fitted"`` prior, is the Laplacian whose conditional mean in
 the bin ``|k| = 1`` equals the fitted offset (:func:`lambda_from_offset`).
 :func:`posterior_pair` returns the posterior mean image and one deviation from it, so that a
-caller can average a function over the antithetic pair ``mean +- deviation`` (which cancels
-the part linear in the deviation and leaves the noise-bias term with far less Monte Carlo
-noise).
+caller can average a function over ``mean + deviation`` (a draw) and its antithetic mirror
+``mean - deviation``: that cancels the part linear in the deviation and leaves the
+noise-bias term with far less Monte Carlo noise.
 """
 
 from __future__ import annotations
@@ -144,8 +144,11 @@ def posterior_pair(
         float32 posterior mean image (the Laplacian conditional mean; unusable and partial
         blocks as in ``dn``, NaN where ``dn`` is NaN).
     deviation : numpy.ndarray
-        float32 ``sample - mean`` (0 outside the drawn blocks, NaN where ``dn`` is NaN);
-        ``mean + deviation`` and ``mean - deviation`` are an antithetic pair of draws.
+        float32 ``sample - mean`` (0 outside the drawn blocks, NaN where ``dn`` is NaN).
+        ``mean + deviation`` is a posterior draw (inside every bin); ``mean - deviation`` is
+        its antithetic mirror (not always inside the bins, the bins being asymmetric about
+        the mean), and averaging a function over both cancels its part linear in the
+        deviation.
     """
     image = as_dn_image(dn, "dn")
     q = as_qtable(table)

@@ -16,6 +16,7 @@ from kaguyadem.dequant_prior import (
     read_prior,
     write_prior,
 )
+from kaguyadem.dequant_sample import lambda_from_offset, posterior_pair
 from kaguyadem.errors import ConfigError, ImageError, KaguyaDemError, TableError
 
 TABLE = "SF008S_A"
@@ -253,3 +254,73 @@ def test_dequant_disparity_cuts_the_compression_error(dark_pair):
     # measured: SD 0.0406 -> 0.0334 px (-17.6 %), r = 0.571
     assert after < before * (1 - 0.176 / 3)
     assert r > 0.571 / 3
+
+
+def test_posterior_draws(dark_pair, fitted):
+    comp = jpeg.compress(dark_pair.tc1_dn, "DRV_S100")
+    q = jpeg.table("DRV_S100").astype(float)
+    levels, usable, _ = dequant.quantization_levels(comp, q)
+    mean, dev = posterior_pair(comp, "DRV_S100", np.random.default_rng(1))
+    # the mean is the Laplacian conditional mean of dequantize (measured: identical)
+    np.testing.assert_allclose(mean, dequant.dequantize(comp, "DRV_S100"), atol=1e-3)
+    pos = dequant.block_dct(mean + dev) / q - levels
+    assert np.abs(pos[usable]).max() <= 0.5 + 1e-4  # a draw lies in every bin
+    zero = usable[..., None, None] & (levels == 0)
+    zero[..., 0, 0] = False
+    assert np.std(pos[zero]) > 0.02  # zero bins are drawn too
+    again, dev2 = posterior_pair(comp, "DRV_S100", np.random.default_rng(1))
+    np.testing.assert_array_equal(dev, dev2)  # deterministic for a seed
+    _, dev_nz = posterior_pair(comp, "DRV_S100", np.random.default_rng(1), zero_bins=False)
+    pos_nz = dequant.block_dct(mean + dev_nz) / q - levels
+    assert np.abs(pos_nz[zero]).max() < 1e-4
+    holed = comp.copy()
+    holed[5, 5] = np.nan
+    m_h, d_h = posterior_pair(holed, "DRV_S100", np.random.default_rng(0))
+    assert np.isnan(m_h[5, 5]) and np.isnan(d_h[5, 5])
+    np.testing.assert_array_equal(d_h[:8, :8][~np.isnan(holed[:8, :8])], 0.0)
+    comp_s = jpeg.compress(dark_pair.tc1_dn, TABLE)
+    m_f, d_f = posterior_pair(comp_s, TABLE, np.random.default_rng(0), prior=fitted)
+    lv_s, us_s, _ = dequant.quantization_levels(comp_s, TABLE)
+    pos_f = dequant.block_dct(m_f + d_f) / jpeg.table(TABLE) - lv_s
+    assert np.abs(pos_f[us_s]).max() <= 0.5 + 1e-4
+
+
+def test_lambda_from_offset_inverts_laplace_offset():
+    q = np.array([2.0, 5.0, 16.0, 40.0])
+    lam = np.array([0.01, 0.2, 0.05, 0.3])
+    np.testing.assert_allclose(lambda_from_offset(laplace_offset(lam, q), q), lam, rtol=1e-6)
+    assert lambda_from_offset(np.array(0.0), 4.0) == 0.0
+    assert lambda_from_offset(np.array(-0.5), 4.0) == np.inf
+
+
+def test_monte_carlo_disparity_where_the_mean_fails(dark_pair):
+    # DRV_S100: matching the conditional-mean images does little, the posterior mean does
+    mp = stereo.make_params(converge_px=1.0, min_texture_snr=0.0, threads=1)
+    c1 = jpeg.compress(dark_pair.tc1_dn, "DRV_S100")
+    c2 = jpeg.compress(dark_pair.tc2_dn, "DRV_S100")
+    d_u = stereo.match(dark_pair.tc1_dn, dark_pair.tc2_dn, mp)
+    d_c = stereo.match(c1, c2, mp)
+    d_mc, extra = dequant.dequant_disparity(c1, c2, "DRV_S100", match_params=mp, n_samples=2)
+    assert extra["n_matches"] == 4 and np.nanmax(extra["sigma_px"]) > 0
+    m = np.isfinite(d_c) & np.isfinite(d_u) & np.isfinite(d_mc)
+    before = np.std((d_c - d_u)[m])
+    after = np.std((d_mc - d_u)[m])
+    r = np.corrcoef((d_c - d_u)[m], (d_c - d_mc)[m])[0, 1]
+    # measured: SD 0.1001 -> 0.0883 px (-11.7 %), r = 0.479; the mean images: -1.5 %, 0.185
+    assert after < before * (1 - 0.117 / 3)
+    assert r > 0.479 / 3
+    with pytest.raises(ImageError, match="n_samples"):
+        dequant.dequant_disparity(c1, c2, "DRV_S100", n_samples=-1)
+
+
+def test_fit_residual_weights():
+    rng = np.random.default_rng(0)
+    f1, f2 = rng.standard_normal((2, 3, 40, 40))
+    truth = [
+        1.3 * a - 0.4 * b + 0.01 * rng.standard_normal(a.shape) for a, b in zip(f1, f2, strict=True)
+    ]
+    truth[0][0, 0] = np.nan
+    w = dequant.fit_residual_weights(list(zip(f1, f2, strict=True)), truth)
+    np.testing.assert_allclose(w, [1.3, -0.4], atol=0.0008)  # measured error <= 0.00027
+    with pytest.raises(ImageError, match="one feature list"):
+        dequant.fit_residual_weights([(f1[0],)], truth)
