@@ -24,6 +24,9 @@ cut in %, and the Pearson r between ``r_hat`` and ``d_c - d_u``. Methods:
   every scene, table by table);
 * ``dq mcN + lpf``: per-table weights of the ``dq mcN`` and ``lpf`` residuals fitted on the
   training pairs the same way;
+* ``--oracle``: instead of the above, a diagnostic of which coefficients carry the residual:
+  the pair rematched after replacing the compressed coefficients by the TRUE ones in one
+  subset (zero levels, non-zero levels, steps ``q >= 8``, ``q < 8``), first scene and seed.
 * ``dq joint (exp.)`` (``--joint``): an experiment kept here, not in the library because it
   loses: after the Laplacian step each view is pulled 25 % toward the other view warped by
   ``d_c`` and projected back into its own quantization bins (one POCS round), then rematched.
@@ -116,6 +119,34 @@ def joint_disparity(
     return stereo.match(x1n, x2n, mp)
 
 
+def oracle(p: synth.SyntheticPair, table: str, mp: stereo.MatchParams) -> None:
+    """Print cut and r when a subset of coefficients is replaced by the truth (diagnostic)."""
+    q = jpeg.table(table).astype(np.float64)
+    t1, t2 = p.tc1_dn, p.tc2_dn
+    c1, c2 = jpeg.compress(t1, table), jpeg.compress(t2, table)
+    d_u, d_c = stereo.match(t1, t2, mp), stereo.match(c1, c2, mp)
+    subsets = {
+        "zero levels": lambda lv: lv == 0,
+        "non-zero levels": lambda lv: lv != 0,
+        "q >= 8": lambda lv: np.broadcast_to(q >= 8, lv.shape),
+        "q < 8": lambda lv: np.broadcast_to(q < 8, lv.shape),
+    }
+    for name, sel in subsets.items():
+        if not sel(np.ones((1, 1, 8, 8), np.int64)).any() and name.startswith("q"):
+            print(f"oracle {table:9s} true {name:16s}: no such step in this table")
+            continue
+        fixed = []
+        for c, t in ((c1, t1), (c2, t2)):
+            levels, _, grid = dequant.quantization_levels(c, q)
+            coeff = np.where(sel(levels), dequant.block_dct(t), dequant.block_dct(c))
+            fixed.append(grid.paste(c, dequant.block_idct(coeff)))
+        before, after, r = _score(d_c, d_u, d_c - stereo.match(fixed[0], fixed[1], mp))
+        print(
+            f"oracle {table:9s} true {name:16s}: cut {100 * (1 - after / before):5.1f}% r={r:.3f}",
+            flush=True,
+        )
+
+
 # ------------------------------------------------------------------ measurement
 def _score(d_c: np.ndarray, d_u: np.ndarray, r_hat: np.ndarray) -> tuple[float, float, float]:
     m = np.isfinite(d_c) & np.isfinite(d_u) & np.isfinite(r_hat)
@@ -131,6 +162,7 @@ def main() -> None:
     ap.add_argument("--train-seeds", type=int, nargs="+", default=[11, 12])
     ap.add_argument("--tables", nargs="+", default=["SF008S_A", "DRV_S050", "DRV_S100"])
     ap.add_argument("--joint", action="store_true", help="also run the joint experiment")
+    ap.add_argument("--oracle", action="store_true", help="only the oracle diagnostic")
     ap.add_argument("--mc", type=int, default=8, help="antithetic pairs of the MC variant")
     ap.add_argument(
         "--scenes",
@@ -144,6 +176,11 @@ def main() -> None:
     mp = stereo.make_params(converge_px=1.0, min_texture_snr=0.0, threads=1)
     scenes = [(c.split(":")[0], float(c.split(":")[1])) for c in args.scenes]
     mc = f"dq mc{args.mc}"
+    if args.oracle:
+        p = _pair(args.seeds[0], args.size, *scenes[0])
+        for tab in args.tables:
+            oracle(p, tab, mp)
+        return
 
     def predictions(p: synth.SyntheticPair, tab: str, prior, mean_variants: bool):
         c1, c2 = jpeg.compress(p.tc1_dn, tab), jpeg.compress(p.tc2_dn, tab)

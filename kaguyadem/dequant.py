@@ -7,8 +7,12 @@ peaked at zero its conditional mean is closer to zero than ``k q``. :func:`dequa
 every AC coefficient to the conditional mean under a prior
 (:class:`~kaguyadem.dequant_prior.DequantPrior`) and inverts the DCT, which removes part of the
 compression error's bias (the part that the stereo matcher turns into disparity error).
-:func:`dequant_disparity` does it for both images of a pair and rematches; the predicted
-residual of the compressed disparity is ``d_c - d_dq``. The method, its variants and their
+:func:`dequant_disparity` does it for both images of a pair and rematches, or (``n_samples >
+0``) averages the disparity over antithetic pairs of posterior draws of both images
+(:mod:`kaguyadem.dequant_sample`), which also restores the matcher's noise bias that the
+quantizer removed; the predicted residual of the compressed disparity is ``d_c - d_dq``.
+:func:`fit_prior` fits a per-table prior from true training images, and
+:func:`fit_residual_weights` an optional per-table gain. The method, its variants and their
 measured effect are in ``docs/dequant.md``.
 
 Conventions (the same as :func:`kaguyadem.jpeg.compress`):
@@ -56,13 +60,14 @@ from .dequant_prior import (
     activity_class,
     block_activity,
     block_classes,
-    laplace_lambda,
+    check_prior_table,
+    class_lambdas,
     laplace_offset,
     laplace_prior,
     quantile_edges,
 )
 from .dequant_sample import posterior_pair
-from .errors import ImageError, TableError
+from .errors import ImageError
 
 __all__ = [
     "MIN_STEP",
@@ -79,24 +84,6 @@ __all__ = [
 ]
 
 
-def _laplace_offsets(
-    levels: np.ndarray, cls: np.ndarray, usable: np.ndarray, q: np.ndarray, n_classes: int
-) -> np.ndarray:
-    """Per (class, u, v) offset from the image's own levels: (n_classes, 8, 8)."""
-    out = np.zeros((n_classes, 8, 8))
-    absk = np.abs(levels)
-    for c in range(n_classes):
-        sel = usable & (cls == c)
-        if not sel.any():
-            continue
-        a = absk[sel]  # (n, 8, 8)
-        n0 = np.count_nonzero(a == 0, axis=0)
-        n1 = a.shape[0] - n0
-        lam = laplace_lambda(n0, n1, a.sum(axis=0), q)
-        out[c] = laplace_offset(lam, q)
-    return out
-
-
 def coefficient_offsets(
     levels: np.ndarray, usable: np.ndarray, table: str | np.ndarray, prior: DequantPrior | None
 ) -> np.ndarray:
@@ -108,14 +95,11 @@ def coefficient_offsets(
     prior = laplace_prior() if prior is None else prior
     activity = block_activity(levels)
     cls = block_classes(prior, activity, usable)
+    check_prior_table(prior, q)
     if prior.kind == "laplace":
-        per = _laplace_offsets(levels, cls, usable, q, prior.n_activity_classes)
-        off = per[cls]  # (nby, nbx, 8, 8)
+        lam = class_lambdas(levels, usable, cls, q, prior.n_activity_classes)
+        off = laplace_offset(lam, q)[cls]  # (nby, nbx, 8, 8)
     else:
-        if not np.allclose(np.asarray(prior.table_q, np.float64), q):
-            raise TableError(
-                f"dequant prior was fitted for table {prior.table_name or '(array)'}, not this one"
-            )
         lv = np.clip(np.abs(levels), 1, prior.max_level) - 1
         u, v = np.meshgrid(np.arange(8), np.arange(8), indexing="ij")
         off = np.asarray(prior.offsets)[cls[..., None, None], u, v, lv]

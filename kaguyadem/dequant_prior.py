@@ -36,13 +36,15 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, TableError
 
 __all__ = [
     "PRIOR_FORMAT",
     "DequantPrior",
     "activity_class",
     "block_classes",
+    "check_prior_table",
+    "class_lambdas",
     "block_activity",
     "laplace_lambda",
     "laplace_offset",
@@ -289,6 +291,33 @@ def block_classes(prior: DequantPrior, activity: np.ndarray, usable: np.ndarray)
     else:
         edges = quantile_edges(activity[usable], prior.n_activity_classes)
     return np.minimum(activity_class(activity, edges), prior.n_activity_classes - 1)
+
+
+def class_lambdas(
+    levels: np.ndarray, usable: np.ndarray, classes: np.ndarray, q: np.ndarray, n_classes: int
+) -> np.ndarray:
+    """Laplacian ``lambda`` per activity class and frequency from an image's own levels.
+
+    ``levels`` (nby, nbx, 8, 8), ``usable`` and ``classes`` (nby, nbx); returns float64
+    ``(n_classes, 8, 8)`` (:func:`laplace_lambda`; NaN for a class without usable blocks).
+    """
+    out = np.full((n_classes, 8, 8), np.nan)
+    absk = np.abs(levels)
+    for c in range(n_classes):
+        sel = usable & (classes == c)
+        if sel.any():
+            a = absk[sel]  # (n, 8, 8)
+            n0 = np.count_nonzero(a == 0, axis=0)
+            out[c] = laplace_lambda(n0, a.shape[0] - n0, a.sum(axis=0), q)
+    return out
+
+
+def check_prior_table(prior: DequantPrior, q: np.ndarray) -> None:
+    """TableError unless a fitted ``prior`` was fitted for the 8x8 table ``q``."""
+    if prior.kind == "fitted" and not np.allclose(np.asarray(prior.table_q, np.float64), q):
+        raise TableError(
+            f"dequant prior was fitted for table {prior.table_name or '(array)'}, not this one"
+        )
 
 
 def laplace_prior(n_activity_classes: int = 1) -> DequantPrior:

@@ -40,11 +40,11 @@ from .dequant_prior import (
     DequantPrior,
     block_activity,
     block_classes,
-    laplace_lambda,
+    check_prior_table,
+    class_lambdas,
     laplace_offset,
     laplace_prior,
 )
-from .errors import TableError
 
 __all__ = ["coefficient_lambdas", "lambda_from_offset", "posterior_pair"]
 
@@ -79,16 +79,8 @@ def coefficient_lambdas(
     ``classes`` is each block's activity class (``(nby, nbx)``).
     """
     prior = laplace_prior() if prior is None else prior
-    n_cls = prior.n_activity_classes
-    per = np.full((n_cls, 8, 8), np.nan)
     if prior.kind == "laplace":
-        absk = np.abs(levels)
-        for c in range(n_cls):
-            sel = usable & (classes == c)
-            if sel.any():
-                a = absk[sel]
-                n0 = np.count_nonzero(a == 0, axis=0)
-                per[c] = laplace_lambda(n0, a.shape[0] - n0, a.sum(axis=0), q)
+        per = class_lambdas(levels, usable, classes, q, prior.n_activity_classes)
     else:
         per = lambda_from_offset(np.asarray(prior.offsets)[..., 0], q)
     per = np.where(np.isnan(per), 0.0, per)
@@ -169,10 +161,7 @@ def posterior_pair(
         image, q, phase_yx, max_dn=max_dn, level_shift=level_shift
     )
     p = laplace_prior() if prior is None else prior
-    if p.kind == "fitted" and not np.allclose(np.asarray(p.table_q, np.float64), q):
-        raise TableError(
-            f"dequant prior was fitted for table {p.table_name or '(array)'}, not this one"
-        )
+    check_prior_table(p, q)
     classes = block_classes(p, block_activity(levels), usable)
     lam = coefficient_lambdas(levels, usable, q, p, classes)
     absk = np.abs(levels)
