@@ -19,10 +19,13 @@ cut in %, and the Pearson r between ``r_hat`` and ``d_c - d_u``. Methods:
   fit one prior per table on its training split);
 * ``dq mcN``: the Monte Carlo posterior mean (``dequant_disparity(n_samples=N)``: ``N``
   antithetic pairs of Laplacian posterior draws of both images, ``2 N`` matches);
-* ``dq mcN gain``: the same times one gain per table fitted on the training pairs
+* ``dq mcN noise``: the same with the sensor noise model of the synthetic scenes
+  (:func:`kaguyadem.dequant_sample.sensor_noise_var` of ``synth.DN_PER_COUNT``,
+  ``GAIN_E_PER_COUNT``, ``READ_NOISE_E``) for the zero-bin draws;
+* ``... gain``: an MC variant times one gain per table fitted on the training pairs
   (:func:`kaguyadem.dequant.fit_residual_weights`, training pairs = ``--train-seeds`` of
   every scene, table by table);
-* ``dq mcN + lpf``: per-table weights of the ``dq mcN`` and ``lpf`` residuals fitted on the
+* ``... + lpf``: per-table weights of an MC variant's and the ``lpf`` residuals fitted on the
   training pairs the same way;
 * ``--oracle``: instead of the above, a diagnostic of which coefficients carry the residual:
   the pair rematched after replacing the compressed coefficients by the TRUE ones in one
@@ -46,6 +49,7 @@ from scipy import ndimage  # noqa: E402
 
 from kaguyadem import dequant, jpeg, stereo, synth  # noqa: E402
 from kaguyadem.dequant_prior import laplace_prior  # noqa: E402
+from kaguyadem.dequant_sample import sensor_noise_var  # noqa: E402
 from kaguyadem.models.lpf import lpf_residual  # noqa: E402
 
 SCENES = [("highland", 200), ("mare", 200), ("highland", 600), ("mare", 600)]
@@ -162,6 +166,13 @@ def main() -> None:
     ap.add_argument("--train-seeds", type=int, nargs="+", default=[11, 12])
     ap.add_argument("--tables", nargs="+", default=["SF008S_A", "DRV_S050", "DRV_S100"])
     ap.add_argument("--joint", action="store_true", help="also run the joint experiment")
+    ap.add_argument(
+        "--methods",
+        nargs="+",
+        default=["mean", "mc", "mc-noise"],
+        choices=["mean", "mc", "mc-noise"],
+        help="dequant variants to run (lpf always runs)",
+    )
     ap.add_argument("--oracle", action="store_true", help="only the oracle diagnostic")
     ap.add_argument("--mc", type=int, default=8, help="antithetic pairs of the MC variant")
     ap.add_argument(
@@ -176,6 +187,9 @@ def main() -> None:
     mp = stereo.make_params(converge_px=1.0, min_texture_snr=0.0, threads=1)
     scenes = [(c.split(":")[0], float(c.split(":")[1])) for c in args.scenes]
     mc = f"dq mc{args.mc}"
+    mcn = f"dq mc{args.mc} noise"
+    noise = sensor_noise_var(synth.DN_PER_COUNT, synth.GAIN_E_PER_COUNT, synth.READ_NOISE_E)
+    mcs = [m for m, k in ((mc, "mc"), (mcn, "mc-noise")) if k in args.methods and args.mc > 0]
     if args.oracle:
         p = _pair(args.seeds[0], args.size, *scenes[0])
         for tab in args.tables:
@@ -186,7 +200,7 @@ def main() -> None:
         c1, c2 = jpeg.compress(p.tc1_dn, tab), jpeg.compress(p.tc2_dn, tab)
         d_c = stereo.match(c1, c2, mp)
         preds = {"lpf": lpf_residual(d_c)}
-        if mean_variants:
+        if mean_variants and "mean" in args.methods:
             for name, pr in (
                 ("dq laplace", None),
                 ("dq laplace act4", laplace_prior(4)),
@@ -197,9 +211,16 @@ def main() -> None:
                 )
             if args.joint:
                 preds["dq joint (exp.)"] = d_c - joint_disparity(c1, c2, tab, d_c, mp)
-        if args.mc > 0:
-            d_mc, _ = dequant.dequant_disparity(c1, c2, tab, match_params=mp, n_samples=args.mc)
-            preds[mc] = d_c - d_mc
+        for name in mcs:
+            d_mc, _ = dequant.dequant_disparity(
+                c1,
+                c2,
+                tab,
+                match_params=mp,
+                n_samples=args.mc,
+                noise_var_dn=noise if name == mcn else None,
+            )
+            preds[name] = d_c - d_mc
         return d_c, preds
 
     train = {}
@@ -208,24 +229,28 @@ def main() -> None:
             train[(scene, dn, s)] = _pair(s, args.size, scene, dn)
     images = [im for p in train.values() for im in (p.tc1_dn, p.tc2_dn)]
     priors = {t: dequant.fit_prior(images, t, n_activity_classes=4) for t in args.tables}
-    weights: dict[str, dict[str, np.ndarray]] = {}
-    if args.mc > 0:
+    weights: dict[tuple[str, str], dict[str, np.ndarray]] = {}
+    if mcs:
+        train_u = {k: stereo.match(p.tc1_dn, p.tc2_dn, mp) for k, p in train.items()}
         for tab in args.tables:
-            feats, truths = [], []
-            for p in train.values():
-                d_u = stereo.match(p.tc1_dn, p.tc2_dn, mp)
+            feats: dict[str, list] = {name: [] for name in mcs}
+            truths = []
+            for k, p in train.items():
                 d_c, preds = predictions(p, tab, priors[tab], False)
-                feats.append((preds[mc], preds["lpf"]))
-                truths.append(d_c - d_u)
-            weights[tab] = {
-                "gain": dequant.fit_residual_weights([f[:1] for f in feats], truths),
-                "blend": dequant.fit_residual_weights(feats, truths),
-            }
-            print(
-                f"{tab}: fitted gain {weights[tab]['gain'].round(3).tolist()}, "
-                f"blend (mc, lpf) {weights[tab]['blend'].round(3).tolist()}",
-                flush=True,
-            )
+                for name in mcs:
+                    feats[name].append((preds[name], preds["lpf"]))
+                truths.append(d_c - train_u[k])
+            for name in mcs:
+                w = {
+                    "gain": dequant.fit_residual_weights([f[:1] for f in feats[name]], truths),
+                    "blend": dequant.fit_residual_weights(feats[name], truths),
+                }
+                weights[(tab, name)] = w
+                print(
+                    f"{tab} {name}: fitted gain {w['gain'].round(3).tolist()}, "
+                    f"blend (mc, lpf) {w['blend'].round(3).tolist()}",
+                    flush=True,
+                )
 
     rows: dict[tuple[str, float, str, str], list[tuple[float, float, float, float]]] = {}
     for scene, dn in scenes:
@@ -234,10 +259,12 @@ def main() -> None:
             d_u = stereo.match(p.tc1_dn, p.tc2_dn, mp)
             for tab in args.tables:
                 d_c, preds = predictions(p, tab, priors[tab], True)
-                if args.mc > 0:
-                    w = weights[tab]
-                    preds[mc + " gain"] = w["gain"][0] * preds[mc]
-                    preds[mc + " + lpf"] = w["blend"][0] * preds[mc] + w["blend"][1] * preds["lpf"]
+                for name in mcs:
+                    w = weights[(tab, name)]
+                    preds[name + " gain"] = w["gain"][0] * preds[name]
+                    preds[name + " + lpf"] = (
+                        w["blend"][0] * preds[name] + w["blend"][1] * preds["lpf"]
+                    )
                 valid = float(np.mean(np.isfinite(d_c) & np.isfinite(d_u)))
                 for name, r_hat in preds.items():
                     before, after, r = _score(d_c, d_u, r_hat)

@@ -289,6 +289,7 @@ def dequant_disparity(
     n_samples: int = 0,
     seed: int = 0,
     zero_bins: bool = True,
+    noise_var_dn: tuple[float, float] | None = None,
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """Dequantize both compressed images of a pair (each in its own grid) and rematch.
 
@@ -318,6 +319,10 @@ def dequant_disparity(
         Seed of the draws (the result is deterministic for a seed).
     zero_bins : bool
         Draw the coefficients of level 0 too (see ``posterior_pair``).
+    noise_var_dn : (float, float), optional
+        Sensor noise model ``var = a * mean_dn + b`` for the zero-bin draws (see
+        ``posterior_pair``; :func:`kaguyadem.dequant_sample.sensor_noise_var`). Measured to
+        help the coarse tables (``docs/dequant.md``).
 
     Returns
     -------
@@ -354,10 +359,24 @@ def dequant_disparity(
     total = sq = qual = count = None
     for _ in range(int(n_samples)):
         m1, e1 = posterior_pair(
-            tc1_c_dn, table, rng, phase_yx=phase1_yx, prior=prior, zero_bins=zero_bins, **kw
+            tc1_c_dn,
+            table,
+            rng,
+            phase_yx=phase1_yx,
+            prior=prior,
+            zero_bins=zero_bins,
+            noise_var_dn=noise_var_dn,
+            **kw,
         )
         m2, e2 = posterior_pair(
-            tc2_c_dn, table, rng, phase_yx=phase2_yx, prior=p2, zero_bins=zero_bins, **kw
+            tc2_c_dn,
+            table,
+            rng,
+            phase_yx=phase2_yx,
+            prior=p2,
+            zero_bins=zero_bins,
+            noise_var_dn=noise_var_dn,
+            **kw,
         )
         for sign in (1.0, -1.0):
             res = stereo.match_pair(m1 + sign * e1, m2 + sign * e2, match_params)
@@ -366,7 +385,7 @@ def dequant_disparity(
             d0 = np.where(ok, d, 0.0)
             if total is None:
                 total, sq = np.zeros(d.shape), np.zeros(d.shape)
-                qual, count = np.zeros(d.shape), np.zeros(d.shape, np.int64)
+                qual, count = np.zeros(d.shape, np.float32), np.zeros(d.shape, np.int32)
             total += d0
             sq += d0 * d0
             qual += res.quality

@@ -24,6 +24,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.special import ndtr, ndtri
 
 from . import jpeg
 from .dequant_blocks import (
@@ -46,7 +47,7 @@ from .dequant_prior import (
     laplace_prior,
 )
 
-__all__ = ["coefficient_lambdas", "lambda_from_offset", "posterior_pair"]
+__all__ = ["coefficient_lambdas", "lambda_from_offset", "posterior_pair", "sensor_noise_var"]
 
 
 def lambda_from_offset(offset: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -87,6 +88,21 @@ def coefficient_lambdas(
     return per[classes]
 
 
+def sensor_noise_var(
+    dn_per_count: float, gain_e_per_count: float, read_noise_e: float
+) -> tuple[float, float]:
+    """``(a, b)`` of the noise model ``var_dn = a * mean_dn + b`` of a photon-counting sensor.
+
+    DN = ``dn_per_count`` x counts, counts = electrons / ``gain_e_per_count`` rounded, Poisson
+    electrons plus Gaussian read noise ``read_noise_e``: ``a = dn_per_count / gain``,
+    ``b = (dn_per_count * read_noise_e / gain)**2 + dn_per_count**2 / 12`` (count rounding).
+    """
+    k, g, r = float(dn_per_count), float(gain_e_per_count), float(read_noise_e)
+    if not (k > 0 and g > 0 and r >= 0):
+        raise ValueError("sensor_noise_var needs dn_per_count > 0, gain > 0, read noise >= 0")
+    return k / g, (k * r / g) ** 2 + k * k / 12.0
+
+
 def _sample_abs(lo: np.ndarray, width: np.ndarray, lam: np.ndarray, u: np.ndarray) -> np.ndarray:
     """``|F|`` from ``exp(-lam |F|)`` truncated to ``[lo, lo + width)`` by inversion."""
     s = lam * width
@@ -114,6 +130,7 @@ def posterior_pair(
     level_shift: float | None = None,
     dn_per_count: float | None = None,
     zero_bins: bool = True,
+    noise_var_dn: tuple[float, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The posterior mean image and one posterior deviation from it.
 
@@ -129,6 +146,13 @@ def posterior_pair(
         As for :func:`kaguyadem.dequant.dequantize`.
     zero_bins : bool
         Also draw the coefficients whose level is 0 (default); ``False`` keeps them at 0.
+    noise_var_dn : (float, float), optional
+        Sensor noise model ``var = a * mean_dn + b`` (DN^2, white, so the same variance in
+        every coefficient; :func:`sensor_noise_var`). A zero-level AC coefficient whose
+        Laplacian is narrower than that noise (``sqrt(2) / lambda < sigma``; all levels 0
+        gives ``lambda = inf``) is drawn from ``N(0, sigma^2)`` truncated to its bin instead,
+        ``sigma`` from its block's mean DN: the quantizer removed that noise, the prior fitted
+        to the levels cannot see it.
 
     Returns
     -------
@@ -155,6 +179,9 @@ def posterior_pair(
             max_dn=float(jpeg.MAX_COUNT),
             level_shift=count_level_shift(level_shift),
             zero_bins=zero_bins,
+            noise_var_dn=None
+            if noise_var_dn is None
+            else (noise_var_dn[0] / dpc, noise_var_dn[1] / dpc**2),  # on the count scale
         )
         return mean * np.float32(dpc), dev * np.float32(dpc)
     levels, usable, grid = quantization_levels(
@@ -170,6 +197,14 @@ def posterior_pair(
     sign = np.where(levels != 0, np.sign(levels), np.where(rng.random(levels.shape) < 0.5, -1, 1))
     mean_f = np.where(levels != 0, np.sign(levels) * _mean_abs(lo, width, lam), 0.0)
     draw_f = sign * _sample_abs(lo, width, lam, rng.random(levels.shape))
+    if noise_var_dn is not None:
+        a, b = (float(v) for v in noise_var_dn)
+        block_mean = np.maximum(grid.blocks(image).mean(axis=(2, 3)), 0.0)
+        sigma = np.sqrt(np.maximum(a * block_mean + b, 1e-12))[..., None, None]
+        edge = ndtr(-0.5 * q / sigma)  # truncated normal on the zero bin by inversion
+        z = ndtri(edge + rng.random(levels.shape) * (1.0 - 2.0 * edge))
+        noisy = (levels == 0) & (lam * sigma > np.sqrt(2.0))
+        draw_f = np.where(noisy, z * sigma, draw_f)
     if not zero_bins:
         draw_f = np.where(levels == 0, 0.0, draw_f)
     lattice = levels * q
