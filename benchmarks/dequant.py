@@ -24,7 +24,7 @@ cut in %, and the Pearson r between ``r_hat`` and ``d_c - d_u``. Methods:
   ``GAIN_E_PER_COUNT``, ``READ_NOISE_E``) for the zero-bin draws;
 * ``... gain``: an MC variant times one gain per table fitted on the training pairs
   (:func:`kaguyadem.dequant.fit_residual_weights`, training pairs = ``--train-seeds`` of
-  every scene, table by table);
+  every ``--train-scenes`` case, table by table);
 * ``... + lpf``: per-table weights of an MC variant's and the ``lpf`` residuals fitted on the
   training pairs the same way;
 * ``--oracle``: instead of the above, a diagnostic of which coefficients carry the residual:
@@ -181,6 +181,12 @@ def main() -> None:
         default=[f"{s}:{d}" for s, d in SCENES],
         help="scene_type:target_mean_dn cases",
     )
+    ap.add_argument(
+        "--train-scenes",
+        nargs="+",
+        default=None,
+        help="cases of the training pairs (default: --scenes)",
+    )
     ap.add_argument("--per-pair", action="store_true", help="also print every pair's row")
     args = ap.parse_args()
     t0 = time.perf_counter()
@@ -224,7 +230,10 @@ def main() -> None:
         return d_c, preds
 
     train = {}
-    for scene, dn in scenes:
+    train_scenes = scenes
+    if args.train_scenes:
+        train_scenes = [(c.split(":")[0], float(c.split(":")[1])) for c in args.train_scenes]
+    for scene, dn in train_scenes:
         for s in args.train_seeds:
             train[(scene, dn, s)] = _pair(s, args.size, scene, dn)
     images = [im for p in train.values() for im in (p.tc1_dn, p.tc2_dn)]
