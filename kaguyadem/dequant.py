@@ -7,20 +7,26 @@ peaked at zero its conditional mean is closer to zero than ``k q``. :func:`dequa
 every AC coefficient to the conditional mean under a prior
 (:class:`~kaguyadem.dequant_prior.DequantPrior`) and inverts the DCT, which removes part of the
 compression error's bias (the part that the stereo matcher turns into disparity error).
-:func:`dequant_disparity` does it for both images of a pair and rematches; the predicted
-residual of the compressed disparity is ``d_c - d_dq``. The method, its variants and their
+:func:`dequant_disparity` does it for both images of a pair and rematches, or (``n_samples >
+0``) averages the disparity over antithetic pairs of posterior draws of both images
+(:mod:`kaguyadem.dequant_sample`), which also restores the matcher's noise bias that the
+quantizer removed; the predicted residual of the compressed disparity is ``d_c - d_dq``.
+:func:`fit_prior` fits a per-table prior from true training images, and
+:func:`fit_residual_weights` an optional per-table gain. The method, its variants and their
 measured effect are in ``docs/dequant.md``.
 
 Conventions (the same as :func:`kaguyadem.jpeg.compress`):
 
 * The grid phase ``phase_yx = (py, px)`` says where block rows/columns start: ``y = py + 8 i``.
   An image compressed by ``compress`` has phase ``(0, 0)``; a crop that drops ``c`` leading
-  lines of it has ``py = (-c) % 8``. Leading partial blocks (before ``py``/``px``) cannot be
-  transformed and are returned unchanged; trailing partial blocks are padded by edge
-  replication exactly as ``compress`` does (correct when the image ends where the compressed
-  image ended).
+  lines of it has ``py = (-c) % 8``. Only whole blocks are dequantized: partial blocks at
+  any edge (before ``py``/``px``, or the image's last lines/samples when its size is not
+  ``phase + 8 n``; ``compress`` padded those by edge replication, and the padding's
+  decompressed values are gone) are returned unchanged.
 * Level shift and clip range follow ``compress``'s ``max_dn`` / ``level_shift`` arguments
-  (default: shift 512, clip ``[0, 65535]``).
+  (default: shift 512, clip ``[0, 65535]``). With ``dn_per_count`` (``compress`` quantized raw
+  10-bit counts) the image is divided into counts, dequantized on the count scale (shift 512,
+  clip ``[0, 1023]``) and multiplied back.
 * Blocks holding a NaN, or a pixel at the clip limits (whose pre-clip value is lost), are
   returned unchanged. The decompressed DN were rounded to integers: the rounding error
   (<= 1/2 DN per pixel) moves coefficients off the lattice by far less than half a step for
@@ -32,214 +38,50 @@ Conventions (the same as :func:`kaguyadem.jpeg.compress`):
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from . import jpeg
+from .dequant_blocks import (
+    MIN_STEP,
+    BlockGrid,
+    as_dn_image,
+    as_qtable,
+    block_dct,
+    block_idct,
+    check_dn_per_count,
+    count_level_shift,
+    level_shift_for,
+    quantization_levels,
+)
 from .dequant_prior import (
     DequantPrior,
     activity_class,
     block_activity,
-    laplace_lambda,
+    block_classes,
+    check_prior_table,
+    class_lambdas,
     laplace_offset,
     laplace_prior,
     quantile_edges,
 )
-from .errors import ImageError, TableError
+from .dequant_sample import posterior_pair
+from .errors import ImageError
 
 __all__ = [
+    "MIN_STEP",
     "BlockGrid",
     "block_dct",
     "block_idct",
+    "coefficient_offsets",
     "dequant_disparity",
     "dequantize",
     "fit_prior",
+    "fit_residual_weights",
     "level_shift_for",
     "quantization_levels",
 ]
-
-#: Steps below this are not dequantized (pixel rounding makes their level ambiguous).
-MIN_STEP: float = 2.0
-
-
-def level_shift_for(max_dn: float | None = None, level_shift: float | None = None) -> float:
-    """The level shift :func:`kaguyadem.jpeg.compress` uses for these arguments.
-
-    ``level_shift`` if given; else ``2**(bit_length(ceil(max_dn)) - 1)`` when ``max_dn`` is
-    given; else :data:`kaguyadem.jpeg.DEFAULT_LEVEL_SHIFT` (512).
-    """
-    if level_shift is not None:
-        return float(level_shift)
-    if max_dn is not None:
-        return float(2 ** (max(int(np.ceil(float(max_dn))), 1).bit_length() - 1))
-    return float(jpeg.DEFAULT_LEVEL_SHIFT)
-
-
-@dataclass(frozen=True)
-class BlockGrid:
-    """Where the 8x8 blocks of a ``(height, width)`` image lie for a grid phase.
-
-    Block ``(i, j)`` covers lines ``y0 + 8 i .. y0 + 8 i + 7`` and samples
-    ``x0 + 8 j .. x0 + 8 j + 7``; the last row/column of blocks may extend past the image
-    (edge-replicated). ``y0, x0`` = the phase.
-    """
-
-    height: int
-    width: int
-    y0: int
-    x0: int
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        """Number of block rows and columns."""
-        return (-(-(self.height - self.y0) // 8), -(-(self.width - self.x0) // 8))
-
-    def blocks(self, image: np.ndarray) -> np.ndarray:
-        """(nby, nbx, 8, 8) float64 blocks of ``image`` (trailing edge replicated)."""
-        nby, nbx = self.shape
-        part = np.asarray(image, dtype=np.float64)[self.y0 :, self.x0 :]
-        ph, pw = 8 * nby - part.shape[0], 8 * nbx - part.shape[1]
-        padded = np.pad(part, ((0, ph), (0, pw)), mode="edge")
-        return padded.reshape(nby, 8, nbx, 8).transpose(0, 2, 1, 3)
-
-    def paste(self, image: np.ndarray, blocks: np.ndarray) -> np.ndarray:
-        """A copy of ``image`` with the covered pixels replaced by ``blocks`` (cropped)."""
-        nby, nbx = self.shape
-        out = np.array(image, dtype=np.float32, copy=True)
-        full = blocks.transpose(0, 2, 1, 3).reshape(8 * nby, 8 * nbx)
-        h, w = self.height - self.y0, self.width - self.x0
-        out[self.y0 :, self.x0 :] = full[:h, :w]
-        return out
-
-
-def _grid(image: np.ndarray, phase_yx: Sequence[int]) -> BlockGrid:
-    try:
-        py, px = (int(v) for v in phase_yx)
-    except (TypeError, ValueError):
-        raise ImageError(f"phase_yx must be two integers, got {phase_yx!r}") from None
-    if not (0 <= py < 8 and 0 <= px < 8):
-        raise ImageError(f"phase_yx must be in 0..7, got {(py, px)}")
-    h, w = image.shape
-    if h - py < 1 or w - px < 1:
-        raise ImageError(f"image of shape {image.shape} holds no block for phase {(py, px)}")
-    return BlockGrid(h, w, py, px)
-
-
-def _as_dn(dn: Any, name: str = "image") -> np.ndarray:
-    a = np.asarray(dn)
-    if a.ndim != 2 or a.size == 0:
-        raise ImageError(f"{name} must be a non-empty 2-D array, got shape {a.shape}")
-    if not np.issubdtype(a.dtype, np.number) or np.iscomplexobj(a):
-        raise ImageError(f"{name} must be real-valued, got dtype {a.dtype}")
-    return a.astype(np.float32, copy=False)
-
-
-def _as_table(table: str | np.ndarray) -> np.ndarray:
-    if isinstance(table, str):
-        return jpeg.table(table).astype(np.float64)
-    q = np.asarray(table)
-    if q.shape != (8, 8) or not np.all(np.isfinite(q)) or np.any(q <= 0):
-        raise TableError(f"a quantization table must be 8x8 positive values, got shape {q.shape}")
-    return q.astype(np.float64)
-
-
-def block_dct(
-    dn: np.ndarray, phase_yx: Sequence[int] = (0, 0), *, level_shift: float | None = None
-) -> np.ndarray:
-    """Orthonormal 8x8 DCT-II (JPEG's FDCT) of every block of ``dn`` in its grid.
-
-    Parameters
-    ----------
-    dn : numpy.ndarray
-        2-D DN image (NaN allowed; a block holding NaN gives NaN coefficients).
-    phase_yx : (int, int)
-        Grid phase (see the module docstring).
-    level_shift : float, optional
-        Subtracted before the transform (default 512, as :func:`kaguyadem.jpeg.compress`).
-
-    Returns
-    -------
-    numpy.ndarray
-        float64 ``(nby, nbx, 8, 8)``: ``coeff[i, j, u, v]``, ``u`` vertical frequency.
-    """
-    image = _as_dn(dn)
-    grid = _grid(image, phase_yx)
-    shift = level_shift_for(None, level_shift)
-    c = jpeg.dct_matrix()
-    return np.einsum("ua,ijab,vb->ijuv", c, grid.blocks(image) - shift, c, optimize=True)
-
-
-def block_idct(coeff: np.ndarray, *, level_shift: float | None = None) -> np.ndarray:
-    """Inverse of :func:`block_dct` on ``(..., 8, 8)`` coefficients (plus the level shift)."""
-    c = jpeg.dct_matrix()
-    shift = level_shift_for(None, level_shift)
-    return np.einsum("ua,...uv,vb->...ab", c, np.asarray(coeff, np.float64), c, optimize=True) + shift
-
-
-def quantization_levels(
-    dn: np.ndarray,
-    table: str | np.ndarray,
-    phase_yx: Sequence[int] = (0, 0),
-    *,
-    max_dn: float | None = None,
-    level_shift: float | None = None,
-) -> tuple[np.ndarray, np.ndarray, BlockGrid]:
-    """Quantization levels ``k = round(F / q)`` of a decompressed image and usable blocks.
-
-    Returns
-    -------
-    levels : numpy.ndarray
-        int64 ``(nby, nbx, 8, 8)`` (0 in unusable blocks).
-    usable : numpy.ndarray
-        bool ``(nby, nbx)``: block fully finite and no pixel at the clip limits.
-    grid : BlockGrid
-        Where the blocks lie.
-    """
-    image = _as_dn(dn)
-    q = _as_table(table)
-    grid = _grid(image, phase_yx)
-    shift = level_shift_for(max_dn, level_shift)
-    hi = jpeg.DEFAULT_MAX_DN if max_dn is None else float(max_dn)
-    blocks = grid.blocks(image)
-    finite = np.isfinite(blocks).all(axis=(2, 3))
-    with np.errstate(invalid="ignore"):
-        clipped = ((blocks <= 0.0) | (blocks >= hi)).any(axis=(2, 3))
-    usable = finite & ~clipped
-    c = jpeg.dct_matrix()
-    coeff = np.einsum("ua,ijab,vb->ijuv", c, np.where(usable[..., None, None], blocks - shift, 0.0), c,
-                      optimize=True)
-    ratio = coeff / q
-    levels = (np.sign(ratio) * np.floor(np.abs(ratio) + 0.5)).astype(np.int64)
-    return levels, usable, grid
-
-
-def _classes(prior: DequantPrior, activity: np.ndarray, usable: np.ndarray) -> np.ndarray:
-    if prior.n_activity_classes <= 1:
-        return np.zeros(activity.shape, dtype=np.int64)
-    if prior.activity_edges is not None:
-        edges = np.asarray(prior.activity_edges)
-    else:
-        edges = quantile_edges(activity[usable], prior.n_activity_classes)
-    return np.minimum(activity_class(activity, edges), prior.n_activity_classes - 1)
-
-
-def _laplace_offsets(levels: np.ndarray, cls: np.ndarray, usable: np.ndarray, q: np.ndarray,
-                     n_classes: int) -> np.ndarray:
-    """Per (class, u, v) offset from the image's own levels: (n_classes, 8, 8)."""
-    out = np.zeros((n_classes, 8, 8))
-    absk = np.abs(levels)
-    for c in range(n_classes):
-        sel = usable & (cls == c)
-        if not sel.any():
-            continue
-        a = absk[sel]  # (n, 8, 8)
-        n0 = np.count_nonzero(a == 0, axis=0)
-        n1 = a.shape[0] - n0
-        lam = laplace_lambda(n0, n1, a.sum(axis=0), q)
-        out[c] = laplace_offset(lam, q)
-    return out
 
 
 def coefficient_offsets(
@@ -249,18 +91,15 @@ def coefficient_offsets(
 
     0 for zero levels, the DC coefficient, steps below :data:`MIN_STEP` and unusable blocks.
     """
-    q = _as_table(table)
+    q = as_qtable(table)
     prior = laplace_prior() if prior is None else prior
     activity = block_activity(levels)
-    cls = _classes(prior, activity, usable)
+    cls = block_classes(prior, activity, usable)
+    check_prior_table(prior, q)
     if prior.kind == "laplace":
-        per = _laplace_offsets(levels, cls, usable, q, prior.n_activity_classes)
-        off = per[cls]  # (nby, nbx, 8, 8)
+        lam = class_lambdas(levels, usable, cls, q, prior.n_activity_classes)
+        off = laplace_offset(lam, q)[cls]  # (nby, nbx, 8, 8)
     else:
-        if not np.allclose(np.asarray(prior.table_q, np.float64), q):
-            raise TableError(
-                f"dequant prior was fitted for table {prior.table_name or '(array)'}, not this one"
-            )
         lv = np.clip(np.abs(levels), 1, prior.max_level) - 1
         u, v = np.meshgrid(np.arange(8), np.arange(8), indexing="ij")
         off = np.asarray(prior.offsets)[cls[..., None, None], u, v, lv]
@@ -278,6 +117,7 @@ def dequantize(
     prior: DequantPrior | None = None,
     max_dn: float | None = None,
     level_shift: float | None = None,
+    dn_per_count: float | None = None,
 ) -> np.ndarray:
     """Dequantize a decompressed DCT image: every AC coefficient to its bin's conditional mean.
 
@@ -291,19 +131,32 @@ def dequantize(
         Grid phase; ``(0, 0)`` for an image as :func:`kaguyadem.jpeg.compress` returns it.
     prior : DequantPrior, optional
         Default: plain Laplacian, lambda per frequency from this image's levels.
-    max_dn, level_shift : float, optional
-        As given to :func:`kaguyadem.jpeg.compress` (clip range and level shift).
+    max_dn, level_shift, dn_per_count : float, optional
+        As given to :func:`kaguyadem.jpeg.compress` (clip range, level shift, DN per raw
+        count).
 
     Returns
     -------
     numpy.ndarray
-        float32 image of the same shape; unusable blocks (NaN, clipped) and leading partial
+        float32 image of the same shape; unusable blocks (NaN, clipped) and partial edge
         blocks unchanged, NaN where ``dn`` is NaN.
     """
-    image = _as_dn(dn, "dn")
+    image = as_dn_image(dn, "dn")
     if prior is not None and not isinstance(prior, DequantPrior):
         raise ImageError(f"prior must be a DequantPrior or None, got {type(prior).__name__}")
-    q = _as_table(table)
+    q = as_qtable(table)
+    if dn_per_count is not None:
+        dpc = check_dn_per_count(dn_per_count)
+        counts = dequantize(
+            np.rint(image / np.float32(dpc)),
+            q,
+            phase_yx=phase_yx,
+            prior=prior,
+            max_dn=float(jpeg.MAX_COUNT),
+            level_shift=count_level_shift(level_shift),
+        )
+        hi_dn = jpeg.DEFAULT_MAX_DN if max_dn is None else float(max_dn)
+        return np.clip(counts * np.float32(dpc), 0.0, hi_dn).astype(np.float32)
     levels, usable, grid = quantization_levels(
         image, q, phase_yx, max_dn=max_dn, level_shift=level_shift
     )
@@ -326,13 +179,15 @@ def fit_prior(
     max_level: int = 4,
     max_dn: float | None = None,
     level_shift: float | None = None,
+    dn_per_count: float | None = None,
     shrink_count: float = 20.0,
     table_name: str | None = None,
 ) -> DequantPrior:
     """Fit a ``"fitted"`` prior from TRUE (uncompressed) training images for one table.
 
     Each image is compressed with :func:`kaguyadem.jpeg.compress` (``max_dn``,
-    ``level_shift``), its levels are read back as :func:`dequantize` reads them, and for every
+    ``level_shift``, ``dn_per_count``: use the workflow's compression settings), its levels
+    are read back as :func:`dequantize` reads them, and for every
     non-zero AC level the sign-relative position of the true coefficient in its bin,
     ``(F / q - k) sign(k)``, is averaged per activity class (quantile edges of the training
     blocks' non-zero AC count), frequency and ``|k|`` (``1 .. max_level``, the last bin
@@ -351,16 +206,25 @@ def fit_prior(
     DequantPrior
         ``kind="fitted"``, with ``meta`` holding the number of images and blocks.
     """
-    q = _as_table(table)
+    q = as_qtable(table)
     if int(n_activity_classes) < 1 or int(max_level) < 1:
         raise ImageError("n_activity_classes and max_level must be >= 1")
-    shift = level_shift_for(max_dn, level_shift)
+    if dn_per_count is None:
+        shift, work_max = level_shift_for(max_dn, level_shift), max_dn
+    else:
+        dpc = check_dn_per_count(dn_per_count)
+        shift, work_max = count_level_shift(level_shift), float(jpeg.MAX_COUNT)
     acts, samples = [], []
     n_images = 0
     for img in images:
-        truth = _as_dn(img, "training image")
-        comp = jpeg.compress(truth, q, max_dn=max_dn, level_shift=level_shift)
-        levels, usable, _ = quantization_levels(comp, q, max_dn=max_dn, level_shift=level_shift)
+        truth = as_dn_image(img, "training image")
+        comp = jpeg.compress(
+            truth, q, max_dn=max_dn, level_shift=level_shift, dn_per_count=dn_per_count
+        )
+        if dn_per_count is not None:  # the coder's domain: raw counts
+            truth = np.clip(np.rint(truth / np.float32(dpc)), 0, jpeg.MAX_COUNT)
+            comp = np.rint(comp / np.float32(dpc))
+        levels, usable, _ = quantization_levels(comp, q, max_dn=work_max, level_shift=shift)
         f_true = block_dct(truth, level_shift=shift)
         ok = usable & np.isfinite(f_true).all(axis=(2, 3))
         acts.append(block_activity(levels)[ok])
@@ -403,6 +267,7 @@ def fit_prior(
             "n_blocks": int(activity.size),
             "max_dn": max_dn,
             "level_shift": shift,
+            "dn_per_count": dn_per_count,
             "shrink_count": float(shrink_count),
         },
     )
@@ -420,8 +285,19 @@ def dequant_disparity(
     phase2_yx: Sequence[int] = (0, 0),
     max_dn: float | None = None,
     level_shift: float | None = None,
+    dn_per_count: float | None = None,
+    n_samples: int = 0,
+    seed: int = 0,
+    zero_bins: bool = True,
+    noise_var_dn: tuple[float, float] | None = None,
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """Dequantize both compressed images of a pair (each in its own grid) and rematch.
+
+    With ``n_samples = 0`` the pair of conditional-mean images (:func:`dequantize`) is
+    matched once. With ``n_samples = n > 0`` the disparity is the Monte Carlo posterior mean:
+    ``n`` antithetic pairs of posterior draws of both images
+    (:func:`kaguyadem.dequant_sample.posterior_pair`, ``mean +- deviation``), i.e. ``2 n``
+    matches, averaged per pixel (valid where at least half of them are).
 
     Parameters
     ----------
@@ -435,8 +311,18 @@ def dequant_disparity(
         Prior of TC1 and of TC2 (``prior_tc2`` defaults to ``prior``; default plain Laplacian).
     phase1_yx, phase2_yx : (int, int)
         Grid phases of the two images.
-    max_dn, level_shift : float, optional
+    max_dn, level_shift, dn_per_count : float, optional
         As given to :func:`kaguyadem.jpeg.compress`.
+    n_samples : int
+        Antithetic pairs of posterior draws (0: match the conditional means once).
+    seed : int
+        Seed of the draws (the result is deterministic for a seed).
+    zero_bins : bool
+        Draw the coefficients of level 0 too (see ``posterior_pair``).
+    noise_var_dn : (float, float), optional
+        Sensor noise model ``var = a * mean_dn + b`` for the zero-bin draws (see
+        ``posterior_pair``; :func:`kaguyadem.dequant_sample.sensor_noise_var`). Measured to
+        help the coarse tables (``docs/dequant.md``).
 
     Returns
     -------
@@ -444,22 +330,110 @@ def dequant_disparity(
         float32 disparity ``d_dq`` of the dequantized pair in TC1 geometry (NaN invalid);
         the predicted residual of the compressed disparity ``d_c`` is ``d_c - d_dq``.
     extra : dict
-        ``quality`` (ZNCC, float32), ``sigma_px``, ``tc1_dq_dn`` and ``tc2_dq_dn`` (the
-        dequantized images) and ``info`` (the matcher's info dict).
+        ``quality`` (ZNCC, float32; the mean over the draws), ``sigma_px`` (the matcher's
+        for ``n_samples = 0``, else the SD of the draws' disparities: a posterior spread),
+        ``tc1_dq_dn`` and ``tc2_dq_dn`` (the conditional-mean images), ``n_matches`` and
+        ``info`` (the matcher's info dict of the last match).
     """
     from . import stereo
 
+    if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 0:
+        raise ImageError(f"n_samples must be an integer >= 0, got {n_samples!r}")
     p2 = prior if prior_tc2 is None else prior_tc2
-    tc1_dq = dequantize(tc1_c_dn, table, phase_yx=phase1_yx, prior=prior, max_dn=max_dn,
-                        level_shift=level_shift)
-    tc2_dq = dequantize(tc2_c_dn, table, phase_yx=phase2_yx, prior=p2, max_dn=max_dn,
-                        level_shift=level_shift)
-    res = stereo.match_pair(tc1_dq, tc2_dq, match_params)
+    kw = {"max_dn": max_dn, "level_shift": level_shift, "dn_per_count": dn_per_count}
+    if n_samples == 0:
+        tc1_dq = dequantize(tc1_c_dn, table, phase_yx=phase1_yx, prior=prior, **kw)
+        tc2_dq = dequantize(tc2_c_dn, table, phase_yx=phase2_yx, prior=p2, **kw)
+        res = stereo.match_pair(tc1_dq, tc2_dq, match_params)
+        extra = {
+            "quality": res.quality,
+            "sigma_px": res.sigma_px,
+            "tc1_dq_dn": tc1_dq,
+            "tc2_dq_dn": tc2_dq,
+            "n_matches": 1,
+            "info": res.info,
+        }
+        return res.disparity_px, extra
+
+    rng = np.random.default_rng(seed)
+    total = sq = qual = count = None
+    for _ in range(int(n_samples)):
+        m1, e1 = posterior_pair(
+            tc1_c_dn,
+            table,
+            rng,
+            phase_yx=phase1_yx,
+            prior=prior,
+            zero_bins=zero_bins,
+            noise_var_dn=noise_var_dn,
+            **kw,
+        )
+        m2, e2 = posterior_pair(
+            tc2_c_dn,
+            table,
+            rng,
+            phase_yx=phase2_yx,
+            prior=p2,
+            zero_bins=zero_bins,
+            noise_var_dn=noise_var_dn,
+            **kw,
+        )
+        for sign in (1.0, -1.0):
+            res = stereo.match_pair(m1 + sign * e1, m2 + sign * e2, match_params)
+            d = res.disparity_px.astype(np.float64)
+            ok = np.isfinite(d)
+            d0 = np.where(ok, d, 0.0)
+            if total is None:
+                total, sq = np.zeros(d.shape), np.zeros(d.shape)
+                qual, count = np.zeros(d.shape, np.float32), np.zeros(d.shape, np.int32)
+            total += d0
+            sq += d0 * d0
+            qual += res.quality
+            count += ok
+    n = 2 * int(n_samples)
+    valid = count * 2 >= n
+    c = np.maximum(count, 1)
+    mean = np.where(valid, total / c, np.nan).astype(np.float32)
+    var = np.maximum(sq / c - (total / c) ** 2, 0.0) * c / np.maximum(c - 1, 1)
     extra = {
-        "quality": res.quality,
-        "sigma_px": res.sigma_px,
-        "tc1_dq_dn": tc1_dq,
-        "tc2_dq_dn": tc2_dq,
+        "quality": (qual / n).astype(np.float32),
+        "sigma_px": np.where(valid, np.sqrt(var), np.nan).astype(np.float32),
+        "tc1_dq_dn": m1,
+        "tc2_dq_dn": m2,
+        "n_matches": n,
         "info": res.info,
     }
-    return res.disparity_px, extra
+    return mean, extra
+
+
+def fit_residual_weights(
+    features: Sequence[Sequence[np.ndarray]], residuals: Sequence[np.ndarray]
+) -> np.ndarray:
+    """Least-squares weights of predicted residuals against true ones, over training pairs.
+
+    For pair ``j`` with predictions ``features[j] = (f_1, ..., f_m)`` (px, e.g. ``d_c - d_dq``
+    and an LPF residual) and true residual ``residuals[j]`` (``d_c - d_u``), the weights
+    ``w`` minimise ``sum (r - sum_i w_i f_i)**2`` over every pixel where all are finite; the
+    corrected residual of a new pair is ``sum_i w_i f_i``. One feature gives a per-table gain
+    (the Monte Carlo ``dequant`` residual comes out too small by a stable factor).
+
+    Returns
+    -------
+    numpy.ndarray
+        float64 ``(m,)`` weights.
+    """
+    rows, target = [], []
+    if len(features) != len(residuals) or not features:
+        raise ImageError("fit_residual_weights needs one feature list per residual map")
+    m = len(features[0])
+    for feats, res in zip(features, residuals, strict=True):
+        if len(feats) != m or m == 0:
+            raise ImageError("every pair needs the same, non-zero number of features")
+        stack = np.stack([np.asarray(f, np.float64) for f in feats] + [np.asarray(res, np.float64)])
+        ok = np.isfinite(stack).all(axis=0)
+        rows.append(stack[:m, ok].T)
+        target.append(stack[m, ok])
+    a, b = np.concatenate(rows), np.concatenate(target)
+    if a.shape[0] < m:
+        raise ImageError("fit_residual_weights: too few finite pixels")
+    return np.linalg.lstsq(a, b, rcond=None)[0]

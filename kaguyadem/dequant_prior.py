@@ -36,16 +36,20 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, TableError
 
 __all__ = [
     "PRIOR_FORMAT",
     "DequantPrior",
     "activity_class",
+    "block_classes",
+    "check_prior_table",
+    "class_lambdas",
     "block_activity",
     "laplace_lambda",
     "laplace_offset",
     "laplace_prior",
+    "quantile_edges",
     "read_prior",
     "write_prior",
 ]
@@ -56,8 +60,9 @@ _VERSION = 1
 _KINDS = ("laplace", "fitted")
 
 
-def laplace_lambda(n_zero: np.ndarray, n_nonzero: np.ndarray, sum_abs_level: np.ndarray,
-                   q: np.ndarray) -> np.ndarray:
+def laplace_lambda(
+    n_zero: np.ndarray, n_nonzero: np.ndarray, sum_abs_level: np.ndarray, q: np.ndarray
+) -> np.ndarray:
     """Maximum-likelihood ``lambda`` (1/DN) of a Laplacian seen only through its levels.
 
     With ``t = exp(-lambda q / 2)``, ``P(k = 0) = 1 - t`` and
@@ -110,7 +115,7 @@ def laplace_offset(lam: np.ndarray, q: np.ndarray) -> np.ndarray:
     ss = np.where(small | big, 1.0, s)
     mid = 1.0 / ss - 1.0 / np.expm1(ss) - 0.5
     out = np.where(small, -s / 12.0, np.where(big, 1.0 / np.maximum(s, 1.0) - 0.5, mid))
-    return np.clip(out, -0.5, 0.0)
+    return np.clip(np.where(s >= 1e9, -0.5, out), -0.5, 0.0)
 
 
 def block_activity(levels: np.ndarray) -> np.ndarray:
@@ -125,9 +130,7 @@ def activity_class(activity: np.ndarray, edges: np.ndarray | list[float]) -> np.
     e = np.asarray(edges, dtype=np.float64)
     if e.size == 0:
         return np.zeros(np.shape(activity), dtype=np.int64)
-    return np.searchsorted(e, np.asarray(activity, dtype=np.float64), side="right").astype(
-        np.int64
-    )
+    return np.searchsorted(e, np.asarray(activity, dtype=np.float64), side="right").astype(np.int64)
 
 
 def quantile_edges(activity: np.ndarray, n_classes: int) -> np.ndarray:
@@ -183,8 +186,13 @@ class DequantPrior:
 
     def __post_init__(self) -> None:
         if self.kind not in _KINDS:
-            raise ConfigError(f"dequant prior kind must be one of {', '.join(_KINDS)}, got {self.kind!r}")
-        if not isinstance(self.n_activity_classes, (int, np.integer)) or self.n_activity_classes < 1:
+            raise ConfigError(
+                f"dequant prior kind must be one of {', '.join(_KINDS)}, got {self.kind!r}"
+            )
+        if (
+            not isinstance(self.n_activity_classes, (int, np.integer))
+            or self.n_activity_classes < 1
+        ):
             raise ConfigError(
                 f"dequant prior n_activity_classes must be an integer >= 1, got {self.n_activity_classes!r}"
             )
@@ -248,7 +256,11 @@ class DequantPrior:
         try:
             edges = doc.get("activity_edges")
             arr = {}
-            for key, dtype in (("offsets", np.float64), ("counts", np.int64), ("table_q", np.float64)):
+            for key, dtype in (
+                ("offsets", np.float64),
+                ("counts", np.int64),
+                ("table_q", np.float64),
+            ):
                 v = doc.get(key)
                 arr[key] = None if v is None else np.asarray(v, dtype=dtype)
             meta = doc.get("meta") or {}
@@ -268,6 +280,44 @@ class DequantPrior:
             raise ConfigError(exc.problem, path) from None
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"malformed dequant prior ({exc})", path) from None
+
+
+def block_classes(prior: DequantPrior, activity: np.ndarray, usable: np.ndarray) -> np.ndarray:
+    """Activity class of every block: the prior's edges, or the quantiles of the usable blocks."""
+    if prior.n_activity_classes <= 1:
+        return np.zeros(activity.shape, dtype=np.int64)
+    if prior.activity_edges is not None:
+        edges = np.asarray(prior.activity_edges)
+    else:
+        edges = quantile_edges(activity[usable], prior.n_activity_classes)
+    return np.minimum(activity_class(activity, edges), prior.n_activity_classes - 1)
+
+
+def class_lambdas(
+    levels: np.ndarray, usable: np.ndarray, classes: np.ndarray, q: np.ndarray, n_classes: int
+) -> np.ndarray:
+    """Laplacian ``lambda`` per activity class and frequency from an image's own levels.
+
+    ``levels`` (nby, nbx, 8, 8), ``usable`` and ``classes`` (nby, nbx); returns float64
+    ``(n_classes, 8, 8)`` (:func:`laplace_lambda`; NaN for a class without usable blocks).
+    """
+    out = np.full((n_classes, 8, 8), np.nan)
+    absk = np.abs(levels)
+    for c in range(n_classes):
+        sel = usable & (classes == c)
+        if sel.any():
+            a = absk[sel]  # (n, 8, 8)
+            n0 = np.count_nonzero(a == 0, axis=0)
+            out[c] = laplace_lambda(n0, a.shape[0] - n0, a.sum(axis=0), q)
+    return out
+
+
+def check_prior_table(prior: DequantPrior, q: np.ndarray) -> None:
+    """TableError unless a fitted ``prior`` was fitted for the 8x8 table ``q``."""
+    if prior.kind == "fitted" and not np.allclose(np.asarray(prior.table_q, np.float64), q):
+        raise TableError(
+            f"dequant prior was fitted for table {prior.table_name or '(array)'}, not this one"
+        )
 
 
 def laplace_prior(n_activity_classes: int = 1) -> DequantPrior:
