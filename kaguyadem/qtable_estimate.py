@@ -1,0 +1,470 @@
+"""Estimate a DCT quantization table from a decompressed image (its own 8x8 lattice).
+
+A decompressed DCT image still carries its quantization lattice: in the image's own 8x8 block
+grid the orthonormal DCT coefficient of frequency ``(u, v)`` of every block is
+``F = q[u, v] * k + e`` with an integer level ``k``. ``e`` is the rounding of the
+decompressed DN to integers (uniform, variance 1/12 per pixel, so ~0.29 DN RMS per
+coefficient in the orthonormal DCT) plus the decoder's own arithmetic. This module reads the
+table back from the coefficients.
+
+Method (:func:`estimate_table`):
+
+1. **Grid phase.** For each of the 64 phases ``(dy, dx)`` the first blocks are transformed and
+   the DC and four lowest AC frequencies are tested for periodicity (Rayleigh statistic
+   ``N |mean exp(2 pi i F / q)|^2`` for steps ``q`` much smaller than the coefficients'
+   spread, so that a smooth unquantized distribution scores ~1). The phase with the largest
+   total wins; a wrong phase mixes blocks and shows no lattice.
+2. **Blocks.** Blocks touching an invalid (NaN or ``valid == False``) pixel, or holding a
+   pixel at the clip values (``<= min_dn`` or ``>= max_dn``), are dropped: clipping moves a
+   block off its lattice.
+3. **Per frequency, a likelihood for every integer step** ``q = 1 .. max_step`` and for "no
+   lattice": the unquantized coefficient has a smooth prior (Laplacian around 0 for AC, its
+   scale fitted by maximum likelihood for each ``q``; a normal of the observed mean and
+   spread for DC), is quantized to the cells of ``q``, and observed with Gaussian noise of
+   RMS ``sigma`` (profiled over 0.27-2.4 DN) plus a 0.1 % outlier floor. The smooth prior is
+   what separates a step from its divisors: ``q/2`` and ``q/3`` fit every point as well as
+   ``q`` does but predict points between the lattice nodes that are not there, and a
+   multiple ``2q`` leaves the odd levels off its lattice. Steps above twice the largest
+   coefficient (all levels zero) share one likelihood.
+4. **Confidence** is the posterior probability of the best step (uniform prior over steps and
+   "no lattice", likelihood tempered by :data:`TEMPER`), lowered to at most 0.5 where the
+   evidence is thin (fewer than :data:`MIN_NONZERO` non-zero levels) or the fitted noise
+   exceeds :data:`SIGMA_INFLATION` times the rounding floor sqrt(1/12) DN.
+
+Limits (say so, do not guess):
+
+* **Per-pixel calibration after decompression** (flat field, a gain, a dark subtraction
+  scaled per pixel, resampling) blurs or rescales the lattice. A blurred lattice shows as a
+  fitted noise above the rounding floor, and every such entry's confidence is capped at 0.5;
+  non-integer DN (a product that was not stored as integers after decompression) cap every
+  entry at 0.5. The estimator then reports low confidence rather than a step. A spatially
+  *constant* gain that maps every step exactly onto another integer cannot be told apart
+  from that integer table; no such product is known.
+* **Small steps (1-3)** are resolved only when many blocks carry non-zero levels: with 0.29 DN
+  noise a step of 1 is a weak periodicity; a step of 2 or 3 must be told from 1.
+* **All-zero frequencies** (every level zero, typical at high frequencies of strong tables
+  and dark scenes): the image says only that the step exceeds twice every unquantized
+  coefficient, which it does not show, so the implied lower bound is 1 and the entry is NaN
+  (``all_zero`` True). Dequantization that keeps zero coefficients at zero is unaffected by
+  the value filled in there.
+* The level shift (512 for TC DN) only matters for DC; a wrong one leaves DC unidentified.
+
+Several products compressed with the same table are combined by adding their per-frequency
+log-likelihoods over the steps (:func:`combine_estimates`), which resolves steps that no
+single product does. :func:`resolve_table` serves ``apply``: the registered table when the
+label names one, otherwise the combined estimate of both images. :func:`estimate_yaml`
+writes an entry in the registry's YAML format (``source: estimated``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.special import log_ndtr, ndtr
+
+from .errors import TableError
+
+#: Natural-order (row-major) index of each zig-zag position 0..63 (JPEG order).
+ZIGZAG: np.ndarray = np.array(
+    sorted(range(64), key=lambda i: (i // 8 + i % 8, (i // 8) if (i // 8 + i % 8) % 2 else (i % 8)))
+)
+
+#: Rounding floor of the coefficient noise for integer DN: sqrt(1/12) DN.
+SIGMA_FLOOR_DN: float = math.sqrt(1.0 / 12.0)
+#: Noise RMS values (DN) the likelihood is profiled over.
+SIGMA_GRID_DN: tuple[float, ...] = (0.27, 0.3, 0.34, 0.4, 0.5, 0.65, 0.85, 1.1, 1.6, 2.4)
+#: Fitted noise above this multiple of :data:`SIGMA_FLOOR_DN` caps an entry's confidence.
+SIGMA_INFLATION: float = 1.4
+#: Fewer non-zero levels than this cap an entry's confidence.
+MIN_NONZERO: int = 12
+#: Confidence cap for thin, blurred or non-integer evidence.
+WEAK_CAP: float = 0.5
+#: The log-likelihood is divided by this before the posterior (model misfit, dependence).
+TEMPER: float = 4.0
+#: Weight of the uniform outlier component.
+OUTLIER: float = 1e-3
+#: Confidence at and above which an entry counts as identified.
+CONFIDENT: float = 0.9
+
+_PHASE_BLOCKS = 3000  # blocks used per phase in the phase search
+_PHASE_FREQS = (0, 1, 8, 9, 2)  # DC, (0,1), (1,0), (1,1), (0,2) in natural order
+
+
+@dataclass
+class TableEstimate:
+    """A quantization table estimated from one or more decompressed images.
+
+    Attributes:
+        table: 8x8 float, natural order; the most probable step where the coefficients show
+            a lattice, NaN where they do not (all-zero frequencies, blurred lattices).
+        confidence: 8x8 in [0, 1], the (capped) posterior probability of ``table``'s step;
+            0 where ``table`` is NaN. Trust entries with ``confidence >= 0.9``.
+        lower_bound: 8x8, the smallest step the evidence leaves open (the step itself where
+            identified, 1 for all-zero frequencies: the image implies no more).
+        all_zero: 8x8 bool, every block's level was zero (step not identifiable).
+        phase: block-grid phase ``(dy, dx)`` of each image: the first whole block starts at
+            row ``dy``, column ``dx``.
+        n_blocks: blocks used per image (not touching invalid or clipped pixels).
+        integer_dn: whether every image held integer DN (False caps confidence).
+        sources: where each image came from (paths, for the registry entry).
+        log_likelihood: (64, max_step + 1) per frequency (natural order); column 0 is "no
+            lattice", column q the step q. Summed by :func:`combine_estimates`.
+        sigma_dn: (64, max_step + 1) fitted noise RMS (DN) for each hypothesis.
+        n_nonzero: (64, max_step + 1) non-zero levels for each step.
+    """
+
+    table: np.ndarray
+    confidence: np.ndarray
+    lower_bound: np.ndarray
+    all_zero: np.ndarray
+    phase: list[tuple[int, int]]
+    n_blocks: list[int]
+    integer_dn: bool
+    sources: list[str] = field(default_factory=list)
+    log_likelihood: np.ndarray = field(default_factory=lambda: np.zeros((64, 1)), repr=False)
+    sigma_dn: np.ndarray = field(default_factory=lambda: np.zeros((64, 1)), repr=False)
+    n_nonzero: np.ndarray = field(default_factory=lambda: np.zeros((64, 1)), repr=False)
+
+    def identified(self, min_confidence: float = CONFIDENT) -> np.ndarray:
+        """8x8 bool: entries reported with at least ``min_confidence``."""
+        return np.isfinite(self.table) & (self.confidence >= min_confidence)
+
+    def filled_table(self) -> np.ndarray:
+        """A full 8x8 int table for the registry: every gap filled, see :func:`fill_table`."""
+        return fill_table(self.table)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _dct_basis() -> np.ndarray:
+    from .jpeg import dct_matrix
+
+    c = dct_matrix()
+    return np.kron(c, c)  # F.ravel() = kron(C, C) @ block.ravel()
+
+
+def _blocks(
+    image: np.ndarray, ok: np.ndarray, dy: int, dx: int, limit: int | None
+) -> np.ndarray:
+    """(n, 64) pixel blocks of ``image`` at phase (dy, dx) whose pixels are all ``ok``."""
+    h, w = image.shape
+    hb, wb = (h - dy) // 8, (w - dx) // 8
+    if hb <= 0 or wb <= 0:
+        return np.zeros((0, 64))
+    sub = image[dy : dy + 8 * hb, dx : dx + 8 * wb]
+    good = ok[dy : dy + 8 * hb, dx : dx + 8 * wb].reshape(hb, 8, wb, 8).all(axis=(1, 3))
+    blocks = sub.reshape(hb, 8, wb, 8).transpose(0, 2, 1, 3).reshape(hb * wb, 64)
+    blocks = blocks[good.ravel()]
+    if limit is not None and len(blocks) > limit:
+        blocks = blocks[np.linspace(0, len(blocks) - 1, limit).astype(np.int64)]
+    return blocks.astype(np.float64)
+
+
+def _phase_score(coeff: np.ndarray) -> float:
+    """Summed best Rayleigh periodicity of a few low frequencies (steps << their spread)."""
+    score = 0.0
+    n = len(coeff)
+    for f in _PHASE_FREQS:
+        c = coeff[:, f]
+        spread = float(np.std(c))
+        best = 0.0
+        for q in range(1, 65):
+            if spread < 4.0 * q:
+                break
+            z = np.exp(2j * np.pi * c / q).mean()
+            best = max(best, n * float(abs(z) ** 2))
+        score += best
+    return score
+
+
+def find_phase(image: np.ndarray, ok: np.ndarray) -> tuple[tuple[int, int], float, float]:
+    """Block-grid phase ``(dy, dx)`` of ``image``, its score and the runner-up's score.
+
+    ``ok`` marks usable pixels. The score is the summed Rayleigh periodicity of the DC and
+    four lowest AC frequencies (see the module docstring); a level shift does not change it.
+    """
+    basis = _dct_basis()[list(_PHASE_FREQS)].T
+    scores = np.zeros(64)
+    for dy in range(8):
+        for dx in range(8):
+            blocks = _blocks(image, ok, dy, dx, _PHASE_BLOCKS)
+            if len(blocks) >= 16:
+                scores[dy * 8 + dx] = _phase_score(blocks @ basis)
+    order = np.argsort(scores)[::-1]
+    best = int(order[0])
+    return (best // 8, best % 8), float(scores[best]), float(scores[order[1]])
+
+
+def _phase_score(coeff: np.ndarray) -> float:
+    """Summed best Rayleigh periodicity of a few low frequencies (steps << their spread)."""
+    score = 0.0
+    n = len(coeff)
+    for f in range(coeff.shape[1]):
+        c = coeff[:, f]
+        spread = float(np.std(c))
+        best = 0.0
+        for q in range(1, 65):
+            if spread < 4.0 * q:
+                break
+            z = np.exp(2j * np.pi * c / q).mean()
+            best = max(best, n * float(abs(z) ** 2))
+        score += best
+    return score
+
+
+def _laplace_logp(k: np.ndarray) -> tuple[np.ndarray, float]:
+    """Log cell probabilities of levels ``k`` under the ML quantized Laplacian; and ``t``.
+
+    Cells of a Laplacian of scale ``b`` quantized with step ``q``: ``P(0) = 1 - t``,
+    ``P(+-a) = (1 - t^2) t^(2a - 1) / 2`` with ``t = exp(-q / 2b)``; ``t`` maximises the
+    likelihood of the observed levels in closed form (a quadratic).
+    """
+    a = np.abs(k)
+    n0 = float(np.count_nonzero(a == 0))
+    nnz = float(a.size) - n0
+    s = float(a.sum()) - 0.5 * nnz
+    if s <= 0.0:
+        return np.where(a == 0, 0.0, -745.0), 0.0
+    big_a = n0 + 2.0 * nnz + 2.0 * s
+    t = (-n0 + math.sqrt(n0 * n0 + 8.0 * s * big_a)) / (2.0 * big_a)
+    t = min(max(t, 1e-300), 1.0 - 1e-12)
+    logp0 = math.log1p(-t)
+    lognz = math.log((1.0 - t * t) / 2.0)
+    return np.where(a == 0, logp0, lognz + (2.0 * a - 1.0) * math.log(t)), t
+
+
+def _normal_logp(k: np.ndarray, q: int, mean: float, sd: float) -> np.ndarray:
+    """Log probabilities of the cells ``k`` of step ``q`` under a normal(mean, sd)."""
+    zlo = (q * (k - 0.5) - mean) / sd
+    zhi = (q * (k + 0.5) - mean) / sd
+    p = np.where(zlo > 0, ndtr(-zlo) - ndtr(-zhi), ndtr(zhi) - ndtr(zlo))
+    return np.log(np.maximum(p, 1e-300))
+
+
+_SIGMAS = np.asarray(SIGMA_GRID_DN)
+_HIST_BIN = 0.02  # DN, residual histogram of the separable path
+_HIST_MAX = 16.0  # DN; beyond, every noise model of the grid is ~0
+
+
+def _lattice_ll(
+    c: np.ndarray, q: int, dc: bool, mean: float, sd: float
+) -> tuple[float, float, int]:
+    """Log-likelihood of step ``q`` (profiled over noise), its noise RMS, non-zero levels."""
+    k = np.rint(c / q)
+    r = c - q * k
+    nnz = int(np.count_nonzero(k))
+    if dc:
+        logp = _normal_logp(k, q, mean, sd)
+    else:
+        logp, _ = _laplace_logp(k)
+    if q >= 12:  # neighbouring cells negligible: separable, residuals through a histogram
+        hist = np.bincount(
+            np.minimum(np.abs(r) / _HIST_BIN, _HIST_MAX / _HIST_BIN).astype(np.int64),
+            minlength=int(_HIST_MAX / _HIST_BIN) + 1,
+        )
+        centre = (np.arange(hist.size) + 0.5) * _HIST_BIN
+        dens = np.exp(-0.5 * (centre[None, :] / _SIGMAS[:, None]) ** 2) / (
+            _SIGMAS[:, None] * math.sqrt(2.0 * math.pi)
+        )
+        dens[:, -1] = 0.0  # the overflow bin: far from the lattice
+        term = np.log((1.0 - OUTLIER) * dens + OUTLIER / q) @ hist
+        best = int(np.argmax(term))
+        return float(logp.sum() + term[best]), float(_SIGMAS[best]), nnz
+    if dc:
+        lp_lo, lp_hi = _normal_logp(k - 1, q, mean, sd), _normal_logp(k + 1, q, mean, sd)
+    else:
+        lp_lo, lp_hi = _laplace_neighbours(k, logp, c, q)
+    s = _SIGMAS[:, None]
+    norm = 1.0 / (s * math.sqrt(2.0 * math.pi))
+    f = (
+        np.exp(logp - 0.5 * (r / s) ** 2)
+        + np.exp(lp_lo - 0.5 * ((r + q) / s) ** 2)
+        + np.exp(lp_hi - 0.5 * ((r - q) / s) ** 2)
+    ) * norm
+    ll = np.log((1.0 - OUTLIER) * f + OUTLIER * np.exp(logp) / q).sum(axis=1)
+    best = int(np.argmax(ll))
+    return float(ll[best]), float(_SIGMAS[best]), nnz
+
+
+def _laplace_neighbours(
+    k: np.ndarray, logp: np.ndarray, c: np.ndarray, q: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Log cell probabilities of levels ``k - 1`` and ``k + 1`` (same fitted Laplacian)."""
+    _, t = _laplace_logp(k)
+    if t <= 0.0:
+        return np.full_like(logp, -745.0), np.full_like(logp, -745.0)
+    logt = math.log(t)
+    lognz, logp0 = math.log((1.0 - t * t) / 2.0), math.log1p(-t)
+
+    def lp(levels: np.ndarray) -> np.ndarray:
+        a = np.abs(levels)
+        return np.where(a == 0, logp0, lognz + (2.0 * a - 1.0) * logt)
+
+    return lp(k - 1), lp(k + 1)
+
+
+def frequency_evidence(
+    c: np.ndarray, *, dc: bool, max_step: int = 255
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Log-likelihood of every step for one frequency's coefficients ``c`` (DN).
+
+    Returns ``(ll, sigma_dn, n_nonzero)``, each of length ``max_step + 1``: index 0 is "no
+    lattice" (the smooth prior alone), index ``q`` the step ``q``.
+    """
+    c = np.asarray(c, dtype=np.float64)
+    ll = np.zeros(max_step + 1)
+    sig = np.zeros(max_step + 1)
+    nnz = np.zeros(max_step + 1, dtype=np.int64)
+    if c.size == 0:
+        return ll, sig, nnz
+    mean, sd = float(c.mean()), max(float(c.std()), SIGMA_FLOOR_DN)
+    if dc:
+        ll[0] = float((-0.5 * ((c - mean) / sd) ** 2 - math.log(sd * math.sqrt(2 * math.pi))).sum())
+    else:
+        b = max(float(np.abs(c).mean()), SIGMA_FLOOR_DN)
+        ll[0] = float((-np.abs(c) / b - math.log(2.0 * b)).sum())
+    sig[0] = float(c.std())
+    zero_from = int(2.0 * float(np.abs(c).max())) + 2  # every level is 0 from this step on
+    for q in range(1, max_step + 1):
+        if q > zero_from:
+            ll[q:], sig[q:], nnz[q:] = ll[q - 1], sig[q - 1], 0
+            break
+        ll[q], sig[q], nnz[q] = _lattice_ll(c, q, dc, mean, sd)
+    return ll, sig, nnz
+
+
+def _summarise(
+    ll: np.ndarray,
+    sig: np.ndarray,
+    nnz: np.ndarray,
+    *,
+    phase: list[tuple[int, int]],
+    n_blocks: list[int],
+    integer_dn: bool,
+    sources: list[str],
+) -> TableEstimate:
+    """Posterior over the steps of every frequency -> table, confidence, bounds."""
+    logpost = ll / TEMPER
+    logpost = logpost - logpost.max(axis=1, keepdims=True)
+    post = np.exp(logpost)
+    post /= post.sum(axis=1, keepdims=True)
+    best = np.argmax(post, axis=1)
+    rows = np.arange(64)
+    conf = post[rows, best].copy()
+    best_nnz = nnz[rows, best]
+    all_zero = (best > 0) & (best_nnz == 0)
+    table = np.where((best > 0) & ~all_zero, best, np.nan).astype(np.float64)
+    weak = (best_nnz < MIN_NONZERO) | (sig[rows, best] > SIGMA_INFLATION * SIGMA_FLOOR_DN)
+    if not integer_dn:
+        weak[:] = True
+    conf = np.where(weak, np.minimum(conf, WEAK_CAP), conf)
+    conf = np.where(np.isnan(table), 0.0, conf)
+    support = post[:, 1:] >= 0.01 * post[rows, best][:, None]
+    lower = np.argmax(support, axis=1) + 1.0
+    lower = np.where(support.any(axis=1), lower, 1.0)
+    return TableEstimate(
+        table=table.reshape(8, 8),
+        confidence=np.clip(conf, 0.0, 1.0).reshape(8, 8),
+        lower_bound=lower.reshape(8, 8),
+        all_zero=all_zero.reshape(8, 8),
+        phase=list(phase),
+        n_blocks=list(n_blocks),
+        integer_dn=integer_dn,
+        sources=list(sources),
+        log_likelihood=ll,
+        sigma_dn=sig,
+        n_nonzero=nnz,
+    )
+
+
+def estimate_table(
+    dn: np.ndarray,
+    *,
+    max_dn: float | None = None,
+    min_dn: float = 0.0,
+    level_shift: float | None = None,
+    valid: np.ndarray | None = None,
+    phase: tuple[int, int] | None = None,
+    max_step: int = 255,
+    source: str = "",
+) -> TableEstimate:
+    """Estimate the quantization table of a decompressed DCT image.
+
+    Args:
+        dn: 2-D image of decompressed DN as stored (integers; NaN = invalid), any crop.
+        max_dn: upper clip of the decoder (default :data:`kaguyadem.jpeg.DEFAULT_MAX_DN`);
+            blocks with a pixel at or above it are dropped, as are blocks with a pixel at or
+            below ``min_dn``.
+        min_dn: lower clip of the decoder (0).
+        level_shift: the coder's level shift (default
+            :data:`kaguyadem.jpeg.DEFAULT_LEVEL_SHIFT`, 512); only DC depends on it.
+        valid: optional bool mask of usable pixels (in addition to finite DN).
+        phase: block-grid phase ``(dy, dx)`` if known; found from the image by default.
+        max_step: the largest step considered (255: baseline JPEG).
+        source: where the image came from (kept in the result for the registry entry).
+
+    Returns:
+        A :class:`TableEstimate` (``table``, ``confidence``, ``lower_bound``, ``all_zero``,
+        ``phase``, the per-frequency evidence). Entries with ``confidence >= 0.9`` are the
+        ones to trust; see the module docstring for what lowers confidence.
+    """
+    from .errors import ImageError
+    from .jpeg import DEFAULT_LEVEL_SHIFT, DEFAULT_MAX_DN
+
+    image = np.asarray(dn, dtype=np.float64)
+    if image.ndim != 2 or min(image.shape) < 16:
+        raise ImageError(f"estimate_table needs a 2-D image of at least 16 x 16, got {image.shape}")
+    hi = DEFAULT_MAX_DN if max_dn is None else float(max_dn)
+    shift = DEFAULT_LEVEL_SHIFT if level_shift is None else float(level_shift)
+    finite = np.isfinite(image)
+    ok = finite & (image > min_dn) & (image < hi)
+    if valid is not None:
+        mask = np.asarray(valid, dtype=bool)
+        if mask.shape != image.shape:
+            raise ImageError(f"valid mask shape {mask.shape} differs from image {image.shape}")
+        ok &= mask
+    values = image[finite]
+    integer_dn = bool(np.array_equal(values, np.rint(values)))
+    if phase is None:
+        phase, _, _ = find_phase(np.where(finite, image, 0.0), ok)
+    dy, dx = int(phase[0]) % 8, int(phase[1]) % 8
+    blocks = _blocks(np.where(finite, image, 0.0), ok, dy, dx, None)
+    coeff = (blocks - shift) @ _dct_basis().T
+    ll = np.zeros((64, max_step + 1))
+    sig = np.zeros((64, max_step + 1))
+    nnz = np.zeros((64, max_step + 1), dtype=np.int64)
+    for f in range(64):
+        ll[f], sig[f], nnz[f] = frequency_evidence(coeff[:, f], dc=f == 0, max_step=max_step)
+    return _summarise(
+        ll, sig, nnz, phase=[(dy, dx)], n_blocks=[len(blocks)], integer_dn=integer_dn,
+        sources=[source] if source else [],
+    )
+
+
+def combine_estimates(estimates: list[TableEstimate]) -> TableEstimate:
+    """One estimate from several images compressed with the same table.
+
+    The per-frequency log-likelihoods over the steps are added (the images are independent
+    evidence), non-zero level counts added, noise RMS pooled by block count; the posterior,
+    caps and table are then recomputed as for one image.
+    """
+    if not estimates:
+        raise TableError("combine_estimates needs at least one estimate")
+    widths = {e.log_likelihood.shape for e in estimates}
+    if len(widths) != 1:
+        raise TableError(f"estimates made with different max_step: {sorted(widths)}")
+    ll = np.sum([e.log_likelihood for e in estimates], axis=0)
+    nnz = np.sum([e.n_nonzero for e in estimates], axis=0)
+    weights = np.array([max(sum(e.n_blocks), 1) for e in estimates], dtype=np.float64)
+    var = np.sum([w * e.sigma_dn**2 for w, e in zip(weights, estimates)], axis=0)
+    return _summarise(
+        ll, np.sqrt(var / weights.sum()), nnz,
+        phase=[p for e in estimates for p in e.phase],
+        n_blocks=[n for e in estimates for n in e.n_blocks],
+        integer_dn=all(e.integer_dn for e in estimates),
+        sources=[s for e in estimates for s in e.sources],
+    )
