@@ -89,7 +89,8 @@ OUTLIER: float = 1e-3
 #: Confidence at and above which an entry counts as identified.
 CONFIDENT: float = 0.9
 
-_PHASE_BLOCKS = 3000  # blocks used per phase in the phase search
+_PHASE_BLOCKS_COARSE = 400  # blocks per phase when ranking all 64 phases
+_PHASE_BLOCKS = 4000  # blocks per phase when re-scoring the best four
 _PHASE_FREQS = (0, 1, 8, 9, 2)  # DC, (0,1), (1,0), (1,1), (0,2) in natural order
 
 
@@ -164,39 +165,28 @@ def _blocks(
     return blocks.astype(np.float64)
 
 
-def _phase_score(coeff: np.ndarray) -> float:
-    """Summed best Rayleigh periodicity of a few low frequencies (steps << their spread)."""
-    score = 0.0
-    n = len(coeff)
-    for f in _PHASE_FREQS:
-        c = coeff[:, f]
-        spread = float(np.std(c))
-        best = 0.0
-        for q in range(1, 65):
-            if spread < 4.0 * q:
-                break
-            z = np.exp(2j * np.pi * c / q).mean()
-            best = max(best, n * float(abs(z) ** 2))
-        score += best
-    return score
-
-
 def find_phase(image: np.ndarray, ok: np.ndarray) -> tuple[tuple[int, int], float, float]:
     """Block-grid phase ``(dy, dx)`` of ``image``, its score and the runner-up's score.
 
     ``ok`` marks usable pixels. The score is the summed Rayleigh periodicity of the DC and
     four lowest AC frequencies (see the module docstring); a level shift does not change it.
+    All 64 phases are ranked on a few hundred blocks, the best four re-scored on more.
     """
     basis = _dct_basis()[list(_PHASE_FREQS)].T
-    scores = np.zeros(64)
-    for dy in range(8):
-        for dx in range(8):
-            blocks = _blocks(image, ok, dy, dx, _PHASE_BLOCKS)
+
+    def score(phases: list[int], limit: int) -> np.ndarray:
+        out = np.zeros(len(phases))
+        for i, ph in enumerate(phases):
+            blocks = _blocks(image, ok, ph // 8, ph % 8, limit)
             if len(blocks) >= 16:
-                scores[dy * 8 + dx] = _phase_score(blocks @ basis)
-    order = np.argsort(scores)[::-1]
-    best = int(order[0])
-    return (best // 8, best % 8), float(scores[best]), float(scores[order[1]])
+                out[i] = _phase_score(blocks @ basis)
+        return out
+
+    coarse = score(list(range(64)), _PHASE_BLOCKS_COARSE)
+    top = [int(i) for i in np.argsort(coarse)[::-1][:4]]
+    fine = score(top, _PHASE_BLOCKS)
+    order = np.argsort(fine)[::-1]
+    return (top[order[0]] // 8, top[order[0]] % 8), float(fine[order[0]]), float(fine[order[1]])
 
 
 def _phase_score(coeff: np.ndarray) -> float:
@@ -206,13 +196,10 @@ def _phase_score(coeff: np.ndarray) -> float:
     for f in range(coeff.shape[1]):
         c = coeff[:, f]
         spread = float(np.std(c))
-        best = 0.0
-        for q in range(1, 65):
-            if spread < 4.0 * q:
-                break
-            z = np.exp(2j * np.pi * c / q).mean()
-            best = max(best, n * float(abs(z) ** 2))
-        score += best
+        qs = np.arange(1, min(64, int(spread / 4.0)) + 1)
+        if qs.size:
+            z = np.exp((2j * np.pi / qs)[:, None] * c[None, :]).mean(axis=1)
+            score += n * float(np.max(np.abs(z) ** 2))
     return score
 
 
@@ -246,48 +233,126 @@ def _normal_logp(k: np.ndarray, q: int, mean: float, sd: float) -> np.ndarray:
 
 
 _SIGMAS = np.asarray(SIGMA_GRID_DN)
+_CHUNK = 24  # steps evaluated together in the separable path
+_SCREEN = 2500  # large coefficients above which steps >= 12 are screened on a subsample
+_EXACT_TOP = 8  # screened steps recomputed exactly
+_SIGMA_SAMPLE = 1200  # coefficients on which the noise RMS of a small step is chosen
 _HIST_BIN = 0.02  # DN, residual histogram of the separable path
 _HIST_MAX = 16.0  # DN; beyond, every noise model of the grid is ~0
+
+
+_SEPARABLE_FROM = 12  # steps from which neighbouring cells are negligible (noise <= 2.4 DN)
+_NBINS = int(_HIST_MAX / _HIST_BIN) + 1
+_CENTRES = (np.arange(_NBINS) + 0.5) * _HIST_BIN
+_DENS = np.exp(-0.5 * (_CENTRES[None, :] / _SIGMAS[:, None]) ** 2) / (
+    _SIGMAS[:, None] * math.sqrt(2.0 * math.pi)
+)
+_DENS[:, -1] = 0.0  # the overflow bin: far from the lattice
+
+
+def _separable_ll(
+    c: np.ndarray,
+    qs: np.ndarray,
+    prior: tuple[bool, float, float],
+    small: tuple[int, np.ndarray],
+    weight: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Log-likelihood, noise RMS and non-zero levels for steps ``qs`` (all >= 12).
+
+    The nearest cell alone explains each coefficient, so the likelihood splits into the
+    prior's cell probabilities (from level counts) and the residuals' noise term (from a
+    histogram of ``|residual|``). ``c`` are the coefficients with ``|c| >= 6`` DN, each
+    counted ``weight`` times (a subsample when screening); ``small = (n, histogram of
+    |c|)`` summarises the others, which sit in cell 0 for every step >= 12.
+    """
+    dc, mean, sd = prior
+    n_small, hist_small = small
+    q = qs.astype(np.float64)[:, None]
+    k = np.rint(c[None, :] / q)
+    r = np.abs(c[None, :] - q * k)
+    a = np.abs(k)
+    nnz = weight * np.count_nonzero(a, axis=1)
+    if dc:
+        logp_sum = weight * _normal_logp(k, q, mean, sd).sum(axis=1)
+        logp_sum += n_small * _normal_logp(np.zeros((len(qs), 1)), q, mean, sd)[:, 0]
+    else:
+        n0 = n_small + weight * c.size - nnz
+        s = weight * a.sum(axis=1) - 0.5 * nnz
+        big_a = n0 + 2.0 * nnz + 2.0 * s
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = (-n0 + np.sqrt(n0 * n0 + 8.0 * s * big_a)) / (2.0 * big_a)
+            t = np.clip(np.where(s > 0, t, 0.0), 0.0, 1.0 - 1e-12)
+            logt = np.log(np.maximum(t, 1e-300))
+            logp_sum = np.where(
+                s > 0,
+                n0 * np.log1p(-t) + nnz * np.log((1.0 - t * t) / 2.0) + 2.0 * s * logt,
+                0.0,
+            )
+    idx = np.minimum(r / _HIST_BIN, _NBINS - 1).astype(np.int64)
+    idx += (np.arange(len(qs)) * _NBINS)[:, None]
+    hist = np.bincount(idx.ravel(), minlength=len(qs) * _NBINS).reshape(len(qs), _NBINS)
+    term = _noise_term(weight * hist + hist_small[None, :], qs)
+    best = np.argmax(term, axis=1)
+    rows = np.arange(len(qs))
+    return logp_sum + term[rows, best], _SIGMAS[best], np.rint(nnz).astype(np.int64)
+
+
+_LOG_NOISE: dict[int, np.ndarray] = {}
+
+
+def _noise_term(hist: np.ndarray, qs: np.ndarray) -> np.ndarray:
+    """(n_steps, n_sigmas) noise log-likelihood of residual histograms ``hist``."""
+    key = int(qs[0]) * 1000 + len(qs)
+    table = _LOG_NOISE.get(key)
+    if table is None:  # log((1 - eps) N(r; sigma) + eps / q) per step, sigma and bin
+        table = np.log(
+            (1.0 - OUTLIER) * _DENS[None, :, :] + OUTLIER / qs.astype(np.float64)[:, None, None]
+        )
+        _LOG_NOISE[key] = table
+    return np.einsum("qb,qsb->qs", hist, table)
 
 
 def _lattice_ll(
     c: np.ndarray, q: int, dc: bool, mean: float, sd: float
 ) -> tuple[float, float, int]:
-    """Log-likelihood of step ``q`` (profiled over noise), its noise RMS, non-zero levels."""
+    """Log-likelihood of a small step ``q`` (profiled over noise), noise RMS, non-zero levels.
+
+    Each coefficient may come from its nearest cell or either neighbour (the noise is not
+    small against the step).
+    """
     k = np.rint(c / q)
     r = c - q * k
     nnz = int(np.count_nonzero(k))
     if dc:
         logp = _normal_logp(k, q, mean, sd)
-    else:
-        logp, _ = _laplace_logp(k)
-    if q >= 12:  # neighbouring cells negligible: separable, residuals through a histogram
-        hist = np.bincount(
-            np.minimum(np.abs(r) / _HIST_BIN, _HIST_MAX / _HIST_BIN).astype(np.int64),
-            minlength=int(_HIST_MAX / _HIST_BIN) + 1,
-        )
-        centre = (np.arange(hist.size) + 0.5) * _HIST_BIN
-        dens = np.exp(-0.5 * (centre[None, :] / _SIGMAS[:, None]) ** 2) / (
-            _SIGMAS[:, None] * math.sqrt(2.0 * math.pi)
-        )
-        dens[:, -1] = 0.0  # the overflow bin: far from the lattice
-        term = np.log((1.0 - OUTLIER) * dens + OUTLIER / q) @ hist
-        best = int(np.argmax(term))
-        return float(logp.sum() + term[best]), float(_SIGMAS[best]), nnz
-    if dc:
         lp_lo, lp_hi = _normal_logp(k - 1, q, mean, sd), _normal_logp(k + 1, q, mean, sd)
     else:
+        logp, _ = _laplace_logp(k)
         lp_lo, lp_hi = _laplace_neighbours(k, logp, c, q)
-    s = _SIGMAS[:, None]
+    terms = (logp, lp_lo, lp_hi, r)
+    sigmas = _SIGMAS
+    if c.size > _SIGMA_SAMPLE:  # choose the noise RMS on a subsample
+        pick = np.linspace(0, c.size - 1, _SIGMA_SAMPLE).astype(np.int64)
+        j = int(np.argmax(_mixture_ll(tuple(x[pick] for x in terms), q, sigmas)))
+        sigmas = _SIGMAS[j : j + 1]
+    ll = _mixture_ll(terms, q, sigmas)
+    best = int(np.argmax(ll))
+    return float(ll[best]), float(sigmas[best]), nnz
+
+
+def _mixture_ll(
+    terms: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], q: int, sigmas: np.ndarray
+) -> np.ndarray:
+    """Log-likelihood per noise RMS of the three-cell mixture (nearest cell, neighbours)."""
+    logp, lp_lo, lp_hi, r = terms
+    s = sigmas[:, None]
     norm = 1.0 / (s * math.sqrt(2.0 * math.pi))
     f = (
         np.exp(logp - 0.5 * (r / s) ** 2)
         + np.exp(lp_lo - 0.5 * ((r + q) / s) ** 2)
         + np.exp(lp_hi - 0.5 * ((r - q) / s) ** 2)
     ) * norm
-    ll = np.log((1.0 - OUTLIER) * f + OUTLIER * np.exp(logp) / q).sum(axis=1)
-    best = int(np.argmax(ll))
-    return float(ll[best]), float(_SIGMAS[best]), nnz
+    return np.log((1.0 - OUTLIER) * f + OUTLIER * np.exp(logp) / q).sum(axis=1)
 
 
 def _laplace_neighbours(
@@ -305,6 +370,38 @@ def _laplace_neighbours(
         return np.where(a == 0, logp0, lognz + (2.0 * a - 1.0) * logt)
 
     return lp(k - 1), lp(k + 1)
+
+
+def _separable_steps(
+    c: np.ndarray,
+    qs: np.ndarray,
+    prior: tuple[bool, float, float],
+    ll: np.ndarray,
+    sig: np.ndarray,
+    nnz: np.ndarray,
+) -> None:
+    """Fill ``ll``, ``sig``, ``nnz`` at the steps ``qs`` (>= 12).
+
+    With more than :data:`_SCREEN` large coefficients, all steps are first screened on an
+    evenly spaced subsample and the best :data:`_EXACT_TOP` recomputed on all of them.
+    """
+    is_small = np.abs(c) < 0.5 * _SEPARABLE_FROM
+    small_abs = np.abs(c[is_small])
+    hist_small = np.bincount(
+        np.minimum(small_abs / _HIST_BIN, _NBINS - 1).astype(np.int64), minlength=_NBINS
+    ).astype(np.float64)
+    small = (int(is_small.sum()), hist_small)
+    large = c[~is_small]
+    sample, weight = large, 1.0
+    if large.size > _SCREEN:
+        sample = large[np.linspace(0, large.size - 1, _SCREEN).astype(np.int64)]
+        weight = large.size / _SCREEN
+    for q0 in range(0, len(qs), _CHUNK):
+        part = qs[q0 : q0 + _CHUNK]
+        ll[part], sig[part], nnz[part] = _separable_ll(sample, part, prior, small, weight)
+    if weight > 1.0:
+        top = qs[np.argsort(ll[qs])[::-1][:_EXACT_TOP]]
+        ll[top], sig[top], nnz[top] = _separable_ll(large, top, prior, small, 1.0)
 
 
 def frequency_evidence(
@@ -329,11 +426,13 @@ def frequency_evidence(
         ll[0] = float((-np.abs(c) / b - math.log(2.0 * b)).sum())
     sig[0] = float(c.std())
     zero_from = int(2.0 * float(np.abs(c).max())) + 2  # every level is 0 from this step on
-    for q in range(1, max_step + 1):
-        if q > zero_from:
-            ll[q:], sig[q:], nnz[q:] = ll[q - 1], sig[q - 1], 0
-            break
+    last = min(max_step, zero_from)
+    for q in range(1, min(last, _SEPARABLE_FROM - 1) + 1):
         ll[q], sig[q], nnz[q] = _lattice_ll(c, q, dc, mean, sd)
+    if last >= _SEPARABLE_FROM:
+        _separable_steps(c, np.arange(_SEPARABLE_FROM, last + 1), (dc, mean, sd), ll, sig, nnz)
+    if last < max_step:  # every level zero: the same likelihood for all larger steps
+        ll[last + 1 :], sig[last + 1 :], nnz[last + 1 :] = ll[last], sig[last], nnz[last]
     return ll, sig, nnz
 
 
