@@ -7,6 +7,7 @@
     kaguyadem shift-test IMAGE... --shift 97 --scales 1 0.5 0.1 --table SF008S_A --out t2.csv
     kaguyadem train --method unet --index results/tiles/index.csv --out DIR [--config F]
     kaguyadem apply TC1.lbl TC2.lbl --model results/models/unet_tablecond --out DIR
+    kaguyadem estimate-table PRODUCT.lbl [PRODUCT2.lbl ...] [--out tables.yaml] [--name NAME]
 
 Every error is one line naming the file and the problem, with exit status 1.
 """
@@ -107,6 +108,43 @@ def _cmd_apply(args: argparse.Namespace) -> None:
     print(json.dumps(info, indent=2, default=str))
 
 
+def _cmd_estimate_table(args: argparse.Namespace) -> None:
+    from . import qtable_estimate as qe
+    from .atomic import write_text
+    from .errors import LabelError
+    from .pds import read_image
+
+    ests, ids = [], []
+    for path in args.products:
+        dn, label = read_image(path)
+        if not label.compressed and args.name is None:
+            raise LabelError("not a compressed product (Q_TABLE_ID = N/A); give --name", path)
+        if ids and label.q_table_id != ids[0] and args.name is None:
+            raise LabelError(
+                f"Q_TABLE_ID {label.q_table_id} differs from {ids[0]} of {args.products[0]}; "
+                "combine only products of one table (or give --name)",
+                path,
+            )
+        ids.append(label.q_table_id)
+        ests.append(qe.estimate_table(dn, max_dn=args.max_dn, source=str(path)))
+    est = qe.combine_estimates(ests)
+    name = args.name or ids[0]
+    text = qe.estimate_yaml(est, name)
+    n_conf = est.identified()
+    summary = (
+        f"{name}: {int(n_conf.sum())}/64 entries with confidence >= {qe.CONFIDENT} "
+        f"({int(n_conf.ravel()[qe.ZIGZAG[:15]].sum())}/15 of the first zig-zag), "
+        f"{int(est.all_zero.sum())} all-zero frequencies, from {len(ests)} product(s)"
+    )
+    if args.out:
+        write_text(args.out, text)
+        print(summary)
+        print(args.out)
+    else:
+        print(text, end="")
+        print(summary, file=sys.stderr)
+
+
 def _load_yaml(path: str) -> dict[str, Any]:
     import yaml
 
@@ -180,6 +218,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="accept a model trained for another table")
     p.add_argument("--table-file", default=None)
     p.set_defaults(func=_cmd_apply)
+
+    p = sub.add_parser(
+        "estimate-table", help="estimate a product's quantization table from its image"
+    )
+    p.add_argument("products", nargs="+", help="compressed products of one Q_TABLE_ID")
+    p.add_argument("--out", default=None, help="registry YAML to write (default: stdout)")
+    p.add_argument("--name", default=None, help="table name (default: the Q_TABLE_ID)")
+    p.add_argument("--max-dn", type=float, default=None, help="decoder's upper clip")
+    p.set_defaults(func=_cmd_estimate_table)
     return parser
 
 

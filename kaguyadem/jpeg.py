@@ -478,3 +478,6 @@ def compress(
     if nan_mask is not None:
         out[nan_mask] = np.nan
     return np.ascontiguousarray(out)
+
+
+from .qtable_estimate import estimate_table  # noqa: E402,F401  (re-export)

@@ -63,7 +63,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.special import log_ndtr, ndtr
+from scipy.special import ndtr
 
 from .errors import TableError
 
@@ -148,9 +148,7 @@ def _dct_basis() -> np.ndarray:
     return np.kron(c, c)  # F.ravel() = kron(C, C) @ block.ravel()
 
 
-def _blocks(
-    image: np.ndarray, ok: np.ndarray, dy: int, dx: int, limit: int | None
-) -> np.ndarray:
+def _blocks(image: np.ndarray, ok: np.ndarray, dy: int, dx: int, limit: int | None) -> np.ndarray:
     """(n, 64) pixel blocks of ``image`` at phase (dy, dx) whose pixels are all ``ok``."""
     h, w = image.shape
     hb, wb = (h - dy) // 8, (w - dx) // 8
@@ -203,25 +201,30 @@ def _phase_score(coeff: np.ndarray) -> float:
     return score
 
 
-def _laplace_logp(k: np.ndarray) -> tuple[np.ndarray, float]:
-    """Log cell probabilities of levels ``k`` under the ML quantized Laplacian; and ``t``.
+def _laplace_fit(k: np.ndarray) -> float:
+    """ML ``t = exp(-q / 2b)`` of a Laplacian of scale ``b`` quantized to the levels ``k``.
 
-    Cells of a Laplacian of scale ``b`` quantized with step ``q``: ``P(0) = 1 - t``,
-    ``P(+-a) = (1 - t^2) t^(2a - 1) / 2`` with ``t = exp(-q / 2b)``; ``t`` maximises the
-    likelihood of the observed levels in closed form (a quadratic).
+    Cells of step ``q``: ``P(0) = 1 - t``, ``P(+-a) = (1 - t^2) t^(2a - 1) / 2``; the
+    likelihood of the observed levels is maximised in closed form (a quadratic in ``t``).
     """
     a = np.abs(k)
     n0 = float(np.count_nonzero(a == 0))
     nnz = float(a.size) - n0
     s = float(a.sum()) - 0.5 * nnz
     if s <= 0.0:
-        return np.where(a == 0, 0.0, -745.0), 0.0
+        return 0.0
     big_a = n0 + 2.0 * nnz + 2.0 * s
     t = (-n0 + math.sqrt(n0 * n0 + 8.0 * s * big_a)) / (2.0 * big_a)
-    t = min(max(t, 1e-300), 1.0 - 1e-12)
-    logp0 = math.log1p(-t)
+    return min(max(t, 1e-300), 1.0 - 1e-12)
+
+
+def _laplace_lp(levels: np.ndarray, t: float) -> np.ndarray:
+    """Log cell probabilities of ``levels`` under the quantized Laplacian ``t``."""
+    a = np.abs(levels)
+    if t <= 0.0:
+        return np.where(a == 0, 0.0, -745.0)
     lognz = math.log((1.0 - t * t) / 2.0)
-    return np.where(a == 0, logp0, lognz + (2.0 * a - 1.0) * math.log(t)), t
+    return np.where(a == 0, math.log1p(-t), lognz + (2.0 * a - 1.0) * math.log(t))
 
 
 def _normal_logp(k: np.ndarray, q: int, mean: float, sd: float) -> np.ndarray:
@@ -327,8 +330,8 @@ def _lattice_ll(
         logp = _normal_logp(k, q, mean, sd)
         lp_lo, lp_hi = _normal_logp(k - 1, q, mean, sd), _normal_logp(k + 1, q, mean, sd)
     else:
-        logp, _ = _laplace_logp(k)
-        lp_lo, lp_hi = _laplace_neighbours(k, logp, c, q)
+        t = _laplace_fit(k)
+        logp, lp_lo, lp_hi = _laplace_lp(k, t), _laplace_lp(k - 1, t), _laplace_lp(k + 1, t)
     terms = (logp, lp_lo, lp_hi, r)
     sigmas = _SIGMAS
     if c.size > _SIGMA_SAMPLE:  # choose the noise RMS on a subsample
@@ -353,23 +356,6 @@ def _mixture_ll(
         + np.exp(lp_hi - 0.5 * ((r - q) / s) ** 2)
     ) * norm
     return np.log((1.0 - OUTLIER) * f + OUTLIER * np.exp(logp) / q).sum(axis=1)
-
-
-def _laplace_neighbours(
-    k: np.ndarray, logp: np.ndarray, c: np.ndarray, q: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Log cell probabilities of levels ``k - 1`` and ``k + 1`` (same fitted Laplacian)."""
-    _, t = _laplace_logp(k)
-    if t <= 0.0:
-        return np.full_like(logp, -745.0), np.full_like(logp, -745.0)
-    logt = math.log(t)
-    lognz, logp0 = math.log((1.0 - t * t) / 2.0), math.log1p(-t)
-
-    def lp(levels: np.ndarray) -> np.ndarray:
-        a = np.abs(levels)
-        return np.where(a == 0, logp0, lognz + (2.0 * a - 1.0) * logt)
-
-    return lp(k - 1), lp(k + 1)
 
 
 def _separable_steps(
@@ -539,7 +525,12 @@ def estimate_table(
     for f in range(64):
         ll[f], sig[f], nnz[f] = frequency_evidence(coeff[:, f], dc=f == 0, max_step=max_step)
     return _summarise(
-        ll, sig, nnz, phase=[(dy, dx)], n_blocks=[len(blocks)], integer_dn=integer_dn,
+        ll,
+        sig,
+        nnz,
+        phase=[(dy, dx)],
+        n_blocks=[len(blocks)],
+        integer_dn=integer_dn,
         sources=[source] if source else [],
     )
 
@@ -559,11 +550,131 @@ def combine_estimates(estimates: list[TableEstimate]) -> TableEstimate:
     ll = np.sum([e.log_likelihood for e in estimates], axis=0)
     nnz = np.sum([e.n_nonzero for e in estimates], axis=0)
     weights = np.array([max(sum(e.n_blocks), 1) for e in estimates], dtype=np.float64)
-    var = np.sum([w * e.sigma_dn**2 for w, e in zip(weights, estimates)], axis=0)
+    var = np.sum([w * e.sigma_dn**2 for w, e in zip(weights, estimates, strict=True)], axis=0)
     return _summarise(
-        ll, np.sqrt(var / weights.sum()), nnz,
+        ll,
+        np.sqrt(var / weights.sum()),
+        nnz,
         phase=[p for e in estimates for p in e.phase],
         n_blocks=[n for e in estimates for n in e.n_blocks],
         integer_dn=all(e.integer_dn for e in estimates),
         sources=[s for e in estimates for s in e.sources],
     )
+
+
+def fill_table(table: np.ndarray) -> np.ndarray:
+    """A full 8x8 int table: NaN entries filled by a neighbour-based guess.
+
+    In zig-zag order each gap takes the larger of its filled upper and left neighbours
+    (steps tend to grow with frequency); a gap at DC takes the median of the known entries
+    (1 if none). Fills are guesses: their confidence stays 0. For an all-zero frequency
+    the value does not change a dequantization that keeps zero coefficients at zero.
+    """
+    known = np.asarray(table, dtype=np.float64).ravel()
+    out = known.copy()
+    finite = known[np.isfinite(known)]
+    for i in ZIGZAG:
+        if np.isfinite(out[i]):
+            continue
+        u, v = divmod(int(i), 8)
+        near = [
+            out[j] for j in ((u - 1) * 8 + v if u else -1, u * 8 + v - 1 if v else -1) if j >= 0
+        ]
+        out[i] = max(near) if near else (float(np.median(finite)) if finite.size else 1.0)
+    return np.clip(np.rint(out), 1, 65535).astype(np.int64).reshape(8, 8)
+
+
+def estimate_yaml(est: TableEstimate, name: str, description: str = "") -> str:
+    """The estimate as a registry YAML file (one entry, ``source: estimated``).
+
+    ``values`` is :meth:`TableEstimate.filled_table` (the registry needs 64 positive
+    integers); ``confidence`` (8 rows) is 0 where a value is a fill, ``all_zero`` marks
+    frequencies whose levels were all zero, ``estimated_from`` names the products.
+    """
+    import json
+
+    values = est.filled_table()
+    n_conf = int(est.identified().sum())
+    text = description or (
+        f"Estimated from {len(est.sources) or len(est.n_blocks)} decompressed product(s) by "
+        f"kaguyadem.qtable_estimate: {n_conf} of 64 entries with confidence >= {CONFIDENT}; "
+        "the others are the most probable step or, where no step shows, a neighbour-based "
+        "fill (confidence 0). Check the confidence before relying on an entry."
+    )
+    lines = [
+        "# Quantization table estimated from decompressed images (kaguyadem estimate-table).",
+        "# Format of kaguyadem/data/qtables.yaml; usable as compression.table_file.",
+        "tables:",
+        f"  - name: {json.dumps(name)}",
+        "    source: estimated",
+        f"    description: {json.dumps(' '.join(text.split()))}",
+        f"    estimated_from: {json.dumps(list(est.sources))}",
+        f"    phase: {json.dumps([list(p) for p in est.phase])}",
+        "    values:",
+        *(f"      - [{', '.join(f'{int(v):3d}' for v in row)}]" for row in values),
+        "    confidence:",
+        *(f"      - [{', '.join(f'{v:.3f}' for v in row)}]" for row in est.confidence),
+        "    all_zero:",
+        *(f"      - [{', '.join(str(int(v)) for v in row)}]" for row in est.all_zero),
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def resolve_table(
+    label: Any,
+    dn_tc1: np.ndarray,
+    dn_tc2: np.ndarray,
+    *,
+    allow_estimate: bool = True,
+    max_dn: float | None = None,
+) -> tuple[str | np.ndarray, dict[str, Any]]:
+    """The quantization table for ``apply``: registered if known, else estimated.
+
+    Args:
+        label: the TC1 product's :class:`~kaguyadem.pds.TCLabel` (its ``q_table_id``).
+        dn_tc1, dn_tc2: the two decompressed images (stored DN, NaN invalid).
+        allow_estimate: if False, an unregistered table raises :class:`TableError`.
+        max_dn: the decoder's upper clip (see :func:`estimate_table`).
+
+    Returns:
+        ``(table, info)``: the registry name and ``{"table", "source": "registry", ...}``,
+        or a full 8x8 int array (:func:`fill_table` of the combined estimate of both images)
+        and ``info`` with ``source: "estimated"``, the confidence, the phases and a
+        one-line ``message`` for the log and info.json.
+    """
+    from .jpeg import registry, table_source
+
+    name = getattr(label, "q_table_id", None)
+    path = getattr(label, "path", None)
+    if not name:
+        raise TableError("not a compressed product (Q_TABLE_ID = N/A): no table to resolve", path)
+    if name in registry():
+        return name, {"table": name, "source": "registry", "table_source": table_source(name)}
+    if not allow_estimate:
+        raise TableError(
+            f"quantization table {name!r} is not in the registry and estimation is off; "
+            "give a table file (compression.table_file / --table-file) that holds it",
+            path,
+        )
+    est = combine_estimates(
+        [
+            estimate_table(dn_tc1, max_dn=max_dn, source="tc1"),
+            estimate_table(dn_tc2, max_dn=max_dn, source="tc2"),
+        ]
+    )
+    filled = est.filled_table()
+    n_conf = int(est.identified().sum())
+    info = {
+        "table": name,
+        "source": "estimated",
+        "values": filled.tolist(),
+        "confidence": np.round(est.confidence, 3).tolist(),
+        "all_zero": est.all_zero.astype(int).tolist(),
+        "n_confident": n_conf,
+        "phase": [list(p) for p in est.phase],
+        "message": (
+            f"quantization table {name!r} is not registered: estimated from both images "
+            f"({n_conf}/64 entries with confidence >= {CONFIDENT}, the rest guessed)"
+        ),
+    }
+    return filled, info
