@@ -91,6 +91,7 @@ CONFIDENT: float = 0.9
 
 _PHASE_BLOCKS_COARSE = 400  # blocks per phase when ranking all 64 phases
 _PHASE_BLOCKS = 4000  # blocks per phase when re-scoring the best four
+_OFFSET_PENALTY = 30.0  # nats on DC an off-anchor lattice must gain to count as an offset
 _PHASE_FREQS = (0, 1, 8, 9, 2)  # DC, (0,1), (1,0), (1,1), (0,2) in natural order
 
 
@@ -110,6 +111,9 @@ class TableEstimate:
             row ``dy``, column ``dx``.
         n_blocks: blocks used per image (not touching invalid or clipped pixels).
         integer_dn: whether every image held integer DN (False caps confidence).
+        dc_anchored: whether DC showed its lattice at the level shift (False caps
+            confidence: the DN were rescaled or offset after decompression).
+        dc_offset: DC fits a lattice off the level shift much better (an offset was added).
         sources: where each image came from (paths, for the registry entry).
         log_likelihood: (64, max_step + 1) per frequency (natural order); column 0 is "no
             lattice", column q the step q. Summed by :func:`combine_estimates`.
@@ -124,6 +128,8 @@ class TableEstimate:
     phase: list[tuple[int, int]]
     n_blocks: list[int]
     integer_dn: bool
+    dc_anchored: bool = True
+    dc_offset: bool = False
     sources: list[str] = field(default_factory=list)
     log_likelihood: np.ndarray = field(default_factory=lambda: np.zeros((64, 1)), repr=False)
     sigma_dn: np.ndarray = field(default_factory=lambda: np.zeros((64, 1)), repr=False)
@@ -422,6 +428,34 @@ def frequency_evidence(
     return ll, sig, nnz
 
 
+def _dc_offset_gain(c: np.ndarray, step: int, max_step: int) -> float:
+    """Log-likelihood gained on DC by letting its lattice sit off the level shift.
+
+    An offset (or gain) applied after decompression moves the DC lattice ``q k`` to
+    ``q k + o``; anchored at 0 it then looks like a divisor of ``q``. Multiples ``m * step``
+    of the anchored best step are tried with their circular-mean offset (nearest cell,
+    normal prior, noise profiled) on up to :data:`_SCREEN` coefficients.
+    """
+    c = c[np.linspace(0, c.size - 1, min(c.size, _SCREEN)).astype(np.int64)]
+    mean, sd = float(c.mean()), max(float(c.std()), SIGMA_FLOOR_DN)
+
+    def ll(q: int, o: float) -> float:
+        k = np.rint((c - o) / q)
+        r = np.abs(c - o - q * k)
+        logp = _normal_logp(k, q, mean - o, sd)[None, :]
+        dens = np.exp(-0.5 * (r[None, :] / _SIGMAS[:, None]) ** 2) / (
+            _SIGMAS[:, None] * math.sqrt(2.0 * math.pi)
+        )
+        return float(np.max((logp + np.log((1.0 - OUTLIER) * dens + OUTLIER / q)).sum(axis=1)))
+
+    anchored = ll(step, 0.0)
+    best = anchored
+    for q in range(step, max_step + 1, step):
+        o = q * float(np.angle(np.exp(2j * np.pi * c / q).mean())) / (2.0 * np.pi)
+        best = max(best, ll(q, o))
+    return best - anchored
+
+
 def _summarise(
     ll: np.ndarray,
     sig: np.ndarray,
@@ -431,6 +465,7 @@ def _summarise(
     n_blocks: list[int],
     integer_dn: bool,
     sources: list[str],
+    dc_offset: bool = False,
 ) -> TableEstimate:
     """Posterior over the steps of every frequency -> table, confidence, bounds."""
     logpost = ll / TEMPER
@@ -444,10 +479,13 @@ def _summarise(
     all_zero = (best > 0) & (best_nnz == 0)
     table = np.where((best > 0) & ~all_zero, best, np.nan).astype(np.float64)
     weak = (best_nnz < MIN_NONZERO) | (sig[rows, best] > SIGMA_INFLATION * SIGMA_FLOOR_DN)
-    if not integer_dn:
-        weak[:] = True
     conf = np.where(weak, np.minimum(conf, WEAK_CAP), conf)
     conf = np.where(np.isnan(table), 0.0, conf)
+    # DC is anchored at the level shift: a lattice there proves the DN scale and offset are
+    # those of the decoder. Without it (a gain or offset after decompression) nothing is sure.
+    dc_anchored = bool(conf[0] >= CONFIDENT) and not dc_offset
+    if not (integer_dn and dc_anchored):
+        conf = np.minimum(conf, WEAK_CAP)
     support = post[:, 1:] >= 0.01 * post[rows, best][:, None]
     lower = np.argmax(support, axis=1) + 1.0
     lower = np.where(support.any(axis=1), lower, 1.0)
@@ -459,6 +497,8 @@ def _summarise(
         phase=list(phase),
         n_blocks=list(n_blocks),
         integer_dn=integer_dn,
+        dc_anchored=dc_anchored,
+        dc_offset=dc_offset,
         sources=list(sources),
         log_likelihood=ll,
         sigma_dn=sig,
@@ -524,6 +564,8 @@ def estimate_table(
     nnz = np.zeros((64, max_step + 1), dtype=np.int64)
     for f in range(64):
         ll[f], sig[f], nnz[f] = frequency_evidence(coeff[:, f], dc=f == 0, max_step=max_step)
+    dc_step = int(np.argmax(ll[0]))
+    gain = _dc_offset_gain(coeff[:, 0], dc_step, max_step) if dc_step and len(blocks) else 0.0
     return _summarise(
         ll,
         sig,
@@ -532,6 +574,7 @@ def estimate_table(
         n_blocks=[len(blocks)],
         integer_dn=integer_dn,
         sources=[source] if source else [],
+        dc_offset=gain > _OFFSET_PENALTY,
     )
 
 
@@ -559,6 +602,7 @@ def combine_estimates(estimates: list[TableEstimate]) -> TableEstimate:
         n_blocks=[n for e in estimates for n in e.n_blocks],
         integer_dn=all(e.integer_dn for e in estimates),
         sources=[s for e in estimates for s in e.sources],
+        dc_offset=any(e.dc_offset for e in estimates),
     )
 
 
