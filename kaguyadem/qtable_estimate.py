@@ -9,45 +9,46 @@ table back from the coefficients.
 
 Method (:func:`estimate_table`):
 
-1. **Grid phase.** For each of the 64 phases ``(dy, dx)`` the first blocks are transformed and
-   the DC and four lowest AC frequencies are tested for periodicity (Rayleigh statistic
-   ``N |mean exp(2 pi i F / q)|^2`` for steps ``q`` much smaller than the coefficients'
-   spread, so that a smooth unquantized distribution scores ~1). The phase with the largest
-   total wins; a wrong phase mixes blocks and shows no lattice.
-2. **Blocks.** Blocks touching an invalid (NaN or ``valid == False``) pixel, or holding a
-   pixel at the clip values (``<= min_dn`` or ``>= max_dn``), are dropped: clipping moves a
-   block off its lattice.
+1. **Grid phase.** For each of the 64 phases ``(dy, dx)`` blocks are transformed and the DC
+   and four lowest AC frequencies tested for periodicity (Rayleigh statistic
+   ``N |mean exp(2 pi i F / q)|^2`` for steps ``q`` well below the coefficients' spread, so
+   that a smooth unquantized distribution scores ~1). The best phase wins; a wrong phase
+   mixes blocks and shows no lattice. Crops and shifted products are thus handled.
+2. **Blocks** touching an invalid pixel (NaN or ``valid == False``) or holding a pixel at a
+   clip value (``<= min_dn`` or ``>= max_dn``) are dropped: clipping moves a block off its
+   lattice.
 3. **Per frequency, a likelihood for every integer step** ``q = 1 .. max_step`` and for "no
-   lattice": the unquantized coefficient has a smooth prior (Laplacian around 0 for AC, its
-   scale fitted by maximum likelihood for each ``q``; a normal of the observed mean and
-   spread for DC), is quantized to the cells of ``q``, and observed with Gaussian noise of
-   RMS ``sigma`` (profiled over 0.27-2.4 DN) plus a 0.1 % outlier floor. The smooth prior is
-   what separates a step from its divisors: ``q/2`` and ``q/3`` fit every point as well as
-   ``q`` does but predict points between the lattice nodes that are not there, and a
-   multiple ``2q`` leaves the odd levels off its lattice. Steps above twice the largest
-   coefficient (all levels zero) share one likelihood.
-4. **Confidence** is the posterior probability of the best step (uniform prior over steps and
-   "no lattice", likelihood tempered by :data:`TEMPER`), lowered to at most 0.5 where the
-   evidence is thin (fewer than :data:`MIN_NONZERO` non-zero levels) or the fitted noise
-   exceeds :data:`SIGMA_INFLATION` times the rounding floor sqrt(1/12) DN.
+   lattice" (:mod:`kaguyadem.qtable_lattice`: smooth prior, quantization cells, rounding
+   noise). A step and its divisors (``q/2``, ``q/3`` fit every point too) are told apart by
+   the prior, which expects points between the nodes of a too-fine lattice.
+4. **Confidence** is the posterior probability of the best step (uniform prior over the steps
+   and "no lattice", log-likelihood divided by :data:`TEMPER`), capped at :data:`WEAK_CAP`
+   where the evidence is thin (fewer than :data:`MIN_NONZERO` non-zero levels) or blurred
+   (fitted noise above :data:`SIGMA_INFLATION` x sqrt(1/12) DN), and capped for *every*
+   entry when DC does not show its lattice anchored at the level shift (below).
 
-Limits (say so, do not guess):
+Limits (the estimator says so with low confidence; it does not guess):
 
-* **Per-pixel calibration after decompression** (flat field, a gain, a dark subtraction
-  scaled per pixel, resampling) blurs or rescales the lattice. A blurred lattice shows as a
-  fitted noise above the rounding floor, and every such entry's confidence is capped at 0.5;
-  non-integer DN (a product that was not stored as integers after decompression) cap every
-  entry at 0.5. The estimator then reports low confidence rather than a step. A spatially
-  *constant* gain that maps every step exactly onto another integer cannot be told apart
-  from that integer table; no such product is known.
-* **Small steps (1-3)** are resolved only when many blocks carry non-zero levels: with 0.29 DN
-  noise a step of 1 is a weak periodicity; a step of 2 or 3 must be told from 1.
+* **Per-pixel calibration after decompression** (flat field, gain, dark offset, resampling)
+  blurs or rescales the lattice. A rescaled lattice can fit a *wrong* integer step exactly
+  (a gain of 1.02 turns step 50 into 51), so blur alone is no guard. DC is the check: its
+  lattice is anchored at the level shift (512 for TC DN), and any gain or offset moves or
+  smears it. When DC is not identified with confidence >= 0.9 at the level shift, or fits an
+  offset lattice much better (``dc_offset``), or the DN are not integers, every entry is
+  capped at 0.5 (``dc_anchored``/``integer_dn`` False). Measured on DRV_S100 (tests):
+  per-pixel gains uniform in 1.01-1.03 (float or re-rounded), a smooth 1-3 % flat field, a
+  constant gain of 1.02 and an offset of -7 DN leave no entry at >= 0.9. Not caught: a DN
+  offset ``o`` with ``8 o`` a multiple of the DC step (DC and AC steps then stay right),
+  and a gain whose rescaled DC lattice lands exactly on another anchored integer lattice.
+* **Small steps (1-3)** are resolved only where many blocks carry non-zero levels: with
+  0.29 DN noise a step of 1 is a weak periodicity, and a step of 2 or 3 must be told from 1.
 * **All-zero frequencies** (every level zero, typical at high frequencies of strong tables
-  and dark scenes): the image says only that the step exceeds twice every unquantized
-  coefficient, which it does not show, so the implied lower bound is 1 and the entry is NaN
-  (``all_zero`` True). Dequantization that keeps zero coefficients at zero is unaffected by
-  the value filled in there.
-* The level shift (512 for TC DN) only matters for DC; a wrong one leaves DC unidentified.
+  and dark scenes) are not identifiable: the image only says that each unquantized
+  coefficient was below half the step, and it does not show those coefficients, so the
+  implied lower bound is 1; the entry is NaN with ``all_zero`` True. A dequantization that
+  keeps zero coefficients at zero does not depend on the value filled in there.
+* The level shift (``level_shift``) must be the coder's: a wrong one leaves DC unanchored
+  and so caps everything.
 
 Several products compressed with the same table are combined by adding their per-frequency
 log-likelihoods over the steps (:func:`combine_estimates`), which resolves steps that no
@@ -58,24 +59,19 @@ writes an entry in the registry's YAML format (``source: estimated``).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.special import ndtr
 
 from .errors import TableError
+from .qtable_lattice import SIGMA_FLOOR_DN, dc_offset_gain, frequency_evidence
 
 #: Natural-order (row-major) index of each zig-zag position 0..63 (JPEG order).
 ZIGZAG: np.ndarray = np.array(
     sorted(range(64), key=lambda i: (i // 8 + i % 8, (i // 8) if (i // 8 + i % 8) % 2 else (i % 8)))
 )
 
-#: Rounding floor of the coefficient noise for integer DN: sqrt(1/12) DN.
-SIGMA_FLOOR_DN: float = math.sqrt(1.0 / 12.0)
-#: Noise RMS values (DN) the likelihood is profiled over.
-SIGMA_GRID_DN: tuple[float, ...] = (0.27, 0.3, 0.34, 0.4, 0.5, 0.65, 0.85, 1.1, 1.6, 2.4)
 #: Fitted noise above this multiple of :data:`SIGMA_FLOOR_DN` caps an entry's confidence.
 SIGMA_INFLATION: float = 1.4
 #: Fewer non-zero levels than this cap an entry's confidence.
@@ -84,8 +80,6 @@ MIN_NONZERO: int = 12
 WEAK_CAP: float = 0.5
 #: The log-likelihood is divided by this before the posterior (model misfit, dependence).
 TEMPER: float = 4.0
-#: Weight of the uniform outlier component.
-OUTLIER: float = 1e-3
 #: Confidence at and above which an entry counts as identified.
 CONFIDENT: float = 0.9
 
@@ -207,255 +201,6 @@ def _phase_score(coeff: np.ndarray) -> float:
     return score
 
 
-def _laplace_fit(k: np.ndarray) -> float:
-    """ML ``t = exp(-q / 2b)`` of a Laplacian of scale ``b`` quantized to the levels ``k``.
-
-    Cells of step ``q``: ``P(0) = 1 - t``, ``P(+-a) = (1 - t^2) t^(2a - 1) / 2``; the
-    likelihood of the observed levels is maximised in closed form (a quadratic in ``t``).
-    """
-    a = np.abs(k)
-    n0 = float(np.count_nonzero(a == 0))
-    nnz = float(a.size) - n0
-    s = float(a.sum()) - 0.5 * nnz
-    if s <= 0.0:
-        return 0.0
-    big_a = n0 + 2.0 * nnz + 2.0 * s
-    t = (-n0 + math.sqrt(n0 * n0 + 8.0 * s * big_a)) / (2.0 * big_a)
-    return min(max(t, 1e-300), 1.0 - 1e-12)
-
-
-def _laplace_lp(levels: np.ndarray, t: float) -> np.ndarray:
-    """Log cell probabilities of ``levels`` under the quantized Laplacian ``t``."""
-    a = np.abs(levels)
-    if t <= 0.0:
-        return np.where(a == 0, 0.0, -745.0)
-    lognz = math.log((1.0 - t * t) / 2.0)
-    return np.where(a == 0, math.log1p(-t), lognz + (2.0 * a - 1.0) * math.log(t))
-
-
-def _normal_logp(k: np.ndarray, q: int, mean: float, sd: float) -> np.ndarray:
-    """Log probabilities of the cells ``k`` of step ``q`` under a normal(mean, sd)."""
-    zlo = (q * (k - 0.5) - mean) / sd
-    zhi = (q * (k + 0.5) - mean) / sd
-    p = np.where(zlo > 0, ndtr(-zlo) - ndtr(-zhi), ndtr(zhi) - ndtr(zlo))
-    return np.log(np.maximum(p, 1e-300))
-
-
-_SIGMAS = np.asarray(SIGMA_GRID_DN)
-_CHUNK = 24  # steps evaluated together in the separable path
-_SCREEN = 2500  # large coefficients above which steps >= 12 are screened on a subsample
-_EXACT_TOP = 8  # screened steps recomputed exactly
-_SIGMA_SAMPLE = 1200  # coefficients on which the noise RMS of a small step is chosen
-_HIST_BIN = 0.02  # DN, residual histogram of the separable path
-_HIST_MAX = 16.0  # DN; beyond, every noise model of the grid is ~0
-
-
-_SEPARABLE_FROM = 12  # steps from which neighbouring cells are negligible (noise <= 2.4 DN)
-_NBINS = int(_HIST_MAX / _HIST_BIN) + 1
-_CENTRES = (np.arange(_NBINS) + 0.5) * _HIST_BIN
-_DENS = np.exp(-0.5 * (_CENTRES[None, :] / _SIGMAS[:, None]) ** 2) / (
-    _SIGMAS[:, None] * math.sqrt(2.0 * math.pi)
-)
-_DENS[:, -1] = 0.0  # the overflow bin: far from the lattice
-
-
-def _separable_ll(
-    c: np.ndarray,
-    qs: np.ndarray,
-    prior: tuple[bool, float, float],
-    small: tuple[int, np.ndarray],
-    weight: float = 1.0,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Log-likelihood, noise RMS and non-zero levels for steps ``qs`` (all >= 12).
-
-    The nearest cell alone explains each coefficient, so the likelihood splits into the
-    prior's cell probabilities (from level counts) and the residuals' noise term (from a
-    histogram of ``|residual|``). ``c`` are the coefficients with ``|c| >= 6`` DN, each
-    counted ``weight`` times (a subsample when screening); ``small = (n, histogram of
-    |c|)`` summarises the others, which sit in cell 0 for every step >= 12.
-    """
-    dc, mean, sd = prior
-    n_small, hist_small = small
-    q = qs.astype(np.float64)[:, None]
-    k = np.rint(c[None, :] / q)
-    r = np.abs(c[None, :] - q * k)
-    a = np.abs(k)
-    nnz = weight * np.count_nonzero(a, axis=1)
-    if dc:
-        logp_sum = weight * _normal_logp(k, q, mean, sd).sum(axis=1)
-        logp_sum += n_small * _normal_logp(np.zeros((len(qs), 1)), q, mean, sd)[:, 0]
-    else:
-        n0 = n_small + weight * c.size - nnz
-        s = weight * a.sum(axis=1) - 0.5 * nnz
-        big_a = n0 + 2.0 * nnz + 2.0 * s
-        with np.errstate(invalid="ignore", divide="ignore"):
-            t = (-n0 + np.sqrt(n0 * n0 + 8.0 * s * big_a)) / (2.0 * big_a)
-            t = np.clip(np.where(s > 0, t, 0.0), 0.0, 1.0 - 1e-12)
-            logt = np.log(np.maximum(t, 1e-300))
-            logp_sum = np.where(
-                s > 0,
-                n0 * np.log1p(-t) + nnz * np.log((1.0 - t * t) / 2.0) + 2.0 * s * logt,
-                0.0,
-            )
-    idx = np.minimum(r / _HIST_BIN, _NBINS - 1).astype(np.int64)
-    idx += (np.arange(len(qs)) * _NBINS)[:, None]
-    hist = np.bincount(idx.ravel(), minlength=len(qs) * _NBINS).reshape(len(qs), _NBINS)
-    term = _noise_term(weight * hist + hist_small[None, :], qs)
-    best = np.argmax(term, axis=1)
-    rows = np.arange(len(qs))
-    return logp_sum + term[rows, best], _SIGMAS[best], np.rint(nnz).astype(np.int64)
-
-
-_LOG_NOISE: dict[int, np.ndarray] = {}
-
-
-def _noise_term(hist: np.ndarray, qs: np.ndarray) -> np.ndarray:
-    """(n_steps, n_sigmas) noise log-likelihood of residual histograms ``hist``."""
-    key = int(qs[0]) * 1000 + len(qs)
-    table = _LOG_NOISE.get(key)
-    if table is None:  # log((1 - eps) N(r; sigma) + eps / q) per step, sigma and bin
-        table = np.log(
-            (1.0 - OUTLIER) * _DENS[None, :, :] + OUTLIER / qs.astype(np.float64)[:, None, None]
-        )
-        _LOG_NOISE[key] = table
-    return np.einsum("qb,qsb->qs", hist, table)
-
-
-def _lattice_ll(
-    c: np.ndarray, q: int, dc: bool, mean: float, sd: float
-) -> tuple[float, float, int]:
-    """Log-likelihood of a small step ``q`` (profiled over noise), noise RMS, non-zero levels.
-
-    Each coefficient may come from its nearest cell or either neighbour (the noise is not
-    small against the step).
-    """
-    k = np.rint(c / q)
-    r = c - q * k
-    nnz = int(np.count_nonzero(k))
-    if dc:
-        logp = _normal_logp(k, q, mean, sd)
-        lp_lo, lp_hi = _normal_logp(k - 1, q, mean, sd), _normal_logp(k + 1, q, mean, sd)
-    else:
-        t = _laplace_fit(k)
-        logp, lp_lo, lp_hi = _laplace_lp(k, t), _laplace_lp(k - 1, t), _laplace_lp(k + 1, t)
-    terms = (logp, lp_lo, lp_hi, r)
-    sigmas = _SIGMAS
-    if c.size > _SIGMA_SAMPLE:  # choose the noise RMS on a subsample
-        pick = np.linspace(0, c.size - 1, _SIGMA_SAMPLE).astype(np.int64)
-        j = int(np.argmax(_mixture_ll(tuple(x[pick] for x in terms), q, sigmas)))
-        sigmas = _SIGMAS[j : j + 1]
-    ll = _mixture_ll(terms, q, sigmas)
-    best = int(np.argmax(ll))
-    return float(ll[best]), float(sigmas[best]), nnz
-
-
-def _mixture_ll(
-    terms: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], q: int, sigmas: np.ndarray
-) -> np.ndarray:
-    """Log-likelihood per noise RMS of the three-cell mixture (nearest cell, neighbours)."""
-    logp, lp_lo, lp_hi, r = terms
-    s = sigmas[:, None]
-    norm = 1.0 / (s * math.sqrt(2.0 * math.pi))
-    f = (
-        np.exp(logp - 0.5 * (r / s) ** 2)
-        + np.exp(lp_lo - 0.5 * ((r + q) / s) ** 2)
-        + np.exp(lp_hi - 0.5 * ((r - q) / s) ** 2)
-    ) * norm
-    return np.log((1.0 - OUTLIER) * f + OUTLIER * np.exp(logp) / q).sum(axis=1)
-
-
-def _separable_steps(
-    c: np.ndarray,
-    qs: np.ndarray,
-    prior: tuple[bool, float, float],
-    ll: np.ndarray,
-    sig: np.ndarray,
-    nnz: np.ndarray,
-) -> None:
-    """Fill ``ll``, ``sig``, ``nnz`` at the steps ``qs`` (>= 12).
-
-    With more than :data:`_SCREEN` large coefficients, all steps are first screened on an
-    evenly spaced subsample and the best :data:`_EXACT_TOP` recomputed on all of them.
-    """
-    is_small = np.abs(c) < 0.5 * _SEPARABLE_FROM
-    small_abs = np.abs(c[is_small])
-    hist_small = np.bincount(
-        np.minimum(small_abs / _HIST_BIN, _NBINS - 1).astype(np.int64), minlength=_NBINS
-    ).astype(np.float64)
-    small = (int(is_small.sum()), hist_small)
-    large = c[~is_small]
-    sample, weight = large, 1.0
-    if large.size > _SCREEN:
-        sample = large[np.linspace(0, large.size - 1, _SCREEN).astype(np.int64)]
-        weight = large.size / _SCREEN
-    for q0 in range(0, len(qs), _CHUNK):
-        part = qs[q0 : q0 + _CHUNK]
-        ll[part], sig[part], nnz[part] = _separable_ll(sample, part, prior, small, weight)
-    if weight > 1.0:
-        top = qs[np.argsort(ll[qs])[::-1][:_EXACT_TOP]]
-        ll[top], sig[top], nnz[top] = _separable_ll(large, top, prior, small, 1.0)
-
-
-def frequency_evidence(
-    c: np.ndarray, *, dc: bool, max_step: int = 255
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Log-likelihood of every step for one frequency's coefficients ``c`` (DN).
-
-    Returns ``(ll, sigma_dn, n_nonzero)``, each of length ``max_step + 1``: index 0 is "no
-    lattice" (the smooth prior alone), index ``q`` the step ``q``.
-    """
-    c = np.asarray(c, dtype=np.float64)
-    ll = np.zeros(max_step + 1)
-    sig = np.zeros(max_step + 1)
-    nnz = np.zeros(max_step + 1, dtype=np.int64)
-    if c.size == 0:
-        return ll, sig, nnz
-    mean, sd = float(c.mean()), max(float(c.std()), SIGMA_FLOOR_DN)
-    if dc:
-        ll[0] = float((-0.5 * ((c - mean) / sd) ** 2 - math.log(sd * math.sqrt(2 * math.pi))).sum())
-    else:
-        b = max(float(np.abs(c).mean()), SIGMA_FLOOR_DN)
-        ll[0] = float((-np.abs(c) / b - math.log(2.0 * b)).sum())
-    sig[0] = float(c.std())
-    zero_from = int(2.0 * float(np.abs(c).max())) + 2  # every level is 0 from this step on
-    last = min(max_step, zero_from)
-    for q in range(1, min(last, _SEPARABLE_FROM - 1) + 1):
-        ll[q], sig[q], nnz[q] = _lattice_ll(c, q, dc, mean, sd)
-    if last >= _SEPARABLE_FROM:
-        _separable_steps(c, np.arange(_SEPARABLE_FROM, last + 1), (dc, mean, sd), ll, sig, nnz)
-    if last < max_step:  # every level zero: the same likelihood for all larger steps
-        ll[last + 1 :], sig[last + 1 :], nnz[last + 1 :] = ll[last], sig[last], nnz[last]
-    return ll, sig, nnz
-
-
-def _dc_offset_gain(c: np.ndarray, step: int, max_step: int) -> float:
-    """Log-likelihood gained on DC by letting its lattice sit off the level shift.
-
-    An offset (or gain) applied after decompression moves the DC lattice ``q k`` to
-    ``q k + o``; anchored at 0 it then looks like a divisor of ``q``. Multiples ``m * step``
-    of the anchored best step are tried with their circular-mean offset (nearest cell,
-    normal prior, noise profiled) on up to :data:`_SCREEN` coefficients.
-    """
-    c = c[np.linspace(0, c.size - 1, min(c.size, _SCREEN)).astype(np.int64)]
-    mean, sd = float(c.mean()), max(float(c.std()), SIGMA_FLOOR_DN)
-
-    def ll(q: int, o: float) -> float:
-        k = np.rint((c - o) / q)
-        r = np.abs(c - o - q * k)
-        logp = _normal_logp(k, q, mean - o, sd)[None, :]
-        dens = np.exp(-0.5 * (r[None, :] / _SIGMAS[:, None]) ** 2) / (
-            _SIGMAS[:, None] * math.sqrt(2.0 * math.pi)
-        )
-        return float(np.max((logp + np.log((1.0 - OUTLIER) * dens + OUTLIER / q)).sum(axis=1)))
-
-    anchored = ll(step, 0.0)
-    best = anchored
-    for q in range(step, max_step + 1, step):
-        o = q * float(np.angle(np.exp(2j * np.pi * c / q).mean())) / (2.0 * np.pi)
-        best = max(best, ll(q, o))
-    return best - anchored
-
-
 def _summarise(
     ll: np.ndarray,
     sig: np.ndarray,
@@ -565,7 +310,7 @@ def estimate_table(
     for f in range(64):
         ll[f], sig[f], nnz[f] = frequency_evidence(coeff[:, f], dc=f == 0, max_step=max_step)
     dc_step = int(np.argmax(ll[0]))
-    gain = _dc_offset_gain(coeff[:, 0], dc_step, max_step) if dc_step and len(blocks) else 0.0
+    gain = dc_offset_gain(coeff[:, 0], dc_step, max_step) if dc_step and len(blocks) else 0.0
     return _summarise(
         ll,
         sig,
