@@ -260,6 +260,7 @@ def estimate_table(
     valid: np.ndarray | None = None,
     phase: tuple[int, int] | None = None,
     max_step: int = 255,
+    max_blocks: int | None = 20000,
     source: str = "",
 ) -> TableEstimate:
     """Estimate the quantization table of a decompressed DCT image.
@@ -275,6 +276,8 @@ def estimate_table(
         valid: optional bool mask of usable pixels (in addition to finite DN).
         phase: block-grid phase ``(dy, dx)`` if known; found from the image by default.
         max_step: the largest step considered (255: baseline JPEG).
+        max_blocks: use at most this many usable blocks, evenly spaced (bounds the time on
+            full 3208 x 4656 products, ~233k blocks; ``None``: all).
         source: where the image came from (kept in the result for the registry entry).
 
     Returns:
@@ -302,7 +305,7 @@ def estimate_table(
     if phase is None:
         phase, _, _ = find_phase(np.where(finite, image, 0.0), ok)
     dy, dx = int(phase[0]) % 8, int(phase[1]) % 8
-    blocks = _blocks(np.where(finite, image, 0.0), ok, dy, dx, None)
+    blocks = _blocks(np.where(finite, image, 0.0), ok, dy, dx, max_blocks)
     coeff = (blocks - shift) @ _dct_basis().T
     ll = np.zeros((64, max_step + 1))
     sig = np.zeros((64, max_step + 1))
