@@ -1,4 +1,5 @@
-"""Shared fixtures: one uninterrupted end-to-end run of config/test.yaml per session."""
+"""Shared fixtures: one uninterrupted end-to-end run of config/test.yaml per session, and
+two small synthetic uncompressed TC pairs (PDS3 products) for the CLI and stage tests."""
 
 from __future__ import annotations
 
@@ -49,3 +50,24 @@ def e2e_run(tmp_path_factory) -> Path:
     rep = run_snakemake(work, "--cores", "1", "--report", str(work / "report.html"))
     assert rep.returncode == 0, (rep.stdout + rep.stderr)[-4000:]
     return work
+
+
+@pytest.fixture(scope="session")
+def tc_products(tmp_path_factory) -> dict[str, tuple[Path, Path]]:
+    """Two small synthetic uncompressed pairs ``{"a": (tc1_lbl, tc2_lbl), "b": ...}``."""
+    from kaguyadem import synth
+
+    root = tmp_path_factory.mktemp("products")
+    out = {}
+    for name, seed in (("a", 1), ("b", 2)):
+        pair = synth.make_pair(
+            seed,
+            (128, 128),
+            d0_px=5.5,
+            target_mean_dn=900.0,
+            incidence_deg=50.0,
+            latitude=-40.0 + 30 * seed,
+        )
+        paths = synth.write_pair(pair, root / name)
+        out[name] = (paths["tc1_lbl"], paths["tc2_lbl"])
+    return out

@@ -12,29 +12,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kaguyadem import pds, synth
+from kaguyadem import jpeg, pds
 from kaguyadem.cli import main as cli
+from kaguyadem.dem import write_geotiff
+from kaguyadem.errors import KaguyaDemError
+from kaguyadem.stages import compress_stage, dem_stage
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def products(tmp_path_factory):
-    """Two small synthetic uncompressed pairs (PDS3 products)."""
-    root = tmp_path_factory.mktemp("products")
-    out = {}
-    for name, seed in (("a", 1), ("b", 2)):
-        pair = synth.make_pair(
-            seed,
-            (128, 128),
-            d0_px=5.5,
-            target_mean_dn=900.0,
-            incidence_deg=50.0,
-            latitude=-40.0 + 30 * seed,
-        )
-        paths = synth.write_pair(pair, root / name)
-        out[name] = (paths["tc1_lbl"], paths["tc2_lbl"])
-    return out
+def products(tc_products):
+    """Two small synthetic uncompressed pairs (PDS3 products), see ``conftest.tc_products``."""
+    return tc_products
 
 
 def _one_line_error(capsys, *must_contain: str) -> str:
@@ -64,7 +54,7 @@ def test_truncated_img(products, tmp_path, capsys):
     img.write_bytes(img.read_bytes()[:-100])
     out = tmp_path / "out" / "c.lbl"
     assert cli(["compress", str(lbl), "--table", "SF008S_A", "--out", str(out)]) == 1
-    _one_line_error(capsys, str(img), "truncated")
+    _one_line_error(capsys, f"{img}: image is truncated: 32668 bytes, label needs 32768")
     assert not out.exists() and not out.with_suffix(".img").exists()
 
 
@@ -75,7 +65,7 @@ def test_label_image_size_mismatch(products, tmp_path, capsys):
     )
     out = tmp_path / "out" / "c.lbl"
     assert cli(["compress", str(lbl), "--table", "SF008S_A", "--out", str(out)]) == 1
-    _one_line_error(capsys, "does not match its label")
+    _one_line_error(capsys, f"{lbl.with_suffix('.img')}: image size does not match its label")
     assert not out.exists()
 
 
@@ -86,21 +76,23 @@ def test_label_without_lines(products, tmp_path, capsys):
     )
     lbl.write_text(text)
     assert cli(["label", str(lbl)]) == 1
-    _one_line_error(capsys, str(lbl), "no LINES")
+    _one_line_error(capsys, f"{lbl}: label has no LINES")
 
 
 def test_unknown_sample_type(products, tmp_path, capsys):
     lbl = _copy_product(products["a"][0], tmp_path / "in")
     _edit_label(lbl, "= MSB_INTEGER", "= VAX_INTEGER")
     assert cli(["compress", str(lbl), "--table", "SF008S_A", "--out", str(tmp_path / "o.lbl")]) == 1
-    _one_line_error(capsys, str(lbl), "unknown SAMPLE_TYPE VAX_INTEGER")
+    _one_line_error(capsys, f"{lbl}: unknown SAMPLE_TYPE VAX_INTEGER with SAMPLE_BITS 16")
     assert not (tmp_path / "o.lbl").exists()
 
 
 def test_unknown_table(products, tmp_path, capsys):
     lbl = products["a"][0]
     assert cli(["compress", str(lbl), "--table", "NO_SUCH", "--out", str(tmp_path / "o.lbl")]) == 1
-    line = _one_line_error(capsys, "unknown quantization table 'NO_SUCH'", "SF008S_A")
+    line = _one_line_error(
+        capsys, "qtables.yaml: unknown quantization table 'NO_SUCH'; known tables: SF008S_A"
+    )
     assert "DRV_S050" in line  # lists the known names
     assert not (tmp_path / "o.lbl").exists()
     # a compressed product whose Q_TABLE_ID is not in the registry
@@ -124,7 +116,7 @@ def test_unknown_table(products, tmp_path, capsys):
         )
         == 1
     )
-    _one_line_error(capsys, "unknown quantization table 'XQ_99'")
+    _one_line_error(capsys, "qtables.yaml: unknown quantization table 'XQ_99'; known tables: ")
     assert not (tmp_path / "ap").exists()
 
 
@@ -133,7 +125,11 @@ def test_pair_that_does_not_overlap(products, tmp_path, capsys):
     tc2 = products["b"][1]  # another scene
     out = tmp_path / "m"
     assert cli(["match", str(tc1), str(tc2), "--out", str(out)]) == 1
-    _one_line_error(capsys)
+    _one_line_error(
+        capsys,
+        f"{tc1}: only ",
+        "% of pixels matched: texture-less or all-shadow scene, or the images do not overlap",
+    )
     assert not (out / "disparity.tif").exists()
 
 
@@ -146,7 +142,9 @@ def test_all_shadow_scene(products, tmp_path, capsys):
         pds.write_product(lbl, np.full_like(dn, 12.0), label)  # flat shadow fill, no texture
     out = tmp_path / "m"
     assert cli(["match", str(t1), str(t2), "--out", str(out)]) == 1
-    _one_line_error(capsys, str(t1))
+    _one_line_error(
+        capsys, f"{t1}: the left image has no texture (constant DN) (pair with {t2.name})"
+    )
     assert not out.exists() or not any(out.iterdir())
 
 
@@ -176,14 +174,13 @@ def test_empty_catalog_folder(tmp_path):
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert out.returncode != 0
     lines = [ln for ln in out.stderr.splitlines() if ln.startswith("error:")]
-    assert lines and str(empty) in lines[0] and "holds no TC product" in lines[0]
+    assert lines == [f"error: {empty}: catalog folder holds no TC product (.lbl, .img, .img.gz)"], (
+        out.stderr[-2000:]
+    )
     assert not (tmp_path / "run" / "results" / "pairs.csv").exists()
 
 
 def test_corrupt_model_checkpoint(products, tmp_path, capsys):
-    from kaguyadem import jpeg
-    from kaguyadem.stages import compress_stage
-
     c1, c2 = tmp_path / "c" / "TC1.lbl", tmp_path / "c" / "TC2.lbl"
     compress_stage(str(products["a"][0]), str(products["a"][1]), "SF008S_A", str(c1), str(c2))
     assert jpeg.table_names()
@@ -193,22 +190,23 @@ def test_corrupt_model_checkpoint(products, tmp_path, capsys):
     (model / "model.safetensors").write_bytes(b"\x00garbage" * 10)
     out = tmp_path / "ap"
     assert cli(["apply", str(c1), str(c2), "--model", str(model), "--out", str(out)]) == 1
-    _one_line_error(capsys, "model")
+    # the temporary path contains "model": the message must name the weights file and the
+    # problem, as README documents
+    _one_line_error(
+        capsys,
+        f"{model / 'model.safetensors'}: corrupt or unreadable weights file (SafetensorError",
+    )
     assert not out.exists() or not any(out.iterdir())
 
 
 def test_dem_output_folder_not_writable(products, tmp_path):
-    from kaguyadem.errors import KaguyaDemError
-    from kaguyadem.stages import dem_stage
-
     blocker = tmp_path / "not_a_folder"
     blocker.write_text("a file where the DEM folder should be")
     disp = tmp_path / "d.tif"
-    from kaguyadem.dem import write_geotiff
-
     write_geotiff(disp, np.full((128, 128), 5.5, np.float32))
     with pytest.raises(KaguyaDemError) as err:
         dem_stage(
             tc1=str(products["a"][0]), disparity=str(disp), dem=str(blocker / "dem" / "x.tif")
         )
-    assert "\n" not in str(err.value) and str(blocker) in str(err.value)
+    dem = blocker / "dem" / "x.tif"
+    assert str(err.value) == f"{dem}: cannot create output folder (Not a directory)"

@@ -1,0 +1,92 @@
+"""``apply`` refuses a model trained for other quantization tables; ``--force`` overrides.
+
+The models here are untrained (random weights of a tiny network, written with
+:func:`kaguyadem.train.save_model`): only the table check and the written outputs matter.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from kaguyadem.cli import main as cli
+from kaguyadem.errors import KaguyaDemError
+from kaguyadem.models import build_model
+from kaguyadem.stages import apply_stage, compress_stage
+from kaguyadem.train import save_model
+
+STATS = {
+    "dn_median": 900.0,
+    "dn_log_mean": 6.8,
+    "dn_log_std": 0.3,
+    "residual_sd": 0.02,
+    "tile_size": 64,
+}
+TINY = {"channels": [8, 16], "groups": 4}
+OUTPUTS = ("disparity_corrected.tif", "dem.tif", "hillshade.png", "info.json")
+
+
+@pytest.fixture(scope="module")
+def compressed(tc_products, tmp_path_factory) -> tuple[Path, Path]:
+    """Pair "a" compressed with SF008S_A."""
+    root = tmp_path_factory.mktemp("compressed")
+    c1, c2 = root / "TC1.lbl", root / "TC2.lbl"
+    compress_stage(str(tc_products["a"][0]), str(tc_products["a"][1]), "SF008S_A", str(c1), str(c2))
+    return c1, c2
+
+
+def _model(folder: Path, method: str, tables: list[str]) -> Path:
+    model = build_model(method, TINY)
+    save_model(folder, model, {"stats": STATS, "tables": tables, "epoch": 0})
+    return folder
+
+
+def _error_lines(capsys) -> list[str]:
+    return [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("error:")]
+
+
+def test_apply_refuses_a_model_of_other_tables_and_force_overrides(compressed, tmp_path, capsys):
+    c1, c2 = compressed
+    model = _model(tmp_path / "unet_drv", "unet", ["DRV_S050", "DRV_S005"])
+    out = tmp_path / "refused"
+    assert cli(["apply", str(c1), str(c2), "--model", str(model), "--out", str(out)]) == 1
+    err = _error_lines(capsys)
+    assert err == [
+        f"error: {model}: model unet was trained for table(s) DRV_S050, DRV_S005, not SF008S_A; "
+        "use a table-conditioned model (unet_tablecond) or force"
+    ], err
+    assert not out.exists()  # nothing written
+
+    forced = tmp_path / "forced"
+    args = ["apply", str(c1), str(c2), "--model", str(model), "--out", str(forced), "--force"]
+    assert cli(args) == 0
+    for name in OUTPUTS:
+        assert (forced / name).stat().st_size > 0, name
+    info = json.loads((forced / "info.json").read_text())
+    assert info["method"] == "unet" and info["q_table_id"] == "SF008S_A"
+
+
+def test_apply_stage_check_is_the_same_without_the_cli(compressed, tmp_path):
+    c1, c2 = compressed
+    model = _model(tmp_path / "unet_drv", "unet", ["DRV_S050"])
+    with pytest.raises(KaguyaDemError) as err:
+        apply_stage(tc1=str(c1), tc2=str(c2), model_dir=str(model), out_dir=str(tmp_path / "o"))
+    assert err.value.path == str(model)
+    assert "trained for table(s) DRV_S050, not SF008S_A" in err.value.problem
+    assert not (tmp_path / "o").exists()
+
+
+def test_apply_accepts_a_model_of_its_table_and_a_table_conditioned_one(compressed, tmp_path):
+    c1, c2 = compressed
+    for name, method, tables in (
+        ("own", "unet", ["SF008S_A", "DRV_S050"]),  # trained on this table among others
+        ("cond", "unet_tablecond", ["DRV_S050"]),  # conditioned on the table: any table
+    ):
+        model = _model(tmp_path / name, method, tables)
+        out = tmp_path / f"out_{name}"
+        info = apply_stage(tc1=str(c1), tc2=str(c2), model_dir=str(model), out_dir=str(out))
+        assert info["method"] == method
+        for f in OUTPUTS:
+            assert (out / f).is_file(), (name, f)

@@ -1,0 +1,190 @@
+"""Heights from disparity and the georeferencing of rasters in TC1 geometry.
+
+``disparity_to_height`` and ``georef`` turn a disparity map into a DEM GeoTIFF: the sign
+(terrain that rises gives heights that rise, for either moving direction), the scale
+(1 px of disparity is ``GSD / (2 tan 15 deg)``, ~18.7 m at the 10 m GSD of TC) and the
+corners (the written raster's corners are the label's corner latitudes and longitudes).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rasterio
+
+from kaguyadem import pds, synth
+from kaguyadem.errors import KaguyaDemError
+
+try:  # the integrator moves them to kaguyadem.dem and keeps the names in kaguyadem.stages
+    from kaguyadem.dem import disparity_to_height, georef
+except ImportError:
+    from kaguyadem.stages import disparity_to_height, georef
+from kaguyadem.stages import dem_stage
+
+#: TC detector IFOV (rad/px) and look angle (deg), written out here on purpose: a changed
+#: constant in the library must fail these tests.
+IFOV_RAD = 9.66e-5
+LOOK_DEG = 15.0
+#: Altitude (km) at which the TC GSD is 10 m (the synthetic default).
+ALT_10M_KM = 10.0 / (IFOV_RAD * 1000.0)
+
+
+def _label(
+    moving_direction: int = 1,
+    altitude_km: float | None = ALT_10M_KM,
+    corners: list[tuple[float, float]] | None = None,
+    shape: tuple[int, int] = (40, 30),
+) -> pds.TCLabel:
+    return pds.TCLabel(
+        product_id="TC1W2B0_01_00100N000E0000",
+        instrument_id="TC1",
+        lines=shape[0],
+        line_samples=shape[1],
+        spacecraft_altitude_km=altitude_km,
+        satellite_moving_direction=moving_direction,
+        corners=list(corners or []),
+        path="/data/TC1.lbl",
+    )
+
+
+def _corr(a: np.ndarray, b: np.ndarray) -> float:
+    """Pearson correlation over the pixels finite in both."""
+    ok = np.isfinite(a) & np.isfinite(b)
+    return float(np.corrcoef(a[ok], b[ok])[0, 1])
+
+
+def _ramp(shape=(40, 30), d0_px=6.0, px_per_line=0.05) -> np.ndarray:
+    """Disparity rising along the lines (axis 0) by ``px_per_line``."""
+    lines = np.arange(shape[0], dtype=np.float32)[:, None]
+    return np.broadcast_to(d0_px + px_per_line * lines, shape).astype(np.float32)
+
+
+# ------------------------------------------------------------------------- disparity_to_height
+def test_scale_one_pixel_is_18_7_m_at_tc_geometry():
+    per_px_m = 10.0 / (2.0 * math.tan(math.radians(LOOK_DEG)))  # 18.66 m
+    assert abs(per_px_m - 18.7) < 0.05
+    d = np.full((8, 8), 7.0, np.float32)
+    h, info = disparity_to_height(d, _label(), d0_px=6.0)
+    assert info["gsd_m"] == pytest.approx(10.0, abs=1e-5)
+    assert info["relative"] is False and info["d0_px"] == 6.0
+    np.testing.assert_allclose(h, per_px_m, rtol=1e-5)
+    # GSD scales with altitude: 50 km gives half the height per pixel
+    h50, _ = disparity_to_height(d, _label(altitude_km=ALT_10M_KM / 2), d0_px=6.0)
+    np.testing.assert_allclose(h50, per_px_m / 2, rtol=1e-5)
+
+
+@pytest.mark.parametrize("moving_direction", [1, -1])
+def test_sign_rising_disparity_is_rising_terrain_for_direction_plus_one(moving_direction):
+    """+1: TC1 looks forward, higher ground gives larger d; -1: the sign flips."""
+    d = _ramp()
+    h, info = disparity_to_height(d, _label(moving_direction), d0_px=6.0)
+    assert info["moving_direction"] == moving_direction
+    step = np.diff(h, axis=0)
+    per_px_m = 10.0 / (2.0 * math.tan(math.radians(LOOK_DEG)))
+    np.testing.assert_allclose(step, moving_direction * 0.05 * per_px_m, rtol=1e-4)
+    assert h[0, 0] == pytest.approx(0.0, abs=1e-4)  # d == d0 is the zero-height surface
+
+
+@pytest.mark.parametrize("moving_direction", [1, -1])
+def test_heights_of_the_generators_truth_disparity_are_its_truth_dem(moving_direction):
+    """The synthetic generator renders the views with its own look geometry; its truth
+    disparity, turned into heights, must be its truth DEM for either moving direction."""
+    pair = synth.make_pair(3, (96, 96), moving_direction=moving_direction, d0_px=6.3)
+    assert pair.tc1_label.satellite_moving_direction == moving_direction
+    h, _ = disparity_to_height(pair.disparity_px, pair.tc1_label, pair.d0_px)
+    err = h - pair.dem_m
+    # measured: RMSE 2.85e-5 m, max 7.6e-5 m (float32 round-off) for both directions
+    assert float(np.sqrt(np.nanmean(err**2))) < 8.5e-5
+    assert _corr(h, pair.dem_m) > 0.999999
+    # the opposite direction's label gives the mirrored DEM (what a sign bug would do)
+    flipped = _label(-moving_direction)
+    h_wrong, _ = disparity_to_height(pair.disparity_px, flipped, pair.d0_px)
+    assert _corr(h_wrong, pair.dem_m) < -0.999
+
+
+def test_relative_heights_take_the_median_and_remove_the_plane():
+    d = _ramp() + np.float32(0.3) * np.eye(40, 30, dtype=np.float32)  # a ridge on a tilt
+    h, info = disparity_to_height(d, _label())
+    assert info["relative"] is True
+    assert info["d0_px"] == pytest.approx(float(np.median(d)))
+    assert len(info["plane_removed"]) == 3
+    # the plane-free height keeps the ridge (positive on the diagonal) and has zero mean
+    assert abs(float(np.mean(h))) < 1e-3
+    assert float(np.mean(h[np.eye(40, 30, dtype=bool)])) > 4.0  # 0.3 px ~ 5.6 m minus plane
+
+
+def test_nan_stays_nan_and_no_valid_pixel_names_the_label():
+    d = _ramp()
+    d[3, 4] = np.nan
+    h, _ = disparity_to_height(d, _label(), d0_px=6.0)
+    assert np.isnan(h[3, 4]) and np.isfinite(np.delete(h.ravel(), 3 * 30 + 4)).all()
+    with pytest.raises(KaguyaDemError) as err:
+        disparity_to_height(np.full((4, 4), np.nan, np.float32), _label(), d0_px=6.0)
+    assert str(err.value) == "/data/TC1.lbl: disparity map has no valid pixel"
+
+
+def test_missing_altitude_assumes_100_km():
+    h, info = disparity_to_height(np.full((4, 4), 7.0, np.float32), _label(altitude_km=None), 6.0)
+    assert info["gsd_m"] == pytest.approx(100.0 * 1000.0 * IFOV_RAD)
+    np.testing.assert_allclose(h, info["gsd_m"] / (2 * math.tan(math.radians(LOOK_DEG))), 1e-5)
+
+
+# ------------------------------------------------------------------------------------ georef
+CORNERS = [(10.2, 30.0), (10.2, 30.3), (10.0, 30.0), (10.0, 30.3)]  # UL, UR, LL, LR
+
+
+def _pixel_corners(shape):
+    h, w = shape
+    return [(0, 0), (w, 0), (0, h), (w, h)]  # (col, row) of UL, UR, LL, LR
+
+
+def test_georef_puts_the_label_corners_on_the_pixel_corners():
+    shape = (40, 30)
+    ref = georef(_label(corners=CORNERS, shape=shape), shape)
+    transform = ref["transform"]
+    for (col, row), (lat, lon) in zip(_pixel_corners(shape), CORNERS, strict=True):
+        x, y = transform @ (col, row)
+        assert (x, y) == pytest.approx((lon, lat), abs=1e-9)
+    assert transform.a == pytest.approx(0.3 / 30) and transform.e == pytest.approx(-0.2 / 40)
+    assert ref["crs"].is_geographic
+
+
+def test_georef_across_the_meridian_and_without_corners():
+    corners = [(1.0, 359.9), (1.0, 0.1), (0.0, 359.9), (0.0, 0.1)]
+    ref = georef(_label(corners=corners), (10, 20))
+    assert ref["transform"].a == pytest.approx(0.2 / 20)  # continuous, not -359.8 / 20
+    assert (ref["transform"] @ (20, 10))[0] == pytest.approx(360.1)
+    assert georef(_label(), (10, 20)) == {}
+
+
+@pytest.fixture(scope="module")
+def product(tmp_path_factory) -> dict[str, Path]:
+    pair = synth.make_pair(5, (96, 80), d0_px=6.3, latitude=-35.0, longitude=359.98)
+    return synth.write_pair(pair, tmp_path_factory.mktemp("georef"))
+
+
+def test_written_dem_corners_are_the_label_corners(product, tmp_path):
+    label = pds.read_label(product["tc1_lbl"])
+    assert len(label.corners) == 4
+    disp = tmp_path / "d.tif"
+    from kaguyadem.dem import write_geotiff
+
+    write_geotiff(disp, np.full(label.shape, 6.3, np.float32))
+    dem = tmp_path / "dem.tif"
+    dem_stage(tc1=str(product["tc1_lbl"]), disparity=str(disp), dem=str(dem), pair={"d0_px": 6.3})
+    with rasterio.open(dem) as src:
+        assert (src.height, src.width) == label.shape
+        transform = src.transform
+        assert src.crs is not None and src.crs.is_geographic
+    misfit = []
+    for (col, row), (lat, lon) in zip(_pixel_corners(label.shape), label.corners, strict=True):
+        x, y = transform @ (col, row)
+        misfit.append(max(abs((x - lon + 180) % 360 - 180), abs(y - lat)))
+    # the synthetic corners are not an exact parallelogram: the least-squares affine misses
+    # them by 3.5e-6 deg (measured); one pixel is 3.3e-4 deg in latitude
+    assert max(misfit) < 1.05e-5, misfit
+    pixel_lat = abs(label.corners[0][0] - label.corners[2][0]) / label.lines
+    assert max(misfit) < 0.1 * pixel_lat
