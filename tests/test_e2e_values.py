@@ -1,0 +1,258 @@
+"""Values, not only files: DEMs against the synthetic truth, corners against the labels.
+
+Two levels:
+
+* the stage chain without Snakemake (``synthesize_stage`` -> ``disparity_stage`` ->
+  ``dem_stage``) on the scenes of ``config/test.yaml``, for both moving directions (fast);
+* the end-to-end run of ``config/test.yaml`` (the session fixture ``e2e_run``, slow): the
+  DEM from the uncompressed pair against the truth DEM, every written raster's corners
+  against its label's corner latitudes and longitudes, the known-shift experiment, and the
+  corrected DEMs against the compressed one wherever a method claims a gain.
+
+Every bound is at most 3x the value measured (for ``r``: 3x the measured ``1 - r``). The
+values in :data:`MEASURED` are what :func:`test_stage_chain_dem_matches_truth` computes on
+the scenes of ``config/test.yaml`` (seed 7, 3 scenes of 160 x 160 px, ``d0_px`` 6.3); for
+moving direction +1 they equal the end-to-end run's (checked on 2026-12-15: the e2e run's
+uncompressed DEM of 07302N609E1721 has r 0.87005, RMSE 3.1435 m, as in the table). If the
+synthetic catalog or the matcher changes, these tests fail naming the scene and printing the
+values it has now: check them and update :data:`MEASURED`.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+from conftest import ROOT
+
+from kaguyadem import pds
+from kaguyadem.dem import read_geotiff
+from kaguyadem.stages import dem_stage, disparity_stage, synthesize_stage
+
+try:  # moving to kaguyadem.dem; kept importable from kaguyadem.stages
+    from kaguyadem.dem import disparity_to_height
+except ImportError:
+    from kaguyadem.stages import disparity_to_height
+
+TEST_CFG = yaml.safe_load((ROOT / "config" / "test.yaml").read_text())
+
+#: (pair_id, moving_direction) -> (r, RMSE m, valid fraction) of the DEM from the
+#: uncompressed pair against the truth DEM, measured on 2026-12-15 (see the module docstring).
+MEASURED: dict[tuple[str, int], tuple[float, float, float]] = {
+    ("04612S359E1173", 1): (0.97290, 4.2506, 0.718),
+    ("02906S044E1273", 1): (0.82826, 9.3480, 0.072),  # incidence 85 deg: mostly shadow
+    ("07302N609E1721", 1): (0.87005, 3.1435, 0.691),
+    ("04612S359E1173", -1): (0.97260, 4.2800, 0.744),
+    ("02906S044E1273", -1): (0.83055, 6.8634, 0.125),
+    ("07302N609E1721", -1): (0.89865, 3.1141, 0.684),
+}
+
+
+def _agreement(height_m: np.ndarray, truth_m: np.ndarray) -> tuple[float, float, float]:
+    """(Pearson r, RMSE m, fraction of pixels valid in both) of a DEM against the truth."""
+    ok = np.isfinite(height_m) & np.isfinite(truth_m)
+    if ok.sum() < 10:
+        return float("nan"), float("nan"), float(ok.mean())
+    h, t = height_m[ok].astype(np.float64), truth_m[ok].astype(np.float64)
+    return float(np.corrcoef(h, t)[0, 1]), float(np.sqrt(np.mean((h - t) ** 2))), float(ok.mean())
+
+
+def _assert_like_measured(key: tuple[str, int], got: tuple[float, float, float]) -> None:
+    assert key in MEASURED, f"scene {key} was never measured: got r, RMSE, valid = {got}"
+    r0, rmse0, valid0 = MEASURED[key]
+    r, rmse, valid = got
+    msg = f"{key}: r {r:.5f} RMSE {rmse:.4f} m valid {valid:.3f}; measured {MEASURED[key]}"
+    assert r > 1.0 - 3.0 * (1.0 - r0), msg  # a flipped height sign gives r ~ -r0
+    assert rmse < 3.0 * rmse0, msg
+    assert valid > valid0 / 3.0, msg
+
+
+# ------------------------------------------------------------------ stage chain, both directions
+@pytest.mark.parametrize("moving_direction", [1, -1])
+@pytest.mark.parametrize("index", [0, 1, 2])
+def test_stage_chain_dem_matches_truth(tmp_path, index, moving_direction):
+    syn = TEST_CFG["synthetic"]
+    meta = synthesize_stage(
+        tmp_path / "scene" / "scene.json",
+        seed=syn["seed"],
+        index=index,
+        n_scenes=syn["n_pairs"],
+        shape=syn["shape"],
+        scene_kwargs={**syn["scene"], "moving_direction": moving_direction},
+    )
+    paths = meta["paths"]
+    assert pds.read_label(paths["tc1_lbl"]).satellite_moving_direction == moving_direction
+    out = {
+        k: str(tmp_path / f"{k}.{ext}")
+        for k, ext in (
+            ("disparity", "tif"),
+            ("quality", "tif"),
+            ("info", "json"),
+            ("preview", "png"),
+        )
+    }
+    disparity_stage(paths["tc1_lbl"], paths["tc2_lbl"], **out)
+    dem = tmp_path / "dem.tif"
+    dem_stage(
+        tc1=paths["tc1_lbl"],
+        disparity=out["disparity"],
+        dem=str(dem),
+        pair={"d0_px": meta["d0_px"]},
+    )
+    height, _ = read_geotiff(dem)
+    truth, _ = read_geotiff(paths["truth_dem"])
+    _assert_like_measured((meta["pair_id"], moving_direction), _agreement(height, truth))
+
+
+# --------------------------------------------------------------------------- end to end (slow)
+class NoSceneOfDirection(LookupError):
+    """The catalog of config/test.yaml has no scene of this moving direction."""
+
+
+def _pairs(work: Path) -> pd.DataFrame:
+    pairs = pd.read_csv(work / "results" / "pairs.csv")
+    pairs["moving_direction"] = [
+        pds.read_label(work / p).satellite_moving_direction for p in pairs["tc1_path"]
+    ]
+    return pairs
+
+
+def _corner_misfit_deg(path: Path, label: pds.TCLabel) -> float:
+    """Largest distance (deg) between a raster's pixel corners and the label's corners."""
+    data, profile = read_geotiff(path)
+    h, w = data.shape[-2:]
+    assert (h, w) == label.shape, path
+    transform = profile["transform"]
+    misfit = 0.0
+    for (col, row), (lat, lon) in zip([(0, 0), (w, 0), (0, h), (w, h)], label.corners, strict=True):
+        x, y = transform @ (col, row)
+        misfit = max(misfit, abs((x - lon + 180.0) % 360.0 - 180.0), abs(y - lat))
+    return misfit
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "moving_direction",
+    [
+        1,
+        # MARKED: every synthetic scene has moving_direction +1 today (no catalog draws -1;
+        # another issue makes the catalog draw both). This xfail only accepts the "no scene"
+        # error and is strict: once the catalog draws -1 it passes and must be removed.
+        pytest.param(
+            -1,
+            marks=pytest.mark.xfail(
+                raises=NoSceneOfDirection,
+                strict=True,
+                reason="catalog draws only moving_direction +1",
+            ),
+        ),
+    ],
+)
+def test_e2e_uncompressed_dem_matches_truth(e2e_run, moving_direction):
+    pairs = _pairs(e2e_run)
+    rows = pairs[pairs["moving_direction"] == moving_direction]
+    if rows.empty:
+        raise NoSceneOfDirection(f"no scene of moving direction {moving_direction}")
+    for _, row in rows.iterrows():
+        key = (row["pair_id"], moving_direction)
+        truth, _ = read_geotiff(e2e_run / row["truth_dem_path"])
+        # every pair: the uncompressed disparity of the workflow, as heights
+        disp, _ = read_geotiff(
+            e2e_run / "results" / "disparity" / row["pair_id"] / "uncompressed" / "disparity.tif"
+        )
+        label = pds.read_label(e2e_run / row["tc1_path"])
+        height, _ = disparity_to_height(disp, label, float(row["d0_px"]))
+        _assert_like_measured(key, _agreement(height, truth))
+        # the test pairs: the DEM file the workflow wrote
+        dem = e2e_run / "results" / "dem" / row["pair_id"] / "uncompressed" / "raw.tif"
+        if dem.exists():
+            _assert_like_measured(key, _agreement(read_geotiff(dem)[0], truth))
+    written = list((e2e_run / "results" / "dem").glob("*/uncompressed/raw.tif"))
+    assert written or moving_direction != 1  # at least one DEM was checked
+
+
+@pytest.mark.slow
+def test_e2e_raster_corners_are_the_label_corners(e2e_run):
+    """DEMs, disparities and the applied DEM sit where their TC1 label says."""
+    results = e2e_run / "results"
+    pairs = _pairs(e2e_run)
+    checked = []
+    for _, row in pairs.iterrows():
+        label = pds.read_label(e2e_run / row["tc1_path"])
+        lat_px = abs(label.corners[0][0] - label.corners[2][0]) / label.lines
+        rasters = [
+            *sorted((results / "dem" / row["pair_id"]).glob("*/*.tif")),
+            results / "disparity" / row["pair_id"] / "uncompressed" / "disparity.tif",
+            e2e_run / row["truth_dem_path"],
+        ]
+        for path in rasters:
+            misfit = _corner_misfit_deg(path, label)
+            # measured: 4.48e-5 deg for every raster of 07302N609E1721 (the corners of a
+            # synthetic label are not an exact parallelogram); one pixel is 3.3e-4 deg of
+            # latitude there
+            assert misfit < 1.35e-4, (path, misfit)
+            assert misfit < 0.5 * lat_px, (path, misfit, lat_px)
+            checked.append(path)
+    for info in results.glob("apply/*/info.json"):
+        label = pds.read_label(e2e_run / json.loads(info.read_text())["tc1"])
+        misfit = _corner_misfit_deg(info.parent / "dem.tif", label)
+        assert misfit < 1.35e-4, (info, misfit)  # measured 4.48e-5 deg (as above)
+        checked.append(info)
+    assert any("dem" in p.parts for p in checked) and any("apply" in p.parts for p in checked)
+
+
+@pytest.mark.slow
+def test_e2e_known_shift_experiment(e2e_run):
+    """An image and its copy shifted by 20 lines: the matcher finds 20 to ~1e-6 px (the
+    uncompressed copy); compression adds ~0.005 px at full DN and ~0.03 px at 1/10 DN."""
+    shift = pd.read_csv(e2e_run / "results" / "shift_experiment.csv")
+    # measured: unc_std 2.16e-6 / 2.33e-6 px (scale 1.0 / 0.1), comp_std 0.00524 / 0.0299 px
+    # for the integer shift; unc_std 0.00465 / 0.00630 px for the fractional shift 20.3
+    bounds = {
+        (20.0, 1.0): (6.5e-6, 0.0157),
+        (20.0, 0.1): (7.0e-6, 0.0897),
+        (20.3, 1.0): (0.0140, 0.0200),  # comp_std measured 0.00665
+        (20.3, 0.1): (0.0189, 0.0857),  # comp_std measured 0.0285
+    }
+    assert len(shift) == len(bounds)
+    for _, row in shift.iterrows():
+        unc_max, comp_max = bounds[(row["shift"], row["scale"])]
+        where = (row["shift"], row["scale"], row["unc_std"], row["comp_std"])
+        assert row["unc_std"] < unc_max, where
+        assert row["unc_std"] < row["comp_std"] < comp_max, where
+        assert abs(row["unc_mean"]) < 3 * 0.0062 and row["valid_fraction"] > 0.9, where
+
+
+@pytest.mark.slow
+def test_e2e_corrected_dem_no_worse_where_a_method_claims_a_gain(e2e_run):
+    """A method whose residual error (``err_sd_px`` on the test split) is lower than the
+    uncorrected one's by > 1% must give a DEM no worse than the compressed DEM, and one that
+    is higher by > 1% a DEM no better (same pairs, against the uncompressed and the truth
+    DEMs). Measured today: lpf err_sd 0.0607 vs none 0.0133 px (a loss), DEM RMSE vs the
+    uncompressed DEM 1.097 vs 0.131 m; unet 0.01326 vs 0.01326 (no claim)."""
+    overall = pd.read_csv(e2e_run / "results" / "metrics" / "overall.csv")
+    total = overall[(overall["pair"] == "all") & (overall["dn_band"] == "all")]
+    total = total[total["table"] == "all"].set_index("method")["err_sd_px"]
+    dem = pd.read_csv(e2e_run / "results" / "dem" / "metrics.csv")
+    dem = dem[dem["band"] == "all"]
+    judged = 0
+    for method in sorted(set(dem["dem"]) - {"compressed", "uncompressed"}):
+        gain = (total["none"] - total[method]) / total["none"]
+        if abs(gain) <= 0.01:
+            continue
+        for reference in ("uncompressed", "truth"):
+            rows = dem[dem["reference"] == reference].set_index(["pair", "table", "dem"])
+            for (pair, table), group in rows.groupby(level=[0, 1]):
+                corrected = group.loc[(pair, table, method), "rmse_m"]
+                compressed = group.loc[(pair, table, "compressed"), "rmse_m"]
+                where = (method, gain, reference, pair, table, corrected, compressed)
+                if gain > 0:
+                    assert corrected <= compressed * 1.001, where
+                else:
+                    assert corrected >= compressed * 0.999, where
+                judged += 1
+    assert judged > 0  # lpf, a clear loss on the test config, is always judged
