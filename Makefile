@@ -31,9 +31,13 @@ demo: setup
 	@echo "Done. Start with results/summary.md and results/report.html"
 	@cat results/summary.md
 
-## test: the test suite (creates .venv if missing)
+## test: the whole test suite, the slow end-to-end tests included (creates .venv if missing)
 test: setup
 	$(BIN)/pytest -q
+
+## test-fast: the test suite without the tests marked `slow` (those that run Snakemake)
+test-fast: setup
+	$(BIN)/pytest -q -m "not slow"
 
 ## lint: ruff and snakemake --lint
 lint: setup

@@ -14,6 +14,13 @@ ROOT = Path(__file__).resolve().parents[1]
 TEST_CONFIG = ROOT / "config" / "test.yaml"
 
 
+def subprocess_env() -> dict[str, str]:
+    """The environment for a subprocess of a test: this checkout first on ``PYTHONPATH`` (so
+    workflow jobs import the code under test, not another install), unbuffered output."""
+    path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
+    return {**os.environ, "PYTHONPATH": path, "PYTHONUNBUFFERED": "1"}
+
+
 def snakemake_cmd(workdir: Path, *args: str, configfile: Path | None = None) -> list[str]:
     """The command line of a Snakemake run of this workflow in ``workdir``."""
     return [
@@ -31,13 +38,12 @@ def snakemake_cmd(workdir: Path, *args: str, configfile: Path | None = None) -> 
 
 
 def run_snakemake(workdir: Path, *args: str, configfile: Path | None = None, timeout: int = 1200):
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.run(
         snakemake_cmd(workdir, *args, configfile=configfile),
         capture_output=True,
         text=True,
         timeout=timeout,
-        env=env,
+        env=subprocess_env(),
     )
 
 

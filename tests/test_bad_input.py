@@ -11,14 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ROOT, subprocess_env
 
 from kaguyadem import jpeg, pds
 from kaguyadem.cli import main as cli
 from kaguyadem.dem import write_geotiff
 from kaguyadem.errors import KaguyaDemError
 from kaguyadem.stages import compress_stage, dem_stage
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -171,7 +170,7 @@ def test_empty_catalog_folder(tmp_path):
         "1",
         "select_all",
     ]
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=subprocess_env())
     assert out.returncode != 0
     lines = [ln for ln in out.stderr.splitlines() if ln.startswith("error:")]
     assert lines == [f"error: {empty}: catalog folder holds no TC product (.lbl, .img, .img.gz)"], (

@@ -26,7 +26,7 @@ import pytest
 import torch
 import yaml
 from _toy_tiles import write_toy_dataset
-from conftest import ROOT, TEST_CONFIG, run_snakemake, snakemake_cmd
+from conftest import TEST_CONFIG, run_snakemake, snakemake_cmd, subprocess_env
 from safetensors.torch import load_file
 from slurm.compare_outputs import compare_trees
 
@@ -85,13 +85,12 @@ def _train_child(toy: dict, out: Path, block: bool, ready: Path) -> subprocess.P
         "out": str(out),
         "config": TRAIN_CFG,
     }
-    env = {**os.environ, "PYTHONUNBUFFERED": "1", "PYTHONPATH": str(ROOT)}
     return subprocess.Popen(
         [sys.executable, "-c", CHILD, json.dumps(args)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env=env,
+        env=subprocess_env(),
     )
 
 
@@ -153,12 +152,11 @@ def test_killed_training_continues_from_its_checkpoint(tmp_path):
 
 
 def _start(workdir: Path) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(
         snakemake_cmd(workdir, "--cores", "2"),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
-        env=env,
+        env=subprocess_env(),
         start_new_session=True,
     )
 
@@ -226,12 +224,11 @@ def test_interrupted_runs_recover_to_identical_outputs(e2e_run, tmp_path):
     # 2. recover, then kill the whole run while a model trains
     unlock = run_snakemake(work, "--unlock")
     assert unlock.returncode == 0, unlock.stderr[-2000:]
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
         snakemake_cmd(work, "--cores", "2", "--rerun-incomplete"),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
-        env=env,
+        env=subprocess_env(),
         start_new_session=True,
     )
     # freeze the whole run as soon as a checkpoint exists, then kill it: the checkpoint is

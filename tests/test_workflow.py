@@ -10,7 +10,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import yaml
-from conftest import ROOT, run_snakemake
+from conftest import ROOT, run_snakemake, subprocess_env
 
 SNAKEMAKE = [sys.executable, "-m", "snakemake"]
 
@@ -40,33 +40,62 @@ def test_default_config_dry_run(tmp_path):
 
 
 def test_lint_is_clean(tmp_path):
+    """``snakemake --lint`` finds nothing; it runs in a temporary folder (its ``.snakemake/``
+    goes there, not into the checkout)."""
+    shutil.copytree(ROOT / "config", tmp_path / "config")
+    before = (ROOT / ".snakemake").exists()
     out = subprocess.run(
-        [*SNAKEMAKE, "--lint"], cwd=ROOT, capture_output=True, text=True, timeout=300
+        [
+            *SNAKEMAKE,
+            "--snakefile",
+            str(ROOT / "Snakefile"),
+            "--directory",
+            str(tmp_path),
+            "--lint",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=subprocess_env(),
     )
-    assert out.returncode == 0
+    assert out.returncode == 0, (out.stdout + out.stderr)[-3000:]
     assert "Lints for" not in out.stdout + out.stderr, (out.stdout + out.stderr)[-3000:]
+    assert "Congratulations" in out.stdout + out.stderr
+    assert (ROOT / ".snakemake").exists() == before
 
 
 @pytest.mark.parametrize(
     ("changes", "message"),
     [
-        ({"synthetic__n_pairs": "three"}, "synthetic/n_pairs"),
+        (
+            {"synthetic__n_pairs": "three"},
+            "invalid config at synthetic/n_pairs: 'three' is not of type 'integer'",
+        ),
         (
             {"compression__tables": ["SF008S_A", "NOT_A_TABLE"]},
-            "unknown quantization table 'NOT_A_TABLE'",
+            "unknown quantization table 'NOT_A_TABLE' in compression.tables; "
+            "known tables: SF008S_A, DRV_S005,",
         ),
-        ({"tiles__size": 60}, "tiles/size"),
-        ({"split__by": "scene"}, "split/by"),
-        ({"catalog": {"source": "folder", "folder": "/nonexistent/tc"}}, "catalog.folder"),
+        ({"tiles__size": 60}, "invalid config at tiles/size: 60 is not a multiple of 8"),
+        (
+            {"split__by": "scene"},
+            "invalid config at split/by: 'scene' is not one of ['pair', 'tile']",
+        ),
+        (
+            {"catalog": {"source": "folder", "folder": "/nonexistent/tc"}},
+            "catalog.folder /nonexistent/tc is not a folder",
+        ),
     ],
 )
 def test_bad_config_is_one_clear_line(tmp_path, changes, message):
+    """The message README documents: ``<config file>: <problem>`` on one line."""
     cfg = _config(tmp_path, **changes)
     out = snakemake(tmp_path, "-n", configfile=cfg)
     assert out.returncode != 0
-    lines = [ln for ln in (out.stdout + out.stderr).splitlines() if message in ln]
-    assert lines, (out.stdout + out.stderr)[-2000:]
-    assert str(cfg) in lines[0]  # names the file
+    text = out.stdout + out.stderr
+    lines = [ln for ln in text.splitlines() if f"{cfg}: {message}" in ln]
+    assert len(lines) == 1, text[-2000:]
     assert not (tmp_path / "results").exists()
 
 
