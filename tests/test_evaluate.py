@@ -51,7 +51,7 @@ def test_known_correlation_and_r2_bound():
     m = _metrics(x, y)
     ref_r = np.corrcoef(x, y)[0, 1]
     assert m["r"] == pytest.approx(ref_r, abs=1e-10)
-    assert m["r"] == pytest.approx(0.6, abs=0.01)
+    assert m["r"] == pytest.approx(0.6, abs=0.01)  # sampling: measured 0.6054
     ref_r2 = 1 - np.sum((y - x) ** 2) / np.sum((y - y.mean()) ** 2)
     assert m["r2"] == pytest.approx(ref_r2, abs=1e-10)
     assert m["r2"] <= m["r"] ** 2
@@ -60,7 +60,7 @@ def test_known_correlation_and_r2_bound():
     assert m["offset"] == pytest.approx(offset, abs=1e-10)
     # calibrated predictor (x = E[y | x]): R^2 = r^2
     cal = _metrics(0.36 * y + 0.48 * noise, y)  # = 0.6 * (0.6 y + 0.8 n) = E[y | .]
-    assert cal["r2"] == pytest.approx(cal["r"] ** 2, abs=0.01)
+    assert cal["r2"] == pytest.approx(cal["r"] ** 2, abs=8.3e-5)  # measured 2.75e-5 apart
 
 
 def test_streaming_sums_equal_one_pass_and_mask_nan():
@@ -147,14 +147,16 @@ def test_evaluate_tables_rows_and_oracle(toy, tmp_path):
         return sel.iloc[0]
 
     o = row(overall, "oracle")
-    assert o.err_sd_px == pytest.approx(0.0, abs=1e-7) and o.r == pytest.approx(1.0)
-    assert o.r2 == pytest.approx(1.0) and o.slope == pytest.approx(1.0)
+    # measured: exact (err_sd 0, r, R^2 and slope 1); the bounds allow float64 round-off
+    assert o.err_sd_px == pytest.approx(0.0, abs=1e-12) and o.r == pytest.approx(1.0, rel=1e-12)
+    assert o.r2 == pytest.approx(1.0, rel=1e-12) and o.slope == pytest.approx(1.0, rel=1e-12)
     h = row(overall, "half")
-    assert h.r2 == pytest.approx(0.75, abs=0.02) and h.slope == pytest.approx(0.5, abs=1e-6)
+    assert h.r2 == pytest.approx(0.75, abs=2.4e-5)  # measured 8.0e-6 from 0.75
+    assert h.slope == pytest.approx(0.5, abs=1e-12)  # measured: exact
     assert h.err_sd_m == pytest.approx(h.err_sd_px * metres_per_px(10.0), rel=1e-9)
     # on-the-fly LPF equals the saved LPF predictions
     a, b = row(overall, "lpf"), row(overall, "lpf_saved")
-    assert a.n_pixels == b.n_pixels and a.r == pytest.approx(b.r, abs=1e-6)
+    assert a.n_pixels == b.n_pixels and a.r == pytest.approx(b.r, abs=1e-12)  # measured: equal
     none = row(overall, "none")
     assert math.isnan(none.r)
     # remaining error of "none" is the residual itself

@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from _images import smooth_noise
 from _toy_tiles import write_toy_dataset
-from scipy import ndimage
 
 from kaguyadem.errors import ConfigError
 from kaguyadem.infer import (
@@ -50,10 +50,10 @@ class Echo(ResidualModel):
 
 def _scene(h=150, w=170, seed=0):
     rng = np.random.default_rng(seed)
-    tex = ndimage.gaussian_filter(rng.normal(size=(h, w)), 1.5)
+    tex = smooth_noise((h, w), 1.5, rng)
     tc1 = np.clip(300 + 500 * tex, 5, None).astype(np.float32)
     tc2r = (tc1 + rng.normal(0, 2, (h, w))).astype(np.float32)
-    disp = (ndimage.gaussian_filter(rng.normal(size=(h, w)), 1.0) + 3).astype(np.float32)
+    disp = (smooth_noise((h, w), 1.0, rng) + 3).astype(np.float32)
     disp[20:24, 40:45] = np.nan
     return tc1, tc2r, disp
 
@@ -84,9 +84,10 @@ def test_constant_model_gives_exactly_the_constant():
     res = out["residual_px"]
     assert res.shape == disp.shape and res.dtype == np.float32
     valid = np.isfinite(disp)
-    np.testing.assert_allclose(res[valid], 0.7 * STATS["residual_sd"], rtol=0, atol=1e-6)
+    # measured 2.98e-9 px off (0.175 in float32)
+    np.testing.assert_allclose(res[valid], 0.7 * STATS["residual_sd"], rtol=0, atol=9e-9)
     assert np.isnan(res[~valid]).all()
-    np.testing.assert_allclose(out["uncertainty_px"][valid], STATS["residual_sd"], atol=1e-6)
+    np.testing.assert_array_equal(out["uncertainty_px"][valid], STATS["residual_sd"])  # measured
 
 
 def test_spatially_varying_function_is_reproduced_without_seams():
@@ -99,7 +100,8 @@ def test_spatially_varying_function_is_reproduced_without_seams():
         out = predict_scene(
             Echo(), tc1, tc2r, disp, None, STATS, tile=tile, overlap=overlap, progress=False
         )
-        np.testing.assert_allclose(out["residual_px"], expect, atol=2e-6, equal_nan=True)
+        # measured: equal for every tiling
+        np.testing.assert_array_equal(out["residual_px"], expect)
     assert np.nanstd(expect) > 0.05  # the function really varies
 
 
@@ -139,7 +141,7 @@ def test_predict_tiles_per_shard_files(tmp_path):
     with np.load(toy["tiles_dir"] / shard) as tiles:
         mask = tiles["mask"][data["shard_index"]].astype(bool)
     sd = toy["stats"]["residual_sd"]
-    np.testing.assert_allclose(data["residual_px"][mask], 0.5 * sd, rtol=1e-6)
+    np.testing.assert_allclose(data["residual_px"][mask], 0.5 * sd, rtol=1e-7)  # measured: equal
     assert np.isnan(data["residual_px"][~mask]).all()
     assert "uncertainty_px" in data
     lp = predict_tiles(

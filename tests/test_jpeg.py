@@ -7,8 +7,9 @@ import re
 
 import numpy as np
 import pytest
+from _images import dark as _dark
+from _images import textured as _textured
 from PIL import Image
-from scipy.ndimage import gaussian_filter
 
 from kaguyadem import jpeg
 from kaguyadem.errors import ImageError, TableError
@@ -32,17 +33,6 @@ def _builtin_registry():
     jpeg.set_registry_file(None)
     yield
     jpeg.set_registry_file(None)
-
-
-def _textured(shape=(256, 320), seed=0, mean=128.0, std=40.0, sigma=1.2, hi=255):
-    rng = np.random.default_rng(seed)
-    field = gaussian_filter(rng.normal(0.0, 1.0, shape), sigma)
-    field = (field - field.mean()) / field.std()
-    return np.clip(np.round(field * std + mean), 0, hi).astype(np.float32)
-
-
-def _dark(shape=(256, 320), seed=1):
-    return _textured(shape, seed=seed, mean=20.0, std=7.0, sigma=1.5)
 
 
 def _pillow_roundtrip(image: np.ndarray, qtable: np.ndarray) -> np.ndarray:
@@ -203,7 +193,7 @@ def test_pillow_takes_qtables_in_natural_order():
     pil = np.asarray(decoded).astype(np.float32)
     same = np.mean(jpeg.compress(img, q, max_dn=255) == pil)
     same_t = np.mean(jpeg.compress(img, q.T.copy(), max_dn=255) == pil)
-    assert same > 0.8 and same_t < 0.5
+    assert same > 0.8 and same_t < 0.5  # measured 0.878 and 0.143
 
 
 @pytest.mark.parametrize("name", ["SF008S_A", "DRV_S050"])
@@ -215,8 +205,11 @@ def test_float_simulator_matches_pillow(name, kind):
     sim = jpeg.compress(img, name, max_dn=255)
     assert sim.dtype == np.float32
     rms_pil, rms_sim = _rms(pil, img), _rms(sim, img)
-    assert rms_pil > 0.3
-    assert abs(rms_sim - rms_pil) <= 0.01 * rms_pil
+    assert rms_pil > 0.3  # measured 0.78 (SF008S_A, dark) .. 3.66 (DRV_S050, textured)
+    # measured: |rms_sim - rms_pil| / rms_pil at most 8.3e-4 (SF008S_A, dark)
+    assert abs(rms_sim - rms_pil) <= 2.5e-3 * rms_pil
+    # measured: at least 0.815 of the pixels equal (SF008S_A, textured); 0.80 allows
+    # 1.08x the measured mismatch
     assert np.mean(sim == pil) >= 0.80
 
 
@@ -226,7 +219,7 @@ def test_islow_is_bit_exact_with_pillow(name, shape):
     for img in (_textured(shape), _dark(shape)):
         pil = _pillow_roundtrip(img, jpeg.table(name))
         sim = jpeg.compress(img, name, max_dn=255, dct="islow")
-        assert np.mean(sim == pil) >= 0.999
+        np.testing.assert_array_equal(sim, pil)  # measured: every pixel equal
 
 
 # ------------------------------------------------------------------------------ simulator
@@ -240,7 +233,7 @@ def test_blocks_aligned_to_origin():
     # a non-multiple-of-8 shift puts block boundaries elsewhere
     shifted = jpeg.compress(img[3:, 5:], "SF008S_A")
     differ = np.mean(shifted[:-8, :-8] != full[3:-8, 5:-8])
-    assert differ > 0.3
+    assert differ > 0.3  # measured 0.886
 
 
 def test_block_boundaries_carry_the_error():
@@ -248,8 +241,9 @@ def test_block_boundaries_carry_the_error():
     y, x = np.mgrid[0:64, 0:64]
     img = (200 + 3.3 * x + 2.1 * y).astype(np.float32)
     out = jpeg.compress(img, "DRV_S100")
-    assert _rms(out, img) > 0.2
+    assert _rms(out, img) > 0.2  # measured 1.38
     step = np.abs(np.diff(out - img, axis=1))
+    # measured: the error steps 4.19x more across block edges than inside blocks
     assert step[:, 7::8].mean() > 2 * np.delete(step, np.s_[7::8], axis=1).mean()
 
 
@@ -278,7 +272,8 @@ def test_nan_pixels_stay_nan_and_other_blocks_unchanged():
     np.testing.assert_array_equal(out[clean], ref[clean])
     # valid pixels of NaN blocks stay close to the input (the fill does not wreck them)
     partial = ~clean & ~nan
-    assert np.max(np.abs(out[partial] - img[partial])) < 40
+    # measured: at most 8 DN (the same image without NaN: at most 9 DN)
+    assert np.max(np.abs(out[partial] - img[partial])) < 24
     assert np.all(np.isnan(jpeg.compress(np.full((9, 9), np.nan), "SF008S_A")))
 
 
@@ -296,7 +291,7 @@ def test_dn_per_count_compresses_raw_counts():
     dn = counts * 2.5
     out = jpeg.compress(dn, "SF008S_A", dn_per_count=2.5)
     expected = jpeg.compress(counts, "SF008S_A", max_dn=1023) * np.float32(2.5)
-    np.testing.assert_allclose(out, expected, rtol=0, atol=1e-3)
+    np.testing.assert_array_equal(out, expected)  # measured: equal
     assert out.max() <= 1023 * 2.5 + 1e-3
     # counts are clipped to the 10-bit range before compression
     sat = jpeg.compress(np.full((8, 8), 5000.0), "SF008S_A", dn_per_count=2.5)
@@ -313,7 +308,7 @@ def test_level_shift_and_clipping_defaults():
     assert jpeg.compress(bright, "DRV_S100", max_dn=255).max() <= 255
     # default clip is the 16-bit container, not 1023
     high = np.full((8, 8), 1500.0)
-    assert jpeg.compress(high, "SF008S_A")[0, 0] == pytest.approx(1500.0, abs=1)
+    assert jpeg.compress(high, "SF008S_A")[0, 0] == 1500.0  # measured: exactly
 
 
 def test_input_types_and_bad_inputs():

@@ -14,10 +14,23 @@ from kaguyadem.pairs import PairLimits, footprint_overlap, read_pairs, select_pa
 def _label(inst, lat, lon, rev=100, mode="W", q=None, inc=50.0, az=90.0, half=0.5):
     pid = f"{inst}{mode}2B0_01_{rev:05d}{'N' if lat >= 0 else 'S'}{abs(round(lat * 10)):03d}E{round(lon * 10) % 3600:04d}"
     return pds.TCLabel(
-        product_id=pid, instrument_id=inst, lines=0, line_samples=0, revolution_number=rev,
-        corners=[(lat + half, lon - 0.2), (lat + half, lon + 0.2), (lat - half, lon - 0.2), (lat - half, lon + 0.2)],
-        scene_center_latitude=lat, scene_center_longitude=lon, incidence_angle=inc,
-        solar_azimuth_angle=az, q_table_id=q, compression_type="DCT_DECOMPRESSED" if q else "N/A",
+        product_id=pid,
+        instrument_id=inst,
+        lines=0,
+        line_samples=0,
+        revolution_number=rev,
+        corners=[
+            (lat + half, lon - 0.2),
+            (lat + half, lon + 0.2),
+            (lat - half, lon - 0.2),
+            (lat - half, lon + 0.2),
+        ],
+        scene_center_latitude=lat,
+        scene_center_longitude=lon,
+        incidence_angle=inc,
+        solar_azimuth_angle=az,
+        q_table_id=q,
+        compression_type="DCT_DECOMPRESSED" if q else "N/A",
     )
 
 
@@ -29,11 +42,11 @@ def _write(folder, label, name=None):
 def test_overlap_geometry():
     a = _label("TC1", 10.0, 20.0)
     assert footprint_overlap(a, _label("TC2", 10.0, 20.0)) == pytest.approx(1.0)
-    assert footprint_overlap(a, _label("TC2", 10.5, 20.0)) == pytest.approx(0.5, abs=1e-6)
+    assert footprint_overlap(a, _label("TC2", 10.5, 20.0)) == pytest.approx(0.5, abs=1e-12)
     assert footprint_overlap(a, _label("TC2", 12.0, 20.0)) == 0.0
     # across the 0/360 meridian
     b, c = _label("TC1", 0.0, 359.9), _label("TC2", 0.0, 0.1)
-    assert footprint_overlap(b, c) == pytest.approx(0.5, abs=1e-6)
+    assert footprint_overlap(b, c) == pytest.approx(0.5, abs=1e-12)  # measured: exact
 
 
 def test_select_pairs_stereo_and_rejections(tmp_path):
@@ -48,7 +61,7 @@ def test_select_pairs_stereo_and_rejections(tmp_path):
     pairs, rejected = select_pairs(tmp_path, PairLimits(min_overlap=0.5))
     assert list(pairs["pair_id"]) == ["00100N100E0200"]
     row = pairs.iloc[0]
-    assert row["overlap_fraction"] == pytest.approx(0.9, abs=1e-3)
+    assert row["overlap_fraction"] == pytest.approx(0.9, abs=1e-12)  # measured: exact
     assert "00100" in row["tc2_path"]
     reasons = " | ".join(rejected["reason"])
     assert "compressed (Q_TABLE_ID=SF008S_A)" in reasons
@@ -73,10 +86,13 @@ def test_empty_catalog_is_an_error(tmp_path):
 
 
 def test_spread_select_covers_latitudes():
-    frame = pd.DataFrame({
-        "latitude": [-60, -59, -58, 0, 1, 2, 60, 61], "incidence_deg": [50] * 8,
-        "overlap_fraction": [0.9] * 8,
-    })
+    frame = pd.DataFrame(
+        {
+            "latitude": [-60, -59, -58, 0, 1, 2, 60, 61],
+            "incidence_deg": [50] * 8,
+            "overlap_fraction": [0.9] * 8,
+        }
+    )
     chosen = spread_select(frame, 3)
     bands = sorted(np.digitize(chosen["latitude"], [-30, 30]).tolist())
     assert bands == [0, 1, 2]  # one pair from each latitude band
@@ -84,10 +100,14 @@ def test_spread_select_covers_latitudes():
 
 def test_read_pairs_checks(tmp_path):
     good = tmp_path / "p.csv"
-    pd.DataFrame({"pair_id": ["a", "b"], "tc1_path": ["x", "y"], "tc2_path": ["u", "v"]}).to_csv(good, index=False)
+    pd.DataFrame({"pair_id": ["a", "b"], "tc1_path": ["x", "y"], "tc2_path": ["u", "v"]}).to_csv(
+        good, index=False
+    )
     assert list(read_pairs(good)["pair_id"]) == ["a", "b"]
     bad = tmp_path / "bad.csv"
-    pd.DataFrame({"pair_id": ["a", "a"], "tc1_path": ["x", "y"], "tc2_path": ["u", "v"]}).to_csv(bad, index=False)
+    pd.DataFrame({"pair_id": ["a", "a"], "tc1_path": ["x", "y"], "tc2_path": ["u", "v"]}).to_csv(
+        bad, index=False
+    )
     with pytest.raises(PairError, match="duplicate"):
         read_pairs(bad)
     with pytest.raises(PairError, match="not found"):

@@ -5,15 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from _images import bright_texture as _texture
 from scipy import ndimage
 
 from kaguyadem import tiles
-
-
-def _texture(shape, seed=0):
-    rng = np.random.default_rng(seed)
-    img = ndimage.gaussian_filter(rng.normal(size=shape), 2.0)
-    return (1000 + 300 * img / img.std()).astype(np.float32)
 
 
 def test_rectify_aligns_known_disparity():
@@ -23,7 +18,9 @@ def test_rectify_aligns_known_disparity():
     big = _texture((h + 60, w), seed=1)
     # tc1[y, x] = tc2[y - d, x]: sample a smooth field at y - d for tc1, at y for tc2
     tc2 = big[: h + 40]
-    tc1 = ndimage.map_coordinates(tc2.astype(np.float64), [yy - disp, xx], order=5, mode="nearest").astype(np.float32)
+    tc1 = ndimage.map_coordinates(
+        tc2.astype(np.float64), [yy - disp, xx], order=5, mode="nearest"
+    ).astype(np.float32)
     inner = (slice(30, h - 10), slice(5, w - 5))
     gy = np.gradient(tc1.astype(np.float64), axis=0)[inner]
 
@@ -32,8 +29,9 @@ def test_rectify_aligns_known_disparity():
         assert np.isfinite(err).all()
         return float((err * gy).sum() / (gy * gy).sum())  # least-squares residual shift
 
-    assert abs(misalignment_px(disp)) < 0.01
-    assert misalignment_px(disp + 0.3) == pytest.approx(-0.3, abs=0.03)  # tc1(y - 0.3)
+    assert abs(misalignment_px(disp)) < 1.5e-4  # measured -5.07e-5 px
+    # tc1(y - 0.3); measured -0.3225 (the linearised estimate overshoots by 0.0225 px)
+    assert misalignment_px(disp + 0.3) == pytest.approx(-0.3, abs=0.03)
 
 
 def test_rectify_invalid_sources_are_nan():
@@ -65,8 +63,18 @@ def _shard(pair, table, seed, invalid_block=False, size=32):
     if invalid_block:
         disp_c[:48, :48] = np.nan
     q = np.arange(1, 65)
-    return tiles.make_tiles(tc1, tc2, disp_c, disp_u, size=size, stride=32, min_valid_fraction=0.7,
-                            table_q=q, pair=pair, table=table)
+    return tiles.make_tiles(
+        tc1,
+        tc2,
+        disp_c,
+        disp_u,
+        size=size,
+        stride=32,
+        min_valid_fraction=0.7,
+        table_q=q,
+        pair=pair,
+        table=table,
+    )
 
 
 def test_invalid_heavy_tiles_are_dropped():
@@ -76,9 +84,8 @@ def test_invalid_heavy_tiles_are_dropped():
     assert arrays["tc1"].shape == (info["n_tiles"], 32, 32)
     for k in range(info["n_tiles"]):
         assert arrays["mask"][k].mean() >= 0.7
-    np.testing.assert_allclose(
-        np.nanstd(arrays["residual"]), 0.05, rtol=0.2
-    )
+    # the 0.05 px noise of disp_c; measured relative deviation 5.84e-5 (this seed)
+    np.testing.assert_allclose(np.nanstd(arrays["residual"]), 0.05, rtol=1.75e-4)
 
 
 def _build(tmp_path, n_pairs=6, tables=("T1", "T2"), **split):
@@ -108,11 +115,14 @@ def test_index_matches_shards_and_split_is_grouped(tmp_path):
     assert stats["n_train"] + stats["n_test"] == len(index)
     # statistics come from the training split only
     train = index[index["split"] == "train"]
-    res = np.concatenate([
-        tiles.read_shard(tmp_path / s)["residual"][g["shard_index"].to_numpy()].ravel()
-        for s, g in train.groupby("shard")
-    ])
-    assert stats["residual_sd"] == pytest.approx(float(np.nanstd(res)), rel=1e-3)
+    res = np.concatenate(
+        [
+            tiles.read_shard(tmp_path / s)["residual"][g["shard_index"].to_numpy()].ravel()
+            for s, g in train.groupby("shard")
+        ]
+    )
+    # measured relative difference 2.1e-8 (float32 sums)
+    assert stats["residual_sd"] == pytest.approx(float(np.nanstd(res)), rel=6e-8)
 
 
 def test_same_seed_same_split_and_holdout(tmp_path):
@@ -121,19 +131,34 @@ def test_same_seed_same_split_and_holdout(tmp_path):
     assert a == tiles.test_pairs(list(reversed(ids)), test_fraction=0.1, min_test_pairs=2, seed=5)
     assert len(a) == 2
     assert a != tiles.test_pairs(ids, test_fraction=0.1, min_test_pairs=2, seed=6)
-    frame = pd.DataFrame({"tile_id": [f"{p}/{t}/0_0" for p in ids for t in "AB"],
-                          "pair": [p for p in ids for _ in "AB"], "table": list("AB") * 20})
-    split = tiles.assign_split(frame, test_fraction=0.1, min_test_pairs=2, seed=5, holdout_tables=["B"])
+    frame = pd.DataFrame(
+        {
+            "tile_id": [f"{p}/{t}/0_0" for p in ids for t in "AB"],
+            "pair": [p for p in ids for _ in "AB"],
+            "table": list("AB") * 20,
+        }
+    )
+    split = tiles.assign_split(
+        frame, test_fraction=0.1, min_test_pairs=2, seed=5, holdout_tables=["B"]
+    )
     assert set(split.loc[split["table"] == "B", "split"]) == {"test", "unused"}
     assert not ((split["table"] == "B") & (split["split"] == "train")).any()
     tile_split = tiles.assign_split(frame, by="tile", test_fraction=0.25, seed=1)
-    again = tiles.assign_split(frame.sample(frac=1.0, random_state=0), by="tile", test_fraction=0.25, seed=1)
-    assert tile_split.set_index("tile_id")["split"].equals(again.set_index("tile_id")["split"].loc[tile_split["tile_id"]])
+    again = tiles.assign_split(
+        frame.sample(frac=1.0, random_state=0), by="tile", test_fraction=0.25, seed=1
+    )
+    assert tile_split.set_index("tile_id")["split"].equals(
+        again.set_index("tile_id")["split"].loc[tile_split["tile_id"]]
+    )
 
 
 def test_evaluation_tiles_cover_every_table_and_alternate_pairs():
-    rows = [{"tile_id": f"{p}/{t}/{k}", "pair": p, "table": t, "split": "test"}
-            for p in ("pA", "pB") for t in ("T1", "T2", "T3") for k in range(4)]
+    rows = [
+        {"tile_id": f"{p}/{t}/{k}", "pair": p, "table": t, "split": "test"}
+        for p in ("pA", "pB")
+        for t in ("T1", "T2", "T3")
+        for k in range(4)
+    ]
     rows += [{"tile_id": "pC/T1/0", "pair": "pC", "table": "T1", "split": "train"}]
     index = pd.DataFrame(rows)
     assert len(tiles.evaluation_tiles(index)) == 24  # all test tiles, no train tile
@@ -149,6 +174,8 @@ def test_split_draws_test_pairs_from_the_full_pair_list():
     ids = [f"p{i}" for i in range(6)]
     expected = set(tiles.test_pairs(ids, test_fraction=0.1, min_test_pairs=2, seed=0))
     present = [p for p in ids if p != sorted(expected)[0]]  # one test pair yielded no tile
-    frame = pd.DataFrame({"tile_id": [f"{p}/A/0_0" for p in present], "pair": present, "table": "A"})
+    frame = pd.DataFrame(
+        {"tile_id": [f"{p}/A/0_0" for p in present], "pair": present, "table": "A"}
+    )
     split = tiles.assign_split(frame, test_fraction=0.1, min_test_pairs=2, seed=0, pair_ids=ids)
     assert set(split.loc[split["split"] == "test", "pair"]) == expected & set(present)
