@@ -31,7 +31,12 @@ from conftest import ROOT
 
 from kaguyadem import pds
 from kaguyadem.dem import read_geotiff
-from kaguyadem.stages import dem_stage, disparity_stage, synthesize_stage
+from kaguyadem.stages import (
+    dem_stage,
+    disparity_stage,
+    shift_experiment_stage,
+    synthesize_stage,
+)
 
 try:  # moving to kaguyadem.dem; kept importable from kaguyadem.stages
     from kaguyadem.dem import disparity_to_height
@@ -205,26 +210,58 @@ def test_e2e_raster_corners_are_the_label_corners(e2e_run):
     assert any("dem" in p.parts for p in checked) and any("apply" in p.parts for p in checked)
 
 
-@pytest.mark.slow
-def test_e2e_known_shift_experiment(e2e_run):
-    """An image and its copy shifted by 20 lines: the matcher finds 20 to ~1e-6 px (the
+#: (shift, scale) -> (bound on unc_std, bound on comp_std) of the known-shift experiment on
+#: the TC1 image of 07302N609E1721 (scene 2 of config/test.yaml), table SF008S_A. Measured
+#: (the e2e run and the stage, equal): unc_std 2.16e-6 / 2.33e-6 px and comp_std 0.00524 /
+#: 0.0299 px (scale 1.0 / 0.1) for the integer shift 20; unc_std 0.00465 / 0.00630 px and
+#: comp_std 0.00665 / 0.0285 px for the fractional shift 20.3.
+SHIFT_BOUNDS = {
+    (20.0, 1.0): (6.5e-6, 0.0157),
+    (20.0, 0.1): (7.0e-6, 0.0897),
+    (20.3, 1.0): (0.0140, 0.0200),
+    (20.3, 0.1): (0.0189, 0.0857),
+}
+
+
+def _assert_shift_experiment(shift: pd.DataFrame) -> None:
+    """An image and its copy shifted by 20 lines: the matcher finds 20 to ~2e-6 px (the
     uncompressed copy); compression adds ~0.005 px at full DN and ~0.03 px at 1/10 DN."""
-    shift = pd.read_csv(e2e_run / "results" / "shift_experiment.csv")
-    # measured: unc_std 2.16e-6 / 2.33e-6 px (scale 1.0 / 0.1), comp_std 0.00524 / 0.0299 px
-    # for the integer shift; unc_std 0.00465 / 0.00630 px for the fractional shift 20.3
-    bounds = {
-        (20.0, 1.0): (6.5e-6, 0.0157),
-        (20.0, 0.1): (7.0e-6, 0.0897),
-        (20.3, 1.0): (0.0140, 0.0200),  # comp_std measured 0.00665
-        (20.3, 0.1): (0.0189, 0.0857),  # comp_std measured 0.0285
-    }
-    assert len(shift) == len(bounds)
+    assert len(shift) == len(SHIFT_BOUNDS)
     for _, row in shift.iterrows():
-        unc_max, comp_max = bounds[(row["shift"], row["scale"])]
+        unc_max, comp_max = SHIFT_BOUNDS[(row["shift"], row["scale"])]
         where = (row["shift"], row["scale"], row["unc_std"], row["comp_std"])
         assert row["unc_std"] < unc_max, where
         assert row["unc_std"] < row["comp_std"] < comp_max, where
+        # measured |unc_mean| at most 0.0062 px (shift 20.3), valid fraction at least 0.954
         assert abs(row["unc_mean"]) < 3 * 0.0062 and row["valid_fraction"] > 0.9, where
+
+
+def test_known_shift_experiment_stage(tmp_path):
+    syn, exp = TEST_CFG["synthetic"], TEST_CFG["shift_experiment"]
+    meta = synthesize_stage(
+        tmp_path / "scene" / "scene.json",
+        seed=syn["seed"],
+        index=2,
+        n_scenes=syn["n_pairs"],
+        shape=syn["shape"],
+        scene_kwargs=syn["scene"],
+    )
+    assert meta["pair_id"] == "07302N609E1721"  # the scene the bounds were measured on
+    frame = shift_experiment_stage(
+        images=[meta["paths"]["tc1_lbl"]],
+        csv=str(tmp_path / "shift.csv"),
+        png=str(tmp_path / "shift.png"),
+        shift=exp["shift"],
+        fractional_shift=exp["fractional_shift"],
+        scales=exp["scales"],
+        table="SF008S_A",
+    )
+    _assert_shift_experiment(frame)
+
+
+@pytest.mark.slow
+def test_e2e_known_shift_experiment(e2e_run):
+    _assert_shift_experiment(pd.read_csv(e2e_run / "results" / "shift_experiment.csv"))
 
 
 @pytest.mark.slow
