@@ -75,6 +75,13 @@ CHILD = textwrap.dedent(
 )
 
 
+def _default_sigint() -> None:
+    """``preexec_fn``: SIGINT back to its default in the child, whatever the test runner's
+    is (a shell's background job ignores SIGINT, and Python keeps an ignored SIGINT
+    ignored; the child would never see the interrupt)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _train_child(toy: dict, out: Path, block: bool, ready: Path) -> subprocess.Popen:
     args = {
         "block": block,
@@ -91,6 +98,7 @@ def _train_child(toy: dict, out: Path, block: bool, ready: Path) -> subprocess.P
         stderr=subprocess.PIPE,
         text=True,
         env=subprocess_env(),
+        preexec_fn=_default_sigint,
     )
 
 
@@ -101,15 +109,20 @@ def test_killed_training_continues_from_its_checkpoint(tmp_path):
 
     # 1. train until the first checkpoint, then SIGINT
     child = _train_child(toy, out, block=True, ready=ready)
-    deadline = time.time() + 300
-    while not ready.exists():
-        assert child.poll() is None, child.communicate()[1][-3000:]
-        assert time.time() < deadline, "no checkpoint within 300 s"
-        time.sleep(0.05)
-    partial = json.loads(ckpt.read_text())
-    assert partial["epoch"] == 1 < EPOCHS  # a partial checkpoint existed when it was killed
-    child.send_signal(signal.SIGINT)
-    _, err = child.communicate(timeout=60)
+    try:
+        deadline = time.time() + 300
+        while not ready.exists():
+            assert child.poll() is None, child.communicate()[1][-3000:]
+            assert time.time() < deadline, "no checkpoint within 300 s"
+            time.sleep(0.05)
+        partial = json.loads(ckpt.read_text())
+        assert partial["epoch"] == 1 < EPOCHS  # a partial checkpoint existed when killed
+        child.send_signal(signal.SIGINT)
+        _, err = child.communicate(timeout=60)
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
     assert child.returncode != 0 and "KeyboardInterrupt" in err, err[-2000:]
     assert not (out / "model.safetensors").exists()
 
@@ -158,6 +171,7 @@ def _start(workdir: Path) -> subprocess.Popen:
         stderr=subprocess.DEVNULL,
         env=subprocess_env(),
         start_new_session=True,
+        preexec_fn=_default_sigint,
     )
 
 
@@ -230,6 +244,7 @@ def test_interrupted_runs_recover_to_identical_outputs(e2e_run, tmp_path):
         stderr=subprocess.DEVNULL,
         env=subprocess_env(),
         start_new_session=True,
+        preexec_fn=_default_sigint,
     )
     # freeze the whole run as soon as a checkpoint exists, then kill it: the checkpoint is
     # of an unfinished training (1 of 2 epochs in config/test.yaml)
