@@ -1,4 +1,5 @@
-"""Shared fixtures: one uninterrupted end-to-end run of config/test.yaml per session."""
+"""Shared fixtures: one uninterrupted end-to-end run of config/test.yaml per session, and
+two small synthetic uncompressed TC pairs (PDS3 products) for the CLI and stage tests."""
 
 from __future__ import annotations
 
@@ -11,6 +12,13 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 TEST_CONFIG = ROOT / "config" / "test.yaml"
+
+
+def subprocess_env() -> dict[str, str]:
+    """The environment for a subprocess of a test: this checkout first on ``PYTHONPATH`` (so
+    workflow jobs import the code under test, not another install), unbuffered output."""
+    path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
+    return {**os.environ, "PYTHONPATH": path, "PYTHONUNBUFFERED": "1"}
 
 
 def snakemake_cmd(workdir: Path, *args: str, configfile: Path | None = None) -> list[str]:
@@ -30,13 +38,12 @@ def snakemake_cmd(workdir: Path, *args: str, configfile: Path | None = None) -> 
 
 
 def run_snakemake(workdir: Path, *args: str, configfile: Path | None = None, timeout: int = 1200):
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.run(
         snakemake_cmd(workdir, *args, configfile=configfile),
         capture_output=True,
         text=True,
         timeout=timeout,
-        env=env,
+        env=subprocess_env(),
     )
 
 
@@ -49,3 +56,24 @@ def e2e_run(tmp_path_factory) -> Path:
     rep = run_snakemake(work, "--cores", "1", "--report", str(work / "report.html"))
     assert rep.returncode == 0, (rep.stdout + rep.stderr)[-4000:]
     return work
+
+
+@pytest.fixture(scope="session")
+def tc_products(tmp_path_factory) -> dict[str, tuple[Path, Path]]:
+    """Two small synthetic uncompressed pairs ``{"a": (tc1_lbl, tc2_lbl), "b": ...}``."""
+    from kaguyadem import synth
+
+    root = tmp_path_factory.mktemp("products")
+    out = {}
+    for name, seed in (("a", 1), ("b", 2)):
+        pair = synth.make_pair(
+            seed,
+            (128, 128),
+            d0_px=5.5,
+            target_mean_dn=900.0,
+            incidence_deg=50.0,
+            latitude=-40.0 + 30 * seed,
+        )
+        paths = synth.write_pair(pair, root / name)
+        out[name] = (paths["tc1_lbl"], paths["tc2_lbl"])
+    return out
