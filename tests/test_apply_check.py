@@ -68,11 +68,22 @@ def test_apply_refuses_a_model_of_other_tables_and_force_overrides(compressed, t
     assert info["method"] == "unet" and info["q_table_id"] == "SF008S_A"
 
 
+def _outputs(folder):
+    """apply_stage's output paths in ``folder`` (the CLI's names)."""
+    return {
+        "disparity": str(folder / "disparity_corrected.tif"),
+        "dem": str(folder / "dem.tif"),
+        "hillshade": str(folder / "hillshade.png"),
+        "hillshade_tif": str(folder / "hillshade.tif"),
+        "info": str(folder / "info.json"),
+    }
+
+
 def test_apply_stage_check_is_the_same_without_the_cli(compressed, tmp_path):
     c1, c2 = compressed
     model = _model(tmp_path / "unet_drv", "unet", ["DRV_S050"])
     with pytest.raises(KaguyaDemError) as err:
-        apply_stage(tc1=str(c1), tc2=str(c2), model_dir=str(model), out_dir=str(tmp_path / "o"))
+        apply_stage(tc1=str(c1), tc2=str(c2), model_dir=str(model), **_outputs(tmp_path / "o"))
     assert err.value.path == str(model)
     assert "trained for table(s) DRV_S050, not SF008S_A" in err.value.problem
     assert not (tmp_path / "o").exists()
@@ -86,7 +97,7 @@ def test_apply_accepts_a_model_of_its_table_and_a_table_conditioned_one(compress
     ):
         model = _model(tmp_path / name, method, tables)
         out = tmp_path / f"out_{name}"
-        info = apply_stage(tc1=str(c1), tc2=str(c2), model_dir=str(model), out_dir=str(out))
+        info = apply_stage(tc1=str(c1), tc2=str(c2), model_dir=str(model), **_outputs(out))
         assert info["method"] == method
         for f in OUTPUTS:
             assert (out / f).is_file(), (name, f)

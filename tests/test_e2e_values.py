@@ -31,17 +31,13 @@ from conftest import ROOT
 
 from kaguyadem import pds
 from kaguyadem.dem import read_geotiff
+from kaguyadem.height import disparity_to_height
 from kaguyadem.stages import (
     dem_stage,
     disparity_stage,
     shift_experiment_stage,
     synthesize_stage,
 )
-
-try:  # moving to kaguyadem.dem; kept importable from kaguyadem.stages
-    from kaguyadem.dem import disparity_to_height
-except ImportError:
-    from kaguyadem.stages import disparity_to_height
 
 TEST_CFG = yaml.safe_load((ROOT / "config" / "test.yaml").read_text())
 

@@ -17,11 +17,7 @@ import rasterio
 
 from kaguyadem import pds, synth
 from kaguyadem.errors import KaguyaDemError
-
-try:  # the integrator moves them to kaguyadem.dem and keeps the names in kaguyadem.stages
-    from kaguyadem.dem import disparity_to_height, georef
-except ImportError:
-    from kaguyadem.stages import disparity_to_height, georef
+from kaguyadem.height import disparity_to_height, georef
 from kaguyadem.stages import dem_stage
 
 #: TC detector IFOV (rad/px) and look angle (deg), written out here on purpose: a changed
