@@ -138,31 +138,10 @@ _TYPE_DEFAULTS: dict[str, dict[str, float | None]] = {
         "fresh_brightening": 0.4,
     },
 }
-_PARAM_KEYS = (
-    "scene_type",
-    "incidence_deg",
-    "sun_azimuth_deg",
-    "target_mean_dn",
-    "relief_m",
-    "hurst",
-    "corner_m",
-    "crater_density",
-    "crater_d_min_px",
-    "crater_d_max_px",
-    "albedo_variation",
-    "albedo_texture",
-    "fresh_brightening",
-    "d0_px",
-    "moving_direction",
-    "offset_lines",
-    "offset_samples",
-    "latitude",
-    "longitude",
-    "revolution",
-    "altitude_km",
-    "oversample",
-    "psf_sigma_px",
-    "noise",
+_PARAM_KEYS: tuple[str, ...] = tuple(
+    """scene_type incidence_deg sun_azimuth_deg target_mean_dn relief_m hurst corner_m crater_density
+    crater_d_min_px crater_d_max_px albedo_variation albedo_texture fresh_brightening d0_px moving_direction offset_lines
+    offset_samples latitude longitude revolution altitude_km oversample psf_sigma_px noise""".split()
 )
 
 
