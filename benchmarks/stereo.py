@@ -1,6 +1,8 @@
 """Benchmark the kaguyadem matcher against OpenCV's StereoSGBM / StereoBM (and Pandora).
 
-Run as ``.venv/bin/python benchmarks/stereo.py [--size H W] [--quick] [--threads N]``.
+Run as ``.venv/bin/python benchmarks/stereo.py [--size H W] [--quick] [--threads N]``;
+``--bands`` prints only the per-|grad d| and per-DN table of :func:`band_table` (rendered
+dark and bright mare and highland, with and without noise).
 Prints ONE table: per test case and method the error SD, RMS, median and 99th percentile of
 |error|, the invalid share, wall seconds and Mpix/s. Cases (all in one run):
 
@@ -235,15 +237,86 @@ def run_case(
     return rows
 
 
+#: the scenes of ``--bands``: (name, seed, shape, make_pair keywords)
+BAND_SCENES = (
+    ("mare DN 200", 11, (768, 768), {"scene_type": "mare", "target_mean_dn": 200.0}),
+    ("highland DN 200", 12, (768, 768), {"scene_type": "highland", "target_mean_dn": 200.0}),
+    ("mare DN 1500", 3, (512, 512), {"scene_type": "mare", "target_mean_dn": 1500.0}),
+    ("highland DN 1500", 4, (512, 512), {"scene_type": "highland", "target_mean_dn": 1500.0}),
+)
+GRAD_BANDS = (0.0, 0.02, 0.05, 0.1, 0.2, math.inf)
+DN_BANDS = (0.0, 150.0, 250.0, 400.0, 800.0, math.inf)
+
+
+def _band_row(
+    label: str, m: np.ndarray, e: np.ndarray, e0: np.ndarray, en: np.ndarray, sig: np.ndarray
+) -> None:
+    v = m & np.isfinite(e) & np.isfinite(en)
+    if m.sum() < 100 or v.sum() < 10:
+        return
+
+    def rms(a: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(a[v].astype(np.float64) ** 2)))
+
+    within = float(np.mean(np.abs(en[v]) < 2 * sig[v]))
+    print(
+        f"{label:<19} {int(m.sum()):7d} {np.isfinite(e[m]).mean():6.3f} {rms(e):7.4f} "
+        f"{rms(e0):8.4f} {rms(en):9.4f} {rms(sig):7.4f} {within:6.3f}"
+    )
+
+
+def band_table(threads: int) -> None:
+    """Per |grad d| and DN band on rendered scenes, each matched with and without noise.
+
+    Dark scenes at incidence 45 deg, bright ones at 60 deg. Columns: valid fraction of the
+    pixels with a truth, RMS(d - truth) with noise and without (the noise-free error is the
+    matcher's model + resolution error), RMS(d - d_noise-free) (the noise-induced error),
+    RMS sigma_px and the share of |d - d_noise-free| < 2 sigma_px. DN band: 15 x 15 mean.
+    """
+    from kaguyadem import synth
+
+    for name, seed, shape, kw in BAND_SCENES:
+        inc = 45.0 if kw["target_mean_dn"] < 500 else 60.0
+        pair = synth.make_pair(seed, shape, incidence_deg=inc, **kw)
+        clean = synth.make_pair(seed, shape, incidence_deg=inc, noise=False, **kw)
+        res = stereo.match_pair(pair.tc1_dn, pair.tc2_dn, threads=threads)
+        res0 = stereo.match_pair(clean.tc1_dn, clean.tc2_dn, threads=threads)
+        t = pair.disparity_px
+        gy, gx = np.gradient(t.astype(np.float64))
+        grad = np.hypot(gy, gx)
+        mean_dn = cv2.blur(pair.tc1_dn, (15, 15))
+        region = _region(t.shape, t, int(math.ceil(pair.d0_px)) + 8)
+        e, e0 = res.disparity_px - t, res0.disparity_px - t
+        en, sig = res.disparity_px - res0.disparity_px, res.sigma_px
+        print(f"\n{name} ({shape[0]}x{shape[1]}, incidence {inc:g}): rejected {res.rejected}")
+        print(
+            f"{'band':<19} {'pixels':>7} {'valid':>6} {'RMS e':>7} {'RMS e nf':>8} "
+            f"{'RMS noise':>9} {'RMS sig':>7} {'<2sig':>6}"
+        )
+
+        arrays = (e, e0, en, sig)
+        _band_row("all", region, *arrays)
+        for lo, hi in zip(GRAD_BANDS[:-1], GRAD_BANDS[1:], strict=True):
+            _band_row(f"|grad d| {lo:g}-{hi:g}", region & (grad >= lo) & (grad < hi), *arrays)
+        for lo, hi in zip(DN_BANDS[:-1], DN_BANDS[1:], strict=True):
+            _band_row(f"DN {lo:g}-{hi:g}", region & (mean_dn >= lo) & (mean_dn < hi), *arrays)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, nargs=2, default=(3208, 4656), metavar=("H", "W"))
     parser.add_argument("--synth-size", type=int, nargs=2, default=(1024, 1024), metavar=("H", "W"))
     parser.add_argument("--quick", action="store_true", help="1024x1024 images, 512x512 synth")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument(
+        "--bands", action="store_true", help="only the per-band table on rendered scenes"
+    )
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads))
     cv2.setNumThreads(args.threads)
+    if args.bands:
+        band_table(args.threads)
+        return
     h, w = (1024, 1024) if args.quick else tuple(args.size)
     sh, sw = (512, 512) if args.quick else tuple(args.synth_size)
     s = 97
