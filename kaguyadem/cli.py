@@ -57,6 +57,7 @@ def _cmd_match(args: argparse.Namespace) -> None:
         args.tc2,
         disparity=str(out / "disparity.tif"),
         quality=str(out / "quality.tif"),
+        sigma=str(out / "sigma.tif"),
         info=str(out / "info.json"),
         preview=str(out / "preview.png"),
         stereo=_load_yaml(args.params) if args.params else {},

@@ -19,9 +19,12 @@ def disparity_stage(
     quality: str,
     info: str,
     preview: str,
+    sigma: str | None = None,
     stereo: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Match a TC1/TC2 pair; write disparity and quality GeoTIFFs, info JSON and a preview."""
+    """Match a TC1/TC2 pair; write disparity, quality (ZNCC) and ``sigma`` (the predicted
+    1-sigma precision, px) GeoTIFFs, info JSON (with the rejected pixels by reason) and a
+    preview."""
     from .. import pds, plots
     from ..dem import write_geotiff
     from ..height import georef
@@ -41,6 +44,8 @@ def disparity_stage(
     ref = georef(l1, disp.shape)
     write_geotiff(disparity, disp, **ref, tags={"units": "px", "convention": "tc1[y]=tc2[y-d]"})
     write_geotiff(quality, result.quality.astype(np.float32), **ref)
+    if sigma:
+        write_geotiff(sigma, np.asarray(result.sigma_px, np.float32), **ref, tags={"units": "px"})
     plots.disparity_preview(
         preview,
         dn1,

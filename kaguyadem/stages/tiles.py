@@ -26,6 +26,7 @@ def tile_stage(
     truth_disparity: str | None = None,
     table_file: str | None = None,
     quality: str | None = None,
+    sigma_px: str | None = None,
     disp_dq: str | None = None,
     tc1_dq: str | None = None,
     tc2_dq: str | None = None,
@@ -33,7 +34,7 @@ def tile_stage(
     """Cut a (pair, table) into rectified tiles; write the shard and its summary JSON.
 
     Optional planes stored in the shard when given: the compressed pair's matcher
-    ``quality``, and the ``dequant`` rule's disparity ``disp_dq`` and dequantized images
+    ``quality`` and ``sigma_px``, and the ``dequant`` rule's disparity ``disp_dq`` and dequantized images
     ``tc1_dq`` (TC1 geometry) / ``tc2_dq`` (TC2 geometry, rectified here like TC2).
     """
     from .. import jpeg, pds, tiles
@@ -46,7 +47,13 @@ def tile_stage(
     if table is None:
         raise ImageError("tile needs a compressed product (Q_TABLE_ID is N/A)", tc1)
     pair = Path(shard).parent.name
-    optional = {"quality": quality, "disp_dq": disp_dq, "tc1_dq": tc1_dq, "tc2_dq": tc2_dq}
+    optional = {
+        "quality": quality,
+        "sigma_px": sigma_px,
+        "disp_dq": disp_dq,
+        "tc1_dq": tc1_dq,
+        "tc2_dq": tc2_dq,
+    }
     extra = {k: read_raster(v) for k, v in optional.items() if v}
     arrays, info = tiles.make_tiles(
         dn1,

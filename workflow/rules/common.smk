@@ -154,9 +154,8 @@ def tile_inputs(wildcards):
         "disp_u": disparity_file(wildcards.pair, "uncompressed"),
         **truth_inputs(wildcards),
     }
-    inputs["quality"] = disparity_file(wildcards.pair, wildcards.table).replace(
-        "disparity.tif", "quality.tif"
-    )
+    folder = f"results/disparity/{wildcards.pair}/{wildcards.table}"
+    inputs.update(quality=f"{folder}/quality.tif", sigma_px=f"{folder}/sigma.tif")
     if DEQUANT:
         base = f"results/dequant/{wildcards.pair}/{wildcards.table}"
         inputs.update(

@@ -8,6 +8,7 @@ rule disparity:
     output:
         disparity="results/disparity/{pair}/{variant}/disparity.tif",
         quality="results/disparity/{pair}/{variant}/quality.tif",
+        sigma="results/disparity/{pair}/{variant}/sigma.tif",
         info="results/disparity/{pair}/{variant}/info.json",
         preview="results/disparity/{pair}/{variant}/preview.jpg",
     params:

@@ -14,5 +14,6 @@ if "snakemake" in globals():
         quality=sm.output.quality,
         info=sm.output.info,
         preview=sm.output.preview,
+        sigma=sm.output.sigma,
         stereo=sm.params.stereo,
     )

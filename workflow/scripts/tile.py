@@ -13,6 +13,7 @@ if "snakemake" in globals():
         disp_c=sm.input.disp_c,
         disp_u=sm.input.disp_u,
         quality=sm.input.get("quality"),
+        sigma_px=sm.input.get("sigma_px"),
         disp_dq=sm.input.get("disp_dq"),
         tc1_dq=sm.input.get("tc1_dq"),
         tc2_dq=sm.input.get("tc2_dq"),
