@@ -53,7 +53,11 @@ COLUMNS = [
     "offset",
 ]
 TRUE_COLUMNS = ["n_true_pixels", "err_true_mean_px", "err_true_sd_px"]
-BAND_ORDER = ["<155", "155-388", "388-776", ">=776"]
+BAND_ORDER = ["<388", "<155", "155-388", "388-776", ">=776"]
+#: The dark band of the headline numbers (tile mean DN < 388: the paper's test pairs have
+#: ~200 DN) and the DN bands it pools.
+DARK_BAND = "<388"
+DARK_BANDS = ("<155", "155-388")
 _SUMS = ("n", "se", "se2", "sem", "sem2", "sx", "sy", "sxx", "syy", "sxy", "nt", "st", "st2")
 
 
@@ -285,10 +289,16 @@ def evaluate(
     def rows_for(levels: Sequence[str]) -> list[dict[str, Any]]:
         grouped: dict[tuple, dict[str, float]] = {}
         for (m, pair, table, band), s in acc.items():
+            if "dark" in levels:
+                if band not in DARK_BANDS:
+                    continue
+                band_key = DARK_BAND
+            else:
+                band_key = band if "band" in levels else "all"
             key = (
                 m,
                 pair if "pair" in levels else "all",
-                band if "band" in levels else "all",
+                band_key,
                 table if "table" in levels else "all",
             )
             _add(grouped, key, s)
@@ -302,7 +312,11 @@ def evaluate(
 
     cols = COLUMNS + (TRUE_COLUMNS if has_truth else [])
     per_pair = _frame(rows_for(["pair"]) + rows_for(["pair", "table"]), cols, methods)
-    overall = _frame(rows_for([]) + rows_for(["band"]) + rows_for(["table"]), cols, methods)
+    overall = _frame(
+        rows_for([]) + rows_for(["dark"]) + rows_for(["band"]) + rows_for(["table"]),
+        cols,
+        methods,
+    )
     return per_pair, overall
 
 

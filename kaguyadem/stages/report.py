@@ -25,13 +25,19 @@ def report_stage(*, results_dir: str, summary: str) -> str:
 
     res = Path(results_dir)
     parts = ["# kaguya-dem run summary\n"]
+    overall = pd.read_csv(res / "metrics" / "overall.csv")
+    per_pair = pd.read_csv(res / "metrics" / "per_pair.csv")
     pairs = pd.read_csv(res / "pairs.csv")
+    parts.append(_headline(overall, per_pair, pairs))
     parts.append(
         f"## Pairs\n\n{len(pairs)} uncompressed stereo pairs selected "
         f"(latitude {pairs['latitude'].min():.1f}..{pairs['latitude'].max():.1f} deg, "
         f"incidence {pairs['incidence_deg'].min():.0f}..{pairs['incidence_deg'].max():.0f} deg, "
         f"mean DN {pairs['mean_dn'].min():.0f}..{pairs['mean_dn'].max():.0f}).\n"
     )
+    catalog = _catalog(res)
+    if not catalog.empty:
+        parts.append("### Synthetic catalog\n\n" + _table(catalog, list(catalog.columns), 0))
     shift = pd.read_csv(res / "shift_experiment.csv")
     cols = [
         "image",
@@ -56,7 +62,6 @@ def report_stage(*, results_dir: str, summary: str) -> str:
         f"pairs, split by {stats.get('split_by', 'pair')}); {stats.get('n_dropped', 0)} tiles "
         f"dropped for invalid pixels; residual SD {stats['residual_sd']:.4f} px.\n"
     )
-    overall = pd.read_csv(res / "metrics" / "overall.csv")
     head = overall[(overall["dn_band"] == "all") & (overall["table"] == "all")]
     keep = [
         c
@@ -156,3 +161,70 @@ def disparity_sheet_stage(
         raise KaguyaDemError(f"{len(disparities)} disparity files for {len(variants)} variants")
     maps = ((str(v), read_geotiff(p)[0]) for v, p in zip(variants, disparities, strict=True))
     return disparity_sheet(sheet, maps, title=title)
+
+
+def _cut_table(overall: pd.DataFrame, band: str) -> pd.DataFrame:
+    """Per method on the test tiles of ``band``: remaining error SD, its cut against no
+    correction, r, R^2 and slope of predicted against actual residual."""
+    rows = overall[(overall["dn_band"] == band) & (overall["table"] == "all")]
+    if rows.empty:
+        return rows
+    base = rows.loc[rows["method"] == "none", "err_sd_px"]
+    sd0 = float(base.iloc[0]) if len(base) else float("nan")
+    out = rows[["method", "n_pixels", "err_sd_px", "err_sd_m", "r", "r2", "slope"]].copy()
+    out.insert(3, "sd_cut_pct", 100.0 * (1.0 - out["err_sd_px"] / sd0))
+    return out.reset_index(drop=True)
+
+
+def _headline(overall: pd.DataFrame, per_pair: pd.DataFrame, pairs: pd.DataFrame) -> str:
+    """The correction's effect first: on the dark test tiles, on all, and per test pair
+    (the paper's Table III: SD of d_c - d_u before and of the corrected disparity after)."""
+    from ..evaluate import DARK_BAND
+
+    text = [
+        "## The correction (test split)\n",
+        "Remaining disparity error SD (px and m) of d_c - r_hat against d_u; `sd_cut_pct` "
+        "against no correction (`none`); r, R^2 and slope of predicted against actual "
+        "residual.\n",
+    ]
+    dark = _cut_table(overall, DARK_BAND)
+    if not dark.empty:
+        text.append(
+            f"### Dark test tiles (mean DN {DARK_BAND})\n\n" + _table(dark, list(dark.columns), 4)
+        )
+    every = _cut_table(overall, "all")
+    text.append("### All test tiles\n\n" + _table(every, list(every.columns), 4))
+    pp = per_pair[(per_pair["table"] == "all") & (per_pair["dn_band"] == "all")]
+    if not pp.empty:
+        wide = pp.pivot_table(index="pair", columns="method", values="err_sd_px")
+        dn = pairs.set_index("pair_id")["mean_dn"]
+        table3 = pd.DataFrame({"pair": wide.index, "mean_dn": dn.reindex(wide.index).to_numpy()})
+        for m in wide.columns:
+            table3[f"sd_{m}_px"] = wide[m].to_numpy()
+        text.append(
+            "### Per test pair (paper Table III: SD before = `sd_none_px`, after = each method)\n\n"
+            + _table(table3, list(table3.columns), 4)
+        )
+    return "\n".join(text)
+
+
+def _catalog(res: Path) -> pd.DataFrame:
+    """The synthetic scenes of the run: terrain type, mean DN, incidence, moving direction."""
+    import pandas as pd
+
+    rows = []
+    for path in sorted((res / "synthetic").glob("*/scene.json")):
+        scene = json.loads(path.read_text())
+        p = scene.get("params", {})
+        rows.append(
+            {
+                "scene": path.parent.name,
+                "pair": scene.get("pair_id", ""),
+                "class": p.get("catalog_class", p.get("scene_type", "")),
+                "terrain": p.get("scene_type", ""),
+                "mean_dn": p.get("target_mean_dn", float("nan")),
+                "incidence_deg": p.get("incidence_deg", float("nan")),
+                "moving_direction": scene.get("moving_direction", p.get("moving_direction")),
+            }
+        )
+    return pd.DataFrame(rows)
