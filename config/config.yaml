@@ -121,5 +121,7 @@ dem:
   methods: [lpf, unet, unet_tablecond]
 
 apply:
-  model: unet_tablecond
+  model: unet_tablecond  # a learned method of this run, or dequant (no model needed)
   pairs: []              # list of {name, tc1, tc2}; empty: the demo's own first test pair
+  force: false           # accept a model trained for other tables
+  estimate_table: true   # a Q_TABLE_ID the registry lacks is estimated from the images

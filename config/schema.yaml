@@ -138,6 +138,7 @@ properties:
     properties:
       model: {type: string, default: unet_tablecond}
       force: {type: boolean, default: false}
+      estimate_table: {type: boolean, default: true}
       pairs:
         type: array
         items:

@@ -110,6 +110,7 @@ def _cmd_apply(args: argparse.Namespace) -> None:
         method=args.method,
         model_dir=args.model,
         prior=args.prior,
+        estimate_table=not args.no_estimate,
         disparity=str(out / "disparity_corrected.tif"),
         dem=str(out / "dem.tif"),
         hillshade=str(out / "hillshade.png"),
@@ -238,6 +239,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="dequant: the training-free correction (no model needed)",
     )
     p.add_argument("--prior", default=None, help="dequant: a fitted prior JSON of the table")
+    p.add_argument(
+        "--no-estimate",
+        action="store_true",
+        help="refuse a Q_TABLE_ID the registry lacks instead of estimating it from the images",
+    )
     p.add_argument("--out", required=True)
     p.add_argument("--force", action="store_true", help="accept a model trained for another table")
     p.add_argument("--table-file", default=None)

@@ -353,7 +353,7 @@ def predict_scene_residual(
     tc1_dn: np.ndarray,
     tc2r_dn: np.ndarray,
     disparity_px: np.ndarray,
-    table: str | None,
+    table: str | np.ndarray | None,
     stats: str | os.PathLike | Mapping[str, Any],
     infer_config: Mapping[str, Any] | None = None,
     planes: Mapping[str, np.ndarray] | None = None,
@@ -363,7 +363,8 @@ def predict_scene_residual(
     ``infer_config`` holds the workflow's ``infer`` options: ``device``, ``tile``,
     ``overlap``, ``batch`` and the model's own prediction options (e.g. the diffusion
     sampler's ``n_samples`` and ``steps``); the tile-evaluation keys (``max_tiles``) are
-    ignored. ``table`` is the registry name of the pair's quantization table; ``planes`` the
+    ignored. ``table`` is the pair's quantization table (registry name or 8x8 array);
+    ``planes`` the
     extra scene planes of :func:`predict_scene`.
     """
     from . import jpeg
@@ -374,7 +375,12 @@ def predict_scene_residual(
     tile = int(cfg.pop("tile", 256))
     overlap = int(cfg.pop("overlap", 64))
     batch = int(cfg.pop("batch", 4))
-    table_q = jpeg.table(table) if table else None
+    if table is None:
+        table_q = None
+    elif isinstance(table, str):
+        table_q = jpeg.table(table)
+    else:
+        table_q = np.asarray(table)
     return predict_scene(
         method_or_model,
         tc1_dn,

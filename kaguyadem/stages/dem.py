@@ -206,6 +206,7 @@ def apply_stage(
     stereo: Mapping[str, Any] | None = None,
     table_file: str | None = None,
     infer_config: Mapping[str, Any] | None = None,
+    estimate_table: bool = True,
 ) -> dict[str, Any]:
     """Correct a compressed TC pair and write the corrected disparity (``disparity``), the
     DEM (``dem``), a hillshade figure (``hillshade``; ``hillshade_tif`` the same as a
@@ -215,6 +216,10 @@ def apply_stage(
     workflow's fitted prior of the table; the Laplacian prior when None or fitted for another
     table) and rematched. Otherwise ``model_dir`` is a trained model folder (``method``
     defaults to its method), refused for a table it was not trained on unless ``force``.
+
+    A ``Q_TABLE_ID`` that the registry does not hold is estimated from both images
+    (:func:`kaguyadem.qtable_estimate.resolve_table`; said in the log and ``info``), unless
+    ``estimate_table`` is False.
     """
     from .. import jpeg, pds, tiles
     from ..dem import plot_hillshades, write_geotiff
@@ -230,7 +235,7 @@ def apply_stage(
             "apply needs a compressed product (Q_TABLE_ID is N/A): nothing to correct", tc1
         )
     table = l1.q_table_id
-    table_q = jpeg.table(table)  # an unknown table fails here, with the known names
+    table_q, table_info = _apply_table(l1, dn1, dn2, estimate_table)
     if method != "dequant":
         if not model_dir:
             raise KaguyaDemError(f"apply with method {method!r} needs a model folder", tc1)
@@ -253,7 +258,7 @@ def apply_stage(
 
         stats = meta.get("stats") or json.loads((Path(model_dir) / "stats.json").read_text())
         tc2r = tiles.rectify(dn2, disp)
-        pred = predict_scene_residual(model, dn1, tc2r, disp, table, stats, infer_config)
+        pred = predict_scene_residual(model, dn1, tc2r, disp, table_q, stats, infer_config)
         residual = pred["residual_px"]
         extra_info = {"model": str(model_dir)}
     corrected = disp - np.where(np.isfinite(residual), residual, 0.0)
@@ -284,6 +289,7 @@ def apply_stage(
         "tc1": str(tc1),
         "tc2": str(tc2),
         "q_table_id": table,
+        "table": table_info,
         "method": method,
         **extra_info,
         "valid_fraction": float(np.isfinite(corrected).mean()),
@@ -293,6 +299,24 @@ def apply_stage(
     }
     atomic.write_json(info, summary)
     return summary
+
+
+def _apply_table(
+    label: Any, dn1: np.ndarray, dn2: np.ndarray, estimate: bool
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """The pair's 8x8 table: the registered one of its ``Q_TABLE_ID``, else estimated."""
+    import logging
+
+    from .. import jpeg
+    from ..qtable_estimate import resolve_table
+
+    table, info = resolve_table(label, dn1, dn2, allow_estimate=estimate)
+    if isinstance(table, str):
+        return jpeg.table(table), info
+    logging.getLogger(__name__).warning("%s: %s", label.path, info.get("message", "estimated"))
+    return np.asarray(table, np.float64), {
+        k: v for k, v in info.items() if isinstance(v, (str, int, float, bool, list, dict))
+    }
 
 
 def _apply_model(model_dir: str, table: str, force: bool) -> tuple[Any, dict[str, Any]]:

@@ -127,6 +127,7 @@ rule apply_pair:
             else None
         ),
         force=config["apply"]["force"],
+        estimate_table=config["apply"]["estimate_table"],
         stereo=config["stereo"],
         table_file=config["compression"]["table_file"],
         infer=infer_options(config["apply"]["model"], scene=True),

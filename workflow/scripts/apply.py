@@ -20,6 +20,7 @@ if "snakemake" in globals():
         hillshade_tif=sm.output.hillshade_tif,
         info=sm.output.info,
         force=sm.params.force,
+        estimate_table=sm.params.estimate_table,
         stereo=sm.params.stereo,
         table_file=sm.params.table_file,
         infer_config=sm.params.infer,
