@@ -179,6 +179,8 @@ def _cut_table(overall: pd.DataFrame, band: str) -> pd.DataFrame:
 def _headline(overall: pd.DataFrame, per_pair: pd.DataFrame, pairs: pd.DataFrame) -> str:
     """The correction's effect first: on the dark test tiles, on all, and per test pair
     (the paper's Table III: SD of d_c - d_u before and of the corrected disparity after)."""
+    import pandas as pd
+
     from ..evaluate import DARK_BAND
 
     text = [
@@ -197,9 +199,11 @@ def _headline(overall: pd.DataFrame, per_pair: pd.DataFrame, pairs: pd.DataFrame
     pp = per_pair[(per_pair["table"] == "all") & (per_pair["dn_band"] == "all")]
     if not pp.empty:
         wide = pp.pivot_table(index="pair", columns="method", values="err_sd_px")
-        dn = pairs.set_index("pair_id")["mean_dn"]
-        table3 = pd.DataFrame({"pair": wide.index, "mean_dn": dn.reindex(wide.index).to_numpy()})
-        for m in wide.columns:
+        dn = pairs.set_index("pair_id")["mean_dn"].reindex(wide.index)
+        table3 = pd.DataFrame(
+            {"pair": wide.index, "mean_dn": dn.round().astype("Int64").to_numpy()}
+        )
+        for m in dict.fromkeys(pp["method"]):  # the run's method order
             table3[f"sd_{m}_px"] = wide[m].to_numpy()
         text.append(
             "### Per test pair (paper Table III: SD before = `sd_none_px`, after = each method)\n\n"
