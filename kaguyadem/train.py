@@ -18,7 +18,10 @@ Validation: the tiles of the ``val`` split (whole pairs held out by
 held-out part of the TRAIN split (:func:`kaguyadem.models.tiledata.split_train_val`); never
 the test split. Every epoch logs the validation loss, the correlation ``val_r`` of
 prediction and target and the slope of the prediction regressed on the target
-(``val_slope``; 0 for a model collapsed to zero, R^2 for a calibrated one).
+(``val_slope``; 0 for a model collapsed to zero, r^2 for a calibrated one). ``model.json``
+flags ``slope_at_least_0_5`` (the issue's criterion; a calibrated model meets it only with
+r >= 0.71) and ``collapsed`` (slope below r^2 / 2: shrunk to less than half the calibrated
+amplitude; also logged as a warning).
 
 Target hygiene: the loss averages over the clean pixels only (``loss_mask``:
 :func:`kaguyadem.tiles.clean_mask` with ``clean_max_mad`` and ``clean_min_quality``); the

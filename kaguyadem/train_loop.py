@@ -547,7 +547,11 @@ def finish(
         plot_loss(out / "loss.png", frame, title=loop.method)
     final_state = loop.ema.state_with(loop.model) if loop.ema is not None else None
     last = state.log_rows[-1] if state.log_rows else {}
-    slope = state.val.get("slope")
+    slope, r = state.val.get("slope"), state.val.get("r")
+    # a calibrated predictor (E[target | prediction] = prediction) has slope = r^2 < 1: the
+    # issue's "slope >= 0.5" needs r >= 0.71; "collapsed" = less than half the calibrated
+    # amplitude (shrunk towards zero)
+    finite = slope is not None and r is not None and np.isfinite(slope) and np.isfinite(r)
     info = {
         "epoch": state.epoch,
         "stats": dict(stats),
@@ -569,14 +573,18 @@ def finish(
             "train_loss": last.get("train_loss"),
             "val_loss": last.get("val_loss"),
             "val": state.val,
-            "collapsed": bool(slope is not None and np.isfinite(slope) and slope < 0.5),
+            "slope_at_least_0_5": bool(finite and slope >= 0.5),
+            "collapsed": bool(finite and slope < 0.5 * r * r),
             "images_per_s": last.get("images_per_s"),
         },
     }
     st_path, js_path = save_model(out, loop.model, info, final_state)
     if info["train"]["collapsed"]:
         log.warning(
-            "%s: validation slope %.2f < 0.5 (prediction shrunk towards zero)", js_path, slope
+            "%s: validation slope %.3f < r^2 / 2 = %.3f (prediction shrunk towards zero)",
+            js_path,
+            slope,
+            0.5 * r * r,
         )
     return TrainResult(
         out_dir=out,

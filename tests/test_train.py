@@ -308,7 +308,8 @@ def test_validation_on_a_held_out_val_pair_with_metrics(toy, tmp_path):
     val = meta["train"]["val"]
     assert set(val) == {"loss", "r", "r2", "slope", "slope_target_on_pred"}
     assert np.isfinite(val["r"]) and np.isfinite(val["slope"])
-    assert meta["train"]["collapsed"] == (val["slope"] < 0.5)
+    assert meta["train"]["slope_at_least_0_5"] == (val["slope"] >= 0.5)
+    assert meta["train"]["collapsed"] == (val["slope"] < 0.5 * val["r"] ** 2)
     assert np.isfinite(res.log["val_r"].iloc[-1])
 
 
