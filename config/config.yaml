@@ -38,9 +38,12 @@ compression:
 # The training-free `dequant` correction (rule dequant): each compressed image dequantized in
 # its own 8x8 grid with a coefficient prior, then the pair rematched.
 dequant:
-  prior: fitted          # "fitted" on the training pairs' uncompressed images, or "laplace"
-  n_activity_classes: 4  # block-activity classes of the prior
-  max_prior_pairs: 8     # training pairs used to fit each table's prior
+  # "laplace": per image and frequency, fitted to the compressed image itself (measured as
+  # good as "fitted" on the training pairs' uncompressed images: docs/dequant.md)
+  prior: laplace
+  n_activity_classes: 1  # block-activity classes of the prior
+  max_prior_pairs: 8     # training pairs used to fit each table's prior ("fitted")
+  n_samples: 0           # > 0: Monte Carlo posterior mean of 2 n matches (slower, see docs)
 
 # Stage 3: stereo matching (kaguyadem.stereo.MatchParams fields).
 stereo: {}
@@ -65,30 +68,45 @@ split:
   min_test_pairs: 2      # with few pairs, still hold out at least this many
   seed: 0
   holdout_tables: [DRV_S056]  # never seen in training: scored on the test pairs (generalisation)
+  val_pairs: 1           # training pairs kept for validation (the trainer never trains on them)
 
-# Stage 5: learning the residual.
-methods: [none, lpf, dequant, unet, unet_tablecond, diffusion, stereonet]
+# Stage 5: learning the residual. The demo runs the methods that work on a CPU budget;
+# diffusion and stereonet (the paper's Palette and IGEV++ baselines) are in config/paper.yaml.
+methods: [none, lpf, dequant, unet, unet_tablecond]
 
 train:
   device: auto           # auto (CUDA when available) | cpu | cuda
   # Per method: epochs, batch, lr, crop, time_budget_min (stop after N minutes: keeps the demo
   # fast on a CPU; set null on a GPU to train all epochs), model: {constructor options}.
+  # The U-Nets start from the physics: the 8x8 grid phases of both images, the line gradient,
+  # the image difference, the matcher's quality and sigma, and the dequant planes; with
+  # base: disp_dq they predict what is left after dequant (an untrained model equals it).
   unet:
     epochs: 200
     batch: 16
-    lr: 0.002
+    lr: 0.006
     warmup_steps: 20
     crop: 64               # small crops: more gradient steps in the CPU budget (tiles are 256)
+    crops_per_tile: 4
+    max_val_tiles: 8
     time_budget_min: 0.5
-    model: {channels: [16, 32, 64, 128]}
+    model:
+      channels: [16, 32, 64, 128]
+      aux: [phase1_y, phase1_x, phase2_y, grad_y, diff, quality, sigma, tc1_dq, tc2r_dq, disp_dq]
+      base: disp_dq
   unet_tablecond:
     epochs: 200
     batch: 16
-    lr: 0.002
+    lr: 0.006
     warmup_steps: 20
     crop: 64
+    crops_per_tile: 4
+    max_val_tiles: 8
     time_budget_min: 0.5
-    model: {channels: [16, 32, 64, 128]}
+    model:
+      channels: [16, 32, 64, 128]
+      aux: [phase1_y, phase1_x, phase2_y, grad_y, diff, quality, sigma, tc1_dq, tc2r_dq, disp_dq]
+      base: disp_dq
   diffusion:
     epochs: 40
     batch: 8
@@ -118,7 +136,7 @@ infer:
 # Stage 6: DEMs for the test pairs, and the `apply` path.
 dem:
   tables: [SF008S_A]     # tables whose compressed test pairs get full-scene DEMs
-  methods: [lpf, unet, unet_tablecond]
+  methods: [lpf, dequant, unet, unet_tablecond]
 
 apply:
   model: unet_tablecond  # a learned method of this run, or dequant (no model needed)

@@ -93,6 +93,7 @@ properties:
       min_test_pairs: {type: integer, minimum: 1, default: 2}
       seed: {type: integer, default: 0}
       holdout_tables: {type: array, items: {type: string}, default: []}
+      val_pairs: {type: integer, minimum: 0, default: 0}
     default: {}
   methods:
     type: array
@@ -124,6 +125,7 @@ properties:
       prior: {type: string, enum: [fitted, laplace], default: fitted}
       n_activity_classes: {type: integer, minimum: 1, maximum: 16, default: 4}
       max_prior_pairs: {type: integer, minimum: 1, default: 8}
+      n_samples: {type: integer, minimum: 0, default: 0}
     default: {}
   dem:
     type: object

@@ -68,6 +68,12 @@ def _extra_planes(methods: Sequence[str]) -> tuple[str, ...]:
 
 def _non_learned(method: str, arrays: Mapping[str, np.ndarray], k: int) -> np.ndarray:
     """Residual (px) of a non-learned method on tile ``k`` of a shard's arrays."""
+    missing = [p for p in INPUTS.get(method, ()) if p not in arrays]
+    if missing:
+        raise KaguyaDemError(
+            f"{method} needs the tile plane(s) {', '.join(missing)}, which the shards lack "
+            "(rerun the tile stage with the method in the run)"
+        )
     extra = {p: arrays[p][k] for p in INPUTS.get(method, ())}
     return predict_residual_px(method, arrays["disp_c"][k], **extra)
 

@@ -32,6 +32,7 @@ from .models import NON_LEARNED, predict_residual_px
 from .models.base import ResidualModel
 from .models.features import feature_halo_px, make_inputs, residual_to_px, table_features
 from .models.tiledata import ShardCache, read_index, read_stats
+from .tiles import OPTIONAL_ARRAYS
 
 PRED_FORMAT = "kaguyadem-tile-predictions-1"
 
@@ -112,7 +113,9 @@ def predict_tiles(
     rows: list[pd.DataFrame] = []
     bar = tqdm(total=len(tiles), desc=f"predict {method}", disable=not progress, leave=False)
     for shard, group in tiles.groupby("shard", sort=True):
-        arrays = cache.get(str(shard), ("tc1", "tc2r", "disp_c", "mask", *_planes(model)))
+        arrays = cache.get(
+            str(shard), ("tc1", "tc2r", "disp_c", "mask", "rows", "cols", *OPTIONAL_ARRAYS)
+        )
         ks = group["shard_index"].to_numpy().astype(int)
         res_all = np.empty((len(ks), *arrays["tc1"].shape[1:]), np.float32)
         unc_all: np.ndarray | None = None
@@ -120,10 +123,21 @@ def predict_tiles(
             kb = ks[i : i + batch]
             mask = arrays["mask"][kb].astype(bool)
             if isinstance(model, str):
+                lacking = [p for p in _planes(model) if p not in arrays]
+                if lacking:
+                    raise ConfigError(
+                        f"{model} needs the tile plane(s) {', '.join(lacking)}, which shard "
+                        f"{shard} lacks (rerun the tile stage with the method in the run)"
+                    )
                 extra = {p: arrays[p][kb] for p in _planes(model)}
                 res = predict_residual_px(model, arrays["disp_c"][kb], **extra)
                 unc = None
             else:
+                origin = (
+                    np.stack([arrays["rows"][kb], arrays["cols"][kb]], 1)
+                    if "rows" in arrays
+                    else None
+                )
                 feats = make_inputs(
                     arrays["tc1"][kb],
                     arrays["tc2r"][kb],
@@ -131,6 +145,8 @@ def predict_tiles(
                     arrays["mask"][kb],
                     st,
                     arrays["table_q"] if model.uses_table else None,
+                    origin_yx=origin,
+                    planes={n: arrays[n][kb] for n in OPTIONAL_ARRAYS if n in arrays},
                 )
                 res, unc = _predict_batch(model, feats, st, **predict_kw)
             res = np.where(mask, res, np.nan).astype(np.float32)
@@ -251,7 +267,10 @@ def predict_scene(
     batch : tiles per forward pass.
     align : tile starts are multiples of this (8: the JPEG block grid, so every tile sees the
         blocks in the phase seen in training, where crops are aligned the same way).
-    planes : extra full-scene planes a method reads (e.g. ``disp_dq`` for ``dequant``).
+    planes : extra full-scene planes in TC1 geometry: those a non-learned method reads
+        (``disp_dq`` for ``dequant``) and the optional aux planes of a learned model
+        (:data:`kaguyadem.tiles.OPTIONAL_ARRAYS`: ``quality``, ``sigma_px``, ``tc1_dq``,
+        ``tc2r_dq``, ``disp_dq``).
 
     Returns
     -------
@@ -281,6 +300,10 @@ def predict_scene(
         }
     if model.uses_table and table_q is None:
         raise ConfigError(f"method {method} needs the scene's quantization table (table_q)")
+    # optional full-scene planes the model's aux groups may read (tiles.OPTIONAL_ARRAYS)
+    scene_planes = {
+        n: v for n, v in (planes or {}).items() if n in OPTIONAL_ARRAYS and v is not None
+    }
     h, w = d.shape
     if overlap >= tile:
         raise ConfigError(f"overlap ({overlap}) must be smaller than the tile size ({tile})")
@@ -303,18 +326,30 @@ def predict_scene(
             chunks.append([b])
     bar = tqdm(total=len(boxes), desc=f"scene {method}", disable=not progress, leave=False)
     for chunk in chunks:
-        conds, masks = [], []
+        conds, masks, auxs = [], [], []
         for y0, hh, x0, ww in chunk:
             wy0, wx0 = max(0, y0 - halo), max(0, x0 - halo)
             wy1, wx1 = min(h, y0 + hh + halo), min(w, x0 + ww + halo)
             win = (slice(wy0, wy1), slice(wx0, wx1))
-            f = make_inputs(t1[win], t2[win], d[win], mask_u8[win], st, None)
+            f = make_inputs(
+                t1[win],
+                t2[win],
+                d[win],
+                mask_u8[win],
+                st,
+                None,
+                origin_yx=(wy0, wx0),
+                planes={n: np.asarray(v)[win] for n, v in scene_planes.items()},
+            )
             sy, sx = slice(y0 - wy0, y0 - wy0 + hh), slice(x0 - wx0, x0 - wx0 + ww)
             conds.append(f["cond"][:, :, sy, sx])
             masks.append(f["mask"][:, :, sy, sx])
+            auxs.append(f["aux"][:, :, sy, sx])
         feats: dict[str, Any] = {
             "cond": torch.cat(conds),
             "mask": torch.cat(masks),
+            "aux": torch.cat(auxs),
+            "aux_names": f["aux_names"],
             "table": table_features(table_q, len(chunk)) if model.uses_table else None,
         }
         res, unc = _predict_batch(model, feats, st, **predict_kw)

@@ -42,12 +42,18 @@ def infer_scene_stage(
     model: str | None = None,
     infer_config: Mapping[str, Any] | None = None,
     table_file: str | None = None,
+    quality: str | None = None,
+    sigma_px: str | None = None,
     disp_dq: str | None = None,
+    tc1_dq: str | None = None,
+    tc2_dq: str | None = None,
 ) -> None:
     """Residual map (px) of a whole compressed scene, as a GeoTIFF in TC1 geometry.
 
-    ``disp_dq``: the ``dequant`` rule's disparity of this (pair, table), for methods that read
-    it (:data:`kaguyadem.methods.INPUTS`)."""
+    Optional scene planes, as the tiles hold them: the compressed match's ``quality`` and
+    ``sigma_px``, and the ``dequant`` rule's disparity ``disp_dq`` and dequantized images
+    ``tc1_dq`` / ``tc2_dq`` (TC2 geometry, rectified here) - for ``dequant`` (which reads
+    ``disp_dq``) and for learned models with aux planes."""
     from .. import jpeg
     from ..dem import write_geotiff
     from ..height import georef
@@ -55,7 +61,20 @@ def infer_scene_stage(
 
     jpeg.set_registry_file(table_file)
     dn1, tc2r, disp, label = _scene_inputs(tc1, tc2, disparity)
-    planes = {"disp_dq": read_raster(disp_dq)} if disp_dq else None
+    planes = {
+        name: read_raster(path)
+        for name, path in (
+            ("quality", quality),
+            ("sigma_px", sigma_px),
+            ("disp_dq", disp_dq),
+            ("tc1_dq", tc1_dq),
+        )
+        if path
+    }
+    if tc2_dq:
+        from ..tiles import rectify
+
+        planes["tc2r_dq"] = rectify(read_raster(tc2_dq), disp)
     out = predict_scene_residual(
         model or method, dn1, tc2r, disp, label.q_table_id, stats, infer_config, planes
     )
@@ -258,7 +277,18 @@ def apply_stage(
 
         stats = meta.get("stats") or json.loads((Path(model_dir) / "stats.json").read_text())
         tc2r = tiles.rectify(dn2, disp)
-        pred = predict_scene_residual(model, dn1, tc2r, disp, table_q, stats, infer_config)
+        planes = {"quality": result.quality, "sigma_px": result.sigma_px}
+        aux = tuple(getattr(model, "config", {}).get("aux", ()) or ())
+        if {"tc1_dq", "tc2r_dq", "disp_dq"} & set(aux):  # a model on top of dequant
+            from ..dequant import dequant_disparity
+
+            d_dq, dq = dequant_disparity(
+                dn1, dn2, table_q, match_params=stereo, prior=_apply_prior(prior, table_q)
+            )
+            planes.update(
+                disp_dq=d_dq, tc1_dq=dq["tc1_dq_dn"], tc2r_dq=tiles.rectify(dq["tc2_dq_dn"], disp)
+            )
+        pred = predict_scene_residual(model, dn1, tc2r, disp, table_q, stats, infer_config, planes)
         residual = pred["residual_px"]
         extra_info = {"model": str(model_dir)}
     corrected = disp - np.where(np.isfinite(residual), residual, 0.0)

@@ -27,6 +27,7 @@ def dequant_prior_stage(
     kind: str = "fitted",
     n_activity_classes: int = 4,
     table_file: str | None = None,
+    dn_per_count: float | None = None,
 ) -> dict[str, Any]:
     """Write the dequantization prior of ``table`` (JSON) from uncompressed ``images``.
 
@@ -51,6 +52,7 @@ def dequant_prior_stage(
             q,
             n_activity_classes=n_activity_classes,
             table_name=table,
+            dn_per_count=dn_per_count,
         )
         fitted.meta["images"] = [str(p) for p in images]
     else:
@@ -71,11 +73,15 @@ def dequant_stage(
     tc2_dq: str,
     stereo: Mapping[str, Any] | None = None,
     table_file: str | None = None,
+    n_samples: int = 0,
+    dn_per_count: float | None = None,
 ) -> dict[str, Any]:
     """Dequantize a compressed pair with the table's prior and rematch it.
 
     Writes the disparity ``d_dq`` and its quality (TC1 geometry), the two dequantized images
-    (each in its own geometry, float32 DN) and ``info`` JSON.
+    (each in its own geometry, float32 DN) and ``info`` JSON. ``n_samples`` > 0 matches that
+    many antithetic pairs of posterior draws instead of the conditional means once
+    (:func:`kaguyadem.dequant.dequant_disparity`); ``dn_per_count`` as the compression used.
     """
     from .. import jpeg, pds
     from ..dem import write_geotiff
@@ -93,7 +99,13 @@ def dequant_stage(
         raise ImageError("dequant needs a compressed product (Q_TABLE_ID is N/A)", tc1)
     the_prior = read_prior(prior)
     disp, extra = dequant_disparity(
-        dn1, dn2, jpeg.table(l1.q_table_id), match_params=stereo, prior=the_prior
+        dn1,
+        dn2,
+        jpeg.table(l1.q_table_id),
+        match_params=stereo,
+        prior=the_prior,
+        n_samples=int(n_samples),
+        dn_per_count=dn_per_count,
     )
     valid = np.isfinite(disp)
     meta = {
@@ -101,6 +113,7 @@ def dequant_stage(
         "tc2": str(tc2),
         "q_table_id": l1.q_table_id,
         "prior": the_prior.kind,
+        "n_samples": int(n_samples),
         "valid_fraction": float(valid.mean()),
         **{k: v for k, v in extra["info"].items() if k not in ("params",)},
     }

@@ -95,7 +95,7 @@ def tile_index_stage(
     tiles_dir = Path(index).parent
     kw = {
         k: split[k]
-        for k in ("by", "test_fraction", "min_test_pairs", "seed", "holdout_tables")
+        for k in ("by", "test_fraction", "min_test_pairs", "seed", "holdout_tables", "val_pairs")
         if k in split
     }
     if pairs:

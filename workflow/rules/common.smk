@@ -154,13 +154,7 @@ def tile_inputs(wildcards):
         "disp_u": disparity_file(wildcards.pair, "uncompressed"),
         **truth_inputs(wildcards),
     }
-    folder = f"results/disparity/{wildcards.pair}/{wildcards.table}"
-    inputs.update(quality=f"{folder}/quality.tif", sigma_px=f"{folder}/sigma.tif")
-    if DEQUANT:
-        base = f"results/dequant/{wildcards.pair}/{wildcards.table}"
-        inputs.update(
-            disp_dq=f"{base}/disparity.tif", tc1_dq=f"{base}/TC1_dq.tif", tc2_dq=f"{base}/TC2_dq.tif"
-        )
+    inputs.update(scene_planes(wildcards.pair, wildcards.table))
     return inputs
 
 
@@ -187,16 +181,26 @@ def all_predictions(wildcards=None):
     return expand("results/predictions/{method}/tiles/meta.json", method=METHODS)
 
 
+def scene_planes(pair, table):
+    """The optional planes of a compressed (pair, table), as the tile stage stores them."""
+    folder = f"results/disparity/{pair}/{table}"
+    planes = {"quality": f"{folder}/quality.tif", "sigma_px": f"{folder}/sigma.tif"}
+    if DEQUANT:
+        base = f"results/dequant/{pair}/{table}"
+        planes.update(
+            disp_dq=f"{base}/disparity.tif", tc1_dq=f"{base}/TC1_dq.tif", tc2_dq=f"{base}/TC2_dq.tif"
+        )
+    return planes
+
+
 def infer_scene_inputs(wildcards):
-    inputs = {
+    return {
         **compressed_products(wildcards.pair, wildcards.table),
         "disparity": disparity_file(wildcards.pair, wildcards.table),
         "stats": "results/tiles/stats.json",
         "model": model_files(wildcards.method),
+        **scene_planes(wildcards.pair, wildcards.table),
     }
-    if DEQUANT:
-        inputs["disp_dq"] = dequant_file(wildcards.pair, wildcards.table)
-    return inputs
 
 
 def scene_residual(method, pair, table):

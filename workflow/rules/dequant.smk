@@ -11,6 +11,7 @@ rule dequant_prior:
         kind=config["dequant"]["prior"],
         n_activity_classes=config["dequant"]["n_activity_classes"],
         table_file=config["compression"]["table_file"],
+        dn_per_count=config["compression"]["dn_per_count"],
     log:
         rule_log("dequant_prior", "table"),
     benchmark:
@@ -38,6 +39,8 @@ rule dequant:
     params:
         stereo=config["stereo"],
         table_file=config["compression"]["table_file"],
+        n_samples=config["dequant"]["n_samples"],
+        dn_per_count=config["compression"]["dn_per_count"],
     log:
         rule_log("dequant", "pair", "table"),
     benchmark:

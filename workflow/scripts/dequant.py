@@ -18,4 +18,6 @@ if "snakemake" in globals():
         tc2_dq=sm.output.tc2_dq,
         stereo=sm.params.stereo,
         table_file=sm.params.table_file,
+        n_samples=sm.params.n_samples,
+        dn_per_count=sm.params.dn_per_count,
     )

@@ -14,4 +14,5 @@ if "snakemake" in globals():
         kind=sm.params.kind,
         n_activity_classes=sm.params.n_activity_classes,
         table_file=sm.params.table_file,
+        dn_per_count=sm.params.dn_per_count,
     )

@@ -17,5 +17,9 @@ if "snakemake" in globals():
         residual=sm.output.residual,
         infer_config=sm.params.infer,
         table_file=sm.params.table_file,
+        quality=sm.input.get("quality"),
+        sigma_px=sm.input.get("sigma_px"),
         disp_dq=sm.input.get("disp_dq"),
+        tc1_dq=sm.input.get("tc1_dq"),
+        tc2_dq=sm.input.get("tc2_dq"),
     )
