@@ -46,6 +46,7 @@ from .dequant_prior import (
     laplace_offset,
     laplace_prior,
 )
+from .errors import ConfigError
 
 __all__ = ["coefficient_lambdas", "lambda_from_offset", "posterior_pair", "sensor_noise_var"]
 
@@ -99,7 +100,7 @@ def sensor_noise_var(
     """
     k, g, r = float(dn_per_count), float(gain_e_per_count), float(read_noise_e)
     if not (k > 0 and g > 0 and r >= 0):
-        raise ValueError("sensor_noise_var needs dn_per_count > 0, gain > 0, read noise >= 0")
+        raise ConfigError("sensor_noise_var needs dn_per_count > 0, gain > 0, read noise >= 0")
     return k / g, (k * r / g) ** 2 + k * k / 12.0
 
 

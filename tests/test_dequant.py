@@ -16,7 +16,7 @@ from kaguyadem.dequant_prior import (
     read_prior,
     write_prior,
 )
-from kaguyadem.dequant_sample import lambda_from_offset, posterior_pair
+from kaguyadem.dequant_sample import lambda_from_offset, posterior_pair, sensor_noise_var
 from kaguyadem.errors import ConfigError, ImageError, KaguyaDemError, TableError
 
 TABLE = "SF008S_A"
@@ -324,3 +324,24 @@ def test_fit_residual_weights():
     np.testing.assert_allclose(w, [1.3, -0.4], atol=0.0008)  # measured error <= 0.00027
     with pytest.raises(ImageError, match="one feature list"):
         dequant.fit_residual_weights([(f1[0],)], truth)
+
+
+def test_noise_aware_zero_bin_draws(dark_pair):
+    a, b = sensor_noise_var(4.0, 30.0, 20.0)
+    assert a == pytest.approx(4 / 30) and b == pytest.approx((80 / 30) ** 2 + 16 / 12)
+    comp = jpeg.compress(dark_pair.tc1_dn, "DRV_S100")
+    q = jpeg.table("DRV_S100").astype(float)
+    levels, usable, _ = dequant.quantization_levels(comp, q)
+    zero77 = usable & (levels[..., 7, 7] == 0)
+    spread = {}
+    for key, noise in (("laplace", None), ("noise", (a, b))):
+        mean, dev = posterior_pair(comp, "DRV_S100", np.random.default_rng(1), noise_var_dn=noise)
+        pos = dequant.block_dct(mean + dev) / q - levels
+        assert np.abs(pos[usable]).max() <= 0.5 + 1e-4
+        spread[key] = float(np.std(pos[..., 7, 7][zero77]))
+    # all (7, 7) levels are 0: lambda = inf, the Laplacian draws nothing (measured 6e-8); the
+    # noise model draws sigma ~ 5.9 DN of q = 99 (measured 0.0597)
+    assert spread["laplace"] < 1e-3 and spread["noise"] > 0.0597 / 3
+    assert spread["noise"] < 0.0597 * 3
+    with pytest.raises(ConfigError, match="gain > 0"):
+        sensor_noise_var(4.0, 0.0, 20.0)
