@@ -10,6 +10,12 @@ prior restricted to its quantization bin, the Laplacian ``p(F) ~ exp(-lambda |F|
 (truncated exponential in ``|F|``; the sign is the level's, random in the zero bin), the DC
 coefficient uniform in its bin.
 
+With a sensor noise model (``noise_var_dn``, :func:`sensor_noise_var`) the zero-level
+coefficients whose fitted Laplacian is narrower than the sensor noise (at the coarse tables
+whole frequencies are all zero, so the levels alone say ``lambda = inf``) are drawn from the
+noise's Gaussian truncated to the bin instead: the quantizer removed that noise, and the
+uncompressed match carried its bias.
+
 ``lambda`` per activity class and frequency comes from the image's own levels for a
 ``"laplace"`` prior, and, for a ``"fitted"`` prior, is the Laplacian whose conditional mean in
 the bin ``|k| = 1`` equals the fitted offset (:func:`lambda_from_offset`).
