@@ -43,7 +43,14 @@ dequant:
   prior: laplace
   n_activity_classes: 1  # block-activity classes of the prior
   max_prior_pairs: 8     # training pairs used to fit each table's prior ("fitted")
-  n_samples: 0           # > 0: Monte Carlo posterior mean of 2 n matches (slower, see docs)
+  # n_samples > 0: the disparity is the Monte Carlo posterior mean of 2 n matches of posterior
+  # draws of both images (docs/dequant.md: 8 is the measured setting; 0 matches the
+  # conditional-mean images once, which helps SF008S_A but not the coarse tables)
+  n_samples: 2
+  seed: 0
+  # the sensor's noise model for the draws of the zero bins (null: off); the synthetic
+  # sensor's constants (kaguyadem.sensor) - give your camera's for real data
+  noise: {dn_per_count: 4.0, gain_e_per_count: 30.0, read_noise_e: 20.0}
 
 # Stage 3: stereo matching (kaguyadem.stereo.MatchParams fields).
 stereo: {}

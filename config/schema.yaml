@@ -126,6 +126,16 @@ properties:
       n_activity_classes: {type: integer, minimum: 1, maximum: 16, default: 4}
       max_prior_pairs: {type: integer, minimum: 1, default: 8}
       n_samples: {type: integer, minimum: 0, default: 0}
+      seed: {type: integer, default: 0}
+      noise:
+        type: [object, "null"]
+        additionalProperties: false
+        required: [dn_per_count, gain_e_per_count, read_noise_e]
+        properties:
+          dn_per_count: {type: number, exclusiveMinimum: 0}
+          gain_e_per_count: {type: number, exclusiveMinimum: 0}
+          read_noise_e: {type: number, minimum: 0}
+        default: null
     default: {}
   dem:
     type: object

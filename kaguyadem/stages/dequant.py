@@ -75,13 +75,18 @@ def dequant_stage(
     table_file: str | None = None,
     n_samples: int = 0,
     dn_per_count: float | None = None,
+    noise: Mapping[str, float] | None = None,
+    seed: int = 0,
 ) -> dict[str, Any]:
     """Dequantize a compressed pair with the table's prior and rematch it.
 
     Writes the disparity ``d_dq`` and its quality (TC1 geometry), the two dequantized images
     (each in its own geometry, float32 DN) and ``info`` JSON. ``n_samples`` > 0 matches that
     many antithetic pairs of posterior draws instead of the conditional means once
-    (:func:`kaguyadem.dequant.dequant_disparity`); ``dn_per_count`` as the compression used.
+    (:func:`kaguyadem.dequant.dequant_disparity`, draws from ``seed``); ``noise`` the sensor
+    model of the zero-bin draws (``dn_per_count``, ``gain_e_per_count``, ``read_noise_e``:
+    :func:`kaguyadem.dequant_sample.sensor_noise_var`; None: off); ``dn_per_count`` as the
+    compression used.
     """
     from .. import jpeg, pds
     from ..dem import write_geotiff
@@ -97,7 +102,10 @@ def dequant_stage(
     check_pair_labels(tc1, tc2, l1, l2)
     if not l1.compressed:
         raise ImageError("dequant needs a compressed product (Q_TABLE_ID is N/A)", tc1)
+    from ..dequant_sample import sensor_noise_var
+
     the_prior = read_prior(prior)
+    noise_var = sensor_noise_var(**dict(noise)) if noise else None
     disp, extra = dequant_disparity(
         dn1,
         dn2,
@@ -106,6 +114,8 @@ def dequant_stage(
         prior=the_prior,
         n_samples=int(n_samples),
         dn_per_count=dn_per_count,
+        noise_var_dn=noise_var,
+        seed=int(seed),
     )
     valid = np.isfinite(disp)
     meta = {

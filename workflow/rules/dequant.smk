@@ -40,6 +40,8 @@ rule dequant:
         stereo=config["stereo"],
         table_file=config["compression"]["table_file"],
         n_samples=config["dequant"]["n_samples"],
+        noise=config["dequant"]["noise"],
+        seed=config["dequant"]["seed"],
         dn_per_count=config["compression"]["dn_per_count"],
     log:
         rule_log("dequant", "pair", "table"),

@@ -19,5 +19,7 @@ if "snakemake" in globals():
         stereo=sm.params.stereo,
         table_file=sm.params.table_file,
         n_samples=sm.params.n_samples,
+        noise=sm.params.noise,
+        seed=sm.params.seed,
         dn_per_count=sm.params.dn_per_count,
     )
