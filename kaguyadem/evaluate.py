@@ -196,6 +196,7 @@ def evaluate(
     hist_range_px: float | None = None,
     hist_bins: int = 120,
     progress: bool = True,
+    clean: bool = False,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Per-pair and overall metrics of each method's predictions on ``split``.
 
@@ -209,6 +210,9 @@ def evaluate(
     histograms : if a dict is given it is filled with ``method -> (H, edges)``: a
         ``hist_bins``^2 histogram of (actual r, predicted r_hat) over ``+-hist_range_px``
         (None: 4 x the median tile ``residual_sd`` of the index, else 1 px).
+    clean : score only the pixels whose actual residual is a clean target
+        (:func:`kaguyadem.tiles.clean_mask` per tile: no |r - median| > 5 MAD outlier, matcher
+        quality >= 0.55 where the shard has it), as the training loss sees them.
 
     Returns
     -------
@@ -253,7 +257,15 @@ def evaluate(
     for shard, group in tiles.groupby("shard", sort=True):
         arrays = cache.get(
             str(shard),
-            ("tc1", "disp_c", "residual", "mask", "residual_true", *_extra_planes(direct)),
+            (
+                "tc1",
+                "disp_c",
+                "residual",
+                "mask",
+                "residual_true",
+                *(("quality",) if clean else ()),
+                *_extra_planes(direct),
+            ),
         )
         truth = arrays.get("residual_true")
         has_truth |= truth is not None
@@ -261,6 +273,11 @@ def evaluate(
         for row in group.itertuples(index=False):
             k = int(row.shard_index)
             valid = arrays["mask"][k].astype(bool)
+            if clean:
+                from .tiles import clean_mask
+
+                quality = arrays["quality"][k] if "quality" in arrays else None
+                valid = clean_mask(arrays["residual"][k], quality, valid=valid)
             mean_dn = getattr(row, "mean_dn", float("nan"))
             if not np.isfinite(mean_dn):
                 mean_dn = float(np.nanmean(np.where(valid, arrays["tc1"][k], np.nan)))

@@ -146,9 +146,13 @@ def evaluate_stage(
     markdown: str,
     residual_maps: str,
     hist2d: str,
+    overall_clean: str | None = None,
     max_tiles: int | None = None,
 ) -> tuple[Any, Any]:
-    """The paper's Tables III-IV for every method, and the figures."""
+    """The paper's Tables III-IV for every method, and the figures.
+
+    ``overall_clean``: the overall table again, on the clean-target pixels only (residual
+    outliers and low-quality matches masked, as in training; same columns)."""
     from .. import evaluate as ev
     from ..models.tiledata import read_index
     from ..tiles import evaluation_tiles
@@ -160,6 +164,11 @@ def evaluate_stage(
     per_pair_df, overall_df = ev.evaluate(
         folders, tiles, tiles_dir, _gsd_by_pair(pairs), histograms=hists
     )
+    if overall_clean:
+        _, clean_df = ev.evaluate(
+            folders, tiles, tiles_dir, _gsd_by_pair(pairs), progress=False, clean=True
+        )
+        atomic.write_csv(overall_clean, clean_df)
     atomic.write_csv(per_pair, per_pair_df)
     atomic.write_csv(overall, overall_df)
     atomic.write_text(markdown, ev.metrics_markdown(overall_df, per_pair_df))

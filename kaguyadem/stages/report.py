@@ -29,6 +29,17 @@ def report_stage(*, results_dir: str, summary: str) -> str:
     per_pair = pd.read_csv(res / "metrics" / "per_pair.csv")
     pairs = pd.read_csv(res / "pairs.csv")
     parts.append(_headline(overall, per_pair, pairs))
+    clean_csv = res / "metrics" / "overall_clean.csv"
+    if clean_csv.exists():
+        from ..evaluate import DARK_BAND
+
+        clean = _cut_table(pd.read_csv(clean_csv), DARK_BAND)
+        if not clean.empty:
+            parts.append(
+                f"### Dark test tiles, clean targets only (residual outliers > 5 MAD and "
+                f"matches of quality < 0.55 masked, as in training)\n\n"
+                + _table(clean, list(clean.columns), 4)
+            )
     parts.append(
         f"## Pairs\n\n{len(pairs)} uncompressed stereo pairs selected "
         f"(latitude {pairs['latitude'].min():.1f}..{pairs['latitude'].max():.1f} deg, "

@@ -84,6 +84,7 @@ rule evaluate:
             caption="../report/metrics.rst",
             category="6. Evaluation",
         ),
+        overall_clean="results/metrics/overall_clean.csv",
         markdown="results/metrics/metrics.md",
         residual_maps=report(
             "results/metrics/residual_maps.png",

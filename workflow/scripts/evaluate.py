@@ -15,6 +15,7 @@ if "snakemake" in globals():
         methods=list(sm.params.methods),
         per_pair=sm.output.per_pair,
         overall=sm.output.overall,
+        overall_clean=sm.output.overall_clean,
         markdown=sm.output.markdown,
         residual_maps=sm.output.residual_maps,
         hist2d=sm.output.hist2d,
