@@ -36,8 +36,8 @@ def report_stage(*, results_dir: str, summary: str) -> str:
         clean = _cut_table(pd.read_csv(clean_csv), DARK_BAND)
         if not clean.empty:
             parts.append(
-                f"### Dark test tiles, clean targets only (residual outliers > 5 MAD and "
-                f"matches of quality < 0.55 masked, as in training)\n\n"
+                "### Dark test tiles, clean targets only (residual outliers > 5 MAD and "
+                "matches of quality < 0.55 masked, as in training)\n\n"
                 + _table(clean, list(clean.columns), 4)
             )
     parts.append(
