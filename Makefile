@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 CORES ?= all
 SNAKEMAKE := $(BIN)/snakemake
 
-.PHONY: setup demo test test-fast lint dry-run report benchmarks test-slurm clean
+.PHONY: setup demo test test-fast lint dry-run report benchmarks readme-results test-slurm clean
 
 # The stamp is written only after every install step succeeded, so an interrupted or failed
 # install is redone by the next `make`; a change to pyproject.toml reinstalls.
@@ -27,8 +27,13 @@ setup: $(STAMP)
 # The console shows a line per finished job, warnings and errors (kaguyadem/console.py);
 # the full output, every job's description included, is in .snakemake/log/.
 demo: setup
-	set -o pipefail; $(SNAKEMAKE) --cores $(CORES) --rerun-incomplete 2>&1 | $(BIN)/python -m kaguyadem.console
-	set -o pipefail; $(SNAKEMAKE) --cores 1 --report results/report.html 2>&1 | $(BIN)/python -m kaguyadem.console
+	@set -o pipefail; start=$$(date +%s) && \
+	$(SNAKEMAKE) --cores $(CORES) --rerun-incomplete 2>&1 | $(BIN)/python -m kaguyadem.console && \
+	mid=$$(date +%s) && \
+	$(SNAKEMAKE) --cores 1 --report results/report.html 2>&1 | $(BIN)/python -m kaguyadem.console && \
+	end=$$(date +%s) && \
+	printf 'Workflow %d min %02d s, HTML report %d s (wall, after the install).\n' \
+	  $$(( (mid - start) / 60 )) $$(( (mid - start) % 60 )) $$(( end - mid )) | tee results/demo_time.txt
 	@echo
 	@echo "Done. Start with results/summary.md and results/report.html"
 	@cat results/summary.md
@@ -56,6 +61,10 @@ benchmarks: setup
 	$(BIN)/python benchmarks/stereo.py
 	$(BIN)/python benchmarks/train.py
 	$(BIN)/python benchmarks/models.py
+
+## readme-results: copy the last demo's results/summary.md and timing into README's Results
+readme-results: setup
+	$(BIN)/python benchmarks/readme_results.py
 
 ## test-slurm: run config/test.yaml through a local one-node Slurm and compare with a local run
 test-slurm: setup

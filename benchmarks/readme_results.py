@@ -1,0 +1,68 @@
+"""Copy a finished demo's numbers into README's Results block (between the RESULTS markers).
+
+Every number there comes from the workflow itself: ``results/summary.md`` (written by the
+``report`` rule) and ``results/demo_time.txt`` (written by ``make demo``: the workflow's and
+the report's wall time on this machine). Run after ``make demo``::
+
+    .venv/bin/python benchmarks/readme_results.py            # or: make readme-results
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+BEGIN, END = "<!-- RESULTS:BEGIN -->", "<!-- RESULTS:END -->"
+
+
+def results_block(summary: str, timing: str, commit: str, cores: int) -> str:
+    """The Markdown between the markers: where and when it was measured, then the summary."""
+    body = re.sub(r"^# kaguya-dem run summary\s*", "", summary.strip())
+    body = re.sub(r"^(#+) ", lambda m: "#" * (len(m.group(1)) + 2) + " ", body, flags=re.M)
+    return (
+        f"Measured by `make demo` at commit `{commit}` on {cores} CPU cores "
+        f"({platform.machine()}, no GPU). {timing.strip()}\n\n"
+        "What follows is `results/summary.md` of that run, as the `report` rule wrote it.\n\n"
+        + body
+        + "\n"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--results", type=Path, default=ROOT / "results")
+    parser.add_argument("--readme", type=Path, default=ROOT / "README.md")
+    args = parser.parse_args(argv)
+    summary = args.results / "summary.md"
+    timing = args.results / "demo_time.txt"
+    for path in (summary, timing):
+        if not path.is_file():
+            print(f"{path}: missing (run make demo first)", file=sys.stderr)
+            return 1
+    text = args.readme.read_text()
+    if BEGIN not in text or END not in text:
+        print(f"{args.readme}: no {BEGIN} ... {END} block", file=sys.stderr)
+        return 1
+    commit = (
+        subprocess.run(
+            ["git", "rev-parse", "--short=8", "HEAD"], cwd=ROOT, capture_output=True, text=True
+        ).stdout.strip()
+        or "unknown"
+    )
+    import os
+
+    block = results_block(summary.read_text(), timing.read_text(), commit, os.cpu_count() or 0)
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    args.readme.write_text(head + BEGIN + "\n" + block + END + tail)
+    print(f"{args.readme}: Results updated from {summary}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
