@@ -117,6 +117,6 @@ def check_model_table(
     if trained and table not in trained and not force:
         raise KaguyaDemError(
             f"model {entry.name} was trained for table(s) {', '.join(trained)}, not {table}; "
-            "use a table-conditioned model (unet_tablecond) or --force",
+            "use a table-conditioned model (unet_tablecond) or force",
             model_dir,
         )
