@@ -31,7 +31,10 @@ pairs:
 
 # Stage 2: onboard DCT compression.
 compression:
-  tables: all            # "all" (the 32 registered tables) or a list of table names
+  # "all" (the 32 registered tables) or a list of table names. The demo takes 8 that span
+  # the registry's strengths, so that it fits 10 minutes on 2 cores (each table adds a
+  # compress, disparity, dequant and tile job per pair); config/paper.yaml takes all 32.
+  tables: [SF008S_A, DRV_S010, DRV_S020, DRV_S040_STEEP, DRV_S050, DRV_S056, DRV_S080_FLAT, DRV_S100]
   table_file: null       # YAML file of JAXA's tables; overrides the built-ins by name
   dn_per_count: null     # null: quantise DN directly (paper); a number: DN per raw 10-bit count
 
