@@ -47,8 +47,8 @@ Limits (the estimator says so with low confidence; it does not guess):
   coefficient was below half the step, and it does not show those coefficients, so the
   implied lower bound is 1; the entry is NaN with ``all_zero`` True. A dequantization that
   keeps zero coefficients at zero does not depend on the value filled in there.
-* The level shift (``level_shift``) must be the coder's: a wrong one leaves DC unanchored
-  and so caps everything.
+* The level shift must be the coder's: a wrong one leaves DC unanchored and so caps
+  everything. By default 512 (TC DN) is tried first, then 0, 128, 256, 1024 and 2048.
 
 Several products compressed with the same table are combined by adding their per-frequency
 log-likelihoods over the steps (:func:`combine_estimates`), which resolves steps that no
@@ -85,6 +85,7 @@ CONFIDENT: float = 0.9
 
 _PHASE_BLOCKS_COARSE = 400  # blocks per phase when ranking all 64 phases
 _PHASE_BLOCKS = 4000  # blocks per phase when re-scoring the best four
+_OTHER_SHIFTS = (0.0, 128.0, 256.0, 1024.0, 2048.0)  # tried when 512 does not anchor DC
 _OFFSET_PENALTY = 30.0  # nats on DC an off-anchor lattice must gain to count as an offset
 _PHASE_FREQS = (0, 1, 8, 9, 2)  # DC, (0,1), (1,0), (1,1), (0,2) in natural order
 
@@ -108,6 +109,7 @@ class TableEstimate:
         dc_anchored: whether DC showed its lattice at the level shift (False caps
             confidence: the DN were rescaled or offset after decompression).
         dc_offset: DC fits a lattice off the level shift much better (an offset was added).
+        level_shift: the level shift DC was anchored at (one image; None when combined).
         sources: where each image came from (paths, for the registry entry).
         log_likelihood: (64, max_step + 1) per frequency (natural order); column 0 is "no
             lattice", column q the step q. Summed by :func:`combine_estimates`.
@@ -124,6 +126,7 @@ class TableEstimate:
     integer_dn: bool
     dc_anchored: bool = True
     dc_offset: bool = False
+    level_shift: float | None = None
     sources: list[str] = field(default_factory=list)
     log_likelihood: np.ndarray = field(default_factory=lambda: np.zeros((64, 1)), repr=False)
     sigma_dn: np.ndarray = field(default_factory=lambda: np.zeros((64, 1)), repr=False)
@@ -271,8 +274,9 @@ def estimate_table(
             blocks with a pixel at or above it are dropped, as are blocks with a pixel at or
             below ``min_dn``.
         min_dn: lower clip of the decoder (0).
-        level_shift: the coder's level shift (default
-            :data:`kaguyadem.jpeg.DEFAULT_LEVEL_SHIFT`, 512); only DC depends on it.
+        level_shift: the coder's level shift; only DC depends on it. Default: 512
+            (:data:`kaguyadem.jpeg.DEFAULT_LEVEL_SHIFT`), and if DC is not anchored there,
+            the first of 0, 128, 256, 1024, 2048 that anchors it.
         valid: optional bool mask of usable pixels (in addition to finite DN).
         phase: block-grid phase ``(dy, dx)`` if known; found from the image by default.
         max_step: the largest step considered (255: baseline JPEG).
@@ -312,18 +316,29 @@ def estimate_table(
     nnz = np.zeros((64, max_step + 1), dtype=np.int64)
     for f in range(64):
         ll[f], sig[f], nnz[f] = frequency_evidence(coeff[:, f], dc=f == 0, max_step=max_step)
-    dc_step = int(np.argmax(ll[0]))
-    gain = dc_offset_gain(coeff[:, 0], dc_step, max_step) if dc_step and len(blocks) else 0.0
-    return _summarise(
-        ll,
-        sig,
-        nnz,
+    summary = dict(
         phase=[(dy, dx)],
         n_blocks=[len(blocks)],
         integer_dn=integer_dn,
         sources=[source] if source else [],
-        dc_offset=gain > _OFFSET_PENALTY,
     )
+    est = _summarise(ll, sig, nnz, dc_offset=_dc_offset(coeff[:, 0], ll[0], max_step), **summary)
+    # the default level shift did not anchor DC: try the other shifts a coder may have used
+    for other in () if level_shift is not None or est.dc_anchored else _OTHER_SHIFTS:
+        dc = coeff[:, 0] + 8.0 * (shift - other)
+        ll[0], sig[0], nnz[0] = frequency_evidence(dc, dc=True, max_step=max_step)
+        trial = _summarise(ll, sig, nnz, dc_offset=_dc_offset(dc, ll[0], max_step), **summary)
+        if trial.dc_anchored:
+            trial.level_shift = other
+            return trial
+    est.level_shift = shift
+    return est
+
+
+def _dc_offset(dc: np.ndarray, ll_dc: np.ndarray, max_step: int) -> bool:
+    """Whether DC fits a lattice off the level shift much better than one on it."""
+    step = int(np.argmax(ll_dc))
+    return bool(step and dc.size and dc_offset_gain(dc, step, max_step) > _OFFSET_PENALTY)
 
 
 def combine_estimates(estimates: list[TableEstimate]) -> TableEstimate:

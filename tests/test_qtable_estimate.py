@@ -134,6 +134,19 @@ def test_offset_after_decompression_is_detected(gain_case):
     assert est.identified().sum() == 0
 
 
+def test_level_shift_of_an_8_bit_coder_is_found():
+    # an 8-bit coder shifts by 128; DRV_S080_FLAT's DC step 17 does not divide 8 * (512 - 128)
+    img = np.clip(synth.make_pair(5, (256, 256), target_mean_dn=150).tc1_dn, 0, 255)
+    est = qe.estimate_table(jpeg.compress(img, "DRV_S080_FLAT", max_dn=255), max_dn=255)
+    assert est.level_shift == 128.0 and est.dc_anchored
+    first15, n_all, wrong = _score(est, "DRV_S080_FLAT")
+    assert wrong == 0 and first15 == 15  # measured 15 of 15, 25 of 64
+    fixed = qe.estimate_table(
+        jpeg.compress(img, "DRV_S080_FLAT", max_dn=255), max_dn=255, level_shift=512.0
+    )
+    assert not fixed.dc_anchored and fixed.identified().sum() == 0
+
+
 def test_combining_products_adds_evidence():
     # measured (256^2, DN 200, DRV_S036): singles 52, 49, 49, 47 of 64; four combined 60
     name = "DRV_S036"
