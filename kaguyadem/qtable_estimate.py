@@ -99,8 +99,8 @@ class TableEstimate:
             a lattice, NaN where they do not (all-zero frequencies, blurred lattices).
         confidence: 8x8 in [0, 1], the (capped) posterior probability of ``table``'s step;
             0 where ``table`` is NaN. Trust entries with ``confidence >= 0.9``.
-        lower_bound: 8x8, the smallest step the evidence leaves open (the step itself where
-            identified, 1 for all-zero frequencies: the image implies no more).
+        lower_bound: 8x8, the smallest step with a posterior >= 1 % of the best step's
+            (at most ``table``; ~1 for all-zero frequencies: the image implies no more).
         all_zero: 8x8 bool, every block's level was zero (step not identifiable).
         phase: block-grid phase ``(dy, dx)`` of each image: the first whole block starts at
             row ``dy``, column ``dx``.

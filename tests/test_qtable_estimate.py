@@ -71,7 +71,9 @@ def test_dark_scene_exact_and_zero_frequencies_flagged(dark):
     assert est.all_zero.any()
     assert np.all(np.isnan(est.table[est.all_zero]))
     assert np.all(est.confidence[est.all_zero] == 0.0)
-    assert np.all(est.lower_bound[est.all_zero] >= 1)
+    assert np.all(est.lower_bound >= 1)
+    sure = est.identified()
+    assert np.all(est.lower_bound[sure] <= est.table[sure])
     assert est.dc_anchored and est.integer_dn
 
 
