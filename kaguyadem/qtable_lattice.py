@@ -258,7 +258,9 @@ def dc_offset_gain(c: np.ndarray, step: int, max_step: int) -> float:
     An offset (or gain) applied after decompression moves the DC lattice ``q k`` to
     ``q k + o``; anchored at 0 it then looks like a divisor of ``q``. Multiples ``m * step``
     of the anchored best step are tried with their circular-mean offset (nearest cell,
-    normal prior, noise profiled) on up to :data:`_SCREEN` coefficients.
+    normal prior, noise profiled) on up to :data:`_SCREEN` coefficients. Offsets below 0.5
+    are ignored: rounding half up biases DC by a few hundredths (flat blocks), while an
+    offset of ``d`` DN moves it by ``8 d``.
     """
     c = c[np.linspace(0, c.size - 1, min(c.size, _SCREEN)).astype(np.int64)]
     mean, sd = float(c.mean()), max(float(c.std()), SIGMA_FLOOR_DN)
@@ -276,5 +278,6 @@ def dc_offset_gain(c: np.ndarray, step: int, max_step: int) -> float:
     best = anchored
     for q in range(step, max_step + 1, step):
         o = q * float(np.angle(np.exp(2j * np.pi * c / q).mean())) / (2.0 * np.pi)
-        best = max(best, ll(q, o))
+        if abs(o) >= 0.5:  # a DN offset moves DC by 8x its value; sub-DN biases are rounding
+            best = max(best, ll(q, o))
     return best - anchored
