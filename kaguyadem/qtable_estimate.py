@@ -38,8 +38,9 @@ Limits (the estimator says so with low confidence; it does not guess):
   capped at 0.5 (``dc_anchored``/``integer_dn`` False). Measured on DRV_S100 (tests):
   per-pixel gains uniform in 1.01-1.03 (float or re-rounded), a smooth 1-3 % flat field, a
   constant gain of 1.02 and an offset of -7 DN leave no entry at >= 0.9. Not caught: a DN
-  offset ``o`` with ``8 o`` a multiple of the DC step (DC and AC steps then stay right),
-  and a gain whose rescaled DC lattice lands exactly on another anchored integer lattice.
+  offset that leaves DC on a lattice anchored at one of the tried level shifts (e.g. -7 DN
+  with SF008S_A's DC step 3; every step then stays right, an offset does not touch AC), and
+  a gain whose rescaled DC lattice lands exactly on an anchored integer lattice.
 * **Small steps (1-3)** are resolved only where many blocks carry non-zero levels: with
   0.29 DN noise a step of 1 is a weak periodicity, and a step of 2 or 3 must be told from 1.
 * **All-zero frequencies** (every level zero, typical at high frequencies of strong tables
