@@ -71,7 +71,9 @@ def test_dark_scene_exact_and_zero_frequencies_flagged(dark):
     assert est.all_zero.any()
     assert np.all(np.isnan(est.table[est.all_zero]))
     assert np.all(est.confidence[est.all_zero] == 0.0)
-    assert np.all(est.lower_bound[est.all_zero] >= 1)
+    assert np.all(est.lower_bound >= 1)
+    sure = est.identified()
+    assert np.all(est.lower_bound[sure] <= est.table[sure])
     assert est.dc_anchored and est.integer_dn
 
 
@@ -132,6 +134,19 @@ def test_offset_after_decompression_is_detected(gain_case):
     est = qe.estimate_table(comp - 7.0)
     assert est.dc_offset and not est.dc_anchored
     assert est.identified().sum() == 0
+
+
+def test_level_shift_of_an_8_bit_coder_is_found():
+    # an 8-bit coder shifts by 128; DRV_S080_FLAT's DC step 17 does not divide 8 * (512 - 128)
+    img = np.clip(synth.make_pair(5, (256, 256), target_mean_dn=150).tc1_dn, 0, 255)
+    est = qe.estimate_table(jpeg.compress(img, "DRV_S080_FLAT", max_dn=255), max_dn=255)
+    assert est.level_shift == 128.0 and est.dc_anchored
+    first15, n_all, wrong = _score(est, "DRV_S080_FLAT")
+    assert wrong == 0 and first15 == 15  # measured 15 of 15, 25 of 64
+    fixed = qe.estimate_table(
+        jpeg.compress(img, "DRV_S080_FLAT", max_dn=255), max_dn=255, level_shift=512.0
+    )
+    assert not fixed.dc_anchored and fixed.identified().sum() == 0
 
 
 def test_combining_products_adds_evidence():
