@@ -62,7 +62,7 @@ DEFAULT_MAX_DN: float = 65535.0
 DEFAULT_LEVEL_SHIFT: float = float(2 ** (TC_ADC_BITS - 1))
 
 _MAX_Q = 65535  # largest value a 16-bit DQT entry can hold
-_SOURCES = ("JAXA", "derived")
+_SOURCES = ("JAXA", "derived", "estimated")
 
 
 @dataclass(frozen=True)

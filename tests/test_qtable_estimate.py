@@ -218,11 +218,6 @@ def test_cli_writes_a_registry_entry(tmp_path, monkeypatch, capsys):
     assert np.array_equal(reg["SP_SPT_A"].values, np.array(entry["values"]))
 
 
-@pytest.mark.xfail(
-    "estimated" not in jpeg._SOURCES,
-    reason="jpeg._read_table_file accepts only sources JAXA/derived; integrator adds 'estimated'",
-    strict=True,
-)
 def test_registry_accepts_source_estimated(tmp_path):
     est = qe.estimate_table(jpeg.compress(synth.make_pair(2, (128, 128)).tc1_dn, "SF008S_A"))
     path = tmp_path / "t.yaml"
@@ -265,3 +260,50 @@ def test_rejects_bad_images():
         qe.estimate_table(np.zeros((8, 64)))
     with pytest.raises(ImageError):
         qe.estimate_table(np.zeros((64, 64)), valid=np.ones((32, 32), bool))
+
+
+def test_dequant_with_the_estimate_equals_dequant_with_the_true_table():
+    """Where the estimate cannot read a step, every coefficient of that frequency is zero:
+    the conditional-mean dequantization keeps zero levels at zero whatever the step, so the
+    result is the same as with the true table."""
+    from kaguyadem import dequant
+
+    truth = jpeg.table("DRV_S050")
+    img = jpeg.compress(synth.make_pair(3, (256, 256), target_mean_dn=800.0).tc1_dn, truth)
+    est = qe.estimate_table(img)
+    unread = ~est.identified()
+    assert np.all(est.all_zero[unread])  # every unread step is an all-zero frequency
+    a = dequant.dequantize(img, truth)
+    b = dequant.dequantize(img, est.filled_table().astype(float))
+    assert np.nanmax(np.abs(a - b)) < 1e-6
+
+
+def test_apply_corrects_a_product_whose_table_is_not_registered(tmp_path):
+    """`kaguyadem apply --method dequant` on a pair labelled with an unpublished table: the
+    table is estimated from the two images and the run says so in info.json."""
+    import json
+
+    paths = _write_products(tmp_path, 800, "DRV_S050", "SP_SPT_A")
+    out = tmp_path / "applied"
+    assert cli.main(["apply", *map(str, paths), "--method", "dequant", "--out", str(out)]) == 0
+    info = json.loads((out / "info.json").read_text())
+    assert info["q_table_id"] == "SP_SPT_A" and info["method"] == "dequant"
+    assert info["table"]["source"] == "estimated"
+    assert info["table"]["n_confident"] >= 15
+    for name in ("dem.tif", "disparity_corrected.tif", "hillshade.png", "hillshade.tif"):
+        assert (out / name).stat().st_size > 0
+    assert (
+        cli.main(
+            [
+                "apply",
+                *map(str, paths),
+                "--method",
+                "dequant",
+                "--no-estimate",
+                "--out",
+                str(tmp_path / "refused"),
+            ]
+        )
+        == 1
+    )
+    assert not (tmp_path / "refused").exists()
