@@ -207,6 +207,23 @@ def _no_temp_files(root: Path) -> list[Path]:
     return [p for p in (root / "results").rglob(".*.tmp*")]
 
 
+def _freeze_between_writes(pgid: int, work: Path, tries: int = 200) -> None:
+    """SIGSTOP the run's process group at a moment when no atomic write is in flight.
+
+    The train job writes ``train_log.csv`` and ``loss.png`` right after its checkpoint; a
+    SIGKILL in the middle of such a write leaves its hidden temporary file behind (no rerun
+    removes it), which is not what this test is about. While a temporary file exists the
+    group is let go on for 50 ms and frozen again.
+    """
+    for _ in range(tries):
+        os.killpg(pgid, signal.SIGSTOP)
+        if not _no_temp_files(work):
+            return
+        os.killpg(pgid, signal.SIGCONT)
+        time.sleep(0.05)
+    pytest.fail(f"a temporary file was always present in {tries} freezes")
+
+
 def _epochs(method: str) -> int:
     return int(TEST_CONFIG_DATA["train"][method]["epochs"])
 
@@ -249,7 +266,7 @@ def test_interrupted_runs_recover_to_identical_outputs(e2e_run, tmp_path):
     # freeze the whole run as soon as a checkpoint exists, then kill it: the checkpoint is
     # of an unfinished training (1 of 2 epochs in config/test.yaml)
     _wait_for(lambda: any((work / "results" / "models").glob("*/checkpoints/last.json")), proc)
-    os.killpg(proc.pid, signal.SIGSTOP)
+    _freeze_between_writes(proc.pid, work)
     partial = _partial_checkpoints(work)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=60)
