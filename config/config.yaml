@@ -11,8 +11,9 @@ synthetic:
   # the catalog cycles dark mare (160-280 DN), bright highland (1300-2000 DN), dark highland
   # (160-280 DN) and mid mare (450-800 DN), incidence 30-70 deg, both moving directions
   # (kaguyadem.synth_catalog): with n_pairs >= 3 at least half the pairs are dark but lit
-  # (the paper's regime) and the grouped split (split.seed 0) holds out a dark pair
-  n_pairs: 5
+  # (the paper's regime) and the grouped split (split.seed 0) holds out a dark pair; with 7
+  # the test pairs are both dark (scenes 2, 4), one dark pair validates (6) and one trains (0)
+  n_pairs: 7
   shape: [320, 320]      # lines x samples of each image (3208 x 4656 also works)
   seed: 2025
   # extra kaguyadem.synth.make_pair keyword arguments for every scene; d0_px is the disparity
@@ -31,10 +32,11 @@ pairs:
 
 # Stage 2: onboard DCT compression.
 compression:
-  # "all" (the 32 registered tables) or a list of table names. The demo takes 8 that span
-  # the registry's strengths, so that it fits 10 minutes on 2 cores (each table adds a
-  # compress, disparity, dequant and tile job per pair); config/paper.yaml takes all 32.
-  tables: [SF008S_A, DRV_S010, DRV_S020, DRV_S040_STEEP, DRV_S050, DRV_S056, DRV_S080_FLAT, DRV_S100]
+  # "all" (the 32 registered tables) or a list of table names. The demo takes 5 that span
+  # the registry's strengths (the public SF008S_A, fine to coarse stand-ins, one held out),
+  # so that it fits 10 minutes on 2 cores (each table adds a compress, disparity, dequant and
+  # tile job per pair); config/paper.yaml takes all 32.
+  tables: [SF008S_A, DRV_S020, DRV_S050, DRV_S056, DRV_S100]
   table_file: null       # YAML file of JAXA's tables; overrides the built-ins by name
   dn_per_count: null     # null: quantise DN directly (paper); a number: DN per raw 10-bit count
 
@@ -49,7 +51,7 @@ dequant:
   # n_samples > 0: the disparity is the Monte Carlo posterior mean of 2 n matches of posterior
   # draws of both images (docs/dequant.md: 8 is the measured setting; 0 matches the
   # conditional-mean images once, which helps SF008S_A but not the coarse tables)
-  n_samples: 2
+  n_samples: 4
   seed: 0
   # the sensor's noise model for the draws of the zero bins (null: off); the synthetic
   # sensor's constants (kaguyadem.sensor) - give your camera's for real data
