@@ -11,9 +11,9 @@ Two levels:
 
 Every bound is at most 3x the value measured (for ``r``: 3x the measured ``1 - r``). The
 values in :data:`MEASURED` are what :func:`test_stage_chain_dem_matches_truth` computes on
-the scenes of ``config/test.yaml`` (seed 7, 3 scenes of 160 x 160 px, ``d0_px`` 6.3); for
-moving direction +1 they equal the end-to-end run's (checked on 2026-12-15: the e2e run's
-uncompressed DEM of 07302N609E1721 has r 0.87005, RMSE 3.1435 m, as in the table). If the
+the scenes of ``config/test.yaml`` (seed 7, 3 scenes of 160 x 160 px, ``d0_px`` 6.3), with
+the consistent renderer and the slope-following matcher (re-measured on 2026-12-15); the
+end-to-end run draws the same scenes with the catalog's own moving directions. If the
 synthetic catalog or the matcher changes, these tests fail naming the scene and printing the
 values it has now: check them and update :data:`MEASURED`.
 """
@@ -44,12 +44,15 @@ TEST_CFG = yaml.safe_load((ROOT / "config" / "test.yaml").read_text())
 #: (pair_id, moving_direction) -> (r, RMSE m, valid fraction) of the DEM from the
 #: uncompressed pair against the truth DEM, measured on 2026-12-15 (see the module docstring).
 MEASURED: dict[tuple[str, int], tuple[float, float, float]] = {
-    ("04612S359E1173", 1): (0.97290, 4.2506, 0.718),
-    ("02906S044E1273", 1): (0.82826, 9.3480, 0.072),  # incidence 85 deg: mostly shadow
-    ("07302N609E1721", 1): (0.87005, 3.1435, 0.691),
-    ("04612S359E1173", -1): (0.97260, 4.2800, 0.744),
-    ("02906S044E1273", -1): (0.83055, 6.8634, 0.125),
-    ("07302N609E1721", -1): (0.89865, 3.1141, 0.684),
+    # scene 0, dark mare 203 DN
+    ("01863S287E1173", 1): (0.80482, 2.3231, 0.781),
+    ("01863S287E1173", -1): (0.80587, 2.3115, 0.780),
+    # scene 1, bright highland 1925 DN
+    ("02979S125E1273", 1): (0.99353, 4.2171, 0.771),
+    ("02979S125E1273", -1): (0.99366, 4.2583, 0.783),
+    # scene 2, dark highland 273 DN
+    ("07183N575E1721", 1): (0.98927, 4.2217, 0.766),
+    ("07183N575E1721", -1): (0.99077, 3.9134, 0.789),
 }
 
 
@@ -138,20 +141,7 @@ def _corner_misfit_deg(path: Path, label: pds.TCLabel) -> float:
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "moving_direction",
-    [
-        1,
-        # MARKED: every synthetic scene has moving_direction +1 today (no catalog draws -1;
-        # another issue makes the catalog draw both). This xfail only accepts the "no scene"
-        # error and is strict: once the catalog draws -1 it passes and must be removed.
-        pytest.param(
-            -1,
-            marks=pytest.mark.xfail(
-                raises=NoSceneOfDirection,
-                strict=True,
-                reason="catalog draws only moving_direction +1",
-            ),
-        ),
-    ],
+    [1, -1],  # the catalog draws both directions (scenes 0: +1; 1, 2: -1)
 )
 def test_e2e_uncompressed_dem_matches_truth(e2e_run, moving_direction):
     pairs = _pairs(e2e_run)

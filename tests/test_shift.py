@@ -34,7 +34,6 @@ def image() -> np.ndarray:
 
 
 def test_shift_experiment_columns_and_trend(image: np.ndarray) -> None:
-    pytest.importorskip("kaguyadem.jpeg")
     df = shift.shift_experiment(
         image, shift=21, scales=(1.0, 0.1), image_name="img", progress=False
     )
@@ -54,7 +53,6 @@ def test_shift_experiment_columns_and_trend(image: np.ndarray) -> None:
 
 
 def test_fractional_shift_experiment(image: np.ndarray) -> None:
-    pytest.importorskip("kaguyadem.jpeg")
     df = shift.shift_experiment(image, shift=20.4, scales=(1.0,), fractional=True, progress=False)
     row = df.iloc[0]
     assert row["shift"] == pytest.approx(20.4)
@@ -63,7 +61,7 @@ def test_fractional_shift_experiment(image: np.ndarray) -> None:
 
 
 def test_all_tables(image: np.ndarray) -> None:
-    jpeg = pytest.importorskip("kaguyadem.jpeg")
+    from kaguyadem import jpeg
     small = image[:128, :96]
     df = shift.shift_experiment(small, shift=9, scales=(0.5,), table="all", progress=False)
     assert list(df["table"]) == list(jpeg.table_names())
@@ -101,7 +99,7 @@ def test_load_any_image(tmp_path, image: np.ndarray) -> None:
     np.testing.assert_array_equal(shift.load_any_image(tmp_path / "a.pgm"), dn16)
     np.save(tmp_path / "a.npy", image)
     np.testing.assert_array_equal(shift.load_any_image(tmp_path / "a.npy"), image)
-    rasterio = pytest.importorskip("rasterio")
+    import rasterio
     with rasterio.open(
         tmp_path / "a.tif",
         "w",
@@ -132,7 +130,6 @@ def test_load_any_image(tmp_path, image: np.ndarray) -> None:
 
 
 def test_run_shift_test_writes_csv_and_plot(tmp_path, image: np.ndarray) -> None:
-    pytest.importorskip("kaguyadem.jpeg")
     np.save(tmp_path / "img.npy", image[:160, :128])
     out = tmp_path / "t2.csv"
     png = tmp_path / "t2.png"
