@@ -161,3 +161,18 @@ def test_no_tracked_file_names_a_path_the_repository_does_not_hold():
             if not (ROOT / name).exists():
                 missing.append(f"{path.relative_to(ROOT)}: {name}")
     assert not missing, "\n".join(missing)
+
+
+@pytest.mark.parametrize(
+    "module", ["compress", "disparity", "dequant", "tiles", "dem", "select", "synth", "report"]
+)
+def test_a_stage_module_imports_without_torch(module):
+    """The many small jobs (compress, disparity, dequant, tile) must not pay torch's ~1.5 s
+    import: torch is imported only inside the stages that run a network."""
+    import sys
+
+    code = f"import sys, kaguyadem.stages.{module}; print('torch' in sys.modules)"
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
+    )
+    assert out.stdout.strip() == "False"

@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .. import atomic
-from ..evaluate import markdown_table
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -16,6 +15,8 @@ if TYPE_CHECKING:
 
 def _table(frame: pd.DataFrame, cols: list[str], digits: int) -> str:
     """A Markdown table followed by a blank line."""
+    from ..evaluate import markdown_table  # evaluate imports torch: not at stage import
+
     return markdown_table(frame, cols, digits) + "\n"
 
 
