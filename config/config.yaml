@@ -51,14 +51,17 @@ dequant:
   # n_samples > 0: the disparity is the Monte Carlo posterior mean of 2 n matches of posterior
   # draws of both images (docs/dequant.md: 8 is the measured setting; 0 matches the
   # conditional-mean images once, which helps SF008S_A but not the coarse tables)
-  n_samples: 4
+  n_samples: 8
   seed: 0
   # the sensor's noise model for the draws of the zero bins (null: off); the synthetic
   # sensor's constants (kaguyadem.sensor) - give your camera's for real data
   noise: {dn_per_count: 4.0, gain_e_per_count: 30.0, read_noise_e: 20.0}
 
-# Stage 3: stereo matching (kaguyadem.stereo.MatchParams fields).
-stereo: {}
+# Stage 3: stereo matching (kaguyadem.stereo.MatchParams fields; checked at `snakemake -n`).
+# threads: the matcher's threads, also the disparity and dequant rules' threads. The demo's
+# 320^2 jobs spend much of their time starting up, so two jobs of one thread each keep both
+# cores busy; give full-size scenes more (e.g. 4).
+stereo: {threads: 1}
 
 # Paper Table II: the known-shift experiment on the synthetic TC1 images.
 shift_experiment:

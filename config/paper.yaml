@@ -16,6 +16,7 @@ pairs:
   max_pairs: 70
 compression:
   tables: all              # every one of the 32 registered tables
+stereo: {threads: 4}       # full-size scenes: more threads per matching job
 shift_experiment:
   shift: 97
   fractional_shift: 97.3

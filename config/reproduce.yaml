@@ -16,6 +16,7 @@ pairs:
   max_pairs: 12
 compression:
   tables: [SF008S_A, DRV_S020, DRV_S050, DRV_S100]
+stereo: {threads: 2}
 shift_experiment:
   max_scenes: 2
 tiles:

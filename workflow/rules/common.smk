@@ -34,6 +34,8 @@ METHODS = SETTINGS.methods
 LEARNED = SETTINGS.learned_methods
 DEM_TABLES = SETTINGS.dem_tables
 DEM_METHODS = SETTINGS.dem_methods
+# the matcher's threads (stereo.threads, MatchParams' default 2) are the matching rules' threads
+MATCH_THREADS = int(config.get("stereo", {}).get("threads", 2))
 # the training-free dequant correction: its rematched disparity goes into every tile shard
 DEQUANT = "dequant" in METHODS
 SCENES = SETTINGS.scenes

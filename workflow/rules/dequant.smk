@@ -47,7 +47,7 @@ rule dequant:
         rule_log("dequant", "pair", "table"),
     benchmark:
         rule_benchmark("dequant", "pair", "table")
-    threads: 2
+    threads: MATCH_THREADS
     resources:
         mem_mb=6000,
         runtime=30,

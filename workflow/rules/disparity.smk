@@ -17,7 +17,7 @@ rule disparity:
         rule_log("disparity", "pair", "variant"),
     benchmark:
         rule_benchmark("disparity", "pair", "variant")
-    threads: 2
+    threads: MATCH_THREADS
     resources:
         mem_mb=6000,
         runtime=30,
