@@ -47,13 +47,15 @@ def infer_scene_stage(
     disp_dq: str | None = None,
     tc1_dq: str | None = None,
     tc2_dq: str | None = None,
+    dequant_gain: str | None = None,
 ) -> None:
     """Residual map (px) of a whole compressed scene, as a GeoTIFF in TC1 geometry.
 
     Optional scene planes, as the tiles hold them: the compressed match's ``quality`` and
     ``sigma_px``, and the ``dequant`` rule's disparity ``disp_dq`` and dequantized images
     ``tc1_dq`` / ``tc2_dq`` (TC2 geometry, rectified here) - for ``dequant`` (which reads
-    ``disp_dq``) and for learned models with aux planes."""
+    ``disp_dq``) and for learned models with aux planes; ``dequant_gain`` rescales ``disp_dq``
+    as the tile stage does."""
     from .. import jpeg
     from ..dem import write_geotiff
     from ..height import georef
@@ -71,6 +73,10 @@ def infer_scene_stage(
         )
         if path
     }
+    if "disp_dq" in planes and dequant_gain:
+        from .dequant import calibrated_dq, read_gain
+
+        planes["disp_dq"] = calibrated_dq(disp, planes["disp_dq"], read_gain(dequant_gain))
     if tc2_dq:
         from ..tiles import rectify
 
@@ -226,6 +232,7 @@ def apply_stage(
     table_file: str | None = None,
     infer_config: Mapping[str, Any] | None = None,
     estimate_table: bool = True,
+    dequant_gain: str | None = None,
 ) -> dict[str, Any]:
     """Correct a compressed TC pair and write the corrected disparity (``disparity``), the
     DEM (``dem``), a hillshade figure (``hillshade``; ``hillshade_tif`` the same as a
@@ -236,6 +243,7 @@ def apply_stage(
     table) and rematched. Otherwise ``model_dir`` is a trained model folder (``method``
     defaults to its method), refused for a table it was not trained on unless ``force``.
 
+    ``dequant_gain``: the run's per-table gain of the dequant residual (1 when None).
     A ``Q_TABLE_ID`` that the registry does not hold is estimated from both images
     (:func:`kaguyadem.qtable_estimate.resolve_table`; said in the log and ``info``), unless
     ``estimate_table`` is False.
@@ -267,11 +275,13 @@ def apply_stage(
     extra_info: dict[str, Any] = {}
     if method == "dequant":
         from ..dequant import dequant_disparity
+        from .dequant import read_gain
 
         the_prior = _apply_prior(prior, table_q)
         d_dq, _ = dequant_disparity(dn1, dn2, table_q, match_params=stereo, prior=the_prior)
-        residual = (disp - d_dq).astype(np.float32)
-        extra_info = {"prior": the_prior.kind, "model": None}
+        gain = read_gain(dequant_gain)
+        residual = (gain * (disp - d_dq)).astype(np.float32)
+        extra_info = {"prior": the_prior.kind, "gain": gain, "model": None}
     else:
         from ..infer import predict_scene_residual
 
@@ -285,8 +295,12 @@ def apply_stage(
             d_dq, dq = dequant_disparity(
                 dn1, dn2, table_q, match_params=stereo, prior=_apply_prior(prior, table_q)
             )
+            from .dequant import calibrated_dq, read_gain
+
             planes.update(
-                disp_dq=d_dq, tc1_dq=dq["tc1_dq_dn"], tc2r_dq=tiles.rectify(dq["tc2_dq_dn"], disp)
+                disp_dq=calibrated_dq(disp, d_dq, read_gain(dequant_gain)),
+                tc1_dq=dq["tc1_dq_dn"],
+                tc2r_dq=tiles.rectify(dq["tc2_dq_dn"], disp),
             )
         pred = predict_scene_residual(model, dn1, tc2r, disp, table_q, stats, infer_config, planes)
         residual = pred["residual_px"]

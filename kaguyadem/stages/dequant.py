@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from .. import atomic
-from ._io import check_matched
+from ._io import check_matched, read_raster
 
 
 def dequant_prior_stage(
@@ -140,3 +140,57 @@ def dequant_stage(
     )
     atomic.write_json(info, meta)
     return meta
+
+
+def dequant_gain_stage(
+    *,
+    disp_c: Sequence[str],
+    disp_dq: Sequence[str],
+    disp_u: Sequence[str],
+    table: str,
+    gain: str,
+) -> dict[str, Any]:
+    """The per-table gain of the ``dequant`` residual, fitted on the training pairs.
+
+    ``disp_c[i]``, ``disp_dq[i]``, ``disp_u[i]`` are pair ``i``'s compressed, dequantized and
+    uncompressed disparity GeoTIFFs. The gain ``g`` minimises ``sum (r - g p)^2`` over every
+    pixel valid in all three (``p = d_c - d_dq``, ``r = d_c - d_u``): where the dequantized
+    pair's disparity over-shoots (the coarse tables, whose residual is mostly in zero bins)
+    it is < 1. With no training pair the gain is 1. Writes ``{"table", "gain", "n_pixels",
+    "r"}`` as JSON.
+    """
+    from ..dequant import fit_residual_weights
+
+    if not (len(disp_c) == len(disp_dq) == len(disp_u)):
+        raise ValueError("dequant_gain_stage: one disp_c, disp_dq and disp_u per pair")
+    feats, targets = [], []
+    for c, q, u in zip(disp_c, disp_dq, disp_u, strict=True):
+        dc = read_raster(c)
+        feats.append((dc - read_raster(q),))
+        targets.append(dc - read_raster(u))
+    g, n, r = 1.0, 0, float("nan")
+    if feats:
+        g = float(fit_residual_weights(feats, targets)[0])
+        p = np.concatenate([f[0].ravel() for f in feats])
+        t = np.concatenate([x.ravel() for x in targets])
+        ok = np.isfinite(p) & np.isfinite(t)
+        n = int(ok.sum())
+        r = float(np.corrcoef(p[ok], t[ok])[0, 1]) if n > 2 else float("nan")
+    out = {"table": table, "gain": g, "n_pixels": n, "r": r, "n_pairs": len(feats)}
+    atomic.write_json(gain, out)
+    return out
+
+
+def read_gain(path: str | None) -> float:
+    """The gain a :func:`dequant_gain_stage` JSON holds (1 when no path is given)."""
+    import json
+    from pathlib import Path
+
+    if not path:
+        return 1.0
+    return float(json.loads(Path(path).read_text())["gain"])
+
+
+def calibrated_dq(disp_c: np.ndarray, disp_dq: np.ndarray, gain: float) -> np.ndarray:
+    """``d_c - gain (d_c - d_dq)``: the dequantized disparity with the residual rescaled."""
+    return (disp_c - gain * (disp_c - disp_dq)).astype(np.float32)

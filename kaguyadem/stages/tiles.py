@@ -30,12 +30,15 @@ def tile_stage(
     disp_dq: str | None = None,
     tc1_dq: str | None = None,
     tc2_dq: str | None = None,
+    dequant_gain: str | None = None,
 ) -> dict[str, Any]:
     """Cut a (pair, table) into rectified tiles; write the shard and its summary JSON.
 
     Optional planes stored in the shard when given: the compressed pair's matcher
     ``quality`` and ``sigma_px``, and the ``dequant`` rule's disparity ``disp_dq`` and dequantized images
-    ``tc1_dq`` (TC1 geometry) / ``tc2_dq`` (TC2 geometry, rectified here like TC2).
+    ``tc1_dq`` (TC1 geometry) / ``tc2_dq`` (TC2 geometry, rectified here like TC2);
+    ``dequant_gain`` (the ``dequant_gain`` rule's JSON) rescales the stored ``disp_dq`` so that
+    ``d_c - disp_dq`` is the calibrated dequant residual.
     """
     from .. import jpeg, pds, tiles
     from ..errors import ImageError
@@ -55,6 +58,12 @@ def tile_stage(
         "tc2_dq": tc2_dq,
     }
     extra = {k: read_raster(v) for k, v in optional.items() if v}
+    if "disp_dq" in extra and dequant_gain:
+        from .dequant import calibrated_dq, read_gain
+
+        extra["disp_dq"] = calibrated_dq(
+            read_raster(disp_c), extra["disp_dq"], read_gain(dequant_gain)
+        )
     arrays, info = tiles.make_tiles(
         dn1,
         dn2,

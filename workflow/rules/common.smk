@@ -140,6 +140,16 @@ def dequant_file(pair, table):
     return f"results/dequant/{pair}/{table}/disparity.tif"
 
 
+def dequant_gain_inputs(wildcards):
+    """The training pairs' compressed, dequantized and uncompressed disparities of a table."""
+    pairs = train_pair_ids()
+    return {
+        "disp_c": [disparity_file(p, wildcards.table) for p in pairs],
+        "disp_dq": [dequant_file(p, wildcards.table) for p in pairs],
+        "disp_u": [disparity_file(p, "uncompressed") for p in pairs],
+    }
+
+
 def dequant_prior_images(wildcards):
     """Uncompressed TC1 and TC2 products of the training pairs (the fitted prior's data)."""
     if config["dequant"]["prior"] != "fitted":
@@ -190,7 +200,10 @@ def scene_planes(pair, table):
     if DEQUANT:
         base = f"results/dequant/{pair}/{table}"
         planes.update(
-            disp_dq=f"{base}/disparity.tif", tc1_dq=f"{base}/TC1_dq.tif", tc2_dq=f"{base}/TC2_dq.tif"
+            disp_dq=f"{base}/disparity.tif",
+            tc1_dq=f"{base}/TC1_dq.tif",
+            tc2_dq=f"{base}/TC2_dq.tif",
+            dequant_gain=f"results/dequant/gains/{table}.json",
         )
     return planes
 
@@ -257,8 +270,10 @@ def apply_inputs(wildcards):
     method = config["apply"]["model"]
     inputs = {"tc1": spec["tc1"], "tc2": spec["tc2"], "model": model_files(method)}
     table = spec.get("table")
-    if method == "dequant" and table in TABLES and config["dequant"]["prior"] == "fitted":
+    uses_dq = method == "dequant" or "disp_dq" in str(config["train"].get(method, {}).get("model"))
+    if DEQUANT and uses_dq and table in TABLES:
         inputs["prior"] = f"results/dequant/priors/{table}.json"
+        inputs["dequant_gain"] = f"results/dequant/gains/{table}.json"
     return inputs
 
 
@@ -328,7 +343,12 @@ def stage_dequant(wildcards=None):
         for pair in pair_ids()
         for table in TABLES
         for f in job_outputs("dequant", pair=pair, table=table)
-    ] + [f for table in TABLES for f in job_outputs("dequant_prior", table=table)]
+    ] + [
+        f
+        for table in TABLES
+        for rule in ("dequant_prior", "dequant_gain")
+        for f in job_outputs(rule, table=table)
+    ]
 
 
 def stage_train(wildcards=None):

@@ -57,6 +57,25 @@ rule dequant:
         "../scripts/dequant.py"
 
 
+rule dequant_gain:
+    input:
+        unpack(dequant_gain_inputs),
+    output:
+        gain="results/dequant/gains/{table}.json",
+    log:
+        rule_log("dequant_gain", "table"),
+    benchmark:
+        rule_benchmark("dequant_gain", "table")
+    threads: 1
+    resources:
+        mem_mb=4000,
+        runtime=10,
+    conda:
+        "../../envs/kaguyadem.yaml"
+    script:
+        "../scripts/dequant_gain.py"
+
+
 rule dequant_all:
     input:
         stage_dequant,

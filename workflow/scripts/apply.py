@@ -14,6 +14,7 @@ if "snakemake" in globals():
         method=sm.params.method,
         model_dir=sm.params.model_dir,
         prior=sm.input.get("prior"),
+        dequant_gain=sm.input.get("dequant_gain"),
         disparity=sm.output.disparity,
         dem=sm.output.dem,
         hillshade=sm.output.hillshade,

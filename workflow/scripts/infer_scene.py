@@ -22,4 +22,5 @@ if "snakemake" in globals():
         disp_dq=sm.input.get("disp_dq"),
         tc1_dq=sm.input.get("tc1_dq"),
         tc2_dq=sm.input.get("tc2_dq"),
+        dequant_gain=sm.input.get("dequant_gain"),
     )

@@ -1,0 +1,16 @@
+"""Rule dequant_gain: the per-table gain of the dequant residual on the training pairs."""
+
+from kaguyadem.runner import run
+from kaguyadem.stages.dequant import dequant_gain_stage as main
+
+if "snakemake" in globals():
+    sm = globals()["snakemake"]
+    run(
+        main,
+        sm,
+        disp_c=list(sm.input.disp_c),
+        disp_dq=list(sm.input.disp_dq),
+        disp_u=list(sm.input.disp_u),
+        table=sm.wildcards.table,
+        gain=sm.output.gain,
+    )
