@@ -1,0 +1,52 @@
+"""The dequant rules' stage functions: the per-table gain and its use."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from kaguyadem.geotiff import write_geotiff
+from kaguyadem.stages.dequant import calibrated_dq, dequant_gain_stage, read_gain
+
+
+def _raster(path, array):
+    write_geotiff(path, np.asarray(array, np.float32))
+    return str(path)
+
+
+def test_gain_is_the_least_squares_scale_of_the_dequant_residual(tmp_path):
+    rng = np.random.default_rng(0)
+    files = {"disp_c": [], "disp_dq": [], "disp_u": []}
+    for i in range(2):
+        d_u = rng.normal(10.0, 1.0, (64, 64))
+        r = rng.normal(0.0, 0.05, (64, 64))  # true residual d_c - d_u
+        d_c = d_u + r
+        d_dq = d_c - 2.0 * r  # the dequant residual over-shoots by 2x
+        d_dq[0, :5] = np.nan  # invalid pixels are left out
+        for name, arr in (("disp_c", d_c), ("disp_dq", d_dq), ("disp_u", d_u)):
+            files[name].append(_raster(tmp_path / f"{name}{i}.tif", arr))
+    out = tmp_path / "gain.json"
+    info = dequant_gain_stage(**files, table="SF008S_A", gain=str(out))
+    assert info["gain"] == pytest.approx(0.5, abs=1e-5)  # float32 rasters: exact to ~1e-7
+    assert info["r"] == pytest.approx(1.0, abs=1e-6)
+    assert info["n_pixels"] == 2 * (64 * 64 - 5)
+    assert json.loads(out.read_text())["gain"] == pytest.approx(0.5, abs=1e-5)
+    assert read_gain(str(out)) == pytest.approx(0.5, abs=1e-5)
+
+
+def test_no_training_pair_gives_gain_one(tmp_path):
+    out = tmp_path / "gain.json"
+    info = dequant_gain_stage(disp_c=[], disp_dq=[], disp_u=[], table="T", gain=str(out))
+    assert info["gain"] == 1.0 and info["n_pairs"] == 0
+    assert read_gain(None) == 1.0
+
+
+def test_calibrated_dq_rescales_the_residual():
+    d_c = np.array([1.0, 2.0, np.nan])
+    d_dq = np.array([0.0, 1.0, 1.0])
+    out = calibrated_dq(d_c, d_dq, 0.25)
+    np.testing.assert_allclose(out[:2], [0.75, 1.75])
+    assert np.isnan(out[2]) and out.dtype == np.float32
+    np.testing.assert_allclose(d_c[:2] - out[:2], 0.25 * (d_c[:2] - d_dq[:2]))
