@@ -25,7 +25,7 @@ def results_block(summary: str, timing: str, commit: str, cores: int) -> str:
     body = re.sub(r"^# kaguya-dem run summary\s*", "", summary.strip())
     body = re.sub(r"^(#+) ", lambda m: "#" * (len(m.group(1)) + 2) + " ", body, flags=re.M)
     return (
-        f"Measured by `make demo` at commit `{commit}` on {cores} CPU cores "
+        f"Measured by the demo's workflow at commit `{commit}` on {cores} CPU cores "
         f"({platform.machine()}, no GPU). {timing.strip()}\n\n"
         "What follows is `results/summary.md` of that run, as the `report` rule wrote it.\n\n"
         + body
@@ -37,6 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--results", type=Path, default=ROOT / "results")
     parser.add_argument("--readme", type=Path, default=ROOT / "README.md")
+    parser.add_argument("--commit", default=None, help="the commit the run used (default HEAD)")
     args = parser.parse_args(argv)
     summary = args.results / "summary.md"
     timing = args.results / "demo_time.txt"
