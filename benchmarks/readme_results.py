@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     if BEGIN not in text or END not in text:
         print(f"{args.readme}: no {BEGIN} ... {END} block", file=sys.stderr)
         return 1
-    commit = (
+    commit = args.commit or (
         subprocess.run(
             ["git", "rev-parse", "--short=8", "HEAD"], cwd=ROOT, capture_output=True, text=True
         ).stdout.strip()
