@@ -61,6 +61,9 @@ benchmarks: setup
 	$(BIN)/python benchmarks/stereo.py
 	$(BIN)/python benchmarks/train.py
 	$(BIN)/python benchmarks/models.py
+	$(BIN)/python benchmarks/synth.py --size 512
+	$(BIN)/python benchmarks/dequant.py
+	$(BIN)/python benchmarks/qtable_estimate.py --size 768 --dn 1500 200
 
 ## readme-results: copy the last demo's results/summary.md and timing into README's Results
 readme-results: setup
