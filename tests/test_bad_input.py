@@ -109,13 +109,18 @@ def test_unknown_table(products, tmp_path, capsys):
                 str(t2),
                 "--model",
                 str(tmp_path / "nomodel"),
+                "--no-estimate",
                 "--out",
                 str(tmp_path / "ap"),
             ]
         )
         == 1
     )
-    _one_line_error(capsys, "qtables.yaml: unknown quantization table 'XQ_99'; known tables: ")
+    # (without --no-estimate apply estimates the table: tests/test_qtable_estimate.py)
+    _one_line_error(
+        capsys,
+        f"{t1}: quantization table 'XQ_99' is not in the registry and estimation is off",
+    )
     assert not (tmp_path / "ap").exists()
 
 

@@ -294,23 +294,36 @@ def test_lambda_from_offset_inverts_laplace_offset():
 
 
 def test_monte_carlo_disparity_where_the_mean_fails(dark_pair):
-    # DRV_S100: matching the conditional-mean images does little, the posterior mean does
+    # DRV_S100: the posterior mean of the disparity correlates with the residual, over-shoots
+    # it, and with a gain fitted on another scene (as the workflow's dequant_gain does) cuts
+    # the error
     mp = stereo.make_params(converge_px=1.0, min_texture_snr=0.0, threads=1)
-    c1 = jpeg.compress(dark_pair.tc1_dn, "DRV_S100")
-    c2 = jpeg.compress(dark_pair.tc2_dn, "DRV_S100")
-    d_u = stereo.match(dark_pair.tc1_dn, dark_pair.tc2_dn, mp)
-    d_c = stereo.match(c1, c2, mp)
-    d_mc, extra = dequant.dequant_disparity(c1, c2, "DRV_S100", match_params=mp, n_samples=2)
-    assert extra["n_matches"] == 4 and np.nanmax(extra["sigma_px"]) > 0
-    m = np.isfinite(d_c) & np.isfinite(d_u) & np.isfinite(d_mc)
-    before = np.std((d_c - d_u)[m])
-    after = np.std((d_mc - d_u)[m])
-    r = np.corrcoef((d_c - d_u)[m], (d_c - d_mc)[m])[0, 1]
-    # measured: SD 0.1001 -> 0.0883 px (-11.7 %), r = 0.479; the mean images: -1.5 %, 0.185
-    assert after < before * (1 - 0.117 / 3)
-    assert r > 0.479 / 3
+
+    def residuals(pair):
+        c1 = jpeg.compress(pair.tc1_dn, "DRV_S100")
+        c2 = jpeg.compress(pair.tc2_dn, "DRV_S100")
+        d_u = stereo.match(pair.tc1_dn, pair.tc2_dn, mp)
+        d_c = stereo.match(c1, c2, mp)
+        d_mc, extra = dequant.dequant_disparity(c1, c2, "DRV_S100", match_params=mp, n_samples=2)
+        assert extra["n_matches"] == 4 and np.nanmax(extra["sigma_px"]) > 0
+        m = np.isfinite(d_c) & np.isfinite(d_u) & np.isfinite(d_mc)
+        return (d_c - d_u)[m], (d_c - d_mc)[m]
+
+    r_true, r_hat = residuals(dark_pair)
+    other = synth.make_pair(
+        4, (256, 256), scene_type="highland", target_mean_dn=200, incidence_deg=45.0
+    )
+    t4, p4 = residuals(other)
+    gain = float(np.dot(p4, t4) / np.dot(p4, p4))
+    r = np.corrcoef(r_true, r_hat)[0, 1]
+    cut = 1.0 - np.std(r_true - gain * r_hat) / np.std(r_true)
+    # measured (consistent renderer, slope-following matcher): r 0.264, raw cut -3.7 %,
+    # gain 0.47 from seed 4, cut with the gain 3.5 %
+    assert r > 0.264 / 3
+    assert 0.0 < gain < 1.0
+    assert cut > 0.035 / 3
     with pytest.raises(ImageError, match="n_samples"):
-        dequant.dequant_disparity(c1, c2, "DRV_S100", n_samples=-1)
+        dequant.dequant_disparity(dark_pair.tc1_dn, dark_pair.tc2_dn, "DRV_S100", n_samples=-1)
 
 
 def test_fit_residual_weights():

@@ -197,15 +197,16 @@ def test_e2e_raster_corners_are_the_label_corners(e2e_run):
 
 
 #: (shift, scale) -> (bound on unc_std, bound on comp_std) of the known-shift experiment on
-#: the TC1 image of 07302N609E1721 (scene 2 of config/test.yaml), table SF008S_A. Measured
-#: (the e2e run and the stage, equal): unc_std 2.16e-6 / 2.33e-6 px and comp_std 0.00524 /
-#: 0.0299 px (scale 1.0 / 0.1) for the integer shift 20; unc_std 0.00465 / 0.00630 px and
-#: comp_std 0.00665 / 0.0285 px for the fractional shift 20.3.
+#: the TC1 image of 07183N575E1721 (scene 2 of config/test.yaml, dark highland), table
+#: SF008S_A. Measured (the e2e run, 2026-12-15, consistent renderer and slope-following
+#: matcher): unc_std 8.4e-7 / 8.8e-7 px and comp_std 0.00794 / 0.0350 px (scale 1.0 / 0.1)
+#: for the integer shift 20; unc_std 0.00205 / 0.00783 px and comp_std 0.00790 / 0.0467 px
+#: for the fractional shift 20.3. Bounds: 3x.
 SHIFT_BOUNDS = {
-    (20.0, 1.0): (6.5e-6, 0.0157),
-    (20.0, 0.1): (7.0e-6, 0.0897),
-    (20.3, 1.0): (0.0140, 0.0200),
-    (20.3, 0.1): (0.0189, 0.0857),
+    (20.0, 1.0): (2.5e-6, 0.0238),
+    (20.0, 0.1): (2.7e-6, 0.105),
+    (20.3, 1.0): (0.00615, 0.0237),
+    (20.3, 0.1): (0.0235, 0.140),
 }
 
 
@@ -218,8 +219,8 @@ def _assert_shift_experiment(shift: pd.DataFrame) -> None:
         where = (row["shift"], row["scale"], row["unc_std"], row["comp_std"])
         assert row["unc_std"] < unc_max, where
         assert row["unc_std"] < row["comp_std"] < comp_max, where
-        # measured |unc_mean| at most 0.0062 px (shift 20.3), valid fraction at least 0.954
-        assert abs(row["unc_mean"]) < 3 * 0.0062 and row["valid_fraction"] > 0.9, where
+        # measured |unc_mean| at most 0.0077 px (shift 20.3), valid fraction 1.0
+        assert abs(row["unc_mean"]) < 3 * 0.0077 and row["valid_fraction"] > 0.9, where
 
 
 def test_known_shift_experiment_stage(tmp_path):
@@ -232,7 +233,7 @@ def test_known_shift_experiment_stage(tmp_path):
         shape=syn["shape"],
         scene_kwargs=syn["scene"],
     )
-    assert meta["pair_id"] == "07302N609E1721"  # the scene the bounds were measured on
+    assert meta["pair_id"] == "07183N575E1721"  # the scene the bounds were measured on
     frame = shift_experiment_stage(
         images=[meta["paths"]["tc1_lbl"]],
         csv=str(tmp_path / "shift.csv"),

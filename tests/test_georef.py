@@ -152,7 +152,9 @@ def test_georef_across_the_meridian_and_without_corners():
     corners = [(1.0, 359.9), (1.0, 0.1), (0.0, 359.9), (0.0, 0.1)]
     ref = georef(_label(corners=corners), (10, 20))
     assert ref["transform"].a == pytest.approx(0.2 / 20)  # continuous, not -359.8 / 20
-    assert (ref["transform"] @ (20, 10))[0] == pytest.approx(360.1)
+    # GeoTIFF longitudes are written in -180..180 (kaguyadem.geotiff), continuous across 0
+    assert (ref["transform"] @ (0, 0))[0] == pytest.approx(-0.1)
+    assert (ref["transform"] @ (20, 10))[0] == pytest.approx(0.1)
     assert georef(_label(), (10, 20)) == {}
 
 

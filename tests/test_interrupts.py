@@ -137,8 +137,10 @@ def test_killed_training_continues_from_its_checkpoint(tmp_path):
     assert list(log["epoch"]) == [1, 2, 3]
     # the first epoch's row is the checkpoint's, its timing included (a retrained epoch
     # would have measured its own)
-    first = log.iloc[0][LOG_COLUMNS].to_dict()
-    assert first == pytest.approx(partial["log"][0], rel=1e-12, nan_ok=True)
+    saved = partial["log"][0]
+    assert set(saved) <= set(LOG_COLUMNS)  # the checkpoint keeps the log's own columns
+    first = {k: log.iloc[0][k] for k in saved}
+    assert first == pytest.approx(saved, rel=1e-12, nan_ok=True)
     meta = json.loads((out / "model.json").read_text())
     assert meta["train"]["global_step"] == EPOCHS * meta["train"]["steps_per_epoch"]
     assert meta["train"]["seconds"] > partial["elapsed_s"]  # includes the killed run's time

@@ -317,7 +317,15 @@ def test_masked_loss_and_padding():
 
 
 def test_registry():
-    assert set(METHODS) == {"none", "lpf", "unet", "unet_tablecond", "diffusion", "stereonet"}
+    assert set(METHODS) == {
+        "none",
+        "lpf",
+        "dequant",
+        "unet",
+        "unet_tablecond",
+        "diffusion",
+        "stereonet",
+    }
     with pytest.raises(ConfigError, match="unknown"):
         build_model("nope", {})
     with pytest.raises(ConfigError):

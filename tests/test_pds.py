@@ -104,7 +104,9 @@ def _attached(path, counts, sample_type="MSB_INTEGER", truncate=0):
     lines, samples = counts.shape
     offset = 1
     for _ in range(3):  # the offset's own digits change the label length
-        text = JAXA_LABEL.format(offset=offset, lines=lines, samples=samples, sample_type=sample_type)
+        text = JAXA_LABEL.format(
+            offset=offset, lines=lines, samples=samples, sample_type=sample_type
+        )
         offset = len(text.encode()) + 1
     text = JAXA_LABEL.format(offset=offset, lines=lines, samples=samples, sample_type=sample_type)
     assert len(text.encode()) + 1 == offset
@@ -123,7 +125,9 @@ def _detached(folder, counts, gz=False):
     else:
         img.write_bytes(raw)
     lbl = folder / "tc2.lbl"
-    lbl.write_text(ARCHIVE_LABEL.format(image="tc2.img", lines=counts.shape[0], samples=counts.shape[1]))
+    lbl.write_text(
+        ARCHIVE_LABEL.format(image="tc2.img", lines=counts.shape[0], samples=counts.shape[1])
+    )
     return lbl
 
 
@@ -201,9 +205,14 @@ def test_write_product_round_trip_and_gdal(tmp_path):
     dn = rng.uniform(100, 3000, size=(33, 17)).astype(np.float32)
     dn[4, 4] = np.nan
     label = pds.TCLabel(
-        product_id="TC1W2B0_01_00100N123E0456", instrument_id="TC1", lines=0, line_samples=0,
-        corners=[(12.4, 45.5), (12.4, 45.7), (12.2, 45.5), (12.2, 45.7)], incidence_angle=55.0,
-        satellite_moving_direction=-1, revolution_number=100,
+        product_id="TC1W2B0_01_00100N123E0456",
+        instrument_id="TC1",
+        lines=0,
+        line_samples=0,
+        corners=[(12.4, 45.5), (12.4, 45.7), (12.2, 45.5), (12.2, 45.7)],
+        incidence_angle=55.0,
+        satellite_moving_direction=-1,
+        revolution_number=100,
     )
     written = pds.write_product(tmp_path / "p.lbl", dn, label)
     assert written.lines == 33 and written.line_samples == 17
@@ -467,7 +476,11 @@ def test_l2b0_keywords_the_pipeline_uses(tmp_path, dialect):
     # corners (deg, UL UR LL LR as (lat, lon), east longitude 0..360) -> pairs, GeoTIFF georef
     assert label.corners == want["corners"]
     transform, misfit = geotransform_from_corners(label.corners, label.shape)
-    assert transform @ (0, 0) == pytest.approx(want["corners"][0][::-1], abs=misfit + 1e-9)
+    x0, y0 = transform @ (0, 0)  # GeoTIFF longitudes in -180..180 (the label: 0..360)
+    lat_ul, lon_ul = want["corners"][0]
+    assert -180.0 <= x0 <= 180.0
+    assert (x0 - lon_ul + 180.0) % 360.0 - 180.0 == pytest.approx(0.0, abs=misfit + 1e-9)
+    assert y0 == pytest.approx(lat_ul, abs=misfit + 1e-9)
     assert (label.scene_center_latitude, label.scene_center_longitude) == want["centre"]
     # SPACECRAFT_ALTITUDE (km) -> GSD (m) = altitude x IFOV; ~10 m per pixel at 100 km
     assert label.spacecraft_altitude_km == want["altitude_km"]

@@ -88,7 +88,9 @@ def test_phase_found_for_every_crop_offset(bright):
 
 
 def test_invalid_and_clipped_blocks_dropped(dark):
-    comp = jpeg.compress(dark, "SF008S_A")
+    img = dark.copy()
+    img[100:140, 0:60] *= 0.02  # a shadowed patch: the decoder clips its blocks at 0
+    comp = jpeg.compress(img, "SF008S_A")
     comp[40:60, 100:200] = np.nan
     valid = np.ones(comp.shape, bool)
     valid[250:, 250:] = False
@@ -98,7 +100,7 @@ def test_invalid_and_clipped_blocks_dropped(dark):
     assert est.n_blocks == [int(blocks)]
     assert est.phase == [(0, 0)]
     assert _score(est, "SF008S_A")[2] == 0
-    assert np.nanmin(comp) == 0  # the dark scene does clip at 0: those blocks were dropped
+    assert np.nanmin(comp) == 0  # the patch does clip at 0: those blocks were dropped
 
 
 @pytest.fixture(scope="module")

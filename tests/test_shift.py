@@ -62,6 +62,7 @@ def test_fractional_shift_experiment(image: np.ndarray) -> None:
 
 def test_all_tables(image: np.ndarray) -> None:
     from kaguyadem import jpeg
+
     small = image[:128, :96]
     df = shift.shift_experiment(small, shift=9, scales=(0.5,), table="all", progress=False)
     assert list(df["table"]) == list(jpeg.table_names())
@@ -100,6 +101,7 @@ def test_load_any_image(tmp_path, image: np.ndarray) -> None:
     np.save(tmp_path / "a.npy", image)
     np.testing.assert_array_equal(shift.load_any_image(tmp_path / "a.npy"), image)
     import rasterio
+
     with rasterio.open(
         tmp_path / "a.tif",
         "w",

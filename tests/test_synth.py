@@ -323,6 +323,7 @@ def test_labels_product_ids_and_corners():
 
 def test_write_pair_round_trip(tmp_path):
     import rasterio
+
     pair = synth.make_pair(13, (64, 96), offset_lines=3.0, **LIT)
     paths = synth.write_pair(pair, tmp_path / "scene")
     for key in ("tc1_lbl", "tc1_img", "tc2_lbl", "tc2_img", "truth_dem", "truth_disparity"):

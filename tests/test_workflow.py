@@ -132,7 +132,7 @@ def test_end_to_end_test_config(e2e_run):
             lbl = e2e_run / "results" / "compressed" / pair / table / "TC1.lbl"
             assert f"Q_TABLE_ID                       = {table}" in lbl.read_text()
     overall = pd.read_csv(e2e_run / "results" / "metrics" / "overall.csv")
-    assert set(overall["method"]) == {"none", "lpf", "unet", "unet_tablecond"}
+    assert set(overall["method"]) == {"none", "lpf", "dequant", "unet", "unet_tablecond"}
     assert {"err_sd_px", "r", "r2", "slope", "offset"} <= set(overall.columns)
     shift = pd.read_csv(e2e_run / "results" / "shift_experiment.csv")
     assert list(shift.columns[:4]) == ["image", "table", "shift", "scale"]

@@ -2,7 +2,7 @@
 
 Each stage function reads its input files, calls the library and writes its output files
 (atomically); it takes every input and output path explicitly. Rule ``X`` runs
-``workflow/scripts/X.py``, which calls ``kaguyadem.stages.<file>.X_stage`` through
+``workflow/scripts/<X>.py``, which calls ``kaguyadem.stages.<file>.X_stage`` through
 :func:`kaguyadem.runner.run`; the CLI calls the same functions, so every stage runs and is
 tested without Snakemake.
 

@@ -65,6 +65,9 @@ set-resources:
   dequant:           # dequantize one compressed pair and rematch it
     mem_mb: 16000
     runtime: 60
+  dequant_gain:      # the dequant residual's gain of one table (training pairs' rasters)
+    mem_mb: 8000
+    runtime: 15
   tile:              # rectify one compressed pair and cut it into tiles
     mem_mb: 8000
     runtime: 30
