@@ -33,7 +33,7 @@ from slurm.compare_outputs import compare_trees
 import kaguyadem.train as train_mod
 
 TEST_CONFIG_DATA = yaml.safe_load(TEST_CONFIG.read_text())
-LOG_COLUMNS = ["epoch", "train_loss", "val_loss", "lr", "seconds", "images_per_s"]
+from kaguyadem.train import LOG_COLUMNS  # noqa: E402  (train_log.csv's columns)
 
 # --------------------------------------------------------------------- train, in a subprocess
 EPOCHS = 3
@@ -138,7 +138,7 @@ def test_killed_training_continues_from_its_checkpoint(tmp_path):
     # the first epoch's row is the checkpoint's, its timing included (a retrained epoch
     # would have measured its own)
     saved = partial["log"][0]
-    assert set(saved) <= set(LOG_COLUMNS)  # the checkpoint keeps the log's own columns
+    assert set(saved) == set(LOG_COLUMNS)  # the checkpoint keeps the log's own columns
     first = {k: log.iloc[0][k] for k in saved}
     assert first == pytest.approx(saved, rel=1e-12, nan_ok=True)
     meta = json.loads((out / "model.json").read_text())
@@ -287,6 +287,7 @@ def test_interrupted_runs_recover_to_identical_outputs(e2e_run, tmp_path):
         log = pd.read_csv(work / "results" / "models" / method / "train_log.csv")
         assert list(log["epoch"]) == list(range(1, _epochs(method) + 1)), method
         for row, saved in zip(log.to_dict("records"), meta["log"], strict=False):
+            assert set(saved) == set(LOG_COLUMNS), method
             got = {k: row[k] for k in LOG_COLUMNS}
             assert got == pytest.approx(saved, rel=1e-12, nan_ok=True), method
 
