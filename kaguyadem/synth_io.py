@@ -119,7 +119,8 @@ def write_pair(pair: SyntheticPair, out_dir: str | os.PathLike) -> dict[str, Pat
         paths["truth_disparity"], pair.disparity_px, pair.tc1_label, {**tags, "UNIT": "px"}
     )
     paths["figure"] = out / "overview.png"
-    atomic.save_figure(paths["figure"], plot_pair(pair))
+    # 70 dpi: about 770 x 700 px, ~0.5 MB (0.95 MB at 110): the report embeds one per scene
+    atomic.save_figure(paths["figure"], plot_pair(pair), dpi=70)
     paths["scene_json"] = out / "scene.json"
     meta = {
         "pair_id": pair.pair_id,
