@@ -332,8 +332,9 @@ def dequant_disparity(
     extra : dict
         ``quality`` (ZNCC, float32; the mean over the draws), ``sigma_px`` (the matcher's
         for ``n_samples = 0``, else the SD of the draws' disparities: a posterior spread),
-        ``tc1_dq_dn`` and ``tc2_dq_dn`` (the conditional-mean images), ``n_matches`` and
-        ``info`` (the matcher's info dict of the last match).
+        ``tc1_dq_dn`` and ``tc2_dq_dn`` (the conditional-mean images), ``disparity_mean_px``
+        (their disparity: the returned one for ``n_samples = 0``, one more match otherwise),
+        ``n_matches`` and ``info`` (the matcher's info dict of the last match).
     """
     from . import stereo
 
@@ -350,6 +351,7 @@ def dequant_disparity(
             "sigma_px": res.sigma_px,
             "tc1_dq_dn": tc1_dq,
             "tc2_dq_dn": tc2_dq,
+            "disparity_mean_px": res.disparity_px,
             "n_matches": 1,
             "info": res.info,
         }
@@ -395,12 +397,16 @@ def dequant_disparity(
     c = np.maximum(count, 1)
     mean = np.where(valid, total / c, np.nan).astype(np.float32)
     var = np.maximum(sq / c - (total / c) ** 2, 0.0) * c / np.maximum(c - 1, 1)
+    # the conditional-mean pair (the draws' centre) matched once: the second predictor that
+    # the per-table weights blend with the Monte Carlo mean (stages.dequant.dequant_gain_stage)
+    d_mean = stereo.match_pair(m1, m2, match_params).disparity_px
     extra = {
         "quality": (qual / n).astype(np.float32),
         "sigma_px": np.where(valid, np.sqrt(var), np.nan).astype(np.float32),
         "tc1_dq_dn": m1,
         "tc2_dq_dn": m2,
-        "n_matches": n,
+        "disparity_mean_px": d_mean,
+        "n_matches": n + 1,
         "info": res.info,
     }
     return mean, extra

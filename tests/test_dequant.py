@@ -305,7 +305,7 @@ def test_monte_carlo_disparity_where_the_mean_fails(dark_pair):
         d_u = stereo.match(pair.tc1_dn, pair.tc2_dn, mp)
         d_c = stereo.match(c1, c2, mp)
         d_mc, extra = dequant.dequant_disparity(c1, c2, "DRV_S100", match_params=mp, n_samples=2)
-        assert extra["n_matches"] == 4 and np.nanmax(extra["sigma_px"]) > 0
+        assert extra["n_matches"] == 5 and np.nanmax(extra["sigma_px"]) > 0
         m = np.isfinite(d_c) & np.isfinite(d_u) & np.isfinite(d_mc)
         return (d_c - d_u)[m], (d_c - d_mc)[m]
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from kaguyadem.geotiff import write_geotiff
-from kaguyadem.stages.dequant import calibrated_dq, dequant_gain_stage, read_gain
+from kaguyadem.stages.dequant import calibrated_dq, dequant_gain_stage, read_gain, read_weights
 
 
 def _raster(path, array):
@@ -50,3 +50,49 @@ def test_calibrated_dq_rescales_the_residual():
     np.testing.assert_allclose(out[:2], [0.75, 1.75])
     assert np.isnan(out[2]) and out.dtype == np.float32
     np.testing.assert_allclose(d_c[:2] - out[:2], 0.25 * (d_c[:2] - d_dq[:2]))
+
+
+def test_weights_blend_the_monte_carlo_and_conditional_mean_predictors(tmp_path):
+    # r = 0.6 p_mc + 0.3 p_mean exactly: the fit recovers both weights, and the JSON's weights
+    # and settings come back through read_weights and calibrated_dq
+    rng = np.random.default_rng(1)
+    files = {"disp_c": [], "disp_dq": [], "disp_dq_mean": [], "disp_u": []}
+    arrays = []
+    for i in range(2):
+        d_c = rng.normal(10.0, 1.0, (48, 48))
+        p_mc, p_mean = rng.normal(0, 0.05, (2, 48, 48))
+        d_u = d_c - (0.6 * p_mc + 0.3 * p_mean)
+        planes = {"disp_c": d_c, "disp_dq": d_c - p_mc, "disp_dq_mean": d_c - p_mean, "disp_u": d_u}
+        for name, arr in planes.items():
+            files[name].append(_raster(tmp_path / f"{name}{i}.tif", arr))
+        arrays.append(planes)
+    out = tmp_path / "gain.json"
+    settings = {"n_samples": 8, "noise": None, "seed": 0}
+    info = dequant_gain_stage(**files, table="T", gain=str(out), dequant=settings)
+    assert info["gain"] == pytest.approx(0.6, abs=1e-4)
+    assert info["gain_mean"] == pytest.approx(0.3, abs=1e-4)
+    assert info["r"] == pytest.approx(1.0, abs=1e-6) and info["cut_pct_train"] > 99.9
+    assert 0.7 < info["r_mc"] < 0.95 and 0.3 < info["r_mean"] < 0.6
+    w = read_weights(str(out))
+    assert (w.mc, w.mean) == (pytest.approx(0.6, abs=1e-4), pytest.approx(0.3, abs=1e-4))
+    assert dict(w.settings) == settings
+    a = arrays[0]
+    corrected = calibrated_dq(a["disp_c"], a["disp_dq"], w, a["disp_dq_mean"])
+    np.testing.assert_allclose(corrected, a["disp_u"], atol=1e-3)
+    with pytest.raises(ValueError, match="d_dq_mean"):
+        calibrated_dq(a["disp_c"], a["disp_dq"], w)
+
+
+def test_identical_predictors_fit_one_gain(tmp_path):
+    # n_samples = 0: disparity_mean.tif is disparity.tif; the fit must not split the gain
+    rng = np.random.default_rng(2)
+    d_c = rng.normal(10.0, 1.0, (32, 32))
+    p = rng.normal(0, 0.05, (32, 32))
+    files = {
+        "disp_c": [_raster(tmp_path / "c.tif", d_c)],
+        "disp_dq": [_raster(tmp_path / "q.tif", d_c - p)],
+        "disp_dq_mean": [_raster(tmp_path / "m.tif", d_c - p)],
+        "disp_u": [_raster(tmp_path / "u.tif", d_c - 0.8 * p)],
+    }
+    info = dequant_gain_stage(**files, table="T", gain=str(tmp_path / "g.json"))
+    assert info["gain"] == pytest.approx(0.8, abs=1e-4) and info["gain_mean"] == 0.0

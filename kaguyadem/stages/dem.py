@@ -48,14 +48,15 @@ def infer_scene_stage(
     tc1_dq: str | None = None,
     tc2_dq: str | None = None,
     dequant_gain: str | None = None,
+    disp_dq_mean: str | None = None,
 ) -> None:
     """Residual map (px) of a whole compressed scene, as a GeoTIFF in TC1 geometry.
 
     Optional scene planes, as the tiles hold them: the compressed match's ``quality`` and
     ``sigma_px``, and the ``dequant`` rule's disparity ``disp_dq`` and dequantized images
     ``tc1_dq`` / ``tc2_dq`` (TC2 geometry, rectified here) - for ``dequant`` (which reads
-    ``disp_dq``) and for learned models with aux planes; ``dequant_gain`` rescales ``disp_dq``
-    as the tile stage does."""
+    ``disp_dq``) and for learned models with aux planes; ``dequant_gain`` calibrates ``disp_dq``
+    (with ``disp_dq_mean``) as the tile stage does."""
     from .. import jpeg
     from ..dem import write_geotiff
     from ..height import georef
@@ -74,9 +75,14 @@ def infer_scene_stage(
         if path
     }
     if "disp_dq" in planes and dequant_gain:
-        from .dequant import calibrated_dq, read_gain
+        from .dequant import calibrated_dq, read_weights
 
-        planes["disp_dq"] = calibrated_dq(disp, planes["disp_dq"], read_gain(dequant_gain))
+        planes["disp_dq"] = calibrated_dq(
+            disp,
+            planes["disp_dq"],
+            read_weights(dequant_gain),
+            read_raster(disp_dq_mean) if disp_dq_mean else None,
+        )
     if tc2_dq:
         from ..tiles import rectify
 
@@ -215,6 +221,37 @@ def dem_summary_stage(*, metrics: Sequence[str], out: str) -> pd.DataFrame:
     return frame
 
 
+def _apply_dequant(
+    dn1: np.ndarray,
+    dn2: np.ndarray,
+    table_q: np.ndarray,
+    disp_c: np.ndarray,
+    stereo: Mapping[str, Any] | None,
+    prior: Any,
+    dequant_gain: str | None,
+) -> tuple[Any, np.ndarray, dict[str, Any]]:
+    """The calibrated dequantized disparity of a pair, with the settings its weights name."""
+    from ..dequant import dequant_disparity
+    from ..dequant_sample import sensor_noise_var
+    from .dequant import calibrated_dq, read_weights
+
+    weights = read_weights(dequant_gain)
+    opts = weights.settings
+    noise = opts.get("noise")
+    d_dq, extra = dequant_disparity(
+        dn1,
+        dn2,
+        table_q,
+        match_params=stereo,
+        prior=prior,
+        n_samples=int(opts.get("n_samples") or 0),
+        seed=int(opts.get("seed") or 0),
+        noise_var_dn=sensor_noise_var(**dict(noise)) if noise else None,
+        dn_per_count=opts.get("dn_per_count"),
+    )
+    return weights, calibrated_dq(disp_c, d_dq, weights, extra["disparity_mean_px"]), extra
+
+
 def apply_stage(
     *,
     tc1: str,
@@ -243,7 +280,9 @@ def apply_stage(
     table) and rematched. Otherwise ``model_dir`` is a trained model folder (``method``
     defaults to its method), refused for a table it was not trained on unless ``force``.
 
-    ``dequant_gain``: the run's per-table gain of the dequant residual (1 when None).
+    ``dequant_gain``: the run's per-table weights of the dequant residual (the
+    ``dequant_gain`` rule's JSON, which also says which dequant settings they were fitted for:
+    ``n_samples``, ``noise``, ``seed``). Without it: the conditional-mean rematch, gain 1.
     A ``Q_TABLE_ID`` that the registry does not hold is estimated from both images
     (:func:`kaguyadem.qtable_estimate.resolve_table`; said in the log and ``info``), unless
     ``estimate_table`` is False.
@@ -274,14 +313,16 @@ def apply_stage(
     check_matched(float(np.isfinite(disp).mean()), tc1)
     extra_info: dict[str, Any] = {}
     if method == "dequant":
-        from ..dequant import dequant_disparity
-        from .dequant import read_gain
-
         the_prior = _apply_prior(prior, table_q)
-        d_dq, _ = dequant_disparity(dn1, dn2, table_q, match_params=stereo, prior=the_prior)
-        gain = read_gain(dequant_gain)
-        residual = (gain * (disp - d_dq)).astype(np.float32)
-        extra_info = {"prior": the_prior.kind, "gain": gain, "model": None}
+        weights, d_dq, _ = _apply_dequant(dn1, dn2, table_q, disp, stereo, the_prior, dequant_gain)
+        residual = (disp - d_dq).astype(np.float32)
+        extra_info = {
+            "prior": the_prior.kind,
+            "gain": weights.mc,
+            "gain_mean": weights.mean,
+            "dequant": dict(weights.settings),
+            "model": None,
+        }
     else:
         from ..infer import predict_scene_residual
 
@@ -290,15 +331,11 @@ def apply_stage(
         planes = {"quality": result.quality, "sigma_px": result.sigma_px}
         aux = tuple(getattr(model, "config", {}).get("aux", ()) or ())
         if {"tc1_dq", "tc2r_dq", "disp_dq"} & set(aux):  # a model on top of dequant
-            from ..dequant import dequant_disparity
-
-            d_dq, dq = dequant_disparity(
-                dn1, dn2, table_q, match_params=stereo, prior=_apply_prior(prior, table_q)
+            _, d_dq, dq = _apply_dequant(
+                dn1, dn2, table_q, disp, stereo, _apply_prior(prior, table_q), dequant_gain
             )
-            from .dequant import calibrated_dq, read_gain
-
             planes.update(
-                disp_dq=calibrated_dq(disp, d_dq, read_gain(dequant_gain)),
+                disp_dq=d_dq,
                 tc1_dq=dq["tc1_dq_dn"],
                 tc2r_dq=tiles.rectify(dq["tc2_dq_dn"], disp),
             )

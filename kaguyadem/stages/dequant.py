@@ -11,6 +11,7 @@ each in its own 8x8 grid, and rematches them with the same matcher parameters as
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -71,6 +72,7 @@ def dequant_stage(
     info: str,
     tc1_dq: str,
     tc2_dq: str,
+    disparity_mean: str | None = None,
     stereo: Mapping[str, Any] | None = None,
     table_file: str | None = None,
     n_samples: int = 0,
@@ -80,8 +82,10 @@ def dequant_stage(
 ) -> dict[str, Any]:
     """Dequantize a compressed pair with the table's prior and rematch it.
 
-    Writes the disparity ``d_dq`` and its quality (TC1 geometry), the two dequantized images
-    (each in its own geometry, float32 DN) and ``info`` JSON. ``n_samples`` > 0 matches that
+    Writes the disparity ``d_dq`` and its quality (TC1 geometry), the conditional-mean pair's
+    disparity ``disparity_mean`` (the same as ``d_dq`` for ``n_samples = 0``; the second
+    predictor of :func:`dequant_gain_stage`), the two dequantized images (each in its own
+    geometry, float32 DN) and ``info`` JSON. ``n_samples`` > 0 matches that
     many antithetic pairs of posterior draws instead of the conditional means once
     (:func:`kaguyadem.dequant.dequant_disparity`, draws from ``seed``); ``noise`` the sensor
     model of the zero-bin draws (``dn_per_count``, ``gain_e_per_count``, ``read_noise_e``:
@@ -130,6 +134,13 @@ def dequant_stage(
     check_matched(meta["valid_fraction"], tc1)
     ref = georef(l1, disp.shape)
     write_geotiff(disparity, disp, **ref, tags={"units": "px", "convention": "tc1[y]=tc2[y-d]"})
+    if disparity_mean:
+        write_geotiff(
+            disparity_mean,
+            np.asarray(extra["disparity_mean_px"], np.float32),
+            **ref,
+            tags={"units": "px", "convention": "tc1[y]=tc2[y-d]"},
+        )
     write_geotiff(quality, np.asarray(extra["quality"], np.float32), **ref)
     write_geotiff(tc1_dq, np.asarray(extra["tc1_dq_dn"], np.float32), **ref, tags={"units": "DN"})
     write_geotiff(
@@ -149,48 +160,117 @@ def dequant_gain_stage(
     disp_u: Sequence[str],
     table: str,
     gain: str,
+    disp_dq_mean: Sequence[str] = (),
+    dequant: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The per-table gain of the ``dequant`` residual, fitted on the training pairs.
+    """The per-table weights of the ``dequant`` residual, fitted on the training pairs.
 
-    ``disp_c[i]``, ``disp_dq[i]``, ``disp_u[i]`` are pair ``i``'s compressed, dequantized and
-    uncompressed disparity GeoTIFFs. The gain ``g`` minimises ``sum (r - g p)^2`` over every
-    pixel valid in all three (``p = d_c - d_dq``, ``r = d_c - d_u``): where the dequantized
-    pair's disparity over-shoots (the coarse tables, whose residual is mostly in zero bins)
-    it is < 1. With no training pair the gain is 1. Writes ``{"table", "gain", "n_pixels",
-    "r"}`` as JSON.
+    ``disp_c[i]``, ``disp_dq[i]``, ``disp_u[i]`` (and ``disp_dq_mean[i]``) are pair ``i``'s
+    compressed, dequantized (the ``dequant`` rule's ``disparity.tif`` and
+    ``disparity_mean.tif``) and uncompressed disparity GeoTIFFs. With the Monte Carlo
+    predictor ``p = d_c - d_dq`` and the conditional-mean one ``p_m = d_c - d_dq_mean``, the
+    weights ``(g, g_m)`` minimise ``sum (r - g p - g_m p_m)^2`` (``r = d_c - d_u``) over every
+    pixel valid in all: which of the two predicts a table's residual better depends on the
+    table and the terrain (``docs/dequant.md``), and the MC one over-shoots on the coarse
+    tables (``g`` < 1). Without ``disp_dq_mean``, or where both predictors are the same
+    (``n_samples = 0``), only ``g`` is fitted (``g_m = 0``). With no training pair ``g = 1``.
+
+    Writes ``{"table", "gain", "gain_mean", "n_pixels", "n_pairs", "r", "r_mc", "r_mean",
+    "cut_pct_train", "dequant"}`` as JSON; ``dequant`` records the settings the weights
+    belong to (``n_samples``, ``noise``, ``seed``: :func:`read_weights` gives them to
+    ``apply``).
     """
     from ..dequant import fit_residual_weights
 
-    if not (len(disp_c) == len(disp_dq) == len(disp_u)):
-        raise ValueError("dequant_gain_stage: one disp_c, disp_dq and disp_u per pair")
-    feats, targets = [], []
-    for c, q, u in zip(disp_c, disp_dq, disp_u, strict=True):
+    means = list(disp_dq_mean)
+    if not (len(disp_c) == len(disp_dq) == len(disp_u)) or means and len(means) != len(disp_c):
+        raise ValueError("dequant_gain_stage: one disp_c, disp_dq, disp_u (disp_dq_mean) per pair")
+    p_mc, p_mean, targets = [], [], []
+    for i, (c, q, u) in enumerate(zip(disp_c, disp_dq, disp_u, strict=True)):
         dc = read_raster(c)
-        feats.append((dc - read_raster(q),))
+        p_mc.append(dc - read_raster(q))
+        p_mean.append(dc - read_raster(means[i]) if means else None)
         targets.append(dc - read_raster(u))
-    g, n, r = 1.0, 0, float("nan")
-    if feats:
-        g = float(fit_residual_weights(feats, targets)[0])
-        p = np.concatenate([f[0].ravel() for f in feats])
+    out: dict[str, Any] = {"table": table, "gain": 1.0, "gain_mean": 0.0, "n_pixels": 0}
+    out.update(n_pairs=len(targets), r=float("nan"), r_mc=float("nan"), r_mean=float("nan"))
+    out.update(cut_pct_train=float("nan"), dequant=dict(dequant or {}))
+    if targets:
         t = np.concatenate([x.ravel() for x in targets])
-        ok = np.isfinite(p) & np.isfinite(t)
+        a = np.concatenate([x.ravel() for x in p_mc])
+        ok = np.isfinite(t) & np.isfinite(a)
+        b = np.concatenate([x.ravel() for x in p_mean]) if means else None
+        if b is not None:
+            ok &= np.isfinite(b)
         n = int(ok.sum())
-        r = float(np.corrcoef(p[ok], t[ok])[0, 1]) if n > 2 else float("nan")
-    out = {"table": table, "gain": g, "n_pixels": n, "r": r, "n_pairs": len(feats)}
+        distinct = b is not None and n > 2 and float(np.max(np.abs(a[ok] - b[ok]))) > 0.0
+        if distinct:
+            g, g_m = (float(w) for w in fit_residual_weights([(a[ok], b[ok])], [t[ok]]))
+        else:
+            g, g_m = float(fit_residual_weights([(a[ok],)], [t[ok]])[0]), 0.0
+        pred = g * a[ok] + (g_m * b[ok] if distinct else 0.0)
+        out.update(gain=g, gain_mean=g_m, n_pixels=n)
+        if n > 2:
+            out.update(
+                r=_corr(pred, t[ok]),
+                r_mc=_corr(a[ok], t[ok]),
+                r_mean=_corr(b[ok], t[ok]) if b is not None else float("nan"),
+                cut_pct_train=100.0 * (1.0 - float(np.std(t[ok] - pred) / np.std(t[ok]))),
+            )
     atomic.write_json(gain, out)
     return out
 
 
-def read_gain(path: str | None) -> float:
-    """The gain a :func:`dequant_gain_stage` JSON holds (1 when no path is given)."""
+def _corr(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+@dataclass(frozen=True)
+class DequantWeights:
+    """A table's weights of the two ``dequant`` predictors (:func:`dequant_gain_stage`).
+
+    The corrected disparity is ``d_c - mc (d_c - d_dq) - mean (d_c - d_dq_mean)``;
+    ``settings`` are the ``dequant`` options (``n_samples``, ``noise``, ``seed``) that
+    produced ``d_dq`` when the weights were fitted (empty: the conditional mean, gain 1).
+    """
+
+    mc: float = 1.0
+    mean: float = 0.0
+    settings: Mapping[str, Any] = field(default_factory=dict)
+
+
+def read_weights(path: str | None) -> DequantWeights:
+    """The weights a :func:`dequant_gain_stage` JSON holds (gain 1, no blend, without one)."""
     import json
     from pathlib import Path
 
     if not path:
-        return 1.0
-    return float(json.loads(Path(path).read_text())["gain"])
+        return DequantWeights()
+    d = json.loads(Path(path).read_text())
+    return DequantWeights(
+        float(d["gain"]), float(d.get("gain_mean", 0.0)), dict(d.get("dequant") or {})
+    )
 
 
-def calibrated_dq(disp_c: np.ndarray, disp_dq: np.ndarray, gain: float) -> np.ndarray:
-    """``d_c - gain (d_c - d_dq)``: the dequantized disparity with the residual rescaled."""
-    return (disp_c - gain * (disp_c - disp_dq)).astype(np.float32)
+def read_gain(path: str | None) -> float:
+    """The Monte Carlo predictor's gain of a :func:`dequant_gain_stage` JSON (1 without one)."""
+    return read_weights(path).mc
+
+
+def calibrated_dq(
+    disp_c: np.ndarray,
+    disp_dq: np.ndarray,
+    weights: DequantWeights | float,
+    disp_dq_mean: np.ndarray | None = None,
+) -> np.ndarray:
+    """The calibrated dequantized disparity ``d_c - g (d_c - d_dq) - g_m (d_c - d_dq_mean)``.
+
+    ``weights`` is a :class:`DequantWeights` (or a plain gain ``g``, ``g_m = 0``); a non-zero
+    ``g_m`` needs ``disp_dq_mean``. NaN wherever a term it uses is NaN.
+    """
+    w = weights if isinstance(weights, DequantWeights) else DequantWeights(float(weights))
+    pred = w.mc * (disp_c - disp_dq)
+    if w.mean != 0.0:
+        if disp_dq_mean is None:
+            raise ValueError("calibrated_dq: these weights blend d_dq_mean; it was not given")
+        pred = pred + w.mean * (disp_c - disp_dq_mean)
+    return (disp_c - pred).astype(np.float32)

@@ -31,14 +31,17 @@ def tile_stage(
     tc1_dq: str | None = None,
     tc2_dq: str | None = None,
     dequant_gain: str | None = None,
+    disp_dq_mean: str | None = None,
 ) -> dict[str, Any]:
     """Cut a (pair, table) into rectified tiles; write the shard and its summary JSON.
 
     Optional planes stored in the shard when given: the compressed pair's matcher
     ``quality`` and ``sigma_px``, and the ``dequant`` rule's disparity ``disp_dq`` and dequantized images
     ``tc1_dq`` (TC1 geometry) / ``tc2_dq`` (TC2 geometry, rectified here like TC2);
-    ``dequant_gain`` (the ``dequant_gain`` rule's JSON) rescales the stored ``disp_dq`` so that
-    ``d_c - disp_dq`` is the calibrated dequant residual.
+    ``dequant_gain`` (the ``dequant_gain`` rule's JSON of weights) calibrates the stored
+    ``disp_dq`` so that ``d_c - disp_dq`` is the table's blend of the dequant predictors
+    (``disp_dq_mean``: the conditional-mean pair's disparity, its second predictor;
+    :func:`kaguyadem.stages.dequant.calibrated_dq`).
     """
     from .. import jpeg, pds, tiles
     from ..errors import ImageError
@@ -59,10 +62,13 @@ def tile_stage(
     }
     extra = {k: read_raster(v) for k, v in optional.items() if v}
     if "disp_dq" in extra and dequant_gain:
-        from .dequant import calibrated_dq, read_gain
+        from .dequant import calibrated_dq, read_weights
 
         extra["disp_dq"] = calibrated_dq(
-            read_raster(disp_c), extra["disp_dq"], read_gain(dequant_gain)
+            read_raster(disp_c),
+            extra["disp_dq"],
+            read_weights(dequant_gain),
+            read_raster(disp_dq_mean) if disp_dq_mean else None,
         )
     arrays, info = tiles.make_tiles(
         dn1,

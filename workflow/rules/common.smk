@@ -136,8 +136,8 @@ def train_pair_ids(wildcards=None):
     return [p for p in pair_ids() if p not in test]
 
 
-def dequant_file(pair, table):
-    return f"results/dequant/{pair}/{table}/disparity.tif"
+def dequant_file(pair, table, name="disparity"):
+    return f"results/dequant/{pair}/{table}/{name}.tif"
 
 
 def dequant_gain_inputs(wildcards):
@@ -146,6 +146,7 @@ def dequant_gain_inputs(wildcards):
     return {
         "disp_c": [disparity_file(p, wildcards.table) for p in pairs],
         "disp_dq": [dequant_file(p, wildcards.table) for p in pairs],
+        "disp_dq_mean": [dequant_file(p, wildcards.table, "disparity_mean") for p in pairs],
         "disp_u": [disparity_file(p, "uncompressed") for p in pairs],
     }
 
@@ -201,6 +202,7 @@ def scene_planes(pair, table):
         base = f"results/dequant/{pair}/{table}"
         planes.update(
             disp_dq=f"{base}/disparity.tif",
+            disp_dq_mean=f"{base}/disparity_mean.tif",
             tc1_dq=f"{base}/TC1_dq.tif",
             tc2_dq=f"{base}/TC2_dq.tif",
             dequant_gain=f"results/dequant/gains/{table}.json",

@@ -32,6 +32,7 @@ rule dequant:
         prior="results/dequant/priors/{table}.json",
     output:
         disparity="results/dequant/{pair}/{table}/disparity.tif",
+        disparity_mean="results/dequant/{pair}/{table}/disparity_mean.tif",
         quality="results/dequant/{pair}/{table}/quality.tif",
         info="results/dequant/{pair}/{table}/info.json",
         tc1_dq="results/dequant/{pair}/{table}/TC1_dq.tif",
@@ -62,6 +63,13 @@ rule dequant_gain:
         unpack(dequant_gain_inputs),
     output:
         gain="results/dequant/gains/{table}.json",
+    params:
+        dequant={
+            "n_samples": config["dequant"]["n_samples"],
+            "noise": config["dequant"]["noise"],
+            "seed": config["dequant"]["seed"],
+            "dn_per_count": config["compression"]["dn_per_count"],
+        },
     log:
         rule_log("dequant_gain", "table"),
     benchmark:

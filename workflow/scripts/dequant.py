@@ -12,6 +12,7 @@ if "snakemake" in globals():
         tc2=sm.input.tc2,
         prior=sm.input.prior,
         disparity=sm.output.disparity,
+        disparity_mean=sm.output.disparity_mean,
         quality=sm.output.quality,
         info=sm.output.info,
         tc1_dq=sm.output.tc1_dq,

@@ -1,4 +1,4 @@
-"""Rule dequant_gain: the per-table gain of the dequant residual on the training pairs."""
+"""Rule dequant_gain: the per-table weights of the dequant predictors on the training pairs."""
 
 from kaguyadem.runner import run
 from kaguyadem.stages.dequant import dequant_gain_stage as main
@@ -10,7 +10,9 @@ if "snakemake" in globals():
         sm,
         disp_c=list(sm.input.disp_c),
         disp_dq=list(sm.input.disp_dq),
+        disp_dq_mean=list(sm.input.disp_dq_mean),
         disp_u=list(sm.input.disp_u),
         table=sm.wildcards.table,
         gain=sm.output.gain,
+        dequant=dict(sm.params.dequant),
     )

@@ -18,6 +18,7 @@ if "snakemake" in globals():
         tc1_dq=sm.input.get("tc1_dq"),
         tc2_dq=sm.input.get("tc2_dq"),
         dequant_gain=sm.input.get("dequant_gain"),
+        disp_dq_mean=sm.input.get("disp_dq_mean"),
         truth_dem=sm.input.get("truth_dem"),
         truth_disparity=sm.input.get("truth_disparity"),
         shard=sm.output.shard,
