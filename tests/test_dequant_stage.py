@@ -71,10 +71,13 @@ def test_weights_blend_the_monte_carlo_and_conditional_mean_predictors(tmp_path)
     info = dequant_gain_stage(**files, table="T", gain=str(out), dequant=settings)
     assert info["gain"] == pytest.approx(0.6, abs=1e-4)
     assert info["gain_mean"] == pytest.approx(0.3, abs=1e-4)
+    # the smoothed copies add nothing to an exact blend of the raw predictors
+    assert abs(info["gain_smooth"]) < 1e-3 and abs(info["gain_mean_smooth"]) < 1e-3
     assert info["r"] == pytest.approx(1.0, abs=1e-6) and info["cut_pct_train"] > 99.9
     assert 0.7 < info["r_mc"] < 0.95 and 0.3 < info["r_mean"] < 0.6
     w = read_weights(str(out))
-    assert (w.mc, w.mean) == (pytest.approx(0.6, abs=1e-4), pytest.approx(0.3, abs=1e-4))
+    np.testing.assert_allclose(w.weights, [0.6, 0.3, 0.0, 0.0], atol=1e-3)
+    assert w.mc == pytest.approx(0.6, abs=1e-4) and w.blends_mean
     assert dict(w.settings) == settings
     a = arrays[0]
     corrected = calibrated_dq(a["disp_c"], a["disp_dq"], w, a["disp_dq_mean"])
@@ -96,3 +99,27 @@ def test_identical_predictors_fit_one_gain(tmp_path):
     }
     info = dequant_gain_stage(**files, table="T", gain=str(tmp_path / "g.json"))
     assert info["gain"] == pytest.approx(0.8, abs=1e-4) and info["gain_mean"] == 0.0
+    assert info["gain_mean_smooth"] == 0.0 and abs(info["gain_smooth"]) < 1e-3
+
+
+def test_smoothed_predictor_is_weighted_when_it_predicts_better(tmp_path):
+    # the residual is the smooth part of a noisy predictor: the blend puts its weight on the
+    # smoothed copy, and calibrated_dq reproduces the fitted prediction
+    from kaguyadem.smoothing import nan_gaussian
+
+    rng = np.random.default_rng(3)
+    d_c = rng.normal(10.0, 1.0, (64, 64)).astype(np.float32)
+    smooth = nan_gaussian(rng.normal(0, 0.3, (64, 64)).astype(np.float32), 1.5)
+    p = smooth + rng.normal(0, 0.05, (64, 64)).astype(np.float32)  # predictor = signal + noise
+    files = {
+        "disp_c": [_raster(tmp_path / "c.tif", d_c)],
+        "disp_dq": [_raster(tmp_path / "q.tif", d_c - p)],
+        "disp_u": [_raster(tmp_path / "u.tif", d_c - smooth)],
+    }
+    info = dequant_gain_stage(**files, table="T", gain=str(tmp_path / "g.json"))
+    assert info["gain_smooth"] > 0.5 > abs(info["gain"])
+    w = read_weights(str(tmp_path / "g.json"))
+    corrected = calibrated_dq(d_c, d_c - p, w)
+    inner = (slice(8, -8), slice(8, -8))
+    err = (corrected - (d_c - smooth))[inner]
+    assert np.std(err) < 0.5 * np.std(p - smooth)

@@ -46,9 +46,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
+
+from ..smoothing import gaussian_radius_px, nan_gaussian
 
 #: Gaussian sigma (px) of the local DN mean used for the detail and level channels.
 DN_LOCAL_SIGMA_PX: float = 8.0
@@ -57,8 +58,6 @@ DN_LOCAL_SIGMA_PX: float = 8.0
 DISP_LOCAL_SIGMA_PX: float = 5.0
 #: Image detail is expressed in units of this fraction of the training-set median DN.
 DN_DETAIL_FRACTION: float = 0.1
-#: Gaussian truncation (in sigmas) used by every local mean here and by the LPF baseline.
-TRUNCATE: float = 4.0
 #: Number of conditioning channels.
 N_COND: int = 4
 #: Number of quantization-table values.
@@ -95,68 +94,6 @@ AUX_ARRAYS: dict[str, str] = {
 }
 
 _EPS = 1e-6
-
-
-def nan_gaussian(
-    values: np.ndarray,
-    sigma: float,
-    valid: np.ndarray | None = None,
-    truncate: float = TRUNCATE,
-) -> np.ndarray:
-    """NaN-aware Gaussian smoothing by normalised convolution ``G(x m) / G(m)``.
-
-    Parameters
-    ----------
-    values : (H, W) or (B, H, W) float array; NaN marks invalid pixels.
-    sigma : Gaussian standard deviation in pixels (same along both image axes).
-    valid : optional boolean/uint8 mask of the same shape (combined with ``isfinite``).
-    truncate : kernel radius in sigmas (``scipy.ndimage.gaussian_filter`` convention).
-
-    Returns
-    -------
-    float32 array of the input shape; NaN where no valid pixel lies within the kernel.
-    Zero padding (``mode="constant"``) is used for both numerator and denominator, so on a
-    NaN-free map it equals ``gaussian_filter(x, sigma, mode="constant")`` renormalised at the
-    borders and matches ``gaussian_filter`` with any mode in the interior.
-    """
-    x = np.asarray(values, dtype=np.float32)
-    m = np.isfinite(x)
-    if valid is not None:
-        m &= np.asarray(valid).astype(bool)
-    if x.ndim not in (2, 3):
-        raise ValueError(f"expected an (H, W) or (B, H, W) array, got shape {x.shape}")
-    num = _gaussian_zero_pad(np.where(m, x, np.float32(0.0)), sigma, truncate)
-    den = _gaussian_zero_pad(m.astype(np.float32), sigma, truncate)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = num / den
-    out[den < 1e-6] = np.nan
-    return out.astype(np.float32, copy=False)
-
-
-def _gaussian_zero_pad(x: np.ndarray, sigma: float, truncate: float) -> np.ndarray:
-    """Gaussian filter with zero padding; same kernel as ``ndimage.gaussian_filter``.
-
-    OpenCV (float32, separable) is ~5x faster than scipy and agrees to ~1e-7.
-    """
-    radius = gaussian_radius_px(sigma, truncate)
-    if radius == 0:
-        return x.astype(np.float32, copy=True)
-    k = 2 * radius + 1
-    imgs = x[None] if x.ndim == 2 else x
-    out = np.empty(imgs.shape, dtype=np.float32)
-    for i, img in enumerate(imgs):
-        out[i] = cv2.GaussianBlur(
-            np.ascontiguousarray(img, dtype=np.float32),
-            (k, k),
-            float(sigma),
-            borderType=cv2.BORDER_CONSTANT,
-        )
-    return out[0] if x.ndim == 2 else out
-
-
-def gaussian_radius_px(sigma: float, truncate: float = TRUNCATE) -> int:
-    """Kernel radius (px) of ``scipy.ndimage.gaussian_filter`` for ``sigma``/``truncate``."""
-    return int(truncate * float(sigma) + 0.5)
 
 
 def disp_local_sigma(stats: Mapping[str, Any] | None) -> float:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .features import TRUNCATE, nan_gaussian
+from ..smoothing import TRUNCATE, nan_gaussian
 
 #: Gaussian sigma (px) of the paper's LPF baseline.
 LPF_SIGMA_PX: float = 3.0

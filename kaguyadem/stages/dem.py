@@ -313,13 +313,14 @@ def apply_stage(
     check_matched(float(np.isfinite(disp).mean()), tc1)
     extra_info: dict[str, Any] = {}
     if method == "dequant":
+        from .dequant import WEIGHT_KEYS
+
         the_prior = _apply_prior(prior, table_q)
         weights, d_dq, _ = _apply_dequant(dn1, dn2, table_q, disp, stereo, the_prior, dequant_gain)
         residual = (disp - d_dq).astype(np.float32)
         extra_info = {
             "prior": the_prior.kind,
-            "gain": weights.mc,
-            "gain_mean": weights.mean,
+            "weights": dict(zip(WEIGHT_KEYS, weights.weights, strict=True)),
             "dequant": dict(weights.settings),
             "model": None,
         }

@@ -153,6 +153,33 @@ def dequant_stage(
     return meta
 
 
+#: Gaussian sigma (px) of the smoothed copies of the two predictors in the weights' blend.
+SMOOTH_PX: float = 1.5
+#: JSON keys of the blend's weights, in the order of :func:`predictor_planes`.
+WEIGHT_KEYS: tuple[str, ...] = ("gain", "gain_mean", "gain_smooth", "gain_mean_smooth")
+
+
+def predictor_planes(
+    disp_c: np.ndarray,
+    disp_dq: np.ndarray,
+    disp_dq_mean: np.ndarray | None,
+    smooth_px: float = SMOOTH_PX,
+) -> list[np.ndarray]:
+    """The dequant predictors a table's weights blend, as :data:`WEIGHT_KEYS` orders them.
+
+    ``p = d_c - d_dq`` (Monte Carlo), ``p_m = d_c - d_dq_mean`` (conditional mean; ``p``
+    again when ``disp_dq_mean`` is None) and their NaN-aware Gaussian smoothings (``smooth_px``:
+    they average the Monte Carlo and matcher noise of the predictors, not the residual).
+    """
+    from ..smoothing import nan_gaussian
+
+    p = np.asarray(disp_c, np.float32) - np.asarray(disp_dq, np.float32)
+    p_m = p if disp_dq_mean is None else np.asarray(disp_c, np.float32) - disp_dq_mean
+    p_m = np.asarray(p_m, np.float32)
+    smooth = [np.where(np.isfinite(x), nan_gaussian(x, smooth_px), np.nan) for x in (p, p_m)]
+    return [p, p_m, *smooth]
+
+
 def dequant_gain_stage(
     *,
     disp_c: Sequence[str],
@@ -162,58 +189,61 @@ def dequant_gain_stage(
     gain: str,
     disp_dq_mean: Sequence[str] = (),
     dequant: Mapping[str, Any] | None = None,
+    smooth_px: float = SMOOTH_PX,
 ) -> dict[str, Any]:
-    """The per-table weights of the ``dequant`` residual, fitted on the training pairs.
+    """The per-table weights of the ``dequant`` predictors, fitted on the training pairs.
 
     ``disp_c[i]``, ``disp_dq[i]``, ``disp_u[i]`` (and ``disp_dq_mean[i]``) are pair ``i``'s
     compressed, dequantized (the ``dequant`` rule's ``disparity.tif`` and
-    ``disparity_mean.tif``) and uncompressed disparity GeoTIFFs. With the Monte Carlo
-    predictor ``p = d_c - d_dq`` and the conditional-mean one ``p_m = d_c - d_dq_mean``, the
-    weights ``(g, g_m)`` minimise ``sum (r - g p - g_m p_m)^2`` (``r = d_c - d_u``) over every
-    pixel valid in all: which of the two predicts a table's residual better depends on the
-    table and the terrain (``docs/dequant.md``), and the MC one over-shoots on the coarse
-    tables (``g`` < 1). Without ``disp_dq_mean``, or where both predictors are the same
-    (``n_samples = 0``), only ``g`` is fitted (``g_m = 0``). With no training pair ``g = 1``.
+    ``disparity_mean.tif``) and uncompressed disparity GeoTIFFs. The weights ``w`` of the
+    predictors of :func:`predictor_planes` (the Monte Carlo ``p = d_c - d_dq``, the
+    conditional-mean ``p_m = d_c - d_dq_mean``, and both smoothed) minimise
+    ``sum (r - w . P)^2`` (``r = d_c - d_u``) over every pixel valid in all: which predictor
+    serves a table best depends on the table and the terrain (``docs/dequant.md``), and the
+    Monte Carlo one over-shoots on the coarse tables. Without ``disp_dq_mean``, or where both
+    are the same (``n_samples = 0``), only ``p`` and its smoothing are weighted. With no
+    training pair the weights are ``(1, 0, 0, 0)``: the plain dequant residual.
 
-    Writes ``{"table", "gain", "gain_mean", "n_pixels", "n_pairs", "r", "r_mc", "r_mean",
-    "cut_pct_train", "dequant"}`` as JSON; ``dequant`` records the settings the weights
-    belong to (``n_samples``, ``noise``, ``seed``: :func:`read_weights` gives them to
-    ``apply``).
+    Writes JSON with the weights (:data:`WEIGHT_KEYS`), ``smooth_px``, ``n_pixels``,
+    ``n_pairs``, the correlations ``r`` (blend), ``r_mc`` and ``r_mean`` with the residual,
+    ``cut_pct_train`` (the blend's cut of the residual SD on these pairs) and ``dequant``: the
+    settings the weights belong to (``n_samples``, ``noise``, ``seed``; :func:`read_weights`
+    gives them to ``apply``).
     """
     from ..dequant import fit_residual_weights
 
     means = list(disp_dq_mean)
     if not (len(disp_c) == len(disp_dq) == len(disp_u)) or means and len(means) != len(disp_c):
         raise ValueError("dequant_gain_stage: one disp_c, disp_dq, disp_u (disp_dq_mean) per pair")
-    p_mc, p_mean, targets = [], [], []
+    planes, targets = [], []
     for i, (c, q, u) in enumerate(zip(disp_c, disp_dq, disp_u, strict=True)):
         dc = read_raster(c)
-        p_mc.append(dc - read_raster(q))
-        p_mean.append(dc - read_raster(means[i]) if means else None)
+        mean = read_raster(means[i]) if means else None
+        planes.append(predictor_planes(dc, read_raster(q), mean, smooth_px))
         targets.append(dc - read_raster(u))
-    out: dict[str, Any] = {"table": table, "gain": 1.0, "gain_mean": 0.0, "n_pixels": 0}
-    out.update(n_pairs=len(targets), r=float("nan"), r_mc=float("nan"), r_mean=float("nan"))
+    out: dict[str, Any] = {"table": table, **dict.fromkeys(WEIGHT_KEYS, 0.0), "gain": 1.0}
+    out.update(smooth_px=float(smooth_px), n_pixels=0, n_pairs=len(targets))
+    out.update(r=float("nan"), r_mc=float("nan"), r_mean=float("nan"))
     out.update(cut_pct_train=float("nan"), dequant=dict(dequant or {}))
     if targets:
         t = np.concatenate([x.ravel() for x in targets])
-        a = np.concatenate([x.ravel() for x in p_mc])
-        ok = np.isfinite(t) & np.isfinite(a)
-        b = np.concatenate([x.ravel() for x in p_mean]) if means else None
-        if b is not None:
-            ok &= np.isfinite(b)
+        cols = [np.concatenate([pl[k].ravel() for pl in planes]) for k in range(len(WEIGHT_KEYS))]
+        ok = np.isfinite(t) & np.isfinite(np.stack(cols)).all(axis=0)
         n = int(ok.sum())
-        distinct = b is not None and n > 2 and float(np.max(np.abs(a[ok] - b[ok]))) > 0.0
-        if distinct:
-            g, g_m = (float(w) for w in fit_residual_weights([(a[ok], b[ok])], [t[ok]]))
-        else:
-            g, g_m = float(fit_residual_weights([(a[ok],)], [t[ok]])[0]), 0.0
-        pred = g * a[ok] + (g_m * b[ok] if distinct else 0.0)
-        out.update(gain=g, gain_mean=g_m, n_pixels=n)
-        if n > 2:
+        used = [0, 1, 2, 3]
+        if n <= 8 or float(np.max(np.abs(cols[0][ok] - cols[1][ok]), initial=0.0)) == 0.0:
+            used = [0, 2]  # one predictor (n_samples = 0): weigh it and its smoothing only
+        x = [cols[k][ok] for k in used]
+        w = fit_residual_weights([x], [t[ok]]) if n > len(used) else np.array([1.0, 0.0])
+        for k, wk in zip(used, w, strict=True):
+            out[WEIGHT_KEYS[k]] = float(wk)
+        pred = sum(float(wk) * xk for wk, xk in zip(w, x, strict=True))
+        out["n_pixels"] = n
+        if n > len(used):
             out.update(
                 r=_corr(pred, t[ok]),
-                r_mc=_corr(a[ok], t[ok]),
-                r_mean=_corr(b[ok], t[ok]) if b is not None else float("nan"),
+                r_mc=_corr(cols[0][ok], t[ok]),
+                r_mean=_corr(cols[1][ok], t[ok]),
                 cut_pct_train=100.0 * (1.0 - float(np.std(t[ok] - pred) / np.std(t[ok]))),
             )
     atomic.write_json(gain, out)
@@ -226,20 +256,35 @@ def _corr(a: np.ndarray, b: np.ndarray) -> float:
 
 @dataclass(frozen=True)
 class DequantWeights:
-    """A table's weights of the two ``dequant`` predictors (:func:`dequant_gain_stage`).
+    """A table's weights of the ``dequant`` predictors (:func:`dequant_gain_stage`).
 
-    The corrected disparity is ``d_c - mc (d_c - d_dq) - mean (d_c - d_dq_mean)``;
-    ``settings`` are the ``dequant`` options (``n_samples``, ``noise``, ``seed``) that
-    produced ``d_dq`` when the weights were fitted (empty: the conditional mean, gain 1).
+    The corrected disparity is ``d_c - w . P`` with ``P`` the planes of
+    :func:`predictor_planes` (``weights`` in :data:`WEIGHT_KEYS` order, ``smooth_px`` their
+    smoothing); ``settings`` are the ``dequant`` options (``n_samples``, ``noise``, ``seed``)
+    that produced ``d_dq`` when the weights were fitted (empty: the conditional mean).
     """
 
-    mc: float = 1.0
-    mean: float = 0.0
+    weights: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0)
+    smooth_px: float = SMOOTH_PX
     settings: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if len(self.weights) != len(WEIGHT_KEYS):
+            raise ValueError(f"DequantWeights needs {len(WEIGHT_KEYS)} weights ({WEIGHT_KEYS})")
+
+    @property
+    def mc(self) -> float:
+        """Weight of the raw Monte Carlo predictor ``d_c - d_dq`` (the "gain")."""
+        return self.weights[0]
+
+    @property
+    def blends_mean(self) -> bool:
+        """Whether a conditional-mean term has a non-zero weight (``d_dq_mean`` needed)."""
+        return self.weights[1] != 0.0 or self.weights[3] != 0.0
 
 
 def read_weights(path: str | None) -> DequantWeights:
-    """The weights a :func:`dequant_gain_stage` JSON holds (gain 1, no blend, without one)."""
+    """The weights a :func:`dequant_gain_stage` JSON holds (``(1, 0, 0, 0)`` without one)."""
     import json
     from pathlib import Path
 
@@ -247,7 +292,9 @@ def read_weights(path: str | None) -> DequantWeights:
         return DequantWeights()
     d = json.loads(Path(path).read_text())
     return DequantWeights(
-        float(d["gain"]), float(d.get("gain_mean", 0.0)), dict(d.get("dequant") or {})
+        tuple(float(d.get(k, 0.0)) for k in WEIGHT_KEYS),
+        float(d.get("smooth_px", SMOOTH_PX)),
+        dict(d.get("dequant") or {}),
     )
 
 
@@ -262,15 +309,18 @@ def calibrated_dq(
     weights: DequantWeights | float,
     disp_dq_mean: np.ndarray | None = None,
 ) -> np.ndarray:
-    """The calibrated dequantized disparity ``d_c - g (d_c - d_dq) - g_m (d_c - d_dq_mean)``.
+    """The calibrated dequantized disparity ``d_c - w . P`` (:func:`predictor_planes`).
 
-    ``weights`` is a :class:`DequantWeights` (or a plain gain ``g``, ``g_m = 0``); a non-zero
-    ``g_m`` needs ``disp_dq_mean``. NaN wherever a term it uses is NaN.
+    ``weights`` is a :class:`DequantWeights`, or a plain gain ``g`` (``d_c - g (d_c -
+    d_dq)``); weights that blend the conditional-mean predictor need ``disp_dq_mean``. NaN
+    wherever ``d_c`` or ``d_dq`` (or ``d_dq_mean``, when used) is NaN.
     """
-    w = weights if isinstance(weights, DequantWeights) else DequantWeights(float(weights))
-    pred = w.mc * (disp_c - disp_dq)
-    if w.mean != 0.0:
-        if disp_dq_mean is None:
-            raise ValueError("calibrated_dq: these weights blend d_dq_mean; it was not given")
-        pred = pred + w.mean * (disp_c - disp_dq_mean)
-    return (disp_c - pred).astype(np.float32)
+    w = weights if isinstance(weights, DequantWeights) else DequantWeights((float(weights), 0.0, 0.0, 0.0))
+    if w.blends_mean and disp_dq_mean is None:
+        raise ValueError("calibrated_dq: these weights blend d_dq_mean; it was not given")
+    dc = np.asarray(disp_c, np.float32)
+    if all(x == 0.0 for x in w.weights[1:]):
+        return (dc - w.mc * (dc - np.asarray(disp_dq, np.float32))).astype(np.float32)
+    planes = predictor_planes(dc, disp_dq, disp_dq_mean, w.smooth_px)
+    pred = sum(np.float32(wk) * pk for wk, pk in zip(w.weights, planes, strict=False) if wk)
+    return (dc - pred).astype(np.float32)
