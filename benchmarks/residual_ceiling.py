@@ -1,0 +1,162 @@
+"""How much of the compression residual ``d_c - d_u`` a correction can know: the sensor noise.
+
+For each synthetic scene (:func:`kaguyadem.synth.make_pair` with ``noise=False``: the
+continuous scene as the camera would see it without noise) this draws ``K`` independent
+sensor-noise realizations (:func:`kaguyadem.sensor.sensor_dn`, the synthetic sensor's shot,
+read and A/D noise), compresses each with a table and matches the compressed and the
+uncompressed pair. It prints, per scene and table:
+
+* ``SD res``: SD of the residual ``d_c - d_u`` (px), realization 0;
+* ``noise SD d_u``: SD of ``d_u`` between two realizations / sqrt(2): the uncompressed
+  disparity's own noise error (px);
+* ``corr res_i res_j``: the mean correlation of the residuals of different realizations of
+  the same scene, i.e. the fraction of the residual's variance that the scene (not the noise
+  realization) fixes; ``sqrt`` of it is the ``r`` that a predictor knowing the scene perfectly
+  but nothing of the noise could reach;
+* ``r mc / r mean``: correlation with the residual of the ``dequant`` predictors
+  ``d_c - d_dq`` (Monte Carlo posterior mean, ``--mc`` antithetic pairs) and
+  ``d_c - d_dq_mean`` (conditional-mean rematch), realization 0;
+* ``blend r / cut``: the least-squares blend of the four predictors of
+  :func:`kaguyadem.stages.dequant.predictor_planes`, fitted **in sample** (on the scored
+  pixels themselves: an upper bound on what the workflow's per-table weights, fitted on
+  training pairs, can do with them).
+
+A compressed pair carries some information on its own noise realization (the quantizer keeps
+the coefficients' bins), so the dequant predictors can exceed the scene-only ``r``. What none
+can know is the noise that quantization erased, and in the dark (DN 200: ~6 DN of noise per
+pixel) that is most of the residual. Run (2 cores, ~2 min)::
+
+    .venv/bin/python benchmarks/residual_ceiling.py
+    .venv/bin/python benchmarks/residual_ceiling.py --electrons-factor 8   # a quieter sensor
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import numpy as np  # noqa: E402
+
+from kaguyadem import dequant, jpeg, sensor, stereo, synth  # noqa: E402
+from kaguyadem.evaluate import markdown_table  # noqa: E402
+from kaguyadem.stages.dequant import predictor_planes  # noqa: E402
+
+BORDER_PX = 20
+
+
+def _noisy(rng: np.random.Generator, dn_clean: np.ndarray, factor: float) -> np.ndarray:
+    """One sensor-noise realization of a noise-free DN image (``factor`` x the electrons)."""
+    if factor == 1.0:
+        return sensor.sensor_dn(rng, dn_clean, 1.0 / sensor.DN_PER_COUNT)[0]
+    # more electrons per count (a quieter sensor): scale the gain, keep the DN scale
+    gain = sensor.GAIN_E_PER_COUNT * factor
+    e = np.asarray(dn_clean, np.float64) / sensor.DN_PER_COUNT * gain
+    e = rng.poisson(np.maximum(e, 0.0)) + rng.normal(0.0, sensor.READ_NOISE_E, e.shape)
+    counts = np.clip(np.rint(e / gain), 0, 2**10 - 1)
+    return (counts * sensor.DN_PER_COUNT).astype(np.float32)
+
+
+def _inner(shape: tuple[int, int]) -> np.ndarray:
+    m = np.zeros(shape, bool)
+    m[BORDER_PX:-BORDER_PX, BORDER_PX:-BORDER_PX] = True
+    return m
+
+
+def _corr(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def scene_rows(args: argparse.Namespace, scene: str, dn: float, seed: int) -> list[dict]:
+    mp = stereo.MatchParams(threads=args.threads)
+    p = synth.make_pair(
+        seed,
+        shape=(args.size, args.size),
+        scene_type=scene,
+        target_mean_dn=dn,
+        incidence_deg=45.0,
+        noise=False,
+        d0_px=12.4,
+    )
+    rngs = [np.random.default_rng([seed, 7, k]) for k in range(args.realizations)]
+    views = [
+        (_noisy(r, p.tc1_dn, args.electrons_factor), _noisy(r, p.tc2_dn, args.electrons_factor))
+        for r in rngs
+    ]
+    d_u = [stereo.match(a, b, mp) for a, b in views]
+    rows = []
+    for table in args.tables:
+        comp = [(jpeg.compress(a, table), jpeg.compress(b, table)) for a, b in views]
+        d_c = [stereo.match(a, b, mp) for a, b in comp]
+        res = [c - u for c, u in zip(d_c, d_u, strict=True)]
+        d_mc, extra = dequant.dequant_disparity(
+            comp[0][0], comp[0][1], table, match_params=mp, n_samples=args.mc, seed=seed
+        )
+        planes = predictor_planes(d_c[0], d_mc, extra["disparity_mean_px"])
+        ok = _inner(d_c[0].shape) & np.isfinite(np.stack(res + d_u + planes)).all(axis=0)
+        noise_sd = float(np.std((d_u[0] - d_u[1])[ok]) / np.sqrt(2.0))
+        scene_c = float(
+            np.mean(
+                [
+                    _corr(res[i][ok], res[j][ok])
+                    for i, j in itertools.combinations(range(len(res)), 2)
+                ]
+            )
+        )
+        t = res[0][ok]
+        x = np.stack([pl[ok] for pl in planes], axis=1)
+        w = np.linalg.lstsq(x, t, rcond=None)[0]
+        blend = x @ w
+        rows.append(
+            {
+                "scene": scene,
+                "mean_dn": dn,
+                "seed": seed,
+                "table": table,
+                "sd_res_px": float(np.std(t)),
+                "noise_sd_du_px": noise_sd,
+                "corr_res_i_res_j": scene_c,
+                "r_scene_only": float(np.sqrt(max(scene_c, 0.0))),
+                "r_mc": _corr(planes[0][ok], t),
+                "r_mean": _corr(planes[1][ok], t),
+                "blend_r": _corr(blend, t),
+                "blend_cut_pct": 100.0 * (1.0 - float(np.std(t - blend) / np.std(t))),
+            }
+        )
+        print(f"  {scene}:{dn:g} seed {seed} {table} done", file=sys.stderr, flush=True)
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--size", type=int, default=320)
+    ap.add_argument("--scenes", nargs="+", default=["highland:200", "mare:200"])
+    ap.add_argument("--seeds", nargs="+", type=int, default=[3, 4])
+    ap.add_argument("--tables", nargs="+", default=["SF008S_A", "DRV_S050", "DRV_S100"])
+    ap.add_argument("--realizations", type=int, default=3)
+    ap.add_argument("--mc", type=int, default=8, help="antithetic pairs of the MC predictor")
+    ap.add_argument("--electrons-factor", type=float, default=1.0, help="x electrons per count")
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    if args.realizations < 2:
+        ap.error("--realizations must be at least 2")
+    t0 = time.time()
+    rows = []
+    for case, seed in itertools.product(args.scenes, args.seeds):
+        scene, dn = case.split(":")
+        rows += scene_rows(args, scene, float(dn), seed)
+    import pandas as pd
+
+    frame = pd.DataFrame(rows)
+    print(
+        f"\nsize {args.size}, electrons x {args.electrons_factor:g}, MC {args.mc}, {time.time() - t0:.0f} s\n"
+    )
+    print(markdown_table(frame))
+
+
+if __name__ == "__main__":
+    main()
