@@ -61,32 +61,13 @@ def plot_pair(pair: SyntheticPair, max_px: int = 900) -> Any:
 
 
 def _write_raster(path: Path, array: np.ndarray, label: TCLabel, tags: dict[str, Any]) -> None:
-    try:
-        from . import dem as _dem
+    """A truth raster in TC1 geometry, georeferenced by the label's corners (a COG)."""
+    from . import dem
 
-        transform, _ = _dem.geotransform_from_corners(label.corners, array.shape)
-        _dem.write_geotiff(
-            path, array, transform=transform, nodata=float("nan"), overviews=False, tags=tags
-        )
-        return
-    except (ImportError, AttributeError):
-        pass
-    import rasterio
-
-    with atomic.atomic_path(path, suffix=".tif") as tmp:
-        with rasterio.open(
-            tmp,
-            "w",
-            driver="GTiff",
-            width=array.shape[1],
-            height=array.shape[0],
-            count=1,
-            dtype="float32",
-            nodata=float("nan"),
-            compress="deflate",
-        ) as dst:
-            dst.write(np.asarray(array, np.float32)[None])
-            dst.update_tags(**{k: str(v) for k, v in tags.items()})
+    transform, _ = dem.geotransform_from_corners(label.corners, array.shape)
+    dem.write_geotiff(
+        path, array, transform=transform, nodata=float("nan"), overviews=False, tags=tags
+    )
 
 
 def write_pair(pair: SyntheticPair, out_dir: str | os.PathLike) -> dict[str, Path]:
