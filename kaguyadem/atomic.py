@@ -35,7 +35,9 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
 
     The temporary file keeps the destination's suffix (or ``suffix``) so that writers that
     pick a format from the extension (GDAL, numpy, matplotlib) behave. If the body raises,
-    the temporary file is removed and ``path`` is left untouched.
+    the temporary file is removed and ``path`` is left untouched. Once ``path`` is in place,
+    temporary files of the same destination that were made before this one (left behind
+    by a writer that was killed: SIGKILL runs no cleanup) are removed.
     """
     target = Path(path)
     folder = target.parent if str(target.parent) else Path(".")
@@ -44,11 +46,13 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".tmp{ext}", dir=folder)
     os.close(fd)
     tmp = Path(tmp_name)
+    started = tmp.stat().st_mtime
     try:
         yield tmp
         if tmp.exists():  # mkstemp makes 0600 files: give them the usual umask-based mode
             os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, target)
+        _remove_stale(folder, target, started)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
@@ -57,6 +61,19 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
             with contextlib.suppress(OSError):
                 side.unlink()
         raise
+
+
+def _remove_stale(folder: Path, target: Path, before: float) -> None:
+    """Remove temporary files of ``target`` (and their sidecars) older than ``before``."""
+    for stale in folder.glob(f".{glob_escape(target.name)}.*.tmp*"):
+        with contextlib.suppress(OSError):
+            if stale.stat().st_mtime < before:
+                stale.unlink()
+
+
+def glob_escape(name: str) -> str:
+    """``name`` with the glob metacharacters ``*?[`` escaped."""
+    return "".join(f"[{c}]" if c in "*?[" else c for c in name)
 
 
 def _umask() -> int:

@@ -36,3 +36,23 @@ def test_save_npz_failure_keeps_the_old_file_and_leaves_no_temp(tmp_path):
         atomic.save_npz(path, a=np.arange(3), b=np.array([{"x": 1}], dtype=object))
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["shard.npz"]
+
+
+def test_a_killed_writers_temp_file_is_removed_by_the_next_write(tmp_path):
+    # SIGKILL during a write leaves ".<name>.XXXX.tmp.<ext>" (and a GDAL sidecar) behind;
+    # the next successful write of the same file removes them, and nothing of other files
+    import os
+
+    from kaguyadem import atomic
+
+    stale = tmp_path / ".disparity.tif.abc123.tmp.tif"
+    side = tmp_path / ".disparity.tif.abc123.tmp.tif.aux.xml"
+    other = tmp_path / ".quality.tif.def456.tmp.tif"
+    for f in (stale, side, other):
+        f.write_bytes(b"partial")
+        os.utime(f, (1_000_000_000, 1_000_000_000))
+    atomic.write_bytes(tmp_path / "disparity.tif", b"whole")
+    assert (tmp_path / "disparity.tif").read_bytes() == b"whole"
+    assert not stale.exists() and not side.exists()
+    assert other.exists()
+    assert atomic.glob_escape("a[1]*?.tif") == "a[[]1][*][?].tif"
