@@ -110,6 +110,7 @@ def _cmd_apply(args: argparse.Namespace) -> None:
         method=args.method,
         model_dir=args.model,
         prior=args.prior,
+        dequant_gain=args.weights,
         estimate_table=not args.no_estimate,
         disparity=str(out / "disparity_corrected.tif"),
         dem=str(out / "dem.tif"),
@@ -239,6 +240,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="dequant: the training-free correction (no model needed)",
     )
     p.add_argument("--prior", default=None, help="dequant: a fitted prior JSON of the table")
+    p.add_argument(
+        "--weights",
+        default=None,
+        help="dequant: a run's per-table weights (results/dequant/gains/<table>.json); they also "
+        "name the dequant settings (posterior draws, noise model). Default: the conditional "
+        "mean, gain 1",
+    )
     p.add_argument(
         "--no-estimate",
         action="store_true",

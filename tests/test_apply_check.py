@@ -101,3 +101,38 @@ def test_apply_accepts_a_model_of_its_table_and_a_table_conditioned_one(compress
         assert info["method"] == method
         for f in OUTPUTS:
             assert (out / f).is_file(), (name, f)
+
+
+def test_apply_dequant_uses_the_weights_and_the_settings_they_name(compressed, tmp_path):
+    # zero weights: nothing is corrected (the compressed match itself); the run's weights
+    # and dequant settings (here 1 antithetic pair, no noise model) are recorded in info.json
+    import numpy as np
+
+    from kaguyadem import pds, stereo
+    from kaguyadem.stages._io import read_raster
+
+    weights = tmp_path / "SF008S_A.json"
+    settings = {"n_samples": 1, "noise": None, "seed": 3}
+    weights.write_text(
+        json.dumps(
+            {"gain": 0.0, "gain_mean": 0.0, "gain_smooth": 0.0, "gain_mean_smooth": 0.0,
+             "smooth_px": 1.5, "dequant": settings}
+        )
+    )  # fmt: skip
+    out = tmp_path / "zero"
+    args = ["apply", *map(str, compressed), "--method", "dequant", "--out", str(out)]
+    assert cli([*args, "--weights", str(weights)]) == 0
+    info = json.loads((out / "info.json").read_text())
+    assert info["dequant"] == settings and info["weights"]["gain"] == 0.0
+    d_c = stereo.match_pair(
+        pds.read_image(compressed[0])[0], pds.read_image(compressed[1])[0], {}
+    ).disparity_px
+    corrected = read_raster(str(out / "disparity_corrected.tif"))
+    ok = np.isfinite(d_c)
+    np.testing.assert_allclose(corrected[ok], d_c[ok], atol=1e-6)
+    # without weights: the conditional mean, gain 1 - a correction that moves the disparity
+    plain = tmp_path / "plain"
+    assert cli([*args[:-1], str(plain)]) == 0
+    moved = read_raster(str(plain / "disparity_corrected.tif"))
+    assert json.loads((plain / "info.json").read_text())["weights"]["gain"] == 1.0
+    assert float(np.nanmax(np.abs(moved - d_c))) > 1e-3
