@@ -63,6 +63,7 @@ benchmarks: setup
 	$(BIN)/python benchmarks/models.py
 	$(BIN)/python benchmarks/synth.py --size 512
 	$(BIN)/python benchmarks/dequant.py
+	$(BIN)/python benchmarks/residual_ceiling.py
 	$(BIN)/python benchmarks/qtable_estimate.py --size 768 --dn 1500 200
 
 ## readme-results: copy the last demo's results/summary.md and timing into README's Results

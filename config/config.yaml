@@ -49,8 +49,9 @@ dequant:
   n_activity_classes: 1  # block-activity classes of the prior
   max_prior_pairs: 8     # training pairs used to fit each table's prior ("fitted")
   # n_samples > 0: the disparity is the Monte Carlo posterior mean of 2 n matches of posterior
-  # draws of both images (docs/dequant.md: 8 is the measured setting; 0 matches the
-  # conditional-mean images once, which helps SF008S_A but not the coarse tables)
+  # draws of both images (docs/dequant.md: 8 is the measured setting); the conditional-mean
+  # pair is matched once as well, and rule dequant_gain weighs both predictors (and their
+  # smoothings) per table on the training pairs: which is better depends on table and terrain
   n_samples: 8
   seed: 0
   # the sensor's noise model for the draws of the zero bins (null: off); the synthetic
