@@ -17,6 +17,12 @@ uncompressed (``d_u``) and compressed (``d_c``) pair with the CURRENT matcher's 
   a window matcher can resolve), all valid pixels;
 * ``std/mean``: the TC1 scene contrast.
 
+``--table2 [SIGMA ...]`` prints paper Table II's known-shift experiment
+(:func:`kaguyadem.shift.shift_experiment`, SF008S_A, shift 97) on a 1550-DN synthetic TC1 image
+rendered with each Gaussian MTF sigma (px; default 0.5 1.0 1.5), at brightness scales 1,
+0.13 and 0.05, next to the paper's 0.017 px (1552 DN) and 0.095 px (scale 0.05): the
+compression error of the disparity without any sensor noise between the views.
+
 ``--acceptance`` adds issue 14's acceptance case (768 x 768, mare, 200 DN, incidence 45,
 noise-free); ``--timings`` times :func:`~kaguyadem.synth.make_pair` at 320^2 and 768^2
 (``--full-size``: also 3208 x 4656), wall and CPU seconds (wall times on a shared machine
@@ -98,6 +104,42 @@ def calibration_row(seed: int, n: int, scene_type: str, dn: float, threads: int)
     }
 
 
+def table2(sigmas: list[float], seed: int, size: int, threads: int) -> None:
+    """Known-shift compression error (px) of 1550-DN scenes per MTF sigma, as paper Table II."""
+    from kaguyadem import shift
+
+    scales = (1.0, 0.13, 0.05)
+    print(f"known-shift experiment (SF008S_A, shift 97), {size}^2, seed {seed}")
+    print(
+        "| MTF sigma (px) | scene | std/mean | "
+        + " | ".join(f"comp_std at x{s:g}" for s in scales)
+        + " |"
+    )
+    print("|" + "---|" * (3 + len(scales)))
+    print("| paper (real TC image) | - | 0.19 | 0.017 (1552 DN) | - | 0.095 |")
+    for sigma in sigmas:
+        for scene_type in ("mare", "highland"):
+            pair = synth.make_pair(
+                seed,
+                (size, size),
+                scene_type=scene_type,
+                target_mean_dn=1550.0,
+                incidence_deg=45.0,
+                psf_sigma_px=sigma,
+            )
+            img = pair.tc1_dn
+            df = shift.shift_experiment(
+                img, scales=scales, progress=False, stereo={"threads": threads}
+            )
+            cells = [f"{r.comp_std:.4f} ({r.mean_dn:.0f} DN)" for r in df.itertuples()]
+            print(
+                f"| {sigma:g} | {scene_type} | {img.std() / img.mean():.3f} | "
+                + " | ".join(cells)
+                + " |",
+                flush=True,
+            )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=512)
@@ -106,7 +148,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--acceptance", action="store_true")
     parser.add_argument("--timings", action="store_true")
     parser.add_argument("--full-size", action="store_true")
+    parser.add_argument("--table2", nargs="*", type=float, default=None, metavar="SIGMA")
     args = parser.parse_args(argv)
+    if args.table2 is not None:
+        table2(args.table2 or [0.5, 1.0, 1.5], args.seed, args.size, args.threads)
+        return 0
 
     cols = ["scene", "DN", "mean DN", "std/mean", "valid", "SD(dc-du)", "RMS(du-truth)"]
     cols += ["flat", "flat %", "nf flat", "nf box"]
