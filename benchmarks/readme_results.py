@@ -17,15 +17,21 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-BEGIN, END = "<!-- RESULTS:BEGIN -->", "<!-- RESULTS:END -->"
 
 
-def results_block(summary: str, timing: str, commit: str, cores: int) -> str:
+def markers(block: str) -> tuple[str, str]:
+    """The README markers of a named block (``RESULTS``: the demo's)."""
+    return f"<!-- {block}:BEGIN -->", f"<!-- {block}:END -->"
+
+
+def results_block(
+    summary: str, timing: str, commit: str, cores: int, what: str = "the demo's workflow"
+) -> str:
     """The Markdown between the markers: where and when it was measured, then the summary."""
     body = re.sub(r"^# kaguya-dem run summary\s*", "", summary.strip())
     body = re.sub(r"^(#+) ", lambda m: "#" * (len(m.group(1)) + 2) + " ", body, flags=re.M)
     return (
-        f"Measured by the demo's workflow at commit `{commit}` on {cores} CPU cores "
+        f"Measured by {what} at commit `{commit}` on {cores} CPU cores "
         f"({platform.machine()}, no GPU). {timing.strip()}\n\n"
         "What follows is `results/summary.md` of that run, as the `report` rule wrote it.\n\n"
         + body
@@ -38,16 +44,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--results", type=Path, default=ROOT / "results")
     parser.add_argument("--readme", type=Path, default=ROOT / "README.md")
     parser.add_argument("--commit", default=None, help="the commit the run used (default HEAD)")
+    parser.add_argument("--block", default="RESULTS", help="README block name (markers)")
+    parser.add_argument("--what", default="the demo's workflow", help="what produced the run")
+    parser.add_argument(
+        "--timing", type=Path, default=None, help="timing text file (default RESULTS/demo_time.txt)"
+    )
     args = parser.parse_args(argv)
+    begin, end = markers(args.block)
     summary = args.results / "summary.md"
-    timing = args.results / "demo_time.txt"
+    timing = args.timing or args.results / "demo_time.txt"
     for path in (summary, timing):
         if not path.is_file():
             print(f"{path}: missing (run make demo first)", file=sys.stderr)
             return 1
     text = args.readme.read_text()
-    if BEGIN not in text or END not in text:
-        print(f"{args.readme}: no {BEGIN} ... {END} block", file=sys.stderr)
+    if begin not in text or end not in text:
+        print(f"{args.readme}: no {begin} ... {end} block", file=sys.stderr)
         return 1
     commit = args.commit or (
         subprocess.run(
@@ -57,10 +69,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     import os
 
-    block = results_block(summary.read_text(), timing.read_text(), commit, os.cpu_count() or 0)
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    args.readme.write_text(head + BEGIN + "\n" + block + END + tail)
+    block = results_block(
+        summary.read_text(), timing.read_text(), commit, os.cpu_count() or 0, args.what
+    )
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    args.readme.write_text(head + begin + "\n" + block + end + tail)
     print(f"{args.readme}: Results updated from {summary}")
     return 0
 
