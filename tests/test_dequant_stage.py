@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from kaguyadem.geotiff import write_geotiff
-from kaguyadem.stages.dequant import calibrated_dq, dequant_gain_stage, read_gain, read_weights
+from kaguyadem.stages.dequant import calibrated_dq, dequant_gain_stage, read_weights
 
 
 def _raster(path, array):
@@ -33,14 +33,14 @@ def test_gain_is_the_least_squares_scale_of_the_dequant_residual(tmp_path):
     assert info["r"] == pytest.approx(1.0, abs=1e-6)
     assert info["n_pixels"] == 2 * (64 * 64 - 5)
     assert json.loads(out.read_text())["gain"] == pytest.approx(0.5, abs=1e-5)
-    assert read_gain(str(out)) == pytest.approx(0.5, abs=1e-5)
+    assert read_weights(str(out)).mc == pytest.approx(0.5, abs=1e-5)
 
 
 def test_no_training_pair_gives_gain_one(tmp_path):
     out = tmp_path / "gain.json"
     info = dequant_gain_stage(disp_c=[], disp_dq=[], disp_u=[], table="T", gain=str(out))
     assert info["gain"] == 1.0 and info["n_pairs"] == 0
-    assert read_gain(None) == 1.0
+    assert read_weights(None).weights == (1.0, 0.0, 0.0, 0.0)
 
 
 def test_calibrated_dq_rescales_the_residual():

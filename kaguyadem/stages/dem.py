@@ -75,13 +75,10 @@ def infer_scene_stage(
         if path
     }
     if "disp_dq" in planes and dequant_gain:
-        from .dequant import calibrated_dq, read_weights
+        from .dequant import calibrated_dq_of_files
 
-        planes["disp_dq"] = calibrated_dq(
-            disp,
-            planes["disp_dq"],
-            read_weights(dequant_gain),
-            read_raster(disp_dq_mean) if disp_dq_mean else None,
+        planes["disp_dq"] = calibrated_dq_of_files(
+            disp, planes["disp_dq"], dequant_gain, disp_dq_mean
         )
     if tc2_dq:
         from ..tiles import rectify

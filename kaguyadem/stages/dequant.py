@@ -298,11 +298,6 @@ def read_weights(path: str | None) -> DequantWeights:
     )
 
 
-def read_gain(path: str | None) -> float:
-    """The Monte Carlo predictor's gain of a :func:`dequant_gain_stage` JSON (1 without one)."""
-    return read_weights(path).mc
-
-
 def calibrated_dq(
     disp_c: np.ndarray,
     disp_dq: np.ndarray,
@@ -315,12 +310,24 @@ def calibrated_dq(
     d_dq)``); weights that blend the conditional-mean predictor need ``disp_dq_mean``. NaN
     wherever ``d_c`` or ``d_dq`` (or ``d_dq_mean``, when used) is NaN.
     """
-    w = weights if isinstance(weights, DequantWeights) else DequantWeights((float(weights), 0.0, 0.0, 0.0))
+    w = (
+        weights
+        if isinstance(weights, DequantWeights)
+        else DequantWeights((float(weights), 0.0, 0.0, 0.0))
+    )
     if w.blends_mean and disp_dq_mean is None:
         raise ValueError("calibrated_dq: these weights blend d_dq_mean; it was not given")
     dc = np.asarray(disp_c, np.float32)
     if all(x == 0.0 for x in w.weights[1:]):
         return (dc - w.mc * (dc - np.asarray(disp_dq, np.float32))).astype(np.float32)
     planes = predictor_planes(dc, disp_dq, disp_dq_mean, w.smooth_px)
-    pred = sum(np.float32(wk) * pk for wk, pk in zip(w.weights, planes, strict=False) if wk)
+    pred = sum(np.float32(wk) * pk for wk, pk in zip(w.weights, planes, strict=True) if wk)
     return (dc - pred).astype(np.float32)
+
+
+def calibrated_dq_of_files(
+    disp_c: np.ndarray, disp_dq: np.ndarray, weights: str, disp_dq_mean: str | None = None
+) -> np.ndarray:
+    """:func:`calibrated_dq` with the weights JSON and the ``disparity_mean.tif`` as paths."""
+    mean = read_raster(disp_dq_mean) if disp_dq_mean else None
+    return calibrated_dq(disp_c, disp_dq, read_weights(weights), mean)

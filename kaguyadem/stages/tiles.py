@@ -62,13 +62,10 @@ def tile_stage(
     }
     extra = {k: read_raster(v) for k, v in optional.items() if v}
     if "disp_dq" in extra and dequant_gain:
-        from .dequant import calibrated_dq, read_weights
+        from .dequant import calibrated_dq_of_files
 
-        extra["disp_dq"] = calibrated_dq(
-            read_raster(disp_c),
-            extra["disp_dq"],
-            read_weights(dequant_gain),
-            read_raster(disp_dq_mean) if disp_dq_mean else None,
+        extra["disp_dq"] = calibrated_dq_of_files(
+            read_raster(disp_c), extra["disp_dq"], dequant_gain, disp_dq_mean
         )
     arrays, info = tiles.make_tiles(
         dn1,
