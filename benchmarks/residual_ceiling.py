@@ -51,14 +51,8 @@ BORDER_PX = 20
 
 def _noisy(rng: np.random.Generator, dn_clean: np.ndarray, factor: float) -> np.ndarray:
     """One sensor-noise realization of a noise-free DN image (``factor`` x the electrons)."""
-    if factor == 1.0:
-        return sensor.sensor_dn(rng, dn_clean, 1.0 / sensor.DN_PER_COUNT)[0]
-    # more electrons per count (a quieter sensor): scale the gain, keep the DN scale
     gain = sensor.GAIN_E_PER_COUNT * factor
-    e = np.asarray(dn_clean, np.float64) / sensor.DN_PER_COUNT * gain
-    e = rng.poisson(np.maximum(e, 0.0)) + rng.normal(0.0, sensor.READ_NOISE_E, e.shape)
-    counts = np.clip(np.rint(e / gain), 0, 2**10 - 1)
-    return (counts * sensor.DN_PER_COUNT).astype(np.float32)
+    return sensor.sensor_dn(rng, dn_clean, 1.0 / sensor.DN_PER_COUNT, gain_e_per_count=gain)[0]
 
 
 def _inner(shape: tuple[int, int]) -> np.ndarray:

@@ -49,12 +49,16 @@ def sensor_dn(
     radiance: np.ndarray,
     counts_per_unit: float,
     noise: bool = True,
+    gain_e_per_count: float = GAIN_E_PER_COUNT,
+    read_noise_e: float = READ_NOISE_E,
 ) -> tuple[np.ndarray, float]:
     """Shot + read noise, 10-bit quantisation and scaling to DN (float32).
 
     With ``noise=False`` neither noise nor rounding is applied (``rng`` is not used): DN =
-    ``min(radiance * counts_per_unit, 1023) * DN_PER_COUNT``. Returns the DN image and the
-    fraction of saturated pixels.
+    ``min(radiance * counts_per_unit, 1023) * DN_PER_COUNT``. ``gain_e_per_count`` and
+    ``read_noise_e`` default to the synthetic sensor's (:data:`GAIN_E_PER_COUNT`,
+    :data:`READ_NOISE_E`); other values model a quieter or noisier camera at the same DN.
+    Returns the DN image and the fraction of saturated pixels.
     """
     full = 2**TC_ADC_BITS - 1
     if not noise:
@@ -62,9 +66,9 @@ def sensor_dn(
         counts = np.maximum(counts, 0.0)
         saturated = float(np.mean(counts >= full))
         return (counts * DN_PER_COUNT).astype(np.float32), saturated
-    electrons = np.asarray(radiance, dtype=np.float64) * (counts_per_unit * GAIN_E_PER_COUNT)
+    electrons = np.asarray(radiance, dtype=np.float64) * (counts_per_unit * gain_e_per_count)
     noisy = rng.poisson(np.maximum(electrons, 0.0)).astype(np.float32)
-    noisy += rng.standard_normal(noisy.shape, dtype=np.float32) * np.float32(READ_NOISE_E)
-    counts = np.clip(np.rint(noisy / np.float32(GAIN_E_PER_COUNT)), 0, full)
+    noisy += rng.standard_normal(noisy.shape, dtype=np.float32) * np.float32(read_noise_e)
+    counts = np.clip(np.rint(noisy / np.float32(gain_e_per_count)), 0, full)
     saturated = float(np.mean(counts >= full))
     return (counts * np.float32(DN_PER_COUNT)).astype(np.float32), saturated

@@ -544,3 +544,18 @@ def test_default_config_catalog_puts_a_dark_pair_in_the_test_split():
     )
     assert any(_is_dark_lit(params[ids.index(h)]) for h in held)
     assert 2 * sum(_is_dark_lit(p) for p in params) >= n
+
+
+def test_sensor_gain_keyword_sets_the_noise_at_the_same_dn():
+    # a flat 200-DN scene (50 counts): 4x the electrons per count halves the shot and read
+    # noise in counts (sqrt(50*30)/30 and 20/30 -> 1/2 and 1/4 of them), so with the A/D
+    # rounding the DN noise falls by ~2.0x, and the mean stays 200 DN
+    from kaguyadem import sensor
+
+    flat = np.full((256, 256), 200.0 / sensor.DN_PER_COUNT)
+    sd = []
+    for gain in (sensor.GAIN_E_PER_COUNT, 4 * sensor.GAIN_E_PER_COUNT):
+        dn, _ = sensor.sensor_dn(np.random.default_rng(0), flat, 1.0, gain_e_per_count=gain)
+        assert abs(float(dn.mean()) - 200.0) < 0.5
+        sd.append(float(dn.std()))
+    assert 1.8 < sd[0] / sd[1] < 2.3
