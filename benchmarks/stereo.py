@@ -3,7 +3,8 @@
 Run as ``.venv/bin/python benchmarks/stereo.py [--size H W] [--quick] [--threads N]``;
 ``--bands`` prints only the per-|grad d| and per-DN table of :func:`band_table` (rendered
 dark and bright mare and highland, with and without noise); ``--windows W ...`` only the
-matching-window trade-off of :func:`window_table`.
+matching-window trade-off of :func:`window_table`; ``--resolution`` only the noise-free error
+budget against the point truth of :func:`resolution_table`.
 Prints ONE table: per test case and method the error SD, RMS, median and 99th percentile of
 |error|, the invalid share, wall seconds and Mpix/s. Cases (all in one run):
 
@@ -379,6 +380,92 @@ def window_table(windows: list[int], threads: int, size: int = 512) -> None:
             )
 
 
+def _window_fit_error(truth: np.ndarray, window: int, degree: int) -> np.ndarray:
+    """``truth`` minus its least-squares polynomial of ``degree`` (0 or 2) over each
+    ``window`` x ``window`` box, at the box centre (uniform weights; the affine fit gives the
+    degree-0 value on a symmetric box). The error of an ideal window matcher of that model on
+    uniform texture."""
+    from scipy.ndimage import correlate
+
+    h = window // 2
+    ys, xs = np.mgrid[-h : h + 1, -h : h + 1].astype(np.float64)
+    cols = [np.ones_like(ys)] + ([ys**2, ys * xs, xs**2] if degree == 2 else [])
+    design = np.stack([c.ravel() for c in cols], axis=1)
+    centre = np.linalg.pinv(design)[0].reshape(window, window)
+    t = np.asarray(truth, np.float64)
+    filled = np.where(np.isfinite(t), t, np.nanmedian(t))
+    return (filled - correlate(filled, centre, mode="reflect")).astype(np.float32)
+
+
+#: the scenes of ``--resolution``: issue 14's acceptance scenes (DN 200, incidence 45)
+RESOLUTION_SCENES = (("mare", 1), ("mare", 2), ("highland", 1), ("highland", 2))
+
+
+def resolution_table(threads: int, size: int = 768) -> None:
+    """Where the noise-free error against the point truth comes from, per |grad d| band.
+
+    Noise-free renders (``make_pair(seed, (size, size), target_mean_dn=200,
+    incidence_deg=45, scene_type=S, noise=False)``). Columns, RMS against the point truth:
+    ``rendered``: the matcher on the rendered pair; ``warp``: the matcher on TC1 and TC1
+    warped by the truth (:func:`kaguyadem.shift.warp_lines`: one scene seen twice, no
+    renderer or photometric difference); ``box w`` / ``quad w``: the truth minus its
+    constant (the affine window's centre value) / quadratic least-squares fit over the
+    matcher's window, the error of an ideal window matcher on uniform texture; ``box 3``:
+    the same over 3 x 3 px, the relief a matcher of about pixel resolution would still miss.
+    When ``rendered`` ~ ``warp``, the renderer is consistent to well below the matcher's
+    error, and what is left is the window's resolution on the terrain's relief.
+    """
+    from kaguyadem import synth
+    from kaguyadem.shift import warp_lines
+
+    window = stereo.MatchParams().window
+    print(
+        f"noise-free resolution, {size}^2, DN 200, incidence 45, window {window}, {threads} threads"
+    )
+    print(
+        f"| scene | |grad d| band | share | rendered | warp | box {window} | quad {window} | box 3 |"
+    )
+    print("|" + "---|" * 8)
+    for scene, seed in RESOLUTION_SCENES:
+        clean = synth.make_pair(
+            seed,
+            (size, size),
+            target_mean_dn=200.0,
+            incidence_deg=45.0,
+            scene_type=scene,
+            noise=False,
+        )
+        t = clean.disparity_px
+        filled = np.where(np.isfinite(t), t, np.nanmedian(t))
+        d_render = stereo.match(clean.tc1_dn, clean.tc2_dn, threads=threads)
+        d_warp = stereo.match(clean.tc1_dn, warp_lines(clean.tc1_dn, filled), threads=threads)
+        floors = (
+            _window_fit_error(t, window, 0),
+            _window_fit_error(t, window, 2),
+            _window_fit_error(t, 3, 0),
+        )
+        gy, gx = np.gradient(t.astype(np.float64))
+        grad = np.hypot(gy, gx)
+        region = _region(t.shape, t, int(math.ceil(clean.d0_px)) + 8)
+        region &= np.isfinite(d_render) & np.isfinite(d_warp)
+        bands = ((0.0, 0.02), (0.0, 0.05), (0.05, 0.1), (0.1, 0.2), (0.0, math.inf))
+        for lo, hi in bands:
+            m = region & (grad >= lo) & (grad < hi)
+            if m.sum() < 100:
+                continue
+
+            def rms(a: np.ndarray, m: np.ndarray = m) -> float:
+                return float(np.sqrt(np.mean(a[m].astype(np.float64) ** 2)))
+
+            cells = [rms(d_render - t), rms(d_warp - filled)] + [rms(f) for f in floors]
+            print(
+                f"| {scene} {seed} | {lo:g}-{hi:g} | {m.mean() / region.mean():.2f} | "
+                + " | ".join(f"{c:.4f}" for c in cells)
+                + " |",
+                flush=True,
+            )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, nargs=2, default=(3208, 4656), metavar=("H", "W"))
@@ -398,6 +485,11 @@ def main() -> None:
         metavar="W",
         help="only the matching-window sweep (window_table) over these window sizes",
     )
+    parser.add_argument(
+        "--resolution",
+        action="store_true",
+        help="only the noise-free error budget against the point truth (resolution_table)",
+    )
     args = parser.parse_args()
     REPEAT[0] = args.repeat
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads))
@@ -407,6 +499,9 @@ def main() -> None:
         return
     if args.windows:
         window_table(args.windows, args.threads)
+        return
+    if args.resolution:
+        resolution_table(args.threads)
         return
     h, w = (1024, 1024) if args.quick else tuple(args.size)
     sh, sw = (512, 512) if args.quick else tuple(args.synth_size)

@@ -28,6 +28,7 @@ __all__ = [
     "plot_shift_experiment",
     "run_shift_test",
     "shift_experiment",
+    "warp_lines",
 ]
 
 #: Columns of :func:`shift_experiment`'s table, in order.
@@ -78,6 +79,33 @@ def fourier_shift_lines(image: np.ndarray, shift: float) -> np.ndarray:
             bad |= moved
         out[bad] = np.nan
     return out
+
+
+def warp_lines(
+    image: np.ndarray, disparity_px: np.ndarray, *, iterations: int = 12, order: int = 5
+) -> np.ndarray:
+    """The right image of a pair consistent with ``disparity_px`` by construction.
+
+    Returns ``right`` (same shape) with ``image[y, x] = right[y - d(y, x), x]`` (the matcher's
+    convention, ``d`` in the left geometry): :func:`kaguyadem.transfer.to_right_geometry`
+    with a B-spline of ``order``. The variable-shift counterpart of
+    :func:`make_shifted_pair`: one scene seen twice, so a matcher's error on it is its own
+    model and resolution error, with no renderer or photometric difference between the
+    views. ``image`` and ``disparity_px`` must be finite; right pixels whose line falls
+    outside the image are NaN.
+    """
+    from .transfer import to_right_geometry
+
+    img = np.asarray(image, dtype=np.float64)
+    d = np.asarray(disparity_px, dtype=np.float64)
+    if img.ndim != 2 or d.shape != img.shape:
+        raise ImageError(
+            f"warp_lines needs an (H, W) image and a disparity of the same shape, got "
+            f"{img.shape} and {d.shape}"
+        )
+    if not np.isfinite(d).all() or not np.isfinite(img).all():
+        raise ImageError("warp_lines needs a finite image and disparity (fill NaN first)")
+    return to_right_geometry(img, d, iterations=iterations, order=order)
 
 
 def make_shifted_pair(

@@ -152,3 +152,19 @@ def test_run_shift_test_writes_csv_and_plot(tmp_path, image: np.ndarray) -> None
     np.testing.assert_allclose(back["comp_std"], df["comp_std"], rtol=1e-6)
     assert png.stat().st_size > 1000
     assert not list(tmp_path.glob(".*tmp*"))  # atomic writes left no temporary files
+
+
+def test_warp_lines_builds_a_pair_consistent_with_its_disparity():
+    # right(u) for a linear d = c + g y: y - c - g y = u -> y = (u + c) / (1 - g)
+    h, w = 200, 40
+    y, x = np.mgrid[0:h, 0:w].astype(np.float64)
+    image = 100.0 + 20.0 * np.sin(0.3 * y + 0.2 * x)
+    c, g = 3.4, 0.05
+    right = shift.warp_lines(image, c + g * y)
+    expect = 100.0 + 20.0 * np.sin(0.3 * (y + c) / (1.0 - g) + 0.2 * x)
+    inner = np.isfinite(right)
+    inner[:10] = inner[-20:] = False
+    assert np.abs(right - expect)[inner].max() < 1e-3
+    assert np.isnan(right[-3:]).all()  # their lines lie beyond the image
+    with pytest.raises(ImageError, match="finite"):
+        shift.warp_lines(image, np.where(y > 100, np.nan, 1.0))
