@@ -1,7 +1,7 @@
 """Re-score a finished run's dequant predictors with other per-table weightings.
 
 Reads a run's folders (``results/disparity``, ``results/dequant``, ``results/compressed``,
-``results/tiles/index.csv`` for the test split), builds per (pair, table) the four predictor
+``results/tiles/index.csv`` for the test split), builds per (pair, table) the six predictor
 planes of :func:`kaguyadem.stages.dequant.predictor_planes` over the whole scene (less a
 16-px border), fits each weighting per table on the non-test pairs (as the ``dequant_gain``
 rule does) and scores it on the test pairs, pooled over the tables, by the local mean DN band
@@ -9,9 +9,11 @@ of the pixel (compressed TC1, Gaussian sigma 16 px; dark: < 388 DN, as the evalu
 
 * ``mc gain``: one gain on ``p = d_c - d_dq`` (what ``dequant_gain`` fitted before the blend);
 * ``p, p_m``: the Monte Carlo and conditional-mean predictors;
-* ``4 planes``: both and their 1.5-px smoothings (the rule's blend);
+* ``4 planes``: both and their 1.5-px smoothings (the rule's blend before the cross view);
 * ``4 planes per band``: separate weights for pixels below and above 388 DN;
-* ``ridge +extras``: the 4 planes, texture- and sigma-weighted copies, ``d_c``'s high-pass
+* ``6 planes``: the 4 and the cross-view ``p_x = d_c - d_dq_cross`` with its smoothing (the
+  rule's blend; without ``disparity_cross.tif``, an older run, ``p_x`` is ``p_m``);
+* ``ridge +extras``: the 6 planes, texture- and sigma-weighted copies, ``d_c``'s high-pass
   and 16 grid-phase indicators (TC1 ``y mod 8``, TC2 ``(y - d_c) mod 8``), ridge-regularised:
   what a local linear model of the physics planes adds.
 
@@ -48,8 +50,12 @@ def scene_planes(results: Path, pair: str, table: str) -> tuple[np.ndarray, np.n
     d_c = read_raster(str(disp / table / "disparity.tif"))
     d_u = read_raster(str(disp / "uncompressed" / "disparity.tif"))
     sigma = read_raster(str(disp / table / "sigma.tif"))
+    cross = dq / "disparity_cross.tif"
     planes = predictor_planes(
-        d_c, read_raster(str(dq / "disparity.tif")), read_raster(str(dq / "disparity_mean.tif"))
+        d_c,
+        read_raster(str(dq / "disparity.tif")),
+        read_raster(str(dq / "disparity_mean.tif")),
+        disp_dq_cross=read_raster(str(cross)) if cross.exists() else None,
     )
     dn = pds.read_image(results / "compressed" / pair / table / "TC1.lbl")[0]
     tex = (np.log(nan_gaussian(np.gradient(dn, axis=0) ** 2, 3.0) + 1.0) - 4.0) / 2.0
@@ -87,6 +93,7 @@ def main() -> None:
         "p, p_m": [0, 1],
         "4 planes": [0, 1, 2, 3],
         "4 planes per band": [0, 1, 2, 3],
+        "6 planes": [0, 1, 2, 3, 4, 5],
         "ridge +extras": None,
     }
     scored: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {v: [] for v in variants}

@@ -16,14 +16,14 @@ uncompressed pair. It prints, per scene and table:
 * ``r mc / r mean``: correlation with the residual of the ``dequant`` predictors
   ``d_c - d_dq`` (Monte Carlo posterior mean, ``--mc`` antithetic pairs) and
   ``d_c - d_dq_mean`` (conditional-mean rematch), realization 0;
-* ``blend r / cut``: the least-squares blend of the four predictors of
+* ``blend r / cut``: the least-squares blend of the four (``--cross-view``: six) predictors of
   :func:`kaguyadem.stages.dequant.predictor_planes`, fitted **in sample** (on the scored
   pixels themselves: an upper bound on what the workflow's per-table weights, fitted on
   training pairs, can do with them);
 * ``oracle r`` and ``blend + oracle r / cut``: the mean residual of realizations ``1..K-1``
   (the part of the residual the scene fixes, as a perfectly *trained* model could know it; a
   lower bound of that, since the mean still holds ``1/(K-1)`` of their noise parts) alone,
-  and added to the four planes in the in-sample blend: how much a learned model could add to
+  and added to those planes in the in-sample blend: how much a learned model could add to
   ``dequant``.
 
 A compressed pair carries some information on its own noise realization (the quantizer keeps
@@ -32,7 +32,10 @@ can know is the noise that quantization erased, and in the dark (DN 200: ~6 DN o
 pixel) that is most of the residual. ``--dn-per-count N`` runs the coder (and the dequant) on
 raw counts of ``N`` DN (``compression.dn_per_count``; default on DN); ``--mc-noise`` draws
 the Monte Carlo zero bins with the synthetic sensor's noise model, as the workflow's
-``dequant.noise`` does (default: without). Run (2 cores, ~3 min)::
+``dequant.noise`` does (default: without); ``--cross-view`` adds the cross-view predictor
+``d_c - d_dq_cross`` (:mod:`kaguyadem.dequant_cross`, ``r cross``) and its smoothing to the
+blend, as the workflow's ``dequant.cross_view`` does (default: the four planes). Run (2 cores,
+~3 min)::
 
     .venv/bin/python benchmarks/residual_ceiling.py
     .venv/bin/python benchmarks/residual_ceiling.py --electrons-factor 8   # a quieter sensor
@@ -114,8 +117,13 @@ def scene_rows(args: argparse.Namespace, scene: str, dn: float, seed: int) -> li
             seed=seed,
             dn_per_count=dpc,
             noise_var_dn=noise_var,
+            cross_view=args.cross_view,
         )
-        planes = predictor_planes(d_c[0], d_mc, extra["disparity_mean_px"])
+        planes = predictor_planes(
+            d_c[0], d_mc, extra["disparity_mean_px"], disp_dq_cross=extra.get("disparity_cross_px")
+        )
+        if not args.cross_view:
+            planes = planes[:4]
         ok = _inner(d_c[0].shape) & np.isfinite(np.stack(res + d_u + planes)).all(axis=0)
         noise_sd = float(np.std((d_u[0] - d_u[1])[ok]) / np.sqrt(2.0))
         scene_c = float(
@@ -145,6 +153,7 @@ def scene_rows(args: argparse.Namespace, scene: str, dn: float, seed: int) -> li
                 "r_scene_only": float(np.sqrt(max(scene_c, 0.0))),
                 "r_mc": _corr(planes[0][ok], t),
                 "r_mean": _corr(planes[1][ok], t),
+                **({"r_cross": _corr(planes[4][ok], t)} if args.cross_view else {}),
                 "blend_r": _corr(blend, t),
                 "blend_cut_pct": 100.0 * (1.0 - float(np.std(t - blend) / np.std(t))),
                 "oracle_r": _corr(oracle, t),
@@ -168,6 +177,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--dn-per-count", type=float, default=None, help="coder on counts of N DN")
     ap.add_argument("--mc-noise", action="store_true", help="MC draws with the noise model")
+    ap.add_argument("--cross-view", action="store_true", help="add the cross-view predictor")
     ap.add_argument(
         "--window", type=int, default=None, help="the matcher's window (px; default: its own)"
     )

@@ -61,6 +61,11 @@ dequant:
   # the sensor's noise model for the draws of the zero bins (null: off); the synthetic
   # sensor's constants (kaguyadem.sensor) - give your camera's for real data
   noise: {dn_per_count: 4.0, gain_e_per_count: 30.0, read_noise_e: 20.0}
+  # cross-view dequantization (kaguyadem.dequant_cross): each image's coefficients moved to
+  # their mean given the other view of the ground (transferred by the disparity), inside their
+  # own bins; rule dequant_gain weighs its predictor with the others. tau_scale: multiplier
+  # of the measured observation error; iterations: rounds of dequantize + rematch (2 matches)
+  cross_view: {enabled: true, tau_scale: 0.5, iterations: 2}
 
 # Stage 3: stereo matching (kaguyadem.stereo.MatchParams fields; checked at `snakemake -n`).
 # threads: the disparity and dequant rules' threads; every matching job gives the matcher the

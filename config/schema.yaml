@@ -129,6 +129,14 @@ properties:
       max_prior_pairs: {type: integer, minimum: 1, default: 8}
       n_samples: {type: integer, minimum: 0, default: 0}
       seed: {type: integer, default: 0}
+      cross_view:
+        type: object
+        additionalProperties: false
+        properties:
+          enabled: {type: boolean, default: true}
+          tau_scale: {type: number, exclusiveMinimum: 0, default: 0.5}
+          iterations: {type: integer, minimum: 1, default: 2}
+        default: {}
       noise:
         type: [object, "null"]
         additionalProperties: false

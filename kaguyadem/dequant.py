@@ -290,6 +290,9 @@ def dequant_disparity(
     seed: int = 0,
     zero_bins: bool = True,
     noise_var_dn: tuple[float, float] | None = None,
+    cross_view: bool = False,
+    cross_tau_scale: float | None = None,
+    cross_iterations: int = 2,
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """Dequantize both compressed images of a pair (each in its own grid) and rematch.
 
@@ -323,6 +326,11 @@ def dequant_disparity(
         Sensor noise model ``var = a * mean_dn + b`` for the zero-bin draws (see
         ``posterior_pair``; :func:`kaguyadem.dequant_sample.sensor_noise_var`). Measured to
         help the coarse tables (``docs/dequant.md``).
+    cross_view : bool
+        Also dequantize the pair against each other, starting from the conditional-mean
+        pair and its disparity (:func:`kaguyadem.dequant_cross.cross_view_disparity`,
+        ``cross_iterations`` rounds of ``cross_tau_scale``, default
+        :data:`kaguyadem.dequant_cross.TAU_SCALE`): ``cross_iterations`` more matches.
 
     Returns
     -------
@@ -334,7 +342,9 @@ def dequant_disparity(
         for ``n_samples = 0``, else the SD of the draws' disparities: a posterior spread),
         ``tc1_dq_dn`` and ``tc2_dq_dn`` (the conditional-mean images), ``disparity_mean_px``
         (their disparity: the returned one for ``n_samples = 0``, one more match otherwise),
-        ``n_matches`` and ``info`` (the matcher's info dict of the last match).
+        ``n_matches`` and ``info`` (the matcher's info dict of the last match); with
+        ``cross_view``, ``disparity_cross_px`` (``d_x``) and ``cross_view`` (its settings and
+        the observation errors ``tau_over_q``).
     """
     from . import stereo
 
@@ -342,6 +352,14 @@ def dequant_disparity(
         raise ImageError(f"n_samples must be an integer >= 0, got {n_samples!r}")
     p2 = prior if prior_tc2 is None else prior_tc2
     kw = {"max_dn": max_dn, "level_shift": level_shift, "dn_per_count": dn_per_count}
+    cross_kw = {
+        **kw,
+        "match_params": match_params,
+        "iterations": cross_iterations,
+        "tau_scale": cross_tau_scale,
+        "phase1_yx": phase1_yx,
+        "phase2_yx": phase2_yx,
+    }
     if n_samples == 0:
         tc1_dq = dequantize(tc1_c_dn, table, phase_yx=phase1_yx, prior=prior, **kw)
         tc2_dq = dequantize(tc2_c_dn, table, phase_yx=phase2_yx, prior=p2, **kw)
@@ -355,6 +373,8 @@ def dequant_disparity(
             "n_matches": 1,
             "info": res.info,
         }
+        if cross_view:
+            extra.update(_cross(tc1_c_dn, tc2_c_dn, table, (tc1_dq, tc2_dq), res, extra, cross_kw))
         return res.disparity_px, extra
 
     rng = np.random.default_rng(seed)
@@ -399,17 +419,55 @@ def dequant_disparity(
     var = np.maximum(sq / c - (total / c) ** 2, 0.0) * c / np.maximum(c - 1, 1)
     # the conditional-mean pair (the draws' centre) matched once: the second predictor that
     # the per-table weights blend with the Monte Carlo mean (stages.dequant.dequant_gain_stage)
-    d_mean = stereo.match_pair(m1, m2, match_params).disparity_px
+    res_mean = stereo.match_pair(m1, m2, match_params)
     extra = {
         "quality": (qual / n).astype(np.float32),
         "sigma_px": np.where(valid, np.sqrt(var), np.nan).astype(np.float32),
         "tc1_dq_dn": m1,
         "tc2_dq_dn": m2,
-        "disparity_mean_px": d_mean,
+        "disparity_mean_px": res_mean.disparity_px,
         "n_matches": n + 1,
         "info": res.info,
     }
+    if cross_view:
+        extra.update(_cross(tc1_c_dn, tc2_c_dn, table, (m1, m2), res_mean, extra, cross_kw))
     return mean, extra
+
+
+def _cross(
+    tc1_c_dn: np.ndarray,
+    tc2_c_dn: np.ndarray,
+    table: str | np.ndarray,
+    start: tuple[np.ndarray, np.ndarray],
+    res_mean: Any,
+    extra: dict[str, Any],
+    cross_kw: dict[str, Any],
+) -> dict[str, Any]:
+    """The cross-view entries of :func:`dequant_disparity`'s ``extra``: ``d_x`` from the
+    conditional-mean pair ``start`` and its match ``res_mean``."""
+    from .dequant_cross import TAU_SCALE, cross_view_disparity
+
+    kw = dict(cross_kw)
+    kw["tau_scale"] = TAU_SCALE if kw["tau_scale"] is None else float(kw["tau_scale"])
+    d_x, x = cross_view_disparity(
+        tc1_c_dn,
+        tc2_c_dn,
+        table,
+        tc1_start_dn=start[0],
+        tc2_start_dn=start[1],
+        disparity_px=res_mean.disparity_px,
+        cross_track_px=float(res_mean.info.get("cross_track_px", 0.0)),
+        **kw,
+    )
+    return {
+        "disparity_cross_px": d_x,
+        "n_matches": extra["n_matches"] + x["n_matches"],
+        "cross_view": {
+            "tau_scale": kw["tau_scale"],
+            "iterations": int(kw["iterations"]),
+            "tau_over_q": x["tau_over_q"],
+        },
+    }
 
 
 def fit_residual_weights(

@@ -41,7 +41,7 @@ def test_no_training_pair_gives_gain_one(tmp_path):
     out = tmp_path / "gain.json"
     info = dequant_gain_stage(disp_c=[], disp_dq=[], disp_u=[], table="T", gain=str(out))
     assert info["gain"] == 1.0 and info["n_pairs"] == 0
-    assert read_weights(None).weights == (1.0, 0.0, 0.0, 0.0)
+    assert read_weights(None).weights == (1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 def test_calibrated_dq_rescales_the_residual():
@@ -80,7 +80,8 @@ def test_weights_blend_the_monte_carlo_and_conditional_mean_predictors(tmp_path)
     assert info["r"] == pytest.approx(1.0, abs=1e-6) and info["cut_pct_train"] > 99.9
     assert 0.7 < info["r_mc"] < 0.95 and 0.3 < info["r_mean"] < 0.6
     w = read_weights(str(out))
-    np.testing.assert_allclose(w.weights, [0.6, 0.3, 0.0, 0.0], atol=1e-3)
+    np.testing.assert_allclose(w.weights, [0.6, 0.3, 0.0, 0.0, 0.0, 0.0], atol=1e-3)
+    assert not w.blends_cross  # no cross-view disparities: their weights stay 0
     assert w.mc == pytest.approx(0.6, abs=1e-4) and w.blends_mean
     assert w.stereo == matcher_settings({"window": 11})
     assert dict(w.settings) == settings
@@ -89,6 +90,58 @@ def test_weights_blend_the_monte_carlo_and_conditional_mean_predictors(tmp_path)
     np.testing.assert_allclose(corrected, a["disp_u"], atol=1e-3)
     with pytest.raises(ValueError, match="d_dq_mean"):
         calibrated_dq(a["disp_c"], a["disp_dq"], w)
+
+
+def test_weights_blend_the_cross_view_predictor(tmp_path):
+    # r = 0.5 p_mc + 0.4 p_cross: the cross-view plane gets its weight, calibrated_dq needs
+    # the cross-view disparity for it, and an older weights JSON without its keys reads as 0
+    rng = np.random.default_rng(4)
+    names = ("disp_c", "disp_dq", "disp_dq_mean", "disp_dq_cross", "disp_u")
+    files = {k: [] for k in names}
+    arrays = []
+    for i in range(2):
+        d_c = rng.normal(10.0, 1.0, (48, 48))
+        p_mc, p_mean, p_x = rng.normal(0, 0.05, (3, 48, 48))
+        d_u = d_c - (0.5 * p_mc + 0.4 * p_x)
+        planes = dict(zip(names, (d_c, d_c - p_mc, d_c - p_mean, d_c - p_x, d_u), strict=True))
+        for name, arr in planes.items():
+            files[name].append(_raster(tmp_path / f"{name}{i}.tif", arr))
+        arrays.append(planes)
+    out = tmp_path / "gain.json"
+    info = dequant_gain_stage(**files, table="T", gain=str(out))
+    assert info["gain"] == pytest.approx(0.5, abs=1e-4)
+    assert info["gain_cross"] == pytest.approx(0.4, abs=1e-4)
+    assert abs(info["gain_mean"]) < 1e-3 and abs(info["gain_cross_smooth"]) < 1e-3
+    assert 0.5 < info["r_cross"] < 0.8 and info["r"] == pytest.approx(1.0, abs=1e-6)
+    w = read_weights(str(out))
+    assert w.blends_cross
+    a = arrays[1]
+    corrected = calibrated_dq(a["disp_c"], a["disp_dq"], w, a["disp_dq_mean"], a["disp_dq_cross"])
+    np.testing.assert_allclose(corrected, a["disp_u"], atol=1e-3)
+    with pytest.raises(ValueError, match="d_dq_cross"):
+        calibrated_dq(a["disp_c"], a["disp_dq"], w, a["disp_dq_mean"])
+    legacy = json.loads(out.read_text())
+    del legacy["gain_cross"], legacy["gain_cross_smooth"]
+    (tmp_path / "old.json").write_text(json.dumps(legacy))
+    old = read_weights(str(tmp_path / "old.json"))
+    assert old.weights[4:] == (0.0, 0.0) and not old.blends_cross
+
+
+def test_cross_view_plane_equal_to_the_conditional_mean_gets_no_weight(tmp_path):
+    # cross_view off: disparity_cross.tif holds the conditional-mean disparity again
+    rng = np.random.default_rng(5)
+    d_c = rng.normal(10.0, 1.0, (32, 32))
+    p_mc, p_mean = rng.normal(0, 0.05, (2, 32, 32))
+    files = {
+        "disp_c": [_raster(tmp_path / "c.tif", d_c)],
+        "disp_dq": [_raster(tmp_path / "q.tif", d_c - p_mc)],
+        "disp_dq_mean": [_raster(tmp_path / "m.tif", d_c - p_mean)],
+        "disp_dq_cross": [_raster(tmp_path / "x.tif", d_c - p_mean)],
+        "disp_u": [_raster(tmp_path / "u.tif", d_c - 0.7 * p_mean)],
+    }
+    info = dequant_gain_stage(**files, table="T", gain=str(tmp_path / "g.json"))
+    assert info["gain_mean"] == pytest.approx(0.7, abs=1e-3)
+    assert info["gain_cross"] == 0.0 and info["gain_cross_smooth"] == 0.0
 
 
 def test_identical_predictors_fit_one_gain(tmp_path):

@@ -49,6 +49,7 @@ def infer_scene_stage(
     tc2_dq: str | None = None,
     dequant_gain: str | None = None,
     disp_dq_mean: str | None = None,
+    disp_dq_cross: str | None = None,
 ) -> None:
     """Residual map (px) of a whole compressed scene, as a GeoTIFF in TC1 geometry.
 
@@ -56,7 +57,7 @@ def infer_scene_stage(
     ``sigma_px``, and the ``dequant`` rule's disparity ``disp_dq`` and dequantized images
     ``tc1_dq`` / ``tc2_dq`` (TC2 geometry, rectified here) - for ``dequant`` (which reads
     ``disp_dq``) and for learned models with aux planes; ``dequant_gain`` calibrates ``disp_dq``
-    (with ``disp_dq_mean``) as the tile stage does."""
+    (with ``disp_dq_mean`` and ``disp_dq_cross``) as the tile stage does."""
     from .. import jpeg
     from ..dem import write_geotiff
     from ..height import georef
@@ -78,7 +79,7 @@ def infer_scene_stage(
         from .dequant import calibrated_dq_of_files
 
         planes["disp_dq"] = calibrated_dq_of_files(
-            disp, planes["disp_dq"], dequant_gain, disp_dq_mean
+            disp, planes["disp_dq"], dequant_gain, disp_dq_mean, disp_dq_cross
         )
     if tc2_dq:
         from ..tiles import rectify
@@ -231,10 +232,12 @@ def _apply_dequant(
     :class:`~kaguyadem.stages.dequant.DequantWeights` name."""
     from ..dequant import dequant_disparity
     from ..dequant_sample import sensor_noise_var
-    from .dequant import calibrated_dq
+    from .dequant import calibrated_dq, cross_view_kwargs
 
     opts = weights.settings
     noise = opts.get("noise")
+    # the cross view only when the weights use it (its settings as they were fitted)
+    cross = cross_view_kwargs(opts.get("cross_view") if weights.blends_cross else None)
     d_dq, extra = dequant_disparity(
         dn1,
         dn2,
@@ -245,8 +248,14 @@ def _apply_dequant(
         seed=int(opts.get("seed") or 0),
         noise_var_dn=sensor_noise_var(**dict(noise)) if noise else None,
         dn_per_count=opts.get("dn_per_count"),
+        **cross,
     )
-    return calibrated_dq(disp_c, d_dq, weights, extra["disparity_mean_px"]), extra
+    return (
+        calibrated_dq(
+            disp_c, d_dq, weights, extra["disparity_mean_px"], extra.get("disparity_cross_px")
+        ),
+        extra,
+    )
 
 
 def apply_stage(

@@ -80,6 +80,8 @@ def dequant_stage(
     dn_per_count: float | None = None,
     noise: Mapping[str, float] | None = None,
     seed: int = 0,
+    disparity_cross: str | None = None,
+    cross_view: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Dequantize a compressed pair with the table's prior and rematch it.
 
@@ -91,7 +93,10 @@ def dequant_stage(
     (:func:`kaguyadem.dequant.dequant_disparity`, draws from ``seed``); ``noise`` the sensor
     model of the zero-bin draws (``dn_per_count``, ``gain_e_per_count``, ``read_noise_e``:
     :func:`kaguyadem.dequant_sample.sensor_noise_var`; None: off); ``dn_per_count`` as the
-    compression used.
+    compression used. ``cross_view`` (``enabled``, ``tau_scale``, ``iterations``) also
+    dequantizes the pair against each other (:mod:`kaguyadem.dequant_cross`) and writes its
+    disparity ``d_x`` to ``disparity_cross`` (the third predictor of
+    :func:`dequant_gain_stage`; without ``enabled``, the conditional-mean disparity again).
     """
     from .. import jpeg, pds
     from ..dem import write_geotiff
@@ -121,6 +126,7 @@ def dequant_stage(
         dn_per_count=dn_per_count,
         noise_var_dn=noise_var,
         seed=int(seed),
+        **cross_view_kwargs(cross_view),
     )
     valid = np.isfinite(disp)
     meta = {
@@ -129,6 +135,8 @@ def dequant_stage(
         "q_table_id": l1.q_table_id,
         "prior": the_prior.kind,
         "n_samples": int(n_samples),
+        "n_matches": int(extra["n_matches"]),
+        "cross_view": extra.get("cross_view"),
         "valid_fraction": float(valid.mean()),
         **{k: v for k, v in extra["info"].items() if k not in ("params",)},
     }
@@ -139,6 +147,13 @@ def dequant_stage(
         write_geotiff(
             disparity_mean,
             np.asarray(extra["disparity_mean_px"], np.float32),
+            **ref,
+            tags={"units": "px", "convention": "tc1[y]=tc2[y-d]"},
+        )
+    if disparity_cross:
+        write_geotiff(
+            disparity_cross,
+            np.asarray(extra.get("disparity_cross_px", extra["disparity_mean_px"]), np.float32),
             **ref,
             tags={"units": "px", "convention": "tc1[y]=tc2[y-d]"},
         )
@@ -154,10 +169,29 @@ def dequant_stage(
     return meta
 
 
-#: Gaussian sigma (px) of the smoothed copies of the two predictors in the weights' blend.
+def cross_view_kwargs(cross_view: Mapping[str, Any] | None) -> dict[str, Any]:
+    """:func:`kaguyadem.dequant.dequant_disparity`'s cross-view keywords from the config's
+    ``dequant.cross_view`` mapping (``enabled``, ``tau_scale``, ``iterations``; None: off)."""
+    cv = dict(cross_view or {})
+    if not cv.get("enabled", False):
+        return {"cross_view": False}
+    out: dict[str, Any] = {"cross_view": True, "cross_tau_scale": cv.get("tau_scale")}
+    if cv.get("iterations") is not None:
+        out["cross_iterations"] = int(cv["iterations"])
+    return out
+
+
+#: Gaussian sigma (px) of the smoothed copies of the predictors in the weights' blend.
 SMOOTH_PX: float = 1.5
 #: JSON keys of the blend's weights, in the order of :func:`predictor_planes`.
-WEIGHT_KEYS: tuple[str, ...] = ("gain", "gain_mean", "gain_smooth", "gain_mean_smooth")
+WEIGHT_KEYS: tuple[str, ...] = (
+    "gain",
+    "gain_mean",
+    "gain_smooth",
+    "gain_mean_smooth",
+    "gain_cross",
+    "gain_cross_smooth",
+)
 
 
 def predictor_planes(
@@ -165,20 +199,30 @@ def predictor_planes(
     disp_dq: np.ndarray,
     disp_dq_mean: np.ndarray | None,
     smooth_px: float = SMOOTH_PX,
+    disp_dq_cross: np.ndarray | None = None,
 ) -> list[np.ndarray]:
     """The dequant predictors a table's weights blend, as :data:`WEIGHT_KEYS` orders them.
 
     ``p = d_c - d_dq`` (Monte Carlo), ``p_m = d_c - d_dq_mean`` (conditional mean; ``p``
-    again when ``disp_dq_mean`` is None) and their NaN-aware Gaussian smoothings (``smooth_px``:
-    they average the Monte Carlo and matcher noise of the predictors, not the residual).
+    again when ``disp_dq_mean`` is None), their NaN-aware Gaussian smoothings (``smooth_px``:
+    they average the Monte Carlo and matcher noise of the predictors, not the residual), then
+    ``p_x = d_c - d_dq_cross`` (cross-view, :mod:`kaguyadem.dequant_cross`; ``p_m`` again when
+    None) and its smoothing.
     """
     from ..smoothing import nan_gaussian
 
-    p = np.asarray(disp_c, np.float32) - np.asarray(disp_dq, np.float32)
-    p_m = p if disp_dq_mean is None else np.asarray(disp_c, np.float32) - disp_dq_mean
-    p_m = np.asarray(p_m, np.float32)
-    smooth = [np.where(np.isfinite(x), nan_gaussian(x, smooth_px), np.nan) for x in (p, p_m)]
-    return [p, p_m, *smooth]
+    dc = np.asarray(disp_c, np.float32)
+    p = dc - np.asarray(disp_dq, np.float32)
+    p_m = p if disp_dq_mean is None else dc - np.asarray(disp_dq_mean, np.float32)
+    p_x = p_m if disp_dq_cross is None else dc - np.asarray(disp_dq_cross, np.float32)
+    p_m, p_x = np.asarray(p_m, np.float32), np.asarray(p_x, np.float32)
+
+    def smooth(x: np.ndarray) -> np.ndarray:
+        return np.where(np.isfinite(x), nan_gaussian(x, smooth_px), np.nan)
+
+    s_p = smooth(p)
+    s_m = s_p if p_m is p else smooth(p_m)
+    return [p, p_m, s_p, s_m, p_x, s_m if p_x is p_m else smooth(p_x)]
 
 
 def dequant_gain_stage(
@@ -192,22 +236,27 @@ def dequant_gain_stage(
     dequant: Mapping[str, Any] | None = None,
     smooth_px: float = SMOOTH_PX,
     stereo: Mapping[str, Any] | None = None,
+    disp_dq_cross: Sequence[str] = (),
 ) -> dict[str, Any]:
     """The per-table weights of the ``dequant`` predictors, fitted on the training pairs.
 
-    ``disp_c[i]``, ``disp_dq[i]``, ``disp_u[i]`` (and ``disp_dq_mean[i]``) are pair ``i``'s
-    compressed, dequantized (the ``dequant`` rule's ``disparity.tif`` and
-    ``disparity_mean.tif``) and uncompressed disparity GeoTIFFs. The weights ``w`` of the
-    predictors of :func:`predictor_planes` (the Monte Carlo ``p = d_c - d_dq``, the
-    conditional-mean ``p_m = d_c - d_dq_mean``, and both smoothed) minimise
+    ``disp_c[i]``, ``disp_dq[i]``, ``disp_u[i]`` (and ``disp_dq_mean[i]``,
+    ``disp_dq_cross[i]``) are pair ``i``'s compressed, dequantized (the ``dequant`` rule's
+    ``disparity.tif``, ``disparity_mean.tif`` and ``disparity_cross.tif``) and uncompressed
+    disparity GeoTIFFs. The weights ``w`` of the predictors of :func:`predictor_planes` (the
+    Monte Carlo ``p = d_c - d_dq``, the conditional-mean ``p_m = d_c - d_dq_mean``, both
+    smoothed, the cross-view ``p_x = d_c - d_dq_cross`` and its smoothing) minimise
     ``sum (r - w . P)^2`` (``r = d_c - d_u``) over every pixel valid in all: which predictor
     serves a table best depends on the table and the terrain (``docs/dequant.md``), and the
-    Monte Carlo one over-shoots on the coarse tables. Without ``disp_dq_mean``, or where both
-    are the same (``n_samples = 0``), only ``p`` and its smoothing are weighted. With no
-    training pair the weights are ``(1, 0, 0, 0)``: the plain dequant residual.
+    Monte Carlo one over-shoots on the coarse tables. A predictor that is absent or the same
+    as an earlier one (``disparity_mean.tif`` is ``disparity.tif`` for ``n_samples = 0``;
+    ``disparity_cross.tif`` is ``disparity_mean.tif`` without the cross view) gets weight 0
+    with its smoothing. With no training pair the weights are ``(1, 0, ...)``: the plain
+    dequant residual.
 
     Writes JSON with the weights (:data:`WEIGHT_KEYS`), ``smooth_px``, ``n_pixels``,
-    ``n_pairs``, the correlations ``r`` (blend), ``r_mc`` and ``r_mean`` with the residual,
+    ``n_pairs``, the correlations ``r`` (blend), ``r_mc``, ``r_mean`` and ``r_cross`` with
+    the residual,
     ``cut_pct_train`` (the blend's cut of the residual SD on these pairs) and ``dequant``: the
     settings the weights belong to (``n_samples``, ``noise``, ``seed``; :func:`read_weights`
     gives them to ``apply``), and ``stereo``: the matcher settings of the disparities
@@ -217,18 +266,23 @@ def dequant_gain_stage(
     from ..dequant import fit_residual_weights
     from ..stereo import matcher_settings
 
-    means = list(disp_dq_mean)
-    if not (len(disp_c) == len(disp_dq) == len(disp_u)) or means and len(means) != len(disp_c):
-        raise ValueError("dequant_gain_stage: one disp_c, disp_dq, disp_u (disp_dq_mean) per pair")
+    means, crosses = list(disp_dq_mean), list(disp_dq_cross)
+    if not (len(disp_c) == len(disp_dq) == len(disp_u)) or any(
+        x and len(x) != len(disp_c) for x in (means, crosses)
+    ):
+        raise ValueError(
+            "dequant_gain_stage: one disp_c, disp_dq, disp_u (disp_dq_mean, disp_dq_cross) per pair"
+        )
     planes, targets = [], []
     for i, (c, q, u) in enumerate(zip(disp_c, disp_dq, disp_u, strict=True)):
         dc = read_raster(c)
         mean = read_raster(means[i]) if means else None
-        planes.append(predictor_planes(dc, read_raster(q), mean, smooth_px))
+        cross = read_raster(crosses[i]) if crosses else None
+        planes.append(predictor_planes(dc, read_raster(q), mean, smooth_px, cross))
         targets.append(dc - read_raster(u))
     out: dict[str, Any] = {"table": table, **dict.fromkeys(WEIGHT_KEYS, 0.0), "gain": 1.0}
     out.update(smooth_px=float(smooth_px), n_pixels=0, n_pairs=len(targets))
-    out.update(r=float("nan"), r_mc=float("nan"), r_mean=float("nan"))
+    out.update(r=float("nan"), r_mc=float("nan"), r_mean=float("nan"), r_cross=float("nan"))
     out.update(cut_pct_train=float("nan"), dequant=dict(dequant or {}))
     out["stereo"] = matcher_settings(stereo)
     if targets:
@@ -236,11 +290,22 @@ def dequant_gain_stage(
         cols = [np.concatenate([pl[k].ravel() for pl in planes]) for k in range(len(WEIGHT_KEYS))]
         ok = np.isfinite(t) & np.isfinite(np.stack(cols)).all(axis=0)
         n = int(ok.sum())
-        used = [0, 1, 2, 3]
-        if n <= 8 or float(np.max(np.abs(cols[0][ok] - cols[1][ok]), initial=0.0)) == 0.0:
-            used = [0, 2]  # one predictor (n_samples = 0): weigh it and its smoothing only
+
+        def same(a: int, b: int) -> bool:
+            return float(np.max(np.abs(cols[a][ok] - cols[b][ok]), initial=0.0)) == 0.0
+
+        used = [0, 2]  # a predictor the same as an earlier one is left out with its smoothing
+        if n > 8 and not same(0, 1):
+            used += [1, 3]
+        if n > 8 and not same(1, 4) and not same(0, 4):
+            used += [4, 5]
+        used.sort()
         x = [cols[k][ok] for k in used]
-        w = fit_residual_weights([x], [t[ok]]) if n > len(used) else np.array([1.0, 0.0])
+        w = (
+            fit_residual_weights([x], [t[ok]])
+            if n > len(used)
+            else np.array([1.0] + [0.0] * (len(used) - 1))
+        )
         for k, wk in zip(used, w, strict=True):
             out[WEIGHT_KEYS[k]] = float(wk)
         pred = sum(float(wk) * xk for wk, xk in zip(w, x, strict=True))
@@ -250,6 +315,7 @@ def dequant_gain_stage(
                 r=_corr(pred, t[ok]),
                 r_mc=_corr(cols[0][ok], t[ok]),
                 r_mean=_corr(cols[1][ok], t[ok]),
+                r_cross=_corr(cols[4][ok], t[ok]),
                 cut_pct_train=100.0 * (1.0 - float(np.std(t[ok] - pred) / np.std(t[ok]))),
             )
     atomic.write_json(gain, out)
@@ -271,7 +337,7 @@ class DequantWeights:
     ``stereo`` the matcher settings of the fitted disparities (None: not recorded).
     """
 
-    weights: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0)
+    weights: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     smooth_px: float = SMOOTH_PX
     settings: Mapping[str, Any] = field(default_factory=dict)
     stereo: Mapping[str, Any] | None = None
@@ -290,9 +356,15 @@ class DequantWeights:
         """Whether a conditional-mean term has a non-zero weight (``d_dq_mean`` needed)."""
         return self.weights[1] != 0.0 or self.weights[3] != 0.0
 
+    @property
+    def blends_cross(self) -> bool:
+        """Whether a cross-view term has a non-zero weight (``d_dq_cross`` needed)."""
+        return self.weights[4] != 0.0 or self.weights[5] != 0.0
+
 
 def read_weights(path: str | None) -> DequantWeights:
-    """The weights a :func:`dequant_gain_stage` JSON holds (``(1, 0, 0, 0)`` without one).
+    """The weights a :func:`dequant_gain_stage` JSON holds (``(1, 0, ...)`` without one;
+    keys an older JSON lacks, such as the cross-view weights, are 0).
 
     A missing, unreadable or malformed file raises :class:`~kaguyadem.errors.KaguyaDemError`
     naming it.
@@ -326,31 +398,41 @@ def calibrated_dq(
     disp_dq: np.ndarray,
     weights: DequantWeights | float,
     disp_dq_mean: np.ndarray | None = None,
+    disp_dq_cross: np.ndarray | None = None,
 ) -> np.ndarray:
     """The calibrated dequantized disparity ``d_c - w . P`` (:func:`predictor_planes`).
 
     ``weights`` is a :class:`DequantWeights`, or a plain gain ``g`` (``d_c - g (d_c -
-    d_dq)``); weights that blend the conditional-mean predictor need ``disp_dq_mean``. NaN
-    wherever ``d_c`` or ``d_dq`` (or ``d_dq_mean``, when used) is NaN.
+    d_dq)``); weights that blend the conditional-mean predictor need ``disp_dq_mean``, those
+    that blend the cross-view one ``disp_dq_cross``. NaN wherever ``d_c`` or ``d_dq`` (or a
+    blended ``d_dq_mean`` / ``d_dq_cross``) is NaN.
     """
     w = (
         weights
         if isinstance(weights, DequantWeights)
-        else DequantWeights((float(weights), 0.0, 0.0, 0.0))
+        else DequantWeights((float(weights),) + (0.0,) * (len(WEIGHT_KEYS) - 1))
     )
     if w.blends_mean and disp_dq_mean is None:
         raise ValueError("calibrated_dq: these weights blend d_dq_mean; it was not given")
+    if w.blends_cross and disp_dq_cross is None:
+        raise ValueError("calibrated_dq: these weights blend d_dq_cross; it was not given")
     dc = np.asarray(disp_c, np.float32)
     if all(x == 0.0 for x in w.weights[1:]):
         return (dc - w.mc * (dc - np.asarray(disp_dq, np.float32))).astype(np.float32)
-    planes = predictor_planes(dc, disp_dq, disp_dq_mean, w.smooth_px)
+    planes = predictor_planes(dc, disp_dq, disp_dq_mean, w.smooth_px, disp_dq_cross)
     pred = sum(np.float32(wk) * pk for wk, pk in zip(w.weights, planes, strict=True) if wk)
     return (dc - pred).astype(np.float32)
 
 
 def calibrated_dq_of_files(
-    disp_c: np.ndarray, disp_dq: np.ndarray, weights: str, disp_dq_mean: str | None = None
+    disp_c: np.ndarray,
+    disp_dq: np.ndarray,
+    weights: str,
+    disp_dq_mean: str | None = None,
+    disp_dq_cross: str | None = None,
 ) -> np.ndarray:
-    """:func:`calibrated_dq` with the weights JSON and the ``disparity_mean.tif`` as paths."""
+    """:func:`calibrated_dq` with the weights JSON, ``disparity_mean.tif`` and
+    ``disparity_cross.tif`` as paths."""
     mean = read_raster(disp_dq_mean) if disp_dq_mean else None
-    return calibrated_dq(disp_c, disp_dq, read_weights(weights), mean)
+    cross = read_raster(disp_dq_cross) if disp_dq_cross else None
+    return calibrated_dq(disp_c, disp_dq, read_weights(weights), mean, cross)

@@ -32,6 +32,7 @@ def tile_stage(
     tc2_dq: str | None = None,
     dequant_gain: str | None = None,
     disp_dq_mean: str | None = None,
+    disp_dq_cross: str | None = None,
 ) -> dict[str, Any]:
     """Cut a (pair, table) into rectified tiles; write the shard and its summary JSON.
 
@@ -41,7 +42,7 @@ def tile_stage(
     ``dequant_gain`` (the ``dequant_gain`` rule's JSON of weights) calibrates the stored
     ``disp_dq`` so that ``d_c - disp_dq`` is the table's blend of the dequant predictors
     (``disp_dq_mean``: the conditional-mean pair's disparity, its second predictor;
-    :func:`kaguyadem.stages.dequant.calibrated_dq`).
+    ``disp_dq_cross``: the cross-view pair's, its third; :func:`kaguyadem.stages.dequant.calibrated_dq`).
     """
     from .. import jpeg, pds, tiles
     from ..errors import ImageError
@@ -65,7 +66,7 @@ def tile_stage(
         from .dequant import calibrated_dq_of_files
 
         extra["disp_dq"] = calibrated_dq_of_files(
-            read_raster(disp_c), extra["disp_dq"], dequant_gain, disp_dq_mean
+            read_raster(disp_c), extra["disp_dq"], dequant_gain, disp_dq_mean, disp_dq_cross
         )
     arrays, info = tiles.make_tiles(
         dn1,

@@ -151,6 +151,7 @@ def dequant_gain_inputs(wildcards):
         "disp_c": [disparity_file(p, wildcards.table) for p in pairs],
         "disp_dq": [dequant_file(p, wildcards.table) for p in pairs],
         "disp_dq_mean": [dequant_file(p, wildcards.table, "disparity_mean") for p in pairs],
+        "disp_dq_cross": [dequant_file(p, wildcards.table, "disparity_cross") for p in pairs],
         "disp_u": [disparity_file(p, "uncompressed") for p in pairs],
     }
 
@@ -207,6 +208,7 @@ def scene_planes(pair, table):
         planes.update(
             disp_dq=f"{base}/disparity.tif",
             disp_dq_mean=f"{base}/disparity_mean.tif",
+            disp_dq_cross=f"{base}/disparity_cross.tif",
             tc1_dq=f"{base}/TC1_dq.tif",
             tc2_dq=f"{base}/TC2_dq.tif",
             dequant_gain=f"results/dequant/gains/{table}.json",

@@ -33,6 +33,7 @@ rule dequant:
     output:
         disparity="results/dequant/{pair}/{table}/disparity.tif",
         disparity_mean="results/dequant/{pair}/{table}/disparity_mean.tif",
+        disparity_cross="results/dequant/{pair}/{table}/disparity_cross.tif",
         quality="results/dequant/{pair}/{table}/quality.tif",
         info="results/dequant/{pair}/{table}/info.json",
         tc1_dq="results/dequant/{pair}/{table}/TC1_dq.tif",
@@ -44,6 +45,7 @@ rule dequant:
         noise=config["dequant"]["noise"],
         seed=config["dequant"]["seed"],
         dn_per_count=config["compression"]["dn_per_count"],
+        cross_view=config["dequant"]["cross_view"],
     log:
         rule_log("dequant", "pair", "table"),
     benchmark:
@@ -69,6 +71,7 @@ rule dequant_gain:
             "noise": config["dequant"]["noise"],
             "seed": config["dequant"]["seed"],
             "dn_per_count": config["compression"]["dn_per_count"],
+            "cross_view": config["dequant"]["cross_view"],
         },
         stereo=STEREO,
     log:

@@ -13,6 +13,7 @@ if "snakemake" in globals():
         prior=sm.input.prior,
         disparity=sm.output.disparity,
         disparity_mean=sm.output.disparity_mean,
+        disparity_cross=sm.output.disparity_cross,
         quality=sm.output.quality,
         info=sm.output.info,
         tc1_dq=sm.output.tc1_dq,
@@ -23,4 +24,5 @@ if "snakemake" in globals():
         noise=sm.params.noise,
         seed=sm.params.seed,
         dn_per_count=sm.params.dn_per_count,
+        cross_view=sm.params.cross_view,
     )

@@ -11,6 +11,7 @@ if "snakemake" in globals():
         disp_c=list(sm.input.disp_c),
         disp_dq=list(sm.input.disp_dq),
         disp_dq_mean=list(sm.input.disp_dq_mean),
+        disp_dq_cross=list(sm.input.disp_dq_cross),
         disp_u=list(sm.input.disp_u),
         table=sm.wildcards.table,
         gain=sm.output.gain,

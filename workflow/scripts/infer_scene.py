@@ -24,4 +24,5 @@ if "snakemake" in globals():
         tc2_dq=sm.input.get("tc2_dq"),
         dequant_gain=sm.input.get("dequant_gain"),
         disp_dq_mean=sm.input.get("disp_dq_mean"),
+        disp_dq_cross=sm.input.get("disp_dq_cross"),
     )

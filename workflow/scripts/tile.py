@@ -19,6 +19,7 @@ if "snakemake" in globals():
         tc2_dq=sm.input.get("tc2_dq"),
         dequant_gain=sm.input.get("dequant_gain"),
         disp_dq_mean=sm.input.get("disp_dq_mean"),
+        disp_dq_cross=sm.input.get("disp_dq_cross"),
         truth_dem=sm.input.get("truth_dem"),
         truth_disparity=sm.input.get("truth_disparity"),
         shard=sm.output.shard,
