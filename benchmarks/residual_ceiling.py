@@ -34,8 +34,8 @@ raw counts of ``N`` DN (``compression.dn_per_count``; default on DN); ``--mc-noi
 the Monte Carlo zero bins with the synthetic sensor's noise model, as the workflow's
 ``dequant.noise`` does (default: without); ``--cross-view`` adds the cross-view predictor
 ``d_c - d_dq_cross`` (:mod:`kaguyadem.dequant_cross`, ``r cross``) and its smoothing to the
-blend, as the workflow's ``dequant.cross_view`` does (default: the four planes). Run (2 cores,
-~3 min)::
+blend, as the workflow's ``dequant.cross_view`` does (default: the four planes;
+``--cross-tau-scale`` its ``tau_scale``). Run (2 cores, ~3 min)::
 
     .venv/bin/python benchmarks/residual_ceiling.py
     .venv/bin/python benchmarks/residual_ceiling.py --electrons-factor 8   # a quieter sensor
@@ -118,6 +118,7 @@ def scene_rows(args: argparse.Namespace, scene: str, dn: float, seed: int) -> li
             dn_per_count=dpc,
             noise_var_dn=noise_var,
             cross_view=args.cross_view,
+            cross_tau_scale=args.cross_tau_scale,
         )
         planes = predictor_planes(
             d_c[0], d_mc, extra["disparity_mean_px"], disp_dq_cross=extra.get("disparity_cross_px")
@@ -179,6 +180,9 @@ def main() -> None:
     ap.add_argument("--mc-noise", action="store_true", help="MC draws with the noise model")
     ap.add_argument("--cross-view", action="store_true", help="add the cross-view predictor")
     ap.add_argument(
+        "--cross-tau-scale", type=float, default=None, help="its tau_scale (default: the library's)"
+    )
+    ap.add_argument(
         "--window", type=int, default=None, help="the matcher's window (px; default: its own)"
     )
     args = ap.parse_args()
@@ -195,7 +199,8 @@ def main() -> None:
     frame = pd.DataFrame(rows)
     print(
         f"\nsize {args.size}, window {args.window}, electrons x {args.electrons_factor:g}, "
-        f"MC {args.mc}{' with the noise model' if args.mc_noise else ''}, coder on "
+        f"MC {args.mc}{' with the noise model' if args.mc_noise else ''}, "
+        f"{'cross view, ' if args.cross_view else ''}coder on "
         f"{f'counts of {args.dn_per_count:g} DN' if args.dn_per_count else 'DN'}, "
         f"{time.time() - t0:.0f} s\n"
     )
