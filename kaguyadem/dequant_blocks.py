@@ -122,6 +122,26 @@ def as_qtable(table: str | np.ndarray) -> np.ndarray:
     return q.astype(np.float64)
 
 
+#: ``kron(C, C)`` in float64 (entries of exactly +-1/8 snapped: exact DC sums).
+_KRON = jpeg.dct_kron()
+
+
+def _dct2(blocks: np.ndarray) -> np.ndarray:
+    """``C @ b @ C.T`` of every ``(..., 8, 8)`` block, as one 64 x 64 float64 GEMM.
+
+    (The row-major vector of ``C X C^T`` is ``kron(C, C) vec(X)``; a GEMM over all blocks is
+    ~30x faster than ``einsum`` on a full frame.)
+    """
+    b = np.asarray(blocks, np.float64)
+    return (b.reshape(-1, 64) @ _KRON.T).reshape(b.shape)
+
+
+def _idct2(coeff: np.ndarray) -> np.ndarray:
+    """``C.T @ F @ C`` of every ``(..., 8, 8)`` block (the inverse of :func:`_dct2`)."""
+    f = np.asarray(coeff, np.float64)
+    return (f.reshape(-1, 64) @ _KRON).reshape(f.shape)
+
+
 def block_dct(
     dn: np.ndarray, phase_yx: Sequence[int] = (0, 0), *, level_shift: float | None = None
 ) -> np.ndarray:
@@ -144,17 +164,13 @@ def block_dct(
     image = as_dn_image(dn)
     grid = block_grid(image, phase_yx)
     shift = level_shift_for(None, level_shift)
-    c = jpeg.dct_matrix()
-    return np.einsum("ua,ijab,vb->ijuv", c, grid.blocks(image) - shift, c, optimize=True)
+    return _dct2(grid.blocks(image) - shift)
 
 
 def block_idct(coeff: np.ndarray, *, level_shift: float | None = None) -> np.ndarray:
     """Inverse of :func:`block_dct` on ``(..., 8, 8)`` coefficients (plus the level shift)."""
-    c = jpeg.dct_matrix()
     shift = level_shift_for(None, level_shift)
-    return (
-        np.einsum("ua,...uv,vb->...ab", c, np.asarray(coeff, np.float64), c, optimize=True) + shift
-    )
+    return _idct2(coeff) + shift
 
 
 def quantization_levels(
@@ -186,14 +202,7 @@ def quantization_levels(
     with np.errstate(invalid="ignore"):
         clipped = ((blocks <= 0.0) | (blocks >= hi)).any(axis=(2, 3))
     usable = finite & ~clipped
-    c = jpeg.dct_matrix()
-    coeff = np.einsum(
-        "ua,ijab,vb->ijuv",
-        c,
-        np.where(usable[..., None, None], blocks - shift, 0.0),
-        c,
-        optimize=True,
-    )
+    coeff = _dct2(np.where(usable[..., None, None], blocks - shift, 0.0))
     ratio = coeff / q
     levels = (np.sign(ratio) * np.floor(np.abs(ratio) + 0.5)).astype(np.int64)
     return levels, usable, grid

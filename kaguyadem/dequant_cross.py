@@ -107,10 +107,10 @@ def _truncated_normal_mean(
 ) -> np.ndarray:
     """Mean of ``N(mu, tau^2)`` restricted to ``[lo, hi]`` (stable far in the tails)."""
     a, b = (lo - mu) / tau, (hi - mu) / tau
-    # log of the mass Phi(b) - Phi(a), from the tail on the far side of the mean
+    # log of the mass Phi(b) - Phi(a), taken in the lower tail (by symmetry for a > 0)
     upper = a > 0
-    la = np.where(upper, log_ndtr(-b), log_ndtr(a))
-    lb = np.where(upper, log_ndtr(-a), log_ndtr(b))
+    la = log_ndtr(np.where(upper, -b, a))
+    lb = log_ndtr(np.where(upper, -a, b))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         log_mass = lb + np.log1p(-np.exp(np.minimum(la - lb, 0.0)))
         dens = (np.exp(-0.5 * a * a) - np.exp(-0.5 * b * b)) / np.sqrt(2.0 * np.pi)

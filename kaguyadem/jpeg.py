@@ -244,8 +244,9 @@ def dct_matrix() -> np.ndarray:
     return c
 
 
-def _dct_kron() -> np.ndarray:
-    """``kron(C, C)`` with its entries that are exactly +-1/8 snapped to +-1/8."""
+def dct_kron() -> np.ndarray:
+    """``kron(C, C)`` (64 x 64, float64) with its entries that are exactly +-1/8 snapped to
+    +-1/8: the row-major vector of ``C @ X @ C.T`` is ``kron(C, C) @ vec(X)``."""
     kron = np.kron(dct_matrix(), dct_matrix())
     eighths = np.round(kron * 8.0)
     return np.where(np.abs(kron * 8.0 - eighths) < 1e-9, eighths / 8.0, kron)
@@ -359,7 +360,7 @@ def _float_blocks(
     the table division is done separately, so their ties round half away from zero exactly
     as in libjpeg (a DC tie occurs in ~1 block in 24 at SF008S_A for integer pixels).
     """
-    kron = _dct_kron()
+    kron = dct_kron()
     qflat = q.reshape(64).astype(np.float32)
     forward = kron.T.astype(np.float32)  # vec @ forward = F (row-major vec of C X C^T)
     inverse = kron.astype(np.float32)  # F @ inverse = pixels

@@ -25,7 +25,10 @@ import numpy as np
 
 from .errors import ImageError
 
-__all__ = ["fill_disparity", "to_left_geometry", "to_right_geometry"]
+__all__ = ["CONVERGED_PX", "fill_disparity", "to_left_geometry", "to_right_geometry"]
+
+#: :func:`to_right_geometry` stops iterating when no line moved by more than this (px).
+CONVERGED_PX: float = 1e-4
 
 
 def fill_disparity(disparity_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -105,7 +108,8 @@ def to_right_geometry(
 ) -> np.ndarray:
     """TC1 in TC2 geometry, the inverse of :func:`to_left_geometry` (``right_shape`` default:
     TC1's). ``disparity_px`` (TC1 geometry, TC1's shape) may hold NaN: holes are filled for
-    the iteration (:func:`fill_disparity`) and TC2 pixels that land in one are NaN."""
+    the iteration (:func:`fill_disparity`) and TC2 pixels that land in one are NaN. At most
+    ``iterations`` rounds, fewer once no line moves by more than :data:`CONVERGED_PX`."""
     from scipy.ndimage import map_coordinates
 
     img, d = _check(left, disparity_px, "to_right_geometry")
@@ -120,7 +124,13 @@ def to_right_geometry(
     cols_in = np.clip(cols, 0, w - 1)
     y = u + float(np.median(filled))
     for _ in range(int(iterations)):
-        y = u + map_coordinates(filled, [np.clip(y, 0, h - 1), cols_in], order=1, mode="nearest")
+        y_new = u + map_coordinates(
+            filled, [np.clip(y, 0, h - 1), cols_in], order=1, mode="nearest"
+        )
+        converged = float(np.max(np.abs(y_new - y))) < CONVERGED_PX
+        y = y_new
+        if converged:
+            break
     out = _sample(img, y, cols, order)
     hit = map_coordinates(known.astype(np.float64), [np.clip(y, 0, h - 1), cols_in], order=1)
     out[hit < 0.999] = np.nan
