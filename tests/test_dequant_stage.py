@@ -199,3 +199,12 @@ def test_nan_box_is_the_window_mean_of_the_valid_pixels():
     assert np.isnan(nan_box(np.full((5, 5), np.nan, np.float32), 3)).all()
     with pytest.raises(ValueError):
         nan_box(x[None], 3)
+
+
+def test_cross_view_config_becomes_dequant_disparity_keywords():
+    from kaguyadem.stages.dequant import cross_view_kwargs
+
+    assert cross_view_kwargs(None) == {"cross_view": False}
+    assert cross_view_kwargs({"enabled": False, "tau_scale": 0.5}) == {"cross_view": False}
+    got = cross_view_kwargs({"enabled": True, "tau_scale": 0.4, "iterations": 3})
+    assert got == {"cross_view": True, "cross_tau_scale": 0.4, "cross_iterations": 3}

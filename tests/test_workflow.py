@@ -154,6 +154,16 @@ def test_end_to_end_test_config(e2e_run):
     )
     for gain in (res / "dequant" / "gains").glob("*.json"):
         assert json.loads(gain.read_text())["stereo"] == used, gain
+    # the cross-view predictor (on by default) is written, weighted and recorded
+    for pair in pairs["pair_id"]:
+        for table in tables:
+            folder = res / "dequant" / pair / table
+            assert (folder / "disparity_cross.tif").is_file()
+            info = json.loads((folder / "info.json").read_text())
+            assert info["cross_view"]["iterations"] == 2 and info["cross_view"]["tau_scale"] == 0.5
+    gains = [json.loads(g.read_text()) for g in (res / "dequant" / "gains").glob("*.json")]
+    assert gains and all(g["dequant"]["cross_view"]["enabled"] for g in gains)
+    assert any(g["gain_cross"] != 0.0 for g in gains)
     for info in (res / "apply").glob("*/info.json"):
         assert json.loads(info.read_text())["stereo"] == used, info
     assert (e2e_run / "report.html").stat().st_size > 10_000
