@@ -230,3 +230,34 @@ def test_apply_dequant_checks_the_weights_matcher_settings(compressed, tmp_path)
         apply_with()
     assert err.value.path == str(weights) and "unreadable dequant weights" in err.value.problem
     assert not out.exists()
+
+
+def test_apply_dequant_runs_the_cross_view_when_its_weights_use_it(compressed, tmp_path):
+    # weights on the cross-view predictor alone: the corrected disparity is d_dq_cross, the
+    # pair dequantized against each other with the settings the JSON names
+    import numpy as np
+
+    from kaguyadem import pds
+    from kaguyadem.dequant import dequant_disparity
+    from kaguyadem.dequant_prior import laplace_prior
+    from kaguyadem.stages._io import read_raster
+
+    cross = {"enabled": True, "tau_scale": 0.5, "iterations": 1}
+    settings = {"n_samples": 0, "noise": None, "seed": 0, "cross_view": cross}
+    weights = tmp_path / "SF008S_A.json"
+    weights.write_text(json.dumps({"gain": 0.0, "gain_cross": 1.0, "dequant": settings}))
+    out = tmp_path / "cross"
+    args = ["apply", *map(str, compressed), "--method", "dequant", "--out", str(out)]
+    assert cli([*args, "--weights", str(weights)]) == 0
+    info = json.loads((out / "info.json").read_text())
+    assert info["dequant"]["cross_view"] == cross and info["weights"]["gain_cross"] == 1.0
+    dn1, dn2 = (pds.read_image(p)[0] for p in compressed)
+    # apply's prior without a fitted one: the Laplacian of 4 activity classes
+    _, extra = dequant_disparity(
+        dn1, dn2, "SF008S_A", prior=laplace_prior(4), cross_view=True, cross_iterations=1
+    )
+    expect = extra["disparity_cross_px"]
+    corrected = read_raster(str(out / "disparity_corrected.tif"))
+    ok = np.isfinite(expect) & np.isfinite(corrected)
+    assert ok.mean() > 0.5
+    np.testing.assert_allclose(corrected[ok], expect[ok], atol=1e-5)
