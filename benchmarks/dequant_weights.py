@@ -12,7 +12,8 @@ of the pixel (compressed TC1, Gaussian sigma 16 px; dark: < 388 DN, as the evalu
 * ``4 planes``: both and their 1.5-px smoothings (the rule's blend before the cross view);
 * ``4 planes per band``: separate weights for pixels below and above 388 DN;
 * ``6 planes``: the 4 and the cross-view ``p_x = d_c - d_dq_cross`` with its smoothing (the
-  rule's blend; without ``disparity_cross.tif``, an older run, ``p_x`` is ``p_m``);
+  rule's blend; without ``disparity_cross.tif``, an older run, ``p_x`` is ``p_m``), and
+  ``6 planes per band`` with separate weights below and above 388 DN;
 * ``ridge +extras``: the 6 planes, texture- and sigma-weighted copies, ``d_c``'s high-pass
   and 16 grid-phase indicators (TC1 ``y mod 8``, TC2 ``(y - d_c) mod 8``), ridge-regularised:
   what a local linear model of the physics planes adds.
@@ -94,6 +95,7 @@ def main() -> None:
         "4 planes": [0, 1, 2, 3],
         "4 planes per band": [0, 1, 2, 3],
         "6 planes": [0, 1, 2, 3, 4, 5],
+        "6 planes per band": [0, 1, 2, 3, 4, 5],
         "ridge +extras": None,
     }
     scored: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {v: [] for v in variants}
@@ -104,7 +106,7 @@ def main() -> None:
         xt, tt, lmt = (np.concatenate(a) for a in zip(*tests, strict=True))
         for name, cols in variants.items():
             cols = cols if cols is not None else list(range(x.shape[1]))
-            if name == "4 planes per band":
+            if name.endswith("per band"):
                 pred = np.zeros_like(tt)
                 for dark in (True, False):
                     k, kt = (lm < DARK_DN) == dark, (lmt < DARK_DN) == dark
