@@ -124,16 +124,8 @@ def test_cross_view_on_counts_and_with_bad_iterations():
     c1, c2 = (jpeg.compress(x, "DRV_S050", dn_per_count=4.0) for x in (pair.tc1_dn, pair.tc2_dn))
     m1, m2 = (dequantize(c, "DRV_S050", dn_per_count=4.0) for c in (c1, c2))
     res = stereo.match_pair(m1, m2)
-    d_x, extra = cross_view_disparity(
-        c1,
-        c2,
-        "DRV_S050",
-        tc1_start_dn=m1,
-        tc2_start_dn=m2,
-        disparity_px=res.disparity_px,
-        iterations=1,
-        dn_per_count=4.0,
-    )
+    start = {"tc1_start_dn": m1, "tc2_start_dn": m2, "disparity_px": res.disparity_px}
+    d_x, extra = cross_view_disparity(c1, c2, "DRV_S050", **start, iterations=1, dn_per_count=4.0)
     assert np.isfinite(d_x).mean() > 0.5 and extra["n_matches"] == 1
     # on the count scale every coefficient stays in its count bin
     counts = np.rint(c1 / 4.0)
@@ -141,12 +133,4 @@ def test_cross_view_on_counts_and_with_bad_iterations():
     lv_x, _, _ = quantization_levels(np.rint(extra["tc1_x_dn"] / 4.0), "DRV_S050", max_dn=1023)
     assert np.mean(lv_c == lv_x) > 0.99
     with pytest.raises(ImageError, match="iterations"):
-        cross_view_disparity(
-            c1,
-            c2,
-            "DRV_S050",
-            tc1_start_dn=m1,
-            tc2_start_dn=m2,
-            disparity_px=res.disparity_px,
-            iterations=0,
-        )
+        cross_view_disparity(c1, c2, "DRV_S050", **start, iterations=0)
