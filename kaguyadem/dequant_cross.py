@@ -284,23 +284,13 @@ def cross_view_disparity(
         raise ImageError(f"iterations must be an integer >= 1, got {iterations!r}")
     x1, x2 = as_dn_image(tc1_start_dn, "tc1_start_dn"), as_dn_image(tc2_start_dn, "tc2_start_dn")
     d, ct = as_dn_image(disparity_px, "disparity_px"), float(cross_track_px)
+    coder = {"phase1_yx": phase1_yx, "phase2_yx": phase2_yx, "max_dn": max_dn}
+    coder.update(level_shift=level_shift, dn_per_count=dn_per_count, tau_scale=tau_scale)
     taus: list[list[float]] = []
     res = None
     for _ in range(int(iterations)):
         x1, x2, info = cross_view_dequantize(
-            tc1_c_dn,
-            tc2_c_dn,
-            table,
-            x1,
-            x2,
-            d,
-            cross_track_px=ct,
-            tau_scale=tau_scale,
-            phase1_yx=phase1_yx,
-            phase2_yx=phase2_yx,
-            max_dn=max_dn,
-            level_shift=level_shift,
-            dn_per_count=dn_per_count,
+            tc1_c_dn, tc2_c_dn, table, x1, x2, d, cross_track_px=ct, **coder
         )
         taus.append(info["tau_over_q"])
         res = stereo.match_pair(x1, x2, match_params)
