@@ -261,3 +261,14 @@ def test_apply_dequant_runs_the_cross_view_when_its_weights_use_it(compressed, t
     ok = np.isfinite(expect) & np.isfinite(corrected)
     assert ok.mean() > 0.5
     np.testing.assert_allclose(corrected[ok], expect[ok], atol=1e-5)
+
+
+def test_apply_cross_view_weights_without_its_settings_use_the_defaults(compressed, tmp_path):
+    # a hand-written JSON that weighs the cross view but names no cross_view settings: apply
+    # runs it with the library's defaults instead of failing
+    weights = tmp_path / "SF008S_A.json"
+    weights.write_text(json.dumps({"gain": 0.0, "gain_cross": 1.0, "dequant": {"n_samples": 0}}))
+    out = tmp_path / "defaults"
+    args = ["apply", *map(str, compressed), "--method", "dequant", "--out", str(out)]
+    assert cli([*args, "--weights", str(weights)]) == 0
+    assert json.loads((out / "info.json").read_text())["weights"]["gain_cross"] == 1.0

@@ -236,8 +236,10 @@ def _apply_dequant(
 
     opts = weights.settings
     noise = opts.get("noise")
-    # the cross view only when the weights use it (its settings as they were fitted)
-    cross = cross_view_kwargs(opts.get("cross_view") if weights.blends_cross else None)
+    # the cross view only when the weights use it, with its settings as they were fitted
+    # (the library's defaults where a hand-written JSON names none)
+    fitted_cross = {**dict(opts.get("cross_view") or {}), "enabled": True}
+    cross = cross_view_kwargs(fitted_cross if weights.blends_cross else None)
     d_dq, extra = dequant_disparity(
         dn1,
         dn2,

@@ -256,10 +256,10 @@ def dequant_gain_stage(
 
     Writes JSON with the weights (:data:`WEIGHT_KEYS`), ``smooth_px``, ``n_pixels``,
     ``n_pairs``, the correlations ``r`` (blend), ``r_mc``, ``r_mean`` and ``r_cross`` with
-    the residual,
-    ``cut_pct_train`` (the blend's cut of the residual SD on these pairs) and ``dequant``: the
-    settings the weights belong to (``n_samples``, ``noise``, ``seed``; :func:`read_weights`
-    gives them to ``apply``), and ``stereo``: the matcher settings of the disparities
+    the residual, ``cut_pct_train`` (the blend's cut of the residual SD on these pairs) and
+    ``dequant``: the settings the weights belong to (``n_samples``, ``noise``, ``seed``,
+    ``dn_per_count``, ``cross_view``; :func:`read_weights` gives them to ``apply``), and
+    ``stereo``: the matcher settings of the disparities
     (``stereo``, resolved by :func:`kaguyadem.stereo.matcher_settings`), which ``apply``
     checks or adopts.
     """
