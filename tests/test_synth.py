@@ -433,6 +433,49 @@ def test_noise_free_smooth_terrain_matches_truth(scene, sd_max, mean_max):
     assert abs(float(np.mean(err))) <= mean_max
 
 
+@pytest.mark.parametrize("scene_type", ["mare", "highland"])
+def test_rendered_views_match_one_scene_seen_twice(scene_type, monkeypatch):
+    """On rough LOLA-scaled terrain the rendered pair matches as TC1 and its own warp by the
+    truth (one scene seen twice) do, to the view-dependent photometry.
+
+    Measured (256^2, DN 200, noise-free, seeds 1-3): RMS(d_rendered - d_warp) 0.042-0.048 px
+    on mare and 0.041-0.059 on highland; with the Lunar-Lambert emission-angle term held
+    fixed (both looks see one radiance field) 0.005-0.014 px: the renderer's geometry is
+    consistent to ~0.01 px, the rest is the photometry of the fore and aft looks.
+    """
+    from kaguyadem import render, stereo
+    from kaguyadem.shift import warp_lines
+
+    def difference() -> float:
+        pair = synth.make_pair(
+            1,
+            (256, 256),
+            target_mean_dn=200.0,
+            incidence_deg=45.0,
+            scene_type=scene_type,
+            noise=False,
+            d0_px=12.4,
+        )
+        t = pair.disparity_px
+        filled = np.where(np.isfinite(t), t, np.nanmedian(t))
+        d_rendered = stereo.match(pair.tc1_dn, pair.tc2_dn)
+        d_warp = stereo.match(pair.tc1_dn, warp_lines(pair.tc1_dn, filled))
+        inner = np.zeros(t.shape, bool)
+        inner[24:-24, 24:-24] = True
+        ok = inner & np.isfinite(t) & np.isfinite(d_rendered) & np.isfinite(d_warp)
+        assert ok.mean() > 0.5
+        return float(np.sqrt(np.mean((d_rendered - d_warp)[ok] ** 2)))
+
+    assert 0.02 < difference() < 0.07  # the views' photometry differs, as on the Moon
+    lunar_lambert = render.lunar_lambert
+    monkeypatch.setattr(
+        render,
+        "lunar_lambert",
+        lambda mu0, mu, phase: lunar_lambert(mu0, np.full_like(np.asarray(mu), 0.9659), phase),
+    )
+    assert difference() < 0.02  # one radiance field: the geometry is consistent
+
+
 # --------------------------------------------------------------------------- realism
 @pytest.mark.parametrize("scene_type", ["mare", "highland"])
 def test_slopes_at_the_lola_baseline(scene_type):
