@@ -32,25 +32,16 @@ CONVERGED_PX: float = 1e-4
 
 
 def fill_disparity(disparity_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(filled, known)``: NaN disparities replaced by the mean of the known ones nearby.
-
-    Holes are filled by NaN-aware box means of growing size (9, 33, 129 px, then the median),
-    so a transfer can iterate through them; ``known`` marks the pixels that were finite.
-    """
-    from .smoothing import nan_box
+    """``(filled, known)``: NaN disparities filled smoothly from the known ones (the matcher's
+    own hole filling, a normalized-convolution pyramid), so that a transfer can iterate
+    through them; ``known`` marks the pixels that were finite."""
+    from .stereo.common import _fill_holes
 
     d = np.asarray(disparity_px, dtype=np.float32)
     known = np.isfinite(d)
     if not known.any():
         raise ImageError("the disparity has no valid pixel to transfer an image with")
-    out = d.copy()
-    for window in (9, 33, 129):
-        hole = ~np.isfinite(out)
-        if not hole.any():
-            break
-        out[hole] = nan_box(out, window)[hole]
-    out[~np.isfinite(out)] = np.float32(np.median(d[known]))
-    return out, known
+    return _fill_holes(np.where(known, d, np.float32(0.0)), known), known
 
 
 def _sample(image: np.ndarray, rows: np.ndarray, cols: np.ndarray, order: int) -> np.ndarray:
