@@ -89,9 +89,19 @@ def pixel_sums(
     valid: np.ndarray | None = None,
     m_per_px: float = float("nan"),
     residual_true: np.ndarray | None = None,
+    missing_as_zero: bool = False,
 ) -> dict[str, float]:
-    """Streaming sums of one block of pixels (combine blocks by adding the dicts)."""
+    """Streaming sums of one block of pixels (combine blocks by adding the dicts).
+
+    ``missing_as_zero``: a NaN prediction where ``r`` is valid counts as no correction
+    (``r_hat = 0``), as the DEM stage applies it (``d_c`` kept where a method has no
+    answer), so that every method is scored on the same pixels; otherwise those pixels are
+    left out of the method's sums.
+    """
     x = np.asarray(r_hat, np.float64)
+    if missing_as_zero:
+        x = np.where(np.isfinite(x), x, 0.0)
+    x_all = x
     y = np.asarray(r, np.float64)
     ok = np.isfinite(x) & np.isfinite(y)
     if valid is not None:
@@ -115,10 +125,10 @@ def pixel_sums(
     }
     if residual_true is not None:
         rt = np.asarray(residual_true, np.float64)
-        okt = np.isfinite(rt) & np.isfinite(np.asarray(r_hat, np.float64))
+        okt = np.isfinite(rt) & np.isfinite(x_all)
         if valid is not None:
             okt &= np.asarray(valid).astype(bool)
-        et = rt[okt] - np.asarray(r_hat, np.float64)[okt]
+        et = rt[okt] - x_all[okt]
         out.update(nt=float(et.size), st=float(et.sum()), st2=float(np.square(et).sum()))
     return out
 
@@ -214,6 +224,10 @@ def evaluate(
         (:func:`kaguyadem.tiles.clean_mask` per tile: no |r - median| > 5 MAD outlier, matcher
         quality >= 0.55 where the shard has it), as the training loss sees them.
 
+    Every method is scored on the same pixels (the tile mask, ``clean`` applied): where a
+    method's prediction is NaN (``dequant`` where the rematch of the dequantized pair found no
+    match) it counts as no correction, as the DEM stage applies it.
+
     Returns
     -------
     ``(per_pair_df, overall_df)``: per_pair has (method, pair, all, all) and
@@ -294,13 +308,19 @@ def evaluate(
                 else:
                     r_hat = _non_learned(m, arrays, k)
                 s = pixel_sums(
-                    r_hat, arrays["residual"][k], valid, m_px, None if truth is None else truth[k]
+                    r_hat,
+                    arrays["residual"][k],
+                    valid,
+                    m_px,
+                    None if truth is None else truth[k],
+                    missing_as_zero=True,
                 )
                 _add(acc, (m, str(row.pair), str(row.table), band), s)
                 if histograms is not None:
-                    ok = valid & np.isfinite(r_hat) & np.isfinite(arrays["residual"][k])
+                    ok = valid & np.isfinite(arrays["residual"][k])
+                    filled = np.where(np.isfinite(r_hat), r_hat, 0.0)
                     h, _, _ = np.histogram2d(
-                        arrays["residual"][k][ok], r_hat[ok], bins=(edges, edges)
+                        arrays["residual"][k][ok], filled[ok], bins=(edges, edges)
                     )
                     if m in histograms:
                         histograms[m] = (histograms[m][0] + h, edges)

@@ -187,3 +187,20 @@ def test_evaluate_tables_rows_and_oracle(toy, tmp_path):
     assert len(back) == len(overall)
     for p in [tmp_path / "hist.png", tmp_path / "maps.png", *paths]:
         assert p.stat().st_size > 0
+
+
+def test_missing_prediction_counts_as_no_correction():
+    """A NaN prediction at a valid residual is scored as r_hat = 0 (the DEM keeps d_c there),
+    so a method that answers on fewer pixels is not scored on an easier subset."""
+    rng = np.random.default_rng(3)
+    r = rng.normal(size=2000)
+    r_hat = 0.8 * r
+    r_hat[:200] = np.nan  # no answer on a tenth of the pixels
+    left_out = _metrics(r_hat, r)
+    filled = metrics_from_sums(pixel_sums(r_hat, r, missing_as_zero=True), "m")
+    assert left_out["n_pixels"] == 1800 and filled["n_pixels"] == 2000
+    e = r - np.where(np.isfinite(r_hat), r_hat, 0.0)
+    assert filled["err_sd_px"] == pytest.approx(e.std(), rel=1e-10)
+    assert filled["err_sd_px"] > left_out["err_sd_px"]  # the unanswered pixels keep all of r
+    truth = metrics_from_sums(pixel_sums(r_hat, r, residual_true=r, missing_as_zero=True), "m")
+    assert truth["n_true_pixels"] == 2000

@@ -199,7 +199,8 @@ def _headline(overall: pd.DataFrame, per_pair: pd.DataFrame, pairs: pd.DataFrame
         "## The correction (test split)\n",
         "Remaining disparity error SD (px and m) of d_c - r_hat against d_u; `sd_cut_pct` "
         "against no correction (`none`); r, R^2 and slope of predicted against actual "
-        "residual.\n",
+        "residual. Every method on the same pixels: where one has no prediction it counts as "
+        "no correction, as in its DEM.\n",
     ]
     dark = _cut_table(overall, DARK_BAND)
     if not dark.empty:
