@@ -27,7 +27,10 @@ split:
   by: pair
   test_fraction: 0.25
   min_test_pairs: 3
-  seed: 0
+  # seed 2: the test pairs are a dark mare (245 DN), a dark highland (255 DN) and a bright
+  # highland pair (1469 DN), validation a dark highland pair (198 DN), so "every dark test
+  # pair" is two pairs of both terrains, as in the demo (seed 0 tested one dark pair)
+  seed: 2
   holdout_tables: []
   val_pairs: 1
 dequant:
