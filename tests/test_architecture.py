@@ -176,3 +176,27 @@ def test_a_stage_module_imports_without_torch(module):
         [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
     )
     assert out.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize(
+    ("name", "n_scenes", "n_learned"),
+    [("paper.yaml", 24, 4), ("reproduce.yaml", 12, 2)],  # paper: unet(s), diffusion, stereonet
+)
+def test_shipped_configs_pass_the_checks_and_plan(tmp_path, name, n_scenes, n_learned):
+    """The configs README and the Slurm profile name pass the schema and every config check
+    of common.smk, and plan their first stage (the pair selection is a checkpoint, so a dry
+    run shows the synthesis jobs): a key renamed in the code cannot rot in them unseen."""
+    from conftest import run_snakemake
+
+    out = run_snakemake(
+        tmp_path,
+        "-n",
+        "--configfile",
+        str(ROOT / "config" / "config.yaml"),
+        str(ROOT / "config" / name),
+    )
+    text = out.stdout + out.stderr
+    assert out.returncode == 0, text[-2000:]
+    counts = dict(re.findall(r"^(\w+)\s+(\d+)$", text, flags=re.MULTILINE))
+    assert counts.get("synthesize") == str(n_scenes), text[-2000:]
+    assert counts.get("select_pairs") == "1" and counts.get("train") == str(n_learned), counts
