@@ -16,7 +16,11 @@ of the pixel (compressed TC1, Gaussian sigma 16 px; dark: < 388 DN, as the evalu
   ``6 planes per band`` with separate weights below and above 388 DN;
 * ``ridge +extras``: the 6 planes, texture- and sigma-weighted copies, ``d_c``'s high-pass
   and 16 grid-phase indicators (TC1 ``y mod 8``, TC2 ``(y - d_c) mod 8``), ridge-regularised:
-  what a local linear model of the physics planes adds.
+  what a local linear model of the physics planes adds;
+* ``6 planes fitted on test`` and ``ridge +extras fitted on test``: the same, with the weights
+  fitted on the test pairs themselves (in sample). Not a method: the most any weighting of
+  these planes could reach there, so the gap to the rows above is what a better fit (more
+  training pairs, a trained model of the same inputs) could still win.
 
 Run (a few seconds per (pair, table) at 320^2)::
 
@@ -97,6 +101,8 @@ def main() -> None:
         "6 planes": [0, 1, 2, 3, 4, 5],
         "6 planes per band": [0, 1, 2, 3, 4, 5],
         "ridge +extras": None,
+        "6 planes fitted on test": [0, 1, 2, 3, 4, 5],
+        "ridge +extras fitted on test": None,
     }
     scored: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {v: [] for v in variants}
     for table in tables:
@@ -113,7 +119,11 @@ def main() -> None:
                     w = _fit(x[k][:, cols], t[k]) if k.sum() > 100 else _fit(x[:, cols], t)
                     pred[kt] = xt[kt][:, cols] @ w
             else:
-                w = _fit(x[:, cols], t, 1e-3 if name == "ridge +extras" else 0.0)
+                ridge = 1e-3 if name.startswith("ridge") else 0.0
+                if name.endswith("fitted on test"):
+                    w = _fit(xt[:, cols], tt, ridge)
+                else:
+                    w = _fit(x[:, cols], t, ridge)
                 pred = xt[:, cols] @ w
             scored[name].append((tt, pred, lmt))
         print(f"  {table} done", file=sys.stderr, flush=True)
