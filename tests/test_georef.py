@@ -17,6 +17,7 @@ import rasterio
 
 from kaguyadem import pds, synth
 from kaguyadem.errors import KaguyaDemError
+from kaguyadem.geotiff import read_geotiff
 from kaguyadem.height import disparity_to_height, georef
 from kaguyadem.stages import dem_stage
 
@@ -186,3 +187,33 @@ def test_written_dem_corners_are_the_label_corners(product, tmp_path):
     assert max(misfit) < 1.05e-5, misfit
     pixel_lat = abs(label.corners[0][0] - label.corners[2][0]) / label.lines
     assert max(misfit) < 0.1 * pixel_lat
+
+
+def test_a_missing_correction_keeps_the_uncorrected_disparity(product, tmp_path):
+    """A NaN in the residual (a method without an answer there) leaves d_c, not a hole."""
+    from kaguyadem.dem import write_geotiff
+
+    label = pds.read_label(product["tc1_lbl"])
+    disp = tmp_path / "d.tif"
+    write_geotiff(disp, np.full(label.shape, 6.3, np.float32))
+    res = np.full(label.shape, 0.5, np.float32)
+    res[10:20, 10:30] = np.nan
+    res_path = tmp_path / "r.tif"
+    write_geotiff(res_path, res)
+    out = {}
+    for name, residual in (("plain", None), ("corrected", str(res_path))):
+        out[name] = tmp_path / f"{name}.tif"
+        dem_stage(
+            tc1=str(product["tc1_lbl"]),
+            disparity=str(disp),
+            dem=str(out[name]),
+            pair={"d0_px": 6.3},
+            residual=residual,
+        )
+    plain, _ = read_geotiff(out["plain"])
+    corrected, _ = read_geotiff(out["corrected"])
+    assert np.isfinite(corrected).all()
+    hole = np.isnan(res)
+    np.testing.assert_allclose(corrected[hole], plain[hole], atol=1e-4)
+    # elsewhere the 0.5-px correction moved the height (1 px is ~18.7 m at TC's geometry)
+    assert np.abs(corrected[~hole] - plain[~hole]).min() > 1.0

@@ -111,7 +111,12 @@ def dem_stage(
     pair: Mapping[str, Any] | None = None,
     residual: str | None = None,
 ) -> dict[str, Any]:
-    """A DEM GeoTIFF from a disparity map, optionally corrected: ``d_c - r_hat``."""
+    """A DEM GeoTIFF from a disparity map, optionally corrected: ``d_c - r_hat``.
+
+    Where ``r_hat`` is NaN (``dequant`` where the rematch of the dequantized pair found no
+    match) the uncorrected ``d_c`` is kept, as :func:`apply_stage` does and as the evaluation
+    scores it: a method without an answer leaves the pixel as it was instead of a hole.
+    """
     from .. import pds
     from ..dem import write_geotiff
     from ..height import disparity_to_height, georef
@@ -124,7 +129,7 @@ def dem_stage(
             raise ImageError(
                 f"residual {res.shape} does not match disparity {disp.shape}", residual
             )
-        disp = disp - res
+        disp = disp - np.where(np.isfinite(res), res, 0.0).astype(disp.dtype)
     d0 = (pair or {}).get("d0_px")
     d0 = float(d0) if d0 not in (None, "") else None
     height, info = disparity_to_height(disp, label, d0)
