@@ -21,6 +21,11 @@ DEMs) this prints:
   uncompressed match's own error; a prediction that anti-correlates with ``e_u`` moves
   ``d_c`` towards ``d_u``'s error, closer to ``d_u`` but not to the truth.
 
+``--planes`` adds a second table: per (pair, table) each of the six dequant predictor planes
+of :func:`kaguyadem.stages.dequant.predictor_planes` (``p``, ``p_m``, their 1.5-px smoothings,
+the cross-view ``p_x`` and its smoothing) with its SD and its correlation with ``r`` and with
+``e_u``: which predictor carries a part that follows ``d_u``'s own error.
+
 Reads ``results/pairs.csv`` (the truth paths), ``results/tiles/index.csv`` (the test split),
 ``results/disparity`` and ``results/predictions/<method>/scenes``. Run (seconds per pair)::
 
@@ -93,9 +98,55 @@ def score_pair(
     return row
 
 
+PLANE_NAMES = ("p", "p_m", "p_smooth", "p_m_smooth", "p_x", "p_x_smooth")
+
+
+def plane_rows(results: Path, pair: str, table: str, truth_path: Path) -> list[dict[str, object]]:
+    """Per dequant predictor plane: SD, corr with ``r`` and with ``e_u`` (see ``--planes``)."""
+    from kaguyadem.stages.dequant import predictor_planes
+
+    disp, dq = results / "disparity" / pair, results / "dequant" / pair / table
+    needed = [dq / "disparity.tif", dq / "disparity_mean.tif", disp / table / "disparity.tif"]
+    if not all(p.is_file() for p in needed):
+        return []
+    t = read_raster(str(truth_path))
+    d_u = read_raster(str(disp / "uncompressed" / "disparity.tif"))
+    d_c = read_raster(str(disp / table / "disparity.tif"))
+    cross = dq / "disparity_cross.tif"
+    planes = predictor_planes(
+        d_c,
+        read_raster(str(dq / "disparity.tif")),
+        read_raster(str(dq / "disparity_mean.tif")),
+        disp_dq_cross=read_raster(str(cross)) if cross.is_file() else None,
+    )
+    ok = np.isfinite(t) & np.isfinite(d_u) & np.isfinite(d_c)
+    for plane in planes:
+        ok &= np.isfinite(plane)
+    ok[:BORDER_PX] = ok[-BORDER_PX:] = False
+    ok[:, :BORDER_PX] = ok[:, -BORDER_PX:] = False
+    e_u = (d_u - t)[ok]
+    e_u = e_u - e_u.mean()
+    r = (d_c - d_u)[ok]
+    rows = []
+    for name, plane in zip(PLANE_NAMES, planes, strict=False):
+        x = plane[ok]
+        rows.append(
+            {
+                "pair": pair,
+                "table": table,
+                "plane": name,
+                "sd_px": _sd(x),
+                "corr_r": _corr(x, r),
+                "corr_e_u": _corr(x, e_u),
+            }
+        )
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--results", type=Path, default=Path("results"))
+    ap.add_argument("--planes", action="store_true", help="also each dequant predictor plane")
     args = ap.parse_args(argv)
     res = args.results
     pairs_csv, index_csv = res / "pairs.csv", res / "tiles" / "index.csv"
@@ -107,7 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     index = pd.read_csv(index_csv, dtype={"pair": str})
     test = sorted(set(index.loc[index["split"] == "test", "pair"]))
     methods = sorted(p.name for p in (res / "predictions").iterdir() if (p / "scenes").is_dir())
-    rows = []
+    rows: list[dict[str, object]] = []
+    plane_table: list[dict[str, object]] = []
     for pair in test:
         truth = pairs.loc[pairs["pair_id"] == pair, "truth_disparity_path"]
         if truth.empty or not isinstance(truth.iloc[0], str) or not truth.iloc[0]:
@@ -122,11 +174,16 @@ def main(argv: list[str] | None = None) -> int:
             row = score_pair(res, pair, table, truth_path, methods)
             if row is not None:
                 rows.append(row)
+            if args.planes:
+                plane_table += plane_rows(res, pair, table, truth_path)
     if not rows:
         print(f"{res}: no test pair with a truth disparity", file=sys.stderr)
         return 1
     print(f"\n{res}: d_c - r_hat - t on the test pairs (px; the offset of d_u - t removed)\n")
     print(markdown_table(pd.DataFrame(rows)))
+    if args.planes:
+        print("\nThe dequant predictor planes: SD and correlation with r = d_c - d_u and e_u\n")
+        print(markdown_table(pd.DataFrame(plane_table)))
     return 0
 
 
