@@ -103,7 +103,7 @@ PLANE_NAMES = ("p", "p_m", "p_smooth", "p_m_smooth", "p_x", "p_x_smooth")
 
 def plane_rows(results: Path, pair: str, table: str, truth_path: Path) -> list[dict[str, object]]:
     """Per dequant predictor plane: SD, corr with ``r`` and with ``e_u`` (see ``--planes``)."""
-    from kaguyadem.stages.dequant import predictor_planes
+    from kaguyadem.stages.dequant import predictor_planes_of_files
 
     disp, dq = results / "disparity" / pair, results / "dequant" / pair / table
     needed = [dq / "disparity.tif", dq / "disparity_mean.tif", disp / table / "disparity.tif"]
@@ -112,13 +112,7 @@ def plane_rows(results: Path, pair: str, table: str, truth_path: Path) -> list[d
     t = read_raster(str(truth_path))
     d_u = read_raster(str(disp / "uncompressed" / "disparity.tif"))
     d_c = read_raster(str(disp / table / "disparity.tif"))
-    cross = dq / "disparity_cross.tif"
-    planes = predictor_planes(
-        d_c,
-        read_raster(str(dq / "disparity.tif")),
-        read_raster(str(dq / "disparity_mean.tif")),
-        disp_dq_cross=read_raster(str(cross)) if cross.is_file() else None,
-    )
+    planes = predictor_planes_of_files(d_c, dq)
     ok = np.isfinite(t) & np.isfinite(d_u) & np.isfinite(d_c)
     for plane in planes:
         ok &= np.isfinite(plane)

@@ -42,7 +42,7 @@ from kaguyadem import pds  # noqa: E402
 from kaguyadem.evaluate import markdown_table  # noqa: E402
 from kaguyadem.smoothing import nan_gaussian  # noqa: E402
 from kaguyadem.stages._io import read_raster  # noqa: E402
-from kaguyadem.stages.dequant import predictor_planes  # noqa: E402
+from kaguyadem.stages.dequant import predictor_planes_of_files  # noqa: E402
 
 BORDER_PX = 16
 DARK_DN = 388.0
@@ -55,13 +55,7 @@ def scene_planes(results: Path, pair: str, table: str) -> tuple[np.ndarray, np.n
     d_c = read_raster(str(disp / table / "disparity.tif"))
     d_u = read_raster(str(disp / "uncompressed" / "disparity.tif"))
     sigma = read_raster(str(disp / table / "sigma.tif"))
-    cross = dq / "disparity_cross.tif"
-    planes = predictor_planes(
-        d_c,
-        read_raster(str(dq / "disparity.tif")),
-        read_raster(str(dq / "disparity_mean.tif")),
-        disp_dq_cross=read_raster(str(cross)) if cross.exists() else None,
-    )
+    planes = predictor_planes_of_files(d_c, dq)
     dn = pds.read_image(results / "compressed" / pair / table / "TC1.lbl")[0]
     tex = (np.log(nan_gaussian(np.gradient(dn, axis=0) ** 2, 3.0) + 1.0) - 4.0) / 2.0
     rel_sigma = sigma / np.nanmean(sigma) - 1.0

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -422,6 +423,25 @@ def calibrated_dq(
     planes = predictor_planes(dc, disp_dq, disp_dq_mean, w.smooth_px, disp_dq_cross)
     pred = sum(np.float32(wk) * pk for wk, pk in zip(w.weights, planes, strict=True) if wk)
     return (dc - pred).astype(np.float32)
+
+
+def predictor_planes_of_files(
+    disp_c: np.ndarray, dequant_dir: str | Path, smooth_px: float = SMOOTH_PX
+) -> list[np.ndarray]:
+    """:func:`predictor_planes` of the ``dequant`` rule's outputs in ``dequant_dir``.
+
+    Reads ``disparity.tif``, ``disparity_mean.tif`` and, when present, ``disparity_cross.tif``
+    (absent in runs without the cross view: ``p_x`` is then ``p_m``).
+    """
+    folder = Path(dequant_dir)
+    cross = folder / "disparity_cross.tif"
+    return predictor_planes(
+        disp_c,
+        read_raster(str(folder / "disparity.tif")),
+        read_raster(str(folder / "disparity_mean.tif")),
+        smooth_px,
+        read_raster(str(cross)) if cross.is_file() else None,
+    )
 
 
 def calibrated_dq_of_files(
