@@ -32,7 +32,7 @@ import pandas as pd
 from . import atomic
 from .constants import TC_LOOK_ANGLE_DEG, dn_band
 from .errors import KaguyaDemError
-from .methods import INPUTS
+from .methods import INPUTS, applied_residual
 from .models import NON_LEARNED, predict_residual_px
 from .models.tiledata import ShardCache, read_index
 
@@ -100,7 +100,7 @@ def pixel_sums(
     """
     x = np.asarray(r_hat, np.float64)
     if missing_as_zero:
-        x = np.where(np.isfinite(x), x, 0.0)
+        x = applied_residual(x)
     x_all = x
     y = np.asarray(r, np.float64)
     ok = np.isfinite(x) & np.isfinite(y)
@@ -318,9 +318,8 @@ def evaluate(
                 _add(acc, (m, str(row.pair), str(row.table), band), s)
                 if histograms is not None:
                     ok = valid & np.isfinite(arrays["residual"][k])
-                    filled = np.where(np.isfinite(r_hat), r_hat, 0.0)
                     h, _, _ = np.histogram2d(
-                        arrays["residual"][k][ok], filled[ok], bins=(edges, edges)
+                        arrays["residual"][k][ok], applied_residual(r_hat)[ok], bins=(edges, edges)
                     )
                     if m in histograms:
                         histograms[m] = (histograms[m][0] + h, edges)

@@ -12,6 +12,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from .errors import ConfigError, KaguyaDemError
 
 
@@ -92,6 +94,15 @@ LEARNED: tuple[str, ...] = tuple(m.name for m in _ALL if m.learned)
 NON_LEARNED: tuple[str, ...] = tuple(m.name for m in _ALL if not m.learned)
 #: Non-learned methods and the extra tile planes / scene rasters they read besides ``disp_c``.
 INPUTS: dict[str, tuple[str, ...]] = {"none": (), "lpf": (), "dequant": ("disp_dq",)}
+
+
+def applied_residual(residual_px: np.ndarray) -> np.ndarray:
+    """The correction as it is applied, ``d_c - applied_residual(r_hat)``: a NaN (a method
+    without an answer there, e.g. ``dequant`` where the rematch of the dequantized pair found
+    no match) is no correction, so the pixel keeps ``d_c`` instead of becoming a hole. The DEM
+    stages apply it so and the evaluation scores it so."""
+    r_hat = np.asarray(residual_px)
+    return np.where(np.isfinite(r_hat), r_hat, 0.0).astype(r_hat.dtype, copy=False)
 
 
 def method(name: str) -> Method:

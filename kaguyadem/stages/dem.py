@@ -11,6 +11,7 @@ import numpy as np
 
 from .. import atomic
 from ..errors import ImageError, KaguyaDemError
+from ..methods import applied_residual
 from ._io import check_matched, match_products, read_raster
 
 if TYPE_CHECKING:
@@ -129,7 +130,7 @@ def dem_stage(
             raise ImageError(
                 f"residual {res.shape} does not match disparity {disp.shape}", residual
             )
-        disp = disp - np.where(np.isfinite(res), res, 0.0).astype(disp.dtype)
+        disp = disp - applied_residual(res).astype(disp.dtype)
     d0 = (pair or {}).get("d0_px")
     d0 = float(d0) if d0 not in (None, "") else None
     height, info = disparity_to_height(disp, label, d0)
@@ -378,7 +379,7 @@ def apply_stage(
         pred = predict_scene_residual(model, dn1, tc2r, disp, table_q, stats, infer_config, planes)
         residual = pred["residual_px"]
         extra_info = {"model": str(model_dir)}
-    corrected = disp - np.where(np.isfinite(residual), residual, 0.0)
+    corrected = disp - applied_residual(residual)
     height_c, _ = disparity_to_height(disp, l1)
     height, hinfo = disparity_to_height(corrected, l1)
 
