@@ -44,6 +44,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from kaguyadem.evaluate import markdown_table  # noqa: E402
+from kaguyadem.methods import applied_residual  # noqa: E402
 from kaguyadem.stages._io import read_raster  # noqa: E402
 
 BORDER_PX = 16
@@ -57,10 +58,12 @@ def _corr(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(a, b)[0, 1])
 
 
-def score_pair(
-    results: Path, pair: str, table: str, truth_path: Path, methods: list[str]
-) -> dict[str, object] | None:
-    """The row of one (pair, table), or None when it lacks a truth or a disparity."""
+def load_pair(
+    results: Path, pair: str, table: str, truth_path: Path
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """``(ok, e_u, r, d_c)`` of one (pair, table): the scored pixels (valid ``t``, ``d_u`` and
+    ``d_c``, less the border), ``d_u - t`` there with its mean removed, ``r = d_c - d_u``
+    there, and the whole ``d_c``; None when the truth or a disparity is missing."""
     disp = results / "disparity" / pair
     d_c_path, d_u_path = disp / table / "disparity.tif", disp / "uncompressed" / "disparity.tif"
     if not (truth_path.is_file() and d_c_path.is_file() and d_u_path.is_file()):
@@ -71,33 +74,42 @@ def score_pair(
     ok[:BORDER_PX] = ok[-BORDER_PX:] = False
     ok[:, :BORDER_PX] = ok[:, -BORDER_PX:] = False
     e_u = (d_u - t)[ok]
-    offset = float(e_u.mean())
-    e_u = e_u - offset
-    r = (d_c - d_u)[ok]
+    return ok, e_u - e_u.mean(), (d_c - d_u)[ok], d_c
+
+
+def score_pair(
+    results: Path, pair: str, table: str, truth_path: Path, methods: list[str]
+) -> dict[str, object] | None:
+    """The row of one (pair, table), or None when it lacks a truth or a disparity."""
+    loaded = load_pair(results, pair, table, truth_path)
+    if loaded is None:
+        return None
+    ok, e_u, r, _ = loaded
+    sd_e_u, sd_none = _sd(e_u), _sd(e_u + r)
+    excess = sd_none**2 - sd_e_u**2  # what compression added against the truth
     row: dict[str, object] = {
         "pair": pair,
         "table": table,
         "n_pixels": int(ok.sum()),
-        "sd_e_u_px": _sd(e_u),
-        "sd_none_px": _sd(e_u + r),
+        "sd_e_u_px": sd_e_u,
+        "sd_none_px": sd_none,
         "corr_r_e_u": _corr(r, e_u),
     }
     for method in methods:
         path = results / "predictions" / method / "scenes" / pair / f"{table}.tif"
         if not path.is_file():
             continue
-        r_hat = read_raster(str(path))
-        r_hat = np.where(np.isfinite(r_hat), r_hat, 0.0)[ok]
+        r_hat = applied_residual(read_raster(str(path)))[ok]
         sd = _sd(e_u + r - r_hat)
         row[f"sd_{method}_px"] = sd
-        excess = _sd(e_u + r) ** 2 - _sd(e_u) ** 2
         row[f"excess_removed_{method}"] = (
-            1.0 - (sd**2 - _sd(e_u) ** 2) / excess if excess > 0 else float("nan")
+            1.0 - (sd**2 - sd_e_u**2) / excess if excess > 0 else float("nan")
         )
         row[f"corr_{method}_e_u"] = _corr(r_hat, e_u) if np.std(r_hat) > 0 else float("nan")
     return row
 
 
+#: the planes of :func:`kaguyadem.stages.dequant.predictor_planes`, in its order
 PLANE_NAMES = ("p", "p_m", "p_smooth", "p_m_smooth", "p_x", "p_x_smooth")
 
 
@@ -105,33 +117,25 @@ def plane_rows(results: Path, pair: str, table: str, truth_path: Path) -> list[d
     """Per dequant predictor plane: SD, corr with ``r`` and with ``e_u`` (see ``--planes``)."""
     from kaguyadem.stages.dequant import predictor_planes_of_files
 
-    disp, dq = results / "disparity" / pair, results / "dequant" / pair / table
-    needed = [dq / "disparity.tif", dq / "disparity_mean.tif", disp / table / "disparity.tif"]
-    if not all(p.is_file() for p in needed):
+    dq = results / "dequant" / pair / table
+    loaded = load_pair(results, pair, table, truth_path)
+    if loaded is None or not all(
+        (dq / f).is_file() for f in ("disparity.tif", "disparity_mean.tif")
+    ):
         return []
-    t = read_raster(str(truth_path))
-    d_u = read_raster(str(disp / "uncompressed" / "disparity.tif"))
-    d_c = read_raster(str(disp / table / "disparity.tif"))
-    planes = predictor_planes_of_files(d_c, dq)
-    ok = np.isfinite(t) & np.isfinite(d_u) & np.isfinite(d_c)
-    for plane in planes:
-        ok &= np.isfinite(plane)
-    ok[:BORDER_PX] = ok[-BORDER_PX:] = False
-    ok[:, :BORDER_PX] = ok[:, -BORDER_PX:] = False
-    e_u = (d_u - t)[ok]
-    e_u = e_u - e_u.mean()
-    r = (d_c - d_u)[ok]
+    ok, e_u, r, d_c = loaded
+    planes = [plane[ok] for plane in predictor_planes_of_files(d_c, dq)]
+    both = np.isfinite(np.stack(planes)).all(axis=0)  # the pixels every plane has
     rows = []
-    for name, plane in zip(PLANE_NAMES, planes, strict=False):
-        x = plane[ok]
+    for name, x in zip(PLANE_NAMES, planes, strict=True):
         rows.append(
             {
                 "pair": pair,
                 "table": table,
                 "plane": name,
-                "sd_px": _sd(x),
-                "corr_r": _corr(x, r),
-                "corr_e_u": _corr(x, e_u),
+                "sd_px": _sd(x[both]),
+                "corr_r": _corr(x[both], r[both]),
+                "corr_e_u": _corr(x[both], e_u[both]),
             }
         )
     return rows
@@ -161,10 +165,10 @@ def main(argv: list[str] | None = None) -> int:
             continue
         scenes = res / "predictions" / methods[0] / "scenes" / pair if methods else None
         tables = sorted(p.stem for p in scenes.glob("*.tif")) if scenes else []
+        truth_path = Path(truth.iloc[0])  # relative to the run's folder, as written
+        if not truth_path.is_absolute():
+            truth_path = res.resolve().parent / truth_path
         for table in tables:
-            truth_path = Path(truth.iloc[0])  # relative to the run's folder, as written
-            if not truth_path.is_absolute():
-                truth_path = res.resolve().parent / truth_path
             row = score_pair(res, pair, table, truth_path, methods)
             if row is not None:
                 rows.append(row)
