@@ -484,20 +484,22 @@ def fit_residual_weights(
     Returns
     -------
     numpy.ndarray
-        float64 ``(m,)`` weights.
+        float64 ``(m,)`` weights (the solve of :func:`kaguyadem.dequant_blend.blend_weights`,
+        on the finite pixels' float32 values).
     """
-    rows, target = [], []
+    from .dequant_blend import blend_weights, sample_pixels
+
     if len(features) != len(residuals) or not features:
         raise ImageError("fit_residual_weights needs one feature list per residual map")
     m = len(features[0])
+    cols, target = [], []
     for feats, res in zip(features, residuals, strict=True):
         if len(feats) != m or m == 0:
             raise ImageError("every pair needs the same, non-zero number of features")
-        stack = np.stack([np.asarray(f, np.float64) for f in feats] + [np.asarray(res, np.float64)])
-        ok = np.isfinite(stack).all(axis=0)
-        rows.append(stack[:m, ok].T)
-        target.append(stack[m, ok])
-    a, b = np.concatenate(rows), np.concatenate(target)
-    if a.shape[0] < m:
+        x, t, _ = sample_pixels(feats, res)
+        cols.append(x)
+        target.append(t)
+    t = np.concatenate(target)
+    if t.size < m:
         raise ImageError("fit_residual_weights: too few finite pixels")
-    return np.linalg.lstsq(a, b, rcond=None)[0]
+    return blend_weights(list(np.concatenate(cols, axis=1)), t)
