@@ -66,6 +66,9 @@ dequant:
   # own bins; rule dequant_gain weighs its predictor with the others. tau_scale: multiplier
   # of the measured observation error; iterations: rounds of dequantize + rematch (2 matches)
   cross_view: {enabled: true, tau_scale: 0.5, iterations: 2}
+  # rule dequant_gain: each predictor's weight also varies linearly with the compressed TC1's
+  # local contrast and brightness (kaguyadem.dequant_covariates; docs/dequant.md)
+  modulate: true
 
 # Stage 3: stereo matching (kaguyadem.stereo.MatchParams fields; checked at `snakemake -n`).
 # threads: the disparity and dequant rules' threads; every matching job gives the matcher the

@@ -129,6 +129,7 @@ properties:
       max_prior_pairs: {type: integer, minimum: 1, default: 8}
       n_samples: {type: integer, minimum: 0, default: 0}
       seed: {type: integer, default: 0}
+      modulate: {type: boolean, default: true}
       cross_view:
         type: object
         additionalProperties: false

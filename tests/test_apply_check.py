@@ -272,3 +272,45 @@ def test_apply_cross_view_weights_without_its_settings_use_the_defaults(compress
     args = ["apply", *map(str, compressed), "--method", "dequant", "--out", str(out)]
     assert cli([*args, "--weights", str(weights)]) == 0
     assert json.loads((out / "info.json").read_text())["weights"]["gain_cross"] == 1.0
+
+
+def test_apply_dequant_weighs_by_the_pairs_own_tc1_with_modulated_weights(compressed, tmp_path):
+    # a weight that varies with TC1's local contrast: apply computes the covariates from the
+    # pair's own compressed TC1 and gives what calibrated_dq gives for them
+    import numpy as np
+
+    from kaguyadem import pds, stereo
+    from kaguyadem.dequant import dequant_disparity
+    from kaguyadem.dequant_covariates import covariate_planes
+    from kaguyadem.dequant_prior import laplace_prior
+    from kaguyadem.stages._io import read_raster
+    from kaguyadem.stages.dequant import calibrated_dq, read_weights
+
+    dn1, dn2 = (pds.read_image(p)[0] for p in compressed)
+    z = [float(np.nanmedian(c)) for c in covariate_planes(dn1)]
+    modulation = {
+        "covariates": ["log_contrast", "log_dn"],
+        "sigma_px": 16.0,
+        "center": z,
+        "lo": [v - 1.0 for v in z],
+        "hi": [v + 1.0 for v in z],
+        "weights": [[2.0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0]],
+    }
+    weights = tmp_path / "SF008S_A.json"
+    doc = {"gain": 0.5, "dequant": {"n_samples": 0}, "modulation": modulation}
+    weights.write_text(json.dumps(doc))
+    out = tmp_path / "mod"
+    args = ["apply", *map(str, compressed), "--method", "dequant", "--out", str(out)]
+    assert cli([*args, "--weights", str(weights)]) == 0
+    info = json.loads((out / "info.json").read_text())
+    assert info["modulation"]["weights"][0][0] == 2.0
+    d_c = stereo.match_pair(dn1, dn2).disparity_px  # apply's match (no settings recorded)
+    d_dq, _ = dequant_disparity(dn1, dn2, "SF008S_A", prior=laplace_prior(4))
+    expect = calibrated_dq(d_c, d_dq, read_weights(str(weights)), tc1_dn=dn1)
+    corrected = read_raster(str(out / "disparity_corrected.tif"))
+    ok = np.isfinite(expect) & np.isfinite(corrected)
+    assert ok.mean() > 0.5
+    np.testing.assert_allclose(corrected[ok], expect[ok], atol=1e-5)
+    # the contrast term moves the correction: it differs from the plain gain of 0.5
+    plain = calibrated_dq(d_c, d_dq, 0.5)
+    assert np.nanmax(np.abs(plain - expect)) > 1e-3

@@ -80,7 +80,7 @@ def infer_scene_stage(
         from .dequant import calibrated_dq_of_files
 
         planes["disp_dq"] = calibrated_dq_of_files(
-            disp, planes["disp_dq"], dequant_gain, disp_dq_mean, disp_dq_cross
+            disp, planes["disp_dq"], dequant_gain, disp_dq_mean, disp_dq_cross, dn1
         )
     if tc2_dq:
         from ..tiles import rectify
@@ -260,7 +260,12 @@ def _apply_dequant(
     )
     return (
         calibrated_dq(
-            disp_c, d_dq, weights, extra["disparity_mean_px"], extra.get("disparity_cross_px")
+            disp_c,
+            d_dq,
+            weights,
+            extra["disparity_mean_px"],
+            extra.get("disparity_cross_px"),
+            dn1,
         ),
         extra,
     )
@@ -358,6 +363,7 @@ def apply_stage(
         extra_info = {
             "prior": the_prior.kind,
             "weights": dict(zip(WEIGHT_KEYS, weights.weights, strict=True)),
+            "modulation": dict(weights.modulation) if weights.modulation else None,
             "dequant": dict(weights.settings),
             "model": None,
         }

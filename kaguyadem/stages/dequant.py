@@ -182,6 +182,10 @@ def cross_view_kwargs(cross_view: Mapping[str, Any] | None) -> dict[str, Any]:
     return out
 
 
+#: Pixels per table the weights are fitted on at most: above it each training pair gives a
+#: seeded random subset of ``MAX_FIT_PIXELS // n_pairs`` of its valid pixels, which bounds
+#: the rule's memory on full-size scenes (the demo's and reproduce runs stay below it).
+MAX_FIT_PIXELS: int = 10_000_000
 #: Gaussian sigma (px) of the smoothed copies of the predictors in the weights' blend.
 SMOOTH_PX: float = 1.5
 #: JSON keys of the blend's weights, in the order of :func:`predictor_planes`.
@@ -238,6 +242,9 @@ def dequant_gain_stage(
     smooth_px: float = SMOOTH_PX,
     stereo: Mapping[str, Any] | None = None,
     disp_dq_cross: Sequence[str] = (),
+    tc1_c: Sequence[str] = (),
+    modulate: bool = True,
+    figure: str | None = None,
 ) -> dict[str, Any]:
     """The per-table weights of the ``dequant`` predictors, fitted on the training pairs.
 
@@ -255,6 +262,15 @@ def dequant_gain_stage(
     with its smoothing. With no training pair the weights are ``(1, 0, ...)``: the plain
     dequant residual.
 
+    ``tc1_c[i]`` is pair ``i``'s compressed TC1 product; given, and with ``modulate``, each weight also
+    varies linearly with the local contrast and brightness of that image
+    (:mod:`kaguyadem.dequant_covariates`): the blend then has the six planes and the six
+    times each standardised covariate (18 weights), and the JSON's ``modulation`` holds the
+    covariates' names, window, training median ``center``, clip range ``lo`` / ``hi`` (1st
+    and 99th percentiles) and ``weights`` (per covariate, :data:`WEIGHT_KEYS` order), and
+    ``r_unmodulated`` / ``cut_pct_train_unmodulated`` the six planes' fit alone. ``figure``:
+    a PNG of the weights against the covariates (:func:`kaguyadem.dequant_plots.plot_blend_weights`).
+
     Writes JSON with the weights (:data:`WEIGHT_KEYS`), ``smooth_px``, ``n_pixels``,
     ``n_pairs``, the correlations ``r`` (blend), ``r_mc``, ``r_mean`` and ``r_cross`` with
     the residual, ``cut_pct_train`` (the blend's cut of the residual SD on these pairs) and
@@ -264,36 +280,53 @@ def dequant_gain_stage(
     (``stereo``, resolved by :func:`kaguyadem.stereo.matcher_settings`), which ``apply``
     checks or adopts.
     """
-    from ..dequant import fit_residual_weights
+    from .. import pds
+    from ..dequant_blend import blend_predict, blend_weights, sample_pixels
+    from ..dequant_covariates import (
+        COVARIATES,
+        SIGMA_PX,
+        covariate_planes,
+        standardise,
+        training_range,
+    )
     from ..stereo import matcher_settings
 
-    means, crosses = list(disp_dq_mean), list(disp_dq_cross)
+    means, crosses, tc1s = list(disp_dq_mean), list(disp_dq_cross), list(tc1_c)
     if not (len(disp_c) == len(disp_dq) == len(disp_u)) or any(
-        x and len(x) != len(disp_c) for x in (means, crosses)
+        x and len(x) != len(disp_c) for x in (means, crosses, tc1s)
     ):
         raise ValueError(
-            "dequant_gain_stage: one disp_c, disp_dq, disp_u (disp_dq_mean, disp_dq_cross) per pair"
+            "dequant_gain_stage: one disp_c, disp_dq, disp_u (disp_dq_mean, disp_dq_cross, "
+            "tc1_c) per pair"
         )
-    planes, targets = [], []
+    modulated = bool(modulate and tc1s)
+    per_pair = max(1, MAX_FIT_PIXELS // max(1, len(disp_c)))
+    samples = []
     for i, (c, q, u) in enumerate(zip(disp_c, disp_dq, disp_u, strict=True)):
         dc = read_raster(c)
         mean = read_raster(means[i]) if means else None
         cross = read_raster(crosses[i]) if crosses else None
-        planes.append(predictor_planes(dc, read_raster(q), mean, smooth_px, cross))
-        targets.append(dc - read_raster(u))
+        planes = predictor_planes(dc, read_raster(q), mean, smooth_px, cross)
+        covs: list[np.ndarray] = []
+        if modulated:
+            dn1 = pds.read_image(tc1s[i])[0]
+            if dn1.shape != dc.shape:
+                raise KaguyaDemError(f"TC1 {dn1.shape} does not match the disparity {dc.shape}", c)
+            covs = covariate_planes(dn1)
+        samples.append(sample_pixels(planes, dc - read_raster(u), covs, per_pair, seed=i))
     out: dict[str, Any] = {"table": table, **dict.fromkeys(WEIGHT_KEYS, 0.0), "gain": 1.0}
-    out.update(smooth_px=float(smooth_px), n_pixels=0, n_pairs=len(targets))
+    out.update(smooth_px=float(smooth_px), n_pixels=0, n_pairs=len(samples))
     out.update(r=float("nan"), r_mc=float("nan"), r_mean=float("nan"), r_cross=float("nan"))
     out.update(cut_pct_train=float("nan"), dequant=dict(dequant or {}))
     out["stereo"] = matcher_settings(stereo)
-    if targets:
-        t = np.concatenate([x.ravel() for x in targets])
-        cols = [np.concatenate([pl[k].ravel() for pl in planes]) for k in range(len(WEIGHT_KEYS))]
-        ok = np.isfinite(t) & np.isfinite(np.stack(cols)).all(axis=0)
-        n = int(ok.sum())
+    if samples:
+        cols = list(np.concatenate([sm[0] for sm in samples], axis=1))
+        t = np.concatenate([sm[1] for sm in samples])
+        zcols = list(np.concatenate([sm[2] for sm in samples], axis=1))
+        n = int(t.size)
 
         def same(a: int, b: int) -> bool:
-            return float(np.max(np.abs(cols[a][ok] - cols[b][ok]), initial=0.0)) == 0.0
+            return float(np.max(np.abs(cols[a] - cols[b]), initial=0.0)) == 0.0
 
         used = [0, 2]  # a predictor the same as an earlier one is left out with its smoothing
         if n > 8 and not same(0, 1):
@@ -301,26 +334,52 @@ def dequant_gain_stage(
         if n > 8 and not same(1, 4) and not same(0, 4):
             used += [4, 5]
         used.sort()
-        x = [cols[k][ok] for k in used]
-        w = (
-            fit_residual_weights([x], [t[ok]])
-            if n > len(used)
-            else np.array([1.0] + [0.0] * (len(used) - 1))
-        )
+        x = [cols[k] for k in used]
+        fits = n > len(used)
+        w = blend_weights(x, t) if fits else np.array([1.0] + [0.0] * (len(used) - 1))
+        pred = blend_predict(x, w)
+        out["n_pixels"] = n
+        if fits:
+            out.update(r_mc=_corr(cols[0], t), r_mean=_corr(cols[1], t), r_cross=_corr(cols[4], t))
+        if modulated and n > len(used) * (1 + len(COVARIATES)):
+            center, lo, hi = training_range(zcols)
+            zs = standardise(zcols, center, lo, hi)
+            out["r_unmodulated"] = _corr(pred, t)
+            out["cut_pct_train_unmodulated"] = _cut_pct(t, pred)
+            w_all = blend_weights(x, t, zs)
+            pred = blend_predict(x, w_all, zs)
+            w, u = w_all[: len(used)], w_all[len(used) :].reshape(len(COVARIATES), len(used))
+            mod_w = np.zeros((len(COVARIATES), len(WEIGHT_KEYS)))
+            mod_w[:, used] = u
+            out["modulation"] = {
+                "covariates": list(COVARIATES),
+                "sigma_px": float(SIGMA_PX),
+                "center": center,
+                "lo": lo,
+                "hi": hi,
+                "weights": [[float(v) for v in row] for row in mod_w],
+            }
         for k, wk in zip(used, w, strict=True):
             out[WEIGHT_KEYS[k]] = float(wk)
-        pred = sum(float(wk) * xk for wk, xk in zip(w, x, strict=True))
-        out["n_pixels"] = n
-        if n > len(used):
-            out.update(
-                r=_corr(pred, t[ok]),
-                r_mc=_corr(cols[0][ok], t[ok]),
-                r_mean=_corr(cols[1][ok], t[ok]),
-                r_cross=_corr(cols[4][ok], t[ok]),
-                cut_pct_train=100.0 * (1.0 - float(np.std(t[ok] - pred) / np.std(t[ok]))),
-            )
+        if fits:
+            out.update(r=_corr(pred, t), cut_pct_train=_cut_pct(t, pred))
+    if figure:
+        from ..dequant_plots import plot_blend_weights
+
+        cut = out["cut_pct_train"]
+        fit = f"in-sample cut {cut:.1f} %" if np.isfinite(cut) else "no fit"
+        plot_blend_weights(
+            figure,
+            [out[k] for k in WEIGHT_KEYS],
+            out.get("modulation"),
+            f"{table}: dequant weights on {out['n_pairs']} training pairs ({fit})",
+        )
     atomic.write_json(gain, out)
     return out
+
+
+def _cut_pct(target: np.ndarray, pred: np.ndarray) -> float:
+    return 100.0 * (1.0 - float(np.std(target - pred) / np.std(target)))
 
 
 def _corr(a: np.ndarray, b: np.ndarray) -> float:
@@ -335,32 +394,57 @@ class DequantWeights:
     :func:`predictor_planes` (``weights`` in :data:`WEIGHT_KEYS` order, ``smooth_px`` their
     smoothing); ``settings`` are the ``dequant`` options (``n_samples``, ``noise``, ``seed``)
     that produced ``d_dq`` when the weights were fitted (empty: the conditional mean);
-    ``stereo`` the matcher settings of the fitted disparities (None: not recorded).
+    ``stereo`` the matcher settings of the fitted disparities (None: not recorded);
+    ``modulation`` how the weights vary with the compressed TC1's local contrast and
+    brightness (the ``modulation`` mapping of :func:`dequant_gain_stage`'s JSON; None: they
+    do not, as in JSONs written before it).
     """
 
     weights: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     smooth_px: float = SMOOTH_PX
     settings: Mapping[str, Any] = field(default_factory=dict)
     stereo: Mapping[str, Any] | None = None
+    modulation: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if len(self.weights) != len(WEIGHT_KEYS):
             raise ValueError(f"DequantWeights needs {len(WEIGHT_KEYS)} weights ({WEIGHT_KEYS})")
+        if self.modulation is not None:
+            from ..dequant_covariates import COVARIATES
+
+            m = self.modulation
+            k = len(COVARIATES)
+            if list(m.get("covariates", ())) != list(COVARIATES):
+                raise ValueError(f"modulation covariates must be {list(COVARIATES)}")
+            if not all(len(m.get(key, ())) == k for key in ("center", "lo", "hi", "weights")):
+                raise ValueError(f"modulation needs {k} center, lo, hi and weights rows")
+            if any(len(row) != len(WEIGHT_KEYS) for row in m["weights"]):
+                raise ValueError(f"each modulation weights row needs {len(WEIGHT_KEYS)} values")
 
     @property
     def mc(self) -> float:
         """Weight of the raw Monte Carlo predictor ``d_c - d_dq`` (the "gain")."""
         return self.weights[0]
 
+    def _any(self, *index: int) -> bool:
+        rows = [self.weights] + [list(r) for r in (self.modulation or {}).get("weights", [])]
+        return any(float(row[i]) != 0.0 for row in rows for i in index)
+
+    @property
+    def modulated(self) -> bool:
+        """Whether a weight varies with the TC1 covariates (the TC1 image is then needed)."""
+        rows = (self.modulation or {}).get("weights", [])
+        return any(float(v) != 0.0 for row in rows for v in row)
+
     @property
     def blends_mean(self) -> bool:
         """Whether a conditional-mean term has a non-zero weight (``d_dq_mean`` needed)."""
-        return self.weights[1] != 0.0 or self.weights[3] != 0.0
+        return self._any(1, 3)
 
     @property
     def blends_cross(self) -> bool:
         """Whether a cross-view term has a non-zero weight (``d_dq_cross`` needed)."""
-        return self.weights[4] != 0.0 or self.weights[5] != 0.0
+        return self._any(4, 5)
 
 
 def read_weights(path: str | None) -> DequantWeights:
@@ -382,11 +466,15 @@ def read_weights(path: str | None) -> DequantWeights:
         stereo = d.get("stereo")
         if stereo is not None and not isinstance(stereo, dict):
             raise ValueError("'stereo' is not a mapping")
+        modulation = d.get("modulation")
+        if modulation is not None and not isinstance(modulation, dict):
+            raise ValueError("'modulation' is not a mapping")
         return DequantWeights(
             tuple(float(d.get(k, 0.0)) for k in WEIGHT_KEYS),
             float(d.get("smooth_px", SMOOTH_PX)),
             dict(d.get("dequant") or {}),
             stereo,
+            modulation,
         )
     except FileNotFoundError:
         raise KaguyaDemError("dequant weights not found", path) from None
@@ -400,13 +488,17 @@ def calibrated_dq(
     weights: DequantWeights | float,
     disp_dq_mean: np.ndarray | None = None,
     disp_dq_cross: np.ndarray | None = None,
+    tc1_dn: np.ndarray | None = None,
 ) -> np.ndarray:
     """The calibrated dequantized disparity ``d_c - w . P`` (:func:`predictor_planes`).
 
     ``weights`` is a :class:`DequantWeights`, or a plain gain ``g`` (``d_c - g (d_c -
     d_dq)``); weights that blend the conditional-mean predictor need ``disp_dq_mean``, those
-    that blend the cross-view one ``disp_dq_cross``. NaN wherever ``d_c`` or ``d_dq`` (or a
-    blended ``d_dq_mean`` / ``d_dq_cross``) is NaN.
+    that blend the cross-view one ``disp_dq_cross``, modulated weights the compressed TC1
+    image ``tc1_dn`` (TC1 geometry, the disparity's shape): each weight is then
+    ``w_k + sum_j u_jk z_j`` with ``z`` the standardised covariates
+    (:mod:`kaguyadem.dequant_covariates`). NaN wherever ``d_c`` or ``d_dq`` (or a blended
+    ``d_dq_mean`` / ``d_dq_cross``) is NaN.
     """
     w = (
         weights
@@ -417,11 +509,28 @@ def calibrated_dq(
         raise ValueError("calibrated_dq: these weights blend d_dq_mean; it was not given")
     if w.blends_cross and disp_dq_cross is None:
         raise ValueError("calibrated_dq: these weights blend d_dq_cross; it was not given")
+    if w.modulated and tc1_dn is None:
+        raise ValueError("calibrated_dq: these weights vary with TC1; tc1_dn was not given")
     dc = np.asarray(disp_c, np.float32)
-    if all(x == 0.0 for x in w.weights[1:]):
+    if not w.modulated and all(x == 0.0 for x in w.weights[1:]):
         return (dc - w.mc * (dc - np.asarray(disp_dq, np.float32))).astype(np.float32)
     planes = predictor_planes(dc, disp_dq, disp_dq_mean, w.smooth_px, disp_dq_cross)
-    pred = sum(np.float32(wk) * pk for wk, pk in zip(w.weights, planes, strict=True) if wk)
+    per_pixel: list[Any] = [np.float32(wk) for wk in w.weights]
+    if w.modulated:
+        from ..dequant_covariates import SIGMA_PX, covariate_planes, standardise
+
+        dn1 = np.asarray(tc1_dn)
+        if dn1.shape != dc.shape:
+            raise ValueError(f"calibrated_dq: TC1 {dn1.shape} is not the disparity's {dc.shape}")
+        m = w.modulation or {}
+        zs = standardise(
+            covariate_planes(dn1, float(m.get("sigma_px", SIGMA_PX))), m["center"], m["lo"], m["hi"]
+        )
+        for row, z in zip(m["weights"], zs, strict=True):
+            for k, u in enumerate(row):
+                if u:
+                    per_pixel[k] = per_pixel[k] + np.float32(u) * z
+    pred = sum(wk * pk for wk, pk in zip(per_pixel, planes, strict=True) if np.any(wk))
     return (dc - pred).astype(np.float32)
 
 
@@ -450,9 +559,11 @@ def calibrated_dq_of_files(
     weights: str,
     disp_dq_mean: str | None = None,
     disp_dq_cross: str | None = None,
+    tc1_dn: np.ndarray | None = None,
 ) -> np.ndarray:
     """:func:`calibrated_dq` with the weights JSON, ``disparity_mean.tif`` and
-    ``disparity_cross.tif`` as paths."""
+    ``disparity_cross.tif`` as paths (``tc1_dn``: the compressed TC1 image, for modulated
+    weights)."""
     mean = read_raster(disp_dq_mean) if disp_dq_mean else None
     cross = read_raster(disp_dq_cross) if disp_dq_cross else None
-    return calibrated_dq(disp_c, disp_dq, read_weights(weights), mean, cross)
+    return calibrated_dq(disp_c, disp_dq, read_weights(weights), mean, cross, tc1_dn)

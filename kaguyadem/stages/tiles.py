@@ -66,7 +66,7 @@ def tile_stage(
         from .dequant import calibrated_dq_of_files
 
         extra["disp_dq"] = calibrated_dq_of_files(
-            read_raster(disp_c), extra["disp_dq"], dequant_gain, disp_dq_mean, disp_dq_cross
+            read_raster(disp_c), extra["disp_dq"], dequant_gain, disp_dq_mean, disp_dq_cross, dn1
         )
     arrays, info = tiles.make_tiles(
         dn1,

@@ -145,9 +145,11 @@ def dequant_file(pair, table, name="disparity"):
 
 
 def dequant_gain_inputs(wildcards):
-    """The training pairs' compressed, dequantized and uncompressed disparities of a table."""
+    """The training pairs' compressed, dequantized and uncompressed disparities of a table,
+    and their compressed TC1 products (the covariates of the modulated weights)."""
     pairs = train_pair_ids()
     return {
+        "tc1_c": [compressed_products(p, wildcards.table)["tc1"] for p in pairs],
         "disp_c": [disparity_file(p, wildcards.table) for p in pairs],
         "disp_dq": [dequant_file(p, wildcards.table) for p in pairs],
         "disp_dq_mean": [dequant_file(p, wildcards.table, "disparity_mean") for p in pairs],
@@ -341,6 +343,13 @@ def stage_tile(wildcards=None):
     return [
         f for pair in pair_ids() for table in TABLES for f in job_outputs("tile", pair=pair, table=table)
     ] + job_outputs("tile_index")
+
+
+def all_dequant_gains(wildcards=None):
+    """Every table's dequant weights (the report's table of the blend); none without dequant."""
+    if not DEQUANT:
+        return []
+    return [f"results/dequant/gains/{table}.json" for table in TABLES]
 
 
 def stage_dequant(wildcards=None):

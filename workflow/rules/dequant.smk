@@ -65,6 +65,13 @@ rule dequant_gain:
         unpack(dequant_gain_inputs),
     output:
         gain="results/dequant/gains/{table}.json",
+        figure=report(
+            "results/dequant/gains/{table}.png",
+            caption="../report/dequant_weights.rst",
+            category="5. Training",
+            subcategory="dequant weights",
+            labels={"table": "{table}"},
+        ),
     params:
         dequant={
             "n_samples": config["dequant"]["n_samples"],
@@ -74,6 +81,7 @@ rule dequant_gain:
             "cross_view": config["dequant"]["cross_view"],
         },
         stereo=STEREO,
+        modulate=config["dequant"]["modulate"],
     log:
         rule_log("dequant_gain", "table"),
     benchmark:

@@ -13,8 +13,11 @@ if "snakemake" in globals():
         disp_dq_mean=list(sm.input.disp_dq_mean),
         disp_dq_cross=list(sm.input.disp_dq_cross),
         disp_u=list(sm.input.disp_u),
+        tc1_c=list(sm.input.tc1_c),
+        modulate=bool(sm.params.modulate),
         table=sm.wildcards.table,
         gain=sm.output.gain,
+        figure=sm.output.figure,
         dequant=dict(sm.params.dequant),
         stereo=sm.params.stereo,
     )
