@@ -108,6 +108,16 @@ def report_stage(*, results_dir: str, summary: str) -> str:
             f"### Held-out table ({', '.join(held)}: never seen in training)\n\n"
             + _table(held_rows, keep, 4)
         )
+    weights = dequant_weights_table(res)
+    if not weights.empty:
+        parts.append(
+            "### The dequant blend per table (rule `dequant_gain`, on the training pairs)\n\n"
+            "Least-squares weights of the six dequant predictors (Monte Carlo, conditional "
+            "mean and cross view, raw and smoothed), varying with the compressed TC1's local "
+            "contrast and brightness where `modulated`; r and the cut of the residual SD on "
+            "the training pairs themselves (in sample), with and without that variation.\n\n"
+            + _table(weights, list(weights.columns), 3)
+        )
     dem = pd.read_csv(res / "dem" / "metrics.csv")
     sel = dem[dem["band"] == "all"]
     dcols = [
@@ -173,6 +183,32 @@ def disparity_sheet_stage(
         raise KaguyaDemError(f"{len(disparities)} disparity files for {len(variants)} variants")
     maps = ((str(v), read_geotiff(p)[0]) for v, p in zip(variants, disparities, strict=True))
     return disparity_sheet(sheet, maps, title=title)
+
+
+def dequant_weights_table(res: Path) -> pd.DataFrame:
+    """One row per ``results/dequant/gains/<table>.json`` of the run in ``res`` (empty without
+    them): pairs and pixels fitted on, the blend's r and cut on them, the cut without the
+    covariates' variation, and whether the weights vary (``modulated``)."""
+    import pandas as pd
+
+    rows = []
+    for path in sorted((res / "dequant" / "gains").glob("*.json")):
+        d = json.loads(path.read_text())
+        modulated = bool(d.get("modulation"))
+        rows.append(
+            {
+                "table": d.get("table", path.stem),
+                "n_pairs": d.get("n_pairs"),
+                "n_pixels": d.get("n_pixels"),
+                "r_train": d.get("r"),
+                "cut_train_pct": d.get("cut_pct_train"),
+                "cut_train_unmodulated_pct": d.get(
+                    "cut_pct_train_unmodulated" if modulated else "cut_pct_train"
+                ),
+                "modulated": "yes" if modulated else "no",
+            }
+        )
+    return pd.DataFrame(rows)
 
 
 def _cut_table(overall: pd.DataFrame, band: str) -> pd.DataFrame:

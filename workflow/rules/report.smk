@@ -45,6 +45,7 @@ rule report:
         dem="results/dem/metrics.csv",
         apply=all_apply,
         models=all_models,
+        gains=all_dequant_gains,
         sheets=lambda wc: expand("results/report/disparity/{pair}.jpg", pair=pair_ids()),
     output:
         summary=report(
