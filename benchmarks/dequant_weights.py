@@ -14,10 +14,15 @@ of the pixel (compressed TC1, Gaussian sigma 16 px; dark: < 388 DN, as the evalu
 * ``6 planes``: the 4 and the cross-view ``p_x = d_c - d_dq_cross`` with its smoothing (the
   rule's blend; without ``disparity_cross.tif``, an older run, ``p_x`` is ``p_m``), and
   ``6 planes per band`` with separate weights below and above 388 DN;
+* ``6 planes modulated``: the 6 planes and the 6 times each of the two standardised
+  covariates of the compressed TC1 (local log contrast and log DN,
+  :mod:`kaguyadem.dequant_covariates`, clipped to the training pairs' 1-99 % range): the
+  rule's blend with ``dequant.modulate: true`` (the default);
 * ``ridge +extras``: the 6 planes, texture- and sigma-weighted copies, ``d_c``'s high-pass
   and 16 grid-phase indicators (TC1 ``y mod 8``, TC2 ``(y - d_c) mod 8``), ridge-regularised:
   what a local linear model of the physics planes adds;
-* ``6 planes fitted on test`` and ``ridge +extras fitted on test``: the same, with the weights
+* ``6 planes fitted on test``, ``6 planes modulated fitted on test`` and ``ridge +extras
+  fitted on test``: the same, with the weights
   fitted on the test pairs themselves (in sample). Not a method: the most any weighting of
   these planes could reach there, so the gap to the rows above is what a better fit (more
   training pairs, a trained model of the same inputs) could still win.
@@ -39,6 +44,11 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from kaguyadem import pds  # noqa: E402
+from kaguyadem.dequant_covariates import (  # noqa: E402
+    covariate_planes,
+    standardise,
+    training_range,
+)
 from kaguyadem.evaluate import markdown_table  # noqa: E402
 from kaguyadem.smoothing import nan_gaussian  # noqa: E402
 from kaguyadem.stages._io import read_raster  # noqa: E402
@@ -48,8 +58,11 @@ BORDER_PX = 16
 DARK_DN = 388.0
 
 
-def scene_planes(results: Path, pair: str, table: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Feature matrix (n, k), residual (n,) and local mean DN (n,) of one (pair, table)."""
+def scene_planes(
+    results: Path, pair: str, table: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Feature matrix (n, k), residual (n,), local mean DN (n,) and the raw covariates of
+    :func:`kaguyadem.dequant_covariates.covariate_planes` (n, 2) of one (pair, table)."""
     disp = results / "disparity" / pair
     dq = results / "dequant" / pair / table
     d_c = read_raster(str(disp / table / "disparity.tif"))
@@ -66,11 +79,20 @@ def scene_planes(results: Path, pair: str, table: str) -> tuple[np.ndarray, np.n
     extras.append(d_c - nan_gaussian(d_c, 4.0))
     extras += [(ph == k).astype(np.float32) for ph in (ph1, ph2) for k in range(8)]
     x = np.stack(planes + extras, axis=-1)
+    z = np.stack(covariate_planes(dn), axis=-1)
     t = d_c - d_u
-    ok = np.isfinite(t) & np.isfinite(x).all(axis=-1)
+    ok = np.isfinite(t) & np.isfinite(x).all(axis=-1) & np.isfinite(z).all(axis=-1)
     ok[:BORDER_PX] = ok[-BORDER_PX:] = False
     ok[:, :BORDER_PX] = ok[:, -BORDER_PX:] = False
-    return x[ok], t[ok], nan_gaussian(dn, 16.0)[ok]
+    return x[ok], t[ok], nan_gaussian(dn, 16.0)[ok], z[ok]
+
+
+def modulated(x: np.ndarray, z: np.ndarray, z_train: np.ndarray) -> np.ndarray:
+    """The 6 planes and the 6 times each covariate, standardised on the training pixels
+    (median, 1-99 % clip) as rule ``dequant_gain`` does."""
+    zs = standardise(list(z.T), *training_range(list(z_train.T)))
+    six = x[:, :6]
+    return np.concatenate([six] + [six * zj[:, None] for zj in zs], axis=1)
 
 
 def _fit(x: np.ndarray, t: np.ndarray, ridge: float = 0.0) -> np.ndarray:
@@ -94,17 +116,26 @@ def main() -> None:
         "4 planes per band": [0, 1, 2, 3],
         "6 planes": [0, 1, 2, 3, 4, 5],
         "6 planes per band": [0, 1, 2, 3, 4, 5],
+        "6 planes modulated": "modulated",
         "ridge +extras": None,
         "6 planes fitted on test": [0, 1, 2, 3, 4, 5],
+        "6 planes modulated fitted on test": "modulated",
         "ridge +extras fitted on test": None,
     }
     scored: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {v: [] for v in variants}
     for table in tables:
         train = [scene_planes(res, p, table) for p in pairs if p not in test]
         tests = [scene_planes(res, p, table) for p in pairs if p in test]
-        x, t, lm = (np.concatenate(a) for a in zip(*train, strict=True))
-        xt, tt, lmt = (np.concatenate(a) for a in zip(*tests, strict=True))
+        x, t, lm, z = (np.concatenate(a) for a in zip(*train, strict=True))
+        xt, tt, lmt, zt = (np.concatenate(a) for a in zip(*tests, strict=True))
         for name, cols in variants.items():
+            if cols == "modulated":
+                fit_on_test = name.endswith("fitted on test")
+                xm = modulated(x, z, zt if fit_on_test else z)
+                xmt = modulated(xt, zt, zt if fit_on_test else z)
+                w = _fit(xmt, tt) if fit_on_test else _fit(xm, t)
+                scored[name].append((tt, xmt @ w, lmt))
+                continue
             cols = cols if cols is not None else list(range(x.shape[1]))
             if name.endswith("per band"):
                 pred = np.zeros_like(tt)
