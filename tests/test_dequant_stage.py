@@ -298,6 +298,20 @@ def test_unmodulated_fit_without_tc1_and_old_weights_need_no_image(tmp_path):
     np.testing.assert_allclose(calibrated_dq(d_c, d_c - p, w), d_c - 0.8 * p, atol=1e-4)
 
 
+def test_a_tc1_of_another_shape_is_named_and_writes_nothing(tmp_path):
+    from kaguyadem.errors import KaguyaDemError
+
+    rng = np.random.default_rng(9)
+    d_c = rng.normal(10.0, 1.0, (32, 32))
+    files = _one_pair(tmp_path, disp_c=d_c, disp_dq=d_c - 0.1, disp_u=d_c - 0.05)
+    tc1 = _tc1(tmp_path / "t.lbl", _contrast_scene(rng, (32, 40)))
+    out = tmp_path / "g.json"
+    with pytest.raises(KaguyaDemError, match=r"TC1 image \(32, 40\) is not the shape") as info:
+        dequant_gain_stage(**files, tc1_c=[tc1], table="T", gain=str(out))
+    assert str(info.value).startswith(tc1)
+    assert not out.exists()
+
+
 def test_malformed_modulation_is_named(tmp_path):
     from kaguyadem.errors import KaguyaDemError
 

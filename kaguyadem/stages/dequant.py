@@ -311,7 +311,10 @@ def dequant_gain_stage(
         if modulated:
             dn1 = pds.read_image(tc1s[i])[0]
             if dn1.shape != dc.shape:
-                raise KaguyaDemError(f"TC1 {dn1.shape} does not match the disparity {dc.shape}", c)
+                raise KaguyaDemError(
+                    f"TC1 image {dn1.shape} is not the shape of its disparity {c} {dc.shape}",
+                    tc1s[i],
+                )
             covs = covariate_planes(dn1)
         samples.append(sample_pixels(planes, dc - read_raster(u), covs, per_pair, seed=i))
     out: dict[str, Any] = {"table": table, **dict.fromkeys(WEIGHT_KEYS, 0.0), "gain": 1.0}
