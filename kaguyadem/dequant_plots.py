@@ -42,17 +42,12 @@ def family_weights(
     ``covariate``, the others at their centre; constant without ``modulation``."""
     z = np.asarray(z, np.float64)
     w = np.asarray(weights, np.float64)
-    out = {}
-    for name, idx in FAMILIES.items():
-        total = np.full(z.shape, float(w[list(idx)].sum()))
-        if modulation:
-            m = modulation
-            j = covariate
-            dz = standardise([z], [m["center"][j]], [m["lo"][j]], [m["hi"][j]])[0]
-            u = np.asarray(m["weights"][j], np.float64)
-            total = total + float(u[list(idx)].sum()) * dz
-        out[name] = total
-    return out
+    dz, u = np.zeros_like(z), np.zeros_like(w)
+    if modulation:
+        j, m = covariate, modulation
+        dz = standardise([z], [m["center"][j]], [m["lo"][j]], [m["hi"][j]])[0]
+        u = np.asarray(m["weights"][j], np.float64)
+    return {name: w[list(idx)].sum() + u[list(idx)].sum() * dz for name, idx in FAMILIES.items()}
 
 
 def plot_blend_weights(
