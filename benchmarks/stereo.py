@@ -53,6 +53,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from kaguyadem import stereo  # noqa: E402
+from kaguyadem.constants import TC_LOOK_ANGLE_DEG  # noqa: E402
 from kaguyadem.shift import fourier_shift_lines  # noqa: E402
 from kaguyadem.smoothing import nan_box  # noqa: E402
 
@@ -340,16 +341,19 @@ def window_table(windows: list[int], threads: int, size: int = 512) -> None:
     noise-induced error ``d - d_noise-free`` and of ``sigma_px``, and the share of that error
     within 2 sigma; ``SD(dc-du)``: the compression residual at SF008S_A (the quantity the
     correction removes). Smaller windows resolve more relief and see more of the compression
-    noise, at the price of more image noise.
+    noise, at the price of more image noise. ``worst e/sigma`` and ``worst e nf``: issue 15's
+    two per-band criteria, the largest over the |grad d| bands below 0.2 px/px of
+    RMS(d - truth) / RMS(sigma_px) (noise-limited: <= 1.5) and of the noise-free RMS(d - truth)
+    (model error: <= 0.03 px).
     """
     from kaguyadem import jpeg, synth
 
     print(f"matching window sweep, {size}^2, incidence 45, SF008S_A, {threads} threads")
     print(
         "| scene | window | valid | RMS e | RMS e noise-free | RMS noise | RMS sigma | <2 sigma "
-        "| SD(dc-du) |"
+        "| SD(dc-du) | worst e/sigma | worst e nf |"
     )
-    print("|" + "---|" * 9)
+    print("|" + "---|" * 11)
 
     def rms(a: np.ndarray) -> float:
         a = a[np.isfinite(a)].astype(np.float64)
@@ -361,6 +365,14 @@ def window_table(windows: list[int], threads: int, size: int = 512) -> None:
         c1, c2 = jpeg.compress(pair.tc1_dn, "SF008S_A"), jpeg.compress(pair.tc2_dn, "SF008S_A")
         truth = pair.disparity_px
         inner = _region(truth.shape, truth, int(math.ceil(pair.d0_px)) + 8)
+        gy, gx = np.gradient(truth.astype(np.float64))
+        grad = np.hypot(gy, gx)
+        bands = [
+            inner & (grad >= lo) & (grad < hi)
+            for lo, hi in zip(GRAD_BANDS[:-1], GRAD_BANDS[1:], strict=True)
+            if hi <= 0.2
+        ]
+        bands = [b for b in bands if b.sum() >= 100]
         for w in windows:
             mp = {"window": w, "threads": threads}
             res = stereo.match_pair(pair.tc1_dn, pair.tc2_dn, mp)
@@ -371,11 +383,14 @@ def window_table(windows: list[int], threads: int, size: int = 512) -> None:
             sig = res.sigma_px[inner]
             ok = np.isfinite(noise) & np.isfinite(sig)
             within = float(np.mean(np.abs(noise[ok]) < 2 * sig[ok])) if ok.any() else math.nan
+            both = np.isfinite(d) & np.isfinite(res.sigma_px)
+            ratio = max(rms((d - truth)[b & both]) / rms(res.sigma_px[b & both]) for b in bands)
+            worst_nf = max(rms((d0 - truth)[b]) for b in bands)
             print(
                 f"| {name} | {w} | {np.isfinite(d[inner]).mean():.3f} | "
                 f"{rms((d - truth)[inner]):.4f} | {rms((d0 - truth)[inner]):.4f} | "
                 f"{rms(noise):.4f} | {rms(sig):.4f} | {within:.3f} | "
-                f"{np.nanstd((dc - d)[inner]):.4f} |",
+                f"{np.nanstd((dc - d)[inner]):.4f} | {ratio:.2f} | {worst_nf:.4f} |",
                 flush=True,
             )
 
@@ -401,7 +416,7 @@ def _window_fit_error(truth: np.ndarray, window: int, degree: int) -> np.ndarray
 RESOLUTION_SCENES = (("mare", 1), ("mare", 2), ("highland", 1), ("highland", 2))
 
 
-def resolution_table(threads: int, size: int = 768) -> None:
+def resolution_table(threads: int, size: int = 768, windows: list[int] | None = None) -> None:
     """Where the noise-free error against the point truth comes from, per |grad d| band.
 
     Noise-free renders (``make_pair(seed, (size, size), target_mean_dn=200,
@@ -413,20 +428,35 @@ def resolution_table(threads: int, size: int = 768) -> None:
     matcher's window, the error of an ideal window matcher on uniform texture; ``box 3``:
     the same over 3 x 3 px, the relief a matcher of about pixel resolution would still miss.
     When ``rendered`` ~ ``warp``, the renderer is consistent to well below the matcher's
-    error, and what is left is the window's resolution on the terrain's relief.
+    error, and what is left is the window's resolution on the terrain's relief;
+    ``rendered - warp``: RMS of the difference of the two matches, the part of the error that
+    the fore and aft views' photometry adds; ``one radiance``: the matcher on the same scene
+    rendered with the Lunar-Lambert emission cosine held at the nominal 15 deg look's for both
+    views (one radiance field seen twice: the error a perfect photometric model would leave,
+    as ``tests/test_synth.py`` renders it). ``windows``: the matcher's window sizes (default:
+    the default window), one block of rows each.
     """
-    from kaguyadem import synth
+    from kaguyadem import render, synth
     from kaguyadem.shift import warp_lines
 
-    window = stereo.MatchParams().window
+    windows = windows or [stereo.MatchParams().window]
     print(
-        f"noise-free resolution, {size}^2, DN 200, incidence 45, window {window}, {threads} threads"
+        f"noise-free resolution, {size}^2, DN 200, incidence 45, windows "
+        f"{' '.join(map(str, windows))}, {threads} threads"
     )
     print(
-        f"| scene | |grad d| band | share | rendered | warp | box {window} | quad {window} | box 3 |"
+        "| scene | window | |grad d| band | share | rendered | warp | box w | quad w | box 3 "
+        "| rendered - warp | one radiance |"
     )
-    print("|" + "---|" * 8)
-    for scene, seed in RESOLUTION_SCENES:
+    print("|" + "---|" * 11)
+    lunar_lambert = render.lunar_lambert
+    nominal_mu = np.float32(math.cos(math.radians(TC_LOOK_ANGLE_DEG)))
+
+    def one_radiance(mu0: Any, mu: Any, phase: float) -> np.ndarray:
+        return lunar_lambert(mu0, np.full_like(np.asarray(mu), nominal_mu), phase)
+
+    cases = [(scene, seed, w) for w in windows for scene, seed in RESOLUTION_SCENES]
+    for scene, seed, window in cases:
         clean = synth.make_pair(
             seed,
             (size, size),
@@ -437,8 +467,22 @@ def resolution_table(threads: int, size: int = 768) -> None:
         )
         t = clean.disparity_px
         filled = np.where(np.isfinite(t), t, np.nanmedian(t))
-        d_render = stereo.match(clean.tc1_dn, clean.tc2_dn, threads=threads)
-        d_warp = stereo.match(clean.tc1_dn, warp_lines(clean.tc1_dn, filled), threads=threads)
+        mp = {"window": window, "threads": threads}
+        d_render = stereo.match(clean.tc1_dn, clean.tc2_dn, mp)
+        d_warp = stereo.match(clean.tc1_dn, warp_lines(clean.tc1_dn, filled), mp)
+        render.lunar_lambert = one_radiance
+        try:
+            one = synth.make_pair(
+                seed,
+                (size, size),
+                target_mean_dn=200.0,
+                incidence_deg=45.0,
+                scene_type=scene,
+                noise=False,
+            )
+        finally:
+            render.lunar_lambert = lunar_lambert
+        d_one = stereo.match(one.tc1_dn, one.tc2_dn, mp)
         floors = (
             _window_fit_error(t, window, 0),
             _window_fit_error(t, window, 2),
@@ -447,7 +491,7 @@ def resolution_table(threads: int, size: int = 768) -> None:
         gy, gx = np.gradient(t.astype(np.float64))
         grad = np.hypot(gy, gx)
         region = _region(t.shape, t, int(math.ceil(clean.d0_px)) + 8)
-        region &= np.isfinite(d_render) & np.isfinite(d_warp)
+        region &= np.isfinite(d_render) & np.isfinite(d_warp) & np.isfinite(d_one)
         bands = ((0.0, 0.02), (0.0, 0.05), (0.05, 0.1), (0.1, 0.2), (0.0, math.inf))
         for lo, hi in bands:
             m = region & (grad >= lo) & (grad < hi)
@@ -458,8 +502,9 @@ def resolution_table(threads: int, size: int = 768) -> None:
                 return float(np.sqrt(np.mean(a[m].astype(np.float64) ** 2)))
 
             cells = [rms(d_render - t), rms(d_warp - filled)] + [rms(f) for f in floors]
+            cells += [rms(d_render - d_warp), rms(d_one - t)]
             print(
-                f"| {scene} {seed} | {lo:g}-{hi:g} | {m.mean() / region.mean():.2f} | "
+                f"| {scene} {seed} | {window} | {lo:g}-{hi:g} | {m.mean() / region.mean():.2f} | "
                 + " | ".join(f"{c:.4f}" for c in cells)
                 + " |",
                 flush=True,
@@ -488,7 +533,8 @@ def main() -> None:
     parser.add_argument(
         "--resolution",
         action="store_true",
-        help="only the noise-free error budget against the point truth (resolution_table)",
+        help="only the noise-free error budget against the point truth (resolution_table; "
+        "with --windows, for each of those windows)",
     )
     args = parser.parse_args()
     REPEAT[0] = args.repeat
@@ -497,11 +543,11 @@ def main() -> None:
     if args.bands:
         band_table(args.threads)
         return
+    if args.resolution:
+        resolution_table(args.threads, windows=args.windows)
+        return
     if args.windows:
         window_table(args.windows, args.threads)
-        return
-    if args.resolution:
-        resolution_table(args.threads)
         return
     h, w = (1024, 1024) if args.quick else tuple(args.size)
     sh, sw = (512, 512) if args.quick else tuple(args.synth_size)
