@@ -116,9 +116,13 @@ def make_shifted_pair(
     Integer shifts (``fractional=False``; ``shift`` must then be an integer): ``left =
     I[:-s]``, ``right = I[s:]`` (negative ``s``: ``left = I[-s:]``, ``right = I[:s]``).
     ``fractional=True``: ``right = J[n:]`` with ``J(y) = I(y + f)`` Fourier-shifted by the
-    fraction ``f = shift - floor(shift)``, ``n = floor(shift)``; with ``round_dn`` the
-    shifted image is rounded to integer DN like a real product (adding independent
-    quantisation noise of 1/sqrt(12) DN to the right image).
+    fraction ``f = shift - floor(shift)``, ``n = floor(shift)``; with ``round_dn`` both views
+    are rounded to integer DN once, like two exposures of one continuous scene (each gets its
+    own quantisation noise of 1/sqrt(12) DN). Give ``image_dn`` unrounded then: shifting an
+    already rounded image and rounding it again quantises the right view twice, which snaps
+    its level edges back to the pixel grid and pulls the match toward the integer shift
+    (measured on a 512^2 synthetic mare TC1 at shift 97.3: -0.084 px at 10 DN, -0.003 px
+    with one rounding per view).
     """
     img = np.asarray(image_dn, dtype=np.float32)
     if img.ndim != 2:
@@ -136,13 +140,14 @@ def make_shifted_pair(
     if abs(n) + 1 >= h - 16:
         raise KaguyaDemError(f"shift {shift} does not fit an image of {h} lines")
     shifted = fourier_shift_lines(img, f) if f > 0 else img.copy()
-    if round_dn and f > 0:
-        shifted = np.round(shifted)
+    base = img
+    if round_dn:
+        shifted, base = np.round(shifted), np.round(img)
     m = h - abs(n) - 1
     if n >= 0:
-        return img[:m], shifted[n : n + m]
+        return base[:m], shifted[n : n + m]
     # negative shift: left[y] = I(y - n) ... use left = I[-n:], right = J[:m]
-    return img[-n : -n + m], shifted[:m]
+    return base[-n : -n + m], shifted[:m]
 
 
 def _stats(err: np.ndarray) -> tuple[float, float, float, float]:
@@ -167,8 +172,10 @@ def shift_experiment(
 ) -> Any:
     """Run the known-shift experiment on one image; returns a pandas DataFrame.
 
-    For each ``scale``: ``I = image_dn * scale`` (rounded to integer DN with ``round_dn``),
-    the pair of :func:`make_shifted_pair` (true disparity ``shift``), both halves
+    For each ``scale``: ``I = image_dn * scale`` (rounded to integer DN with ``round_dn``:
+    before the cut for integer shifts, so both halves are crops of one image; after the
+    Fourier shift for ``fractional``, once per view), the pair of :func:`make_shifted_pair`
+    (true disparity ``shift``), both halves
     compressed independently by :func:`kaguyadem.jpeg.compress` with ``table`` (``"all"``:
     every registry table, one row each; ``dn_per_count`` as ``compress`` takes it: the coder
     runs on raw counts of that many DN, the workflow's ``compression.dn_per_count``), both
@@ -198,7 +205,7 @@ def shift_experiment(
     for sc, tb in tqdm(jobs, desc=f"shift test {image_name}".strip(), disable=not progress):
         if sc not in cache:
             scaled = img * np.float32(sc)
-            if round_dn:
+            if round_dn and not fractional:
                 scaled = np.round(scaled)
             left, right = make_shifted_pair(scaled, shift, fractional=fractional, round_dn=round_dn)
             unc = st.match_pair(left, right, params).disparity_px

@@ -60,6 +60,33 @@ def test_fractional_shift_experiment(image: np.ndarray) -> None:
     assert abs(row["comp_mean"]) < 0.01 and row["comp_std"] < 0.03
 
 
+def test_fractional_pair_is_rounded_once_per_view() -> None:
+    # two exposures of one continuous scene: each view is rounded once; the shifted copy of
+    # an already rounded image would be quantised twice
+    img = _image((96, 64), seed=4) * np.float32(0.0137)  # ~20 DN, not integer
+    left, right = shift.make_shifted_pair(img, 7.3, fractional=True)
+    m = left.shape[0]
+    np.testing.assert_array_equal(left, np.round(img[:m]))
+    np.testing.assert_array_equal(right, np.round(shift.fourier_shift_lines(img, 0.3))[7 : 7 + m])
+
+
+def test_fractional_shift_is_not_pixel_locked_in_the_dark() -> None:
+    """At 10 DN a rendered TC1's levels are a few DN apart; rounding the shifted copy of the
+    rounded image snapped its level edges to the pixel grid and pulled the match toward the
+    integer shift (measured -0.082 px at shift 20.3); rounded once per view, -0.005 px."""
+    from kaguyadem import synth
+
+    pair = synth.make_pair(
+        1, (256, 256), target_mean_dn=200.0, incidence_deg=45.0, scene_type="mare"
+    )
+    row = shift.shift_experiment(
+        pair.tc1_dn, shift=20.3, scales=(0.05,), fractional=True, progress=False
+    ).iloc[0]
+    assert row["mean_dn"] == pytest.approx(10.0, rel=0.05)
+    assert abs(row["unc_mean"]) < 0.02
+    assert row["unc_std"] < 0.08  # both views' own quantisation noise (measured 0.059)
+
+
 def test_coder_on_raw_counts_quantizes_coarser(image: np.ndarray) -> None:
     # dn_per_count: the coder ran on counts of 4 DN (as onboard, on the 10-bit counts), so its
     # steps are 4x coarser in DN than on DN directly, and the disparity error grows
