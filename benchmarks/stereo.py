@@ -455,9 +455,8 @@ def resolution_table(threads: int, size: int = 768, windows: list[int] | None = 
     def one_radiance(mu0: Any, mu: Any, phase: float) -> np.ndarray:
         return lunar_lambert(mu0, np.full_like(np.asarray(mu), nominal_mu), phase)
 
-    cases = [(scene, seed, w) for w in windows for scene, seed in RESOLUTION_SCENES]
-    for scene, seed, window in cases:
-        clean = synth.make_pair(
+    def render_clean(scene: str, seed: int) -> Any:
+        return synth.make_pair(
             seed,
             (size, size),
             target_mean_dn=200.0,
@@ -465,6 +464,10 @@ def resolution_table(threads: int, size: int = 768, windows: list[int] | None = 
             scene_type=scene,
             noise=False,
         )
+
+    cases = [(scene, seed, w) for w in windows for scene, seed in RESOLUTION_SCENES]
+    for scene, seed, window in cases:
+        clean = render_clean(scene, seed)
         t = clean.disparity_px
         filled = np.where(np.isfinite(t), t, np.nanmedian(t))
         mp = {"window": window, "threads": threads}
@@ -472,14 +475,7 @@ def resolution_table(threads: int, size: int = 768, windows: list[int] | None = 
         d_warp = stereo.match(clean.tc1_dn, warp_lines(clean.tc1_dn, filled), mp)
         render.lunar_lambert = one_radiance
         try:
-            one = synth.make_pair(
-                seed,
-                (size, size),
-                target_mean_dn=200.0,
-                incidence_deg=45.0,
-                scene_type=scene,
-                noise=False,
-            )
+            one = render_clean(scene, seed)
         finally:
             render.lunar_lambert = lunar_lambert
         d_one = stereo.match(one.tc1_dn, one.tc2_dn, mp)
