@@ -333,8 +333,10 @@ WINDOW_SCENES = (
 )
 
 
-def window_table(windows: list[int], threads: int, size: int = 512) -> None:
-    """The matching window's trade-off, per rendered scene and window size (px).
+def window_table(
+    windows: list[int], threads: int, size: int = 512, presmooth: list[float] | None = None
+) -> None:
+    """The matching window's trade-off, per rendered scene, window size (px) and pre-smoothing.
 
     Columns: valid share of the inner region; RMS(d - truth) with noise and without (the
     noise-free error is the model + resolution error: relief inside the window); RMS of the
@@ -344,16 +346,20 @@ def window_table(windows: list[int], threads: int, size: int = 512) -> None:
     noise, at the price of more image noise. ``worst e/sigma`` and ``worst e nf``: issue 15's
     two per-band criteria, the largest over the |grad d| bands below 0.2 px/px of
     RMS(d - truth) / RMS(sigma_px) (noise-limited: <= 1.5) and of the noise-free RMS(d - truth)
-    (model error: <= 0.03 px).
+    (model error: <= 0.03 px). ``presmooth``: the matcher's ``presmooth_sigma`` values (px;
+    default 0, the matcher's default), a row each: smoothing both images trades the
+    compression residual (high-frequency) against resolution.
     """
     from kaguyadem import jpeg, synth
 
+    presmooth = presmooth or [0.0]
+
     print(f"matching window sweep, {size}^2, incidence 45, SF008S_A, {threads} threads")
     print(
-        "| scene | window | valid | RMS e | RMS e noise-free | RMS noise | RMS sigma | <2 sigma "
-        "| SD(dc-du) | worst e/sigma | worst e nf |"
+        "| scene | window | presmooth | valid | RMS e | RMS e noise-free | RMS noise | RMS sigma "
+        "| <2 sigma | SD(dc-du) | worst e/sigma | worst e nf |"
     )
-    print("|" + "---|" * 11)
+    print("|" + "---|" * 12)
 
     def rms(a: np.ndarray) -> float:
         a = a[np.isfinite(a)].astype(np.float64)
@@ -373,8 +379,8 @@ def window_table(windows: list[int], threads: int, size: int = 512) -> None:
             if hi <= 0.2
         ]
         bands = [b for b in bands if b.sum() >= 100]
-        for w in windows:
-            mp = {"window": w, "threads": threads}
+        for w, ps in [(w, ps) for w in windows for ps in presmooth]:
+            mp = {"window": w, "presmooth_sigma": ps, "threads": threads}
             res = stereo.match_pair(pair.tc1_dn, pair.tc2_dn, mp)
             d0 = stereo.match(clean.tc1_dn, clean.tc2_dn, mp)
             dc = stereo.match(c1, c2, mp)
@@ -387,7 +393,7 @@ def window_table(windows: list[int], threads: int, size: int = 512) -> None:
             ratio = max(rms((d - truth)[b & both]) / rms(res.sigma_px[b & both]) for b in bands)
             worst_nf = max(rms((d0 - truth)[b]) for b in bands)
             print(
-                f"| {name} | {w} | {np.isfinite(d[inner]).mean():.3f} | "
+                f"| {name} | {w} | {ps:g} | {np.isfinite(d[inner]).mean():.3f} | "
                 f"{rms((d - truth)[inner]):.4f} | {rms((d0 - truth)[inner]):.4f} | "
                 f"{rms(noise):.4f} | {rms(sig):.4f} | {within:.3f} | "
                 f"{np.nanstd((dc - d)[inner]):.4f} | {ratio:.2f} | {worst_nf:.4f} |",
@@ -527,6 +533,13 @@ def main() -> None:
         help="only the matching-window sweep (window_table) over these window sizes",
     )
     parser.add_argument(
+        "--presmooth",
+        type=float,
+        nargs="+",
+        metavar="SIGMA",
+        help="with --windows: also sweep the matcher's presmooth_sigma over these values (px)",
+    )
+    parser.add_argument(
         "--resolution",
         action="store_true",
         help="only the noise-free error budget against the point truth (resolution_table; "
@@ -543,7 +556,7 @@ def main() -> None:
         resolution_table(args.threads, windows=args.windows)
         return
     if args.windows:
-        window_table(args.windows, args.threads)
+        window_table(args.windows, args.threads, presmooth=args.presmooth)
         return
     h, w = (1024, 1024) if args.quick else tuple(args.size)
     sh, sw = (512, 512) if args.quick else tuple(args.synth_size)
