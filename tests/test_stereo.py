@@ -355,6 +355,21 @@ def test_sigma_is_calibrated_on_noisy_slopes() -> None:
             assert 0.9 < within < 0.98  # measured 0.935-0.951 (DN 1200), 0.944-0.949 (DN 200)
 
 
+@pytest.mark.parametrize("presmooth_sigma", [0.5, 1.0])
+def test_sigma_is_calibrated_with_presmoothing(presmooth_sigma: float) -> None:
+    # smoothing both images correlates their noise within the window; sigma_px counts it
+    # (without: error / sigma 1.17-2.58 and 52-88 % within 2 sigma at 0.5-1.0 px)
+    for mean_dn, contrast in ((1200.0, 1.0), (200.0, 0.3)):
+        left, right, truth = _slanted_pair(
+            (320, 320), amp_px=8.0, period_px=300.0, mean_dn=mean_dn, contrast=contrast
+        )
+        res = st.match_pair(left, right, estimate_offset=False, presmooth_sigma=presmooth_sigma)
+        for valid, rms, rms_sigma, within in _band_stats(res, truth, BANDS):
+            assert valid > 0.95
+            assert 0.7 * rms_sigma < rms < 1.25 * rms_sigma  # measured 0.82-1.09
+            assert 0.9 < within < 0.98  # measured 0.929-0.968
+
+
 def test_dark_faint_pixels_are_kept() -> None:
     # DN 200 and a faint texture (window SNR ~1, as dark mare): kept, with a larger sigma
     left, right, truth = _slanted_pair(

@@ -66,10 +66,9 @@ class MatchParams:
             is below min_cross_track_px / 4 (e.g. synthetic shifted pairs). 0 = keep it.
         max_cross_track_px: a larger estimated cross-track offset raises PairError.
         presmooth_sigma: Gaussian pre-smoothing (px) of both images before refinement
-            (0 = none). ``sigma_px`` takes the image noise as white, so with smoothing it
-            under-predicts the noise-induced error (dark mare, 9 px: 96 % of the errors
-            within 2 sigma at 0, 92 % at 0.5, 83 % at 0.7; ``benchmarks/stereo.py --windows 9
-            --presmooth 0 0.5 0.7``).
+            (0 = none). It shrinks the compression residual but not the error against the
+            truth (``benchmarks/stereo.py --windows 9 --presmooth 0 0.5 0.7``); ``sigma_px``
+            counts the noise correlation it adds within the window.
         spline_order: B-spline order (3 or 5) of the right image's interpolation (5: about
             3x less sub-pixel bias on rough texture, ~15% slower).
         tile_lines, tile_samples: size of the refinement's processing tiles (cache-sized).

@@ -13,7 +13,9 @@ the noise in ``L`` and ``sum_w(G_true^2) = sum_w(G^2) / rho_g`` the gradient ene
 without the noise that ``G`` carries: ``rho_g = var(G) / (var(G) - n h_g)`` with the left
 noise variance ``n`` (a signal-dependent model ``var0 + var_per_dn * DN`` fitted on the
 image, or the residual when that is smaller) and ``h_g`` the white-noise gain of the
-gradient filter; the variances for ``rho`` are averaged over boxes three windows wide. On
+gradient filter; the variances for ``rho`` are averaged over boxes three windows wide. With
+``presmooth_sigma`` the noise is correlated within the window, and ``sigma^2`` is multiplied
+by ``f(G (rho * G)) / f(G^2)`` (``rho`` the noise autocorrelation of the smoothing). On
 consistent slanted pairs the RMS error (against the truth averaged over the window) is
 0.92-1.06 x the RMS sigma from window SNR ~1 to bright, and 94-95 % of the errors are within
 2 sigma (``tests/test_stereo.py``, 9-px window).
@@ -22,7 +24,7 @@ consistent slanted pairs the RMS error (against the truth averaged over the wind
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -131,6 +133,24 @@ class _Refiner:
         else:
             sig = p.window / 5.0
             self.n_eff = 4.0 * math.pi * sig * sig
+
+    def _correlated_noise_factor(
+        self, G: np.ndarray, f: Callable[[np.ndarray], np.ndarray]
+    ) -> np.ndarray:
+        """Variance factor of the shift estimate for pre-smoothed (spatially correlated) noise.
+
+        The precision formula takes the window's noise as white: ``var(sum_w G n) = var(n)
+        sum_w G^2``. Smoothing with ``h`` correlates the noise with ``rho = (h * h) / sum h^2``,
+        so that ``var(sum_w G n) = var(n) sum_w G (rho * G)``; the factor is
+        ``f(G (rho * G)) / f(G^2)`` (1 for white noise). ``h * h`` of a Gaussian of sigma s is
+        the Gaussian of sigma ``s sqrt(2)``.
+        """
+        s2 = self.p.presmooth_sigma * math.sqrt(2.0)
+        g_rho = cv2.GaussianBlur(G, (0, 0), s2, borderType=cv2.BORDER_REFLECT_101)
+        g_rho *= np.float32(1.0 / self.h_l2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            factor = f(G * g_rho) / f(G * G)
+        return np.maximum(factor, np.float32(0.0))
 
     def _filt(self, a: np.ndarray) -> np.ndarray:
         k = self.p.window
@@ -302,6 +322,8 @@ class _Refiner:
                     zncc = cov / np.sqrt(np.maximum(vLL * var_q, 1e-20))
                     sigma = np.sqrt(res_var * np.maximum(sysm.s22, 0) / self.n_eff)
                     sigma *= np.sqrt(rho_g) / np.abs(a_f)
+                if p.presmooth_sigma > 0:
+                    sigma *= np.sqrt(self._correlated_noise_factor(G, f))
                 rok = cv2.remap(
                     self.rvalid_taps[r0 + half : r0 + half + ph, xs:xe], mx, jq, cv2.INTER_NEAREST
                 )
