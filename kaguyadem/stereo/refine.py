@@ -135,21 +135,22 @@ class _Refiner:
             self.n_eff = 4.0 * math.pi * sig * sig
 
     def _correlated_noise_factor(
-        self, G: np.ndarray, f: Callable[[np.ndarray], np.ndarray]
+        self, G: np.ndarray, f: Callable[[np.ndarray], np.ndarray], mean_g2: np.ndarray
     ) -> np.ndarray:
         """Variance factor of the shift estimate for pre-smoothed (spatially correlated) noise.
 
         The precision formula takes the window's noise as white: ``var(sum_w G n) = var(n)
         sum_w G^2``. Smoothing with ``h`` correlates the noise with ``rho = (h * h) / sum h^2``,
         so that ``var(sum_w G n) = var(n) sum_w G (rho * G)``; the factor is
-        ``f(G (rho * G)) / f(G^2)`` (1 for white noise). ``h * h`` of a Gaussian of sigma s is
-        the Gaussian of sigma ``s sqrt(2)``.
+        ``f(G (rho * G)) / f(G^2)`` (1 for white noise; ``mean_g2`` is ``f(G^2)``, which the
+        window system already holds). ``h * h`` of a Gaussian of sigma s is the Gaussian of
+        sigma ``s sqrt(2)``.
         """
         s2 = self.p.presmooth_sigma * math.sqrt(2.0)
         g_rho = cv2.GaussianBlur(G, (0, 0), s2, borderType=cv2.BORDER_REFLECT_101)
         g_rho *= np.float32(1.0 / self.h_l2)
         with np.errstate(invalid="ignore", divide="ignore"):
-            factor = f(G * g_rho) / f(G * G)
+            factor = f(G * g_rho) / mean_g2
         return np.maximum(factor, np.float32(0.0))
 
     def _filt(self, a: np.ndarray) -> np.ndarray:
@@ -323,7 +324,7 @@ class _Refiner:
                     sigma = np.sqrt(res_var * np.maximum(sysm.s22, 0) / self.n_eff)
                     sigma *= np.sqrt(rho_g) / np.abs(a_f)
                 if p.presmooth_sigma > 0:
-                    sigma *= np.sqrt(self._correlated_noise_factor(G, f))
+                    sigma *= np.sqrt(self._correlated_noise_factor(G, f, vGG + mG * mG))
                 rok = cv2.remap(
                     self.rvalid_taps[r0 + half : r0 + half + ph, xs:xe], mx, jq, cv2.INTER_NEAREST
                 )
