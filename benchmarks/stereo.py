@@ -3,7 +3,8 @@
 Run as ``.venv/bin/python benchmarks/stereo.py [--size H W] [--quick] [--threads N]``;
 ``--bands`` prints only the per-|grad d| and per-DN table of :func:`band_table` (rendered
 dark and bright mare and highland, with and without noise); ``--windows W ...`` only the
-matching-window trade-off of :func:`window_table`; ``--resolution`` only the noise-free error
+matching-window trade-off of :func:`window_table` (with ``--adaptive GAMMA ...``: against a
+per-pixel window choice, :func:`adaptive_table`); ``--resolution`` only the noise-free error
 budget against the point truth of :func:`resolution_table`.
 Prints ONE table: per test case and method the error SD, RMS, median and 99th percentile of
 |error|, the invalid share, wall seconds and Mpix/s. Cases (all in one run):
@@ -333,6 +334,34 @@ WINDOW_SCENES = (
 )
 
 
+def _rms(a: np.ndarray) -> float:
+    """RMS of the finite entries of ``a`` (NaN when there are none)."""
+    a = a[np.isfinite(a)].astype(np.float64)
+    return float(np.sqrt(np.mean(a**2))) if a.size else math.nan
+
+
+def _window_scene(
+    seed: int, kw: dict[str, Any], size: int
+) -> tuple[Any, Any, np.ndarray, list[np.ndarray]]:
+    """A scene of :data:`WINDOW_SCENES`: the pair with sensor noise, the same pair noise-free,
+    the inner region (clear of the edges and of the line offset) and its |grad d| bands below
+    0.2 px/px with at least 100 pixels (issue 15's per-band criteria)."""
+    from kaguyadem import synth
+
+    pair = synth.make_pair(seed, (size, size), incidence_deg=45.0, **kw)
+    clean = synth.make_pair(seed, (size, size), incidence_deg=45.0, noise=False, **kw)
+    truth = pair.disparity_px
+    inner = _region(truth.shape, truth, int(math.ceil(pair.d0_px)) + 8)
+    gy, gx = np.gradient(truth.astype(np.float64))
+    grad = np.hypot(gy, gx)
+    bands = [
+        inner & (grad >= lo) & (grad < hi)
+        for lo, hi in zip(GRAD_BANDS[:-1], GRAD_BANDS[1:], strict=True)
+        if hi <= 0.2
+    ]
+    return pair, clean, inner, [b for b in bands if b.sum() >= 100]
+
+
 def window_table(
     windows: list[int], threads: int, size: int = 512, presmooth: list[float] | None = None
 ) -> None:
@@ -350,7 +379,7 @@ def window_table(
     default 0, the matcher's default), a row each: smoothing both images trades the
     compression residual (high-frequency) against resolution.
     """
-    from kaguyadem import jpeg, synth
+    from kaguyadem import jpeg
 
     presmooth = presmooth or [0.0]
 
@@ -361,24 +390,11 @@ def window_table(
     )
     print("|" + "---|" * 12)
 
-    def rms(a: np.ndarray) -> float:
-        a = a[np.isfinite(a)].astype(np.float64)
-        return float(np.sqrt(np.mean(a**2))) if a.size else math.nan
-
+    rms = _rms
     for name, seed, kw in WINDOW_SCENES:
-        pair = synth.make_pair(seed, (size, size), incidence_deg=45.0, **kw)
-        clean = synth.make_pair(seed, (size, size), incidence_deg=45.0, noise=False, **kw)
+        pair, clean, inner, bands = _window_scene(seed, kw, size)
         c1, c2 = jpeg.compress(pair.tc1_dn, "SF008S_A"), jpeg.compress(pair.tc2_dn, "SF008S_A")
         truth = pair.disparity_px
-        inner = _region(truth.shape, truth, int(math.ceil(pair.d0_px)) + 8)
-        gy, gx = np.gradient(truth.astype(np.float64))
-        grad = np.hypot(gy, gx)
-        bands = [
-            inner & (grad >= lo) & (grad < hi)
-            for lo, hi in zip(GRAD_BANDS[:-1], GRAD_BANDS[1:], strict=True)
-            if hi <= 0.2
-        ]
-        bands = [b for b in bands if b.sum() >= 100]
         for w, ps in [(w, ps) for w in windows for ps in presmooth]:
             mp = {"window": w, "presmooth_sigma": ps, "threads": threads}
             res = stereo.match_pair(pair.tc1_dn, pair.tc2_dn, mp)
@@ -397,6 +413,86 @@ def window_table(
                 f"{rms((d - truth)[inner]):.4f} | {rms((d0 - truth)[inner]):.4f} | "
                 f"{rms(noise):.4f} | {rms(sig):.4f} | {within:.3f} | "
                 f"{np.nanstd((dc - d)[inner]):.4f} | {ratio:.2f} | {worst_nf:.4f} |",
+                flush=True,
+            )
+
+
+def ici_select(
+    disparities: list[np.ndarray], sigmas: list[np.ndarray], gamma: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-pixel window choice by the intersection of confidence intervals (ICI) rule.
+
+    ``disparities`` / ``sigmas``: the matches of one pair with windows of increasing size and
+    their ``sigma_px``. At each pixel the largest window is kept whose interval
+    ``d_k +- gamma sigma_k`` still intersects the intervals of every smaller window (the
+    Goldenshluger-Nemirovski / Katkovnik rule of adaptive smoothing: grow the window while its
+    bias stays below its noise). Returns the chosen disparity, its sigma and the chosen index
+    (-1 where the smallest window is invalid).
+    """
+    shape = disparities[0].shape
+    lo, hi = np.full(shape, -np.inf), np.full(shape, np.inf)
+    alive = np.ones(shape, bool)
+    chosen = np.full(shape, -1, np.int16)
+    for k, (d, s) in enumerate(zip(disparities, sigmas, strict=True)):
+        ok = np.isfinite(d) & np.isfinite(s)
+        new_lo = np.maximum(lo, np.where(ok, d - gamma * s, -np.inf))
+        new_hi = np.minimum(hi, np.where(ok, d + gamma * s, np.inf))
+        alive &= ok & (new_lo <= new_hi)
+        chosen[alive] = k
+        lo, hi = np.where(alive, new_lo, lo), np.where(alive, new_hi, hi)
+    pick = np.maximum(chosen, 0)[None]
+    d_out = np.take_along_axis(np.stack(disparities), pick, 0)[0]
+    s_out = np.take_along_axis(np.stack(sigmas), pick, 0)[0]
+    bad = chosen < 0
+    return np.where(bad, np.nan, d_out), np.where(bad, np.nan, s_out), chosen
+
+
+def adaptive_table(windows: list[int], gammas: list[float], threads: int, size: int = 512) -> None:
+    """Fixed windows against a per-pixel adaptive window (:func:`ici_select`), on the scenes of
+    :func:`window_table` (512^2, incidence 45, with sensor noise and noise-free).
+
+    Columns as there: valid share, RMS(d - truth), RMS sigma_px, the worst |grad d| band's
+    RMS(d - truth) / RMS(sigma_px) (issue 15 asks <= 1.5) and its worst noise-free RMS (asks
+    <= 0.03 px); ``mean window``: the mean chosen window size. The ICI rule applies the same
+    ``gamma`` to the noise-free matches (with their own, smaller, sigma_px).
+    """
+    windows = sorted(windows)
+    print(
+        f"adaptive window (ICI over windows {' '.join(map(str, windows))}), {size}^2, "
+        f"incidence 45, {threads} threads"
+    )
+    print(
+        "| scene | window | valid | RMS e | RMS sigma | worst e/sigma | worst e nf | mean window |"
+    )
+    print("|" + "---|" * 8)
+    for name, seed, kw in WINDOW_SCENES:
+        pair, clean, inner, bands = _window_scene(seed, kw, size)
+        truth = pair.disparity_px
+        noisy, free = [], []
+        for w in windows:
+            mp = {"window": w, "threads": threads}
+            noisy.append(stereo.match_pair(pair.tc1_dn, pair.tc2_dn, mp))
+            free.append(stereo.match_pair(clean.tc1_dn, clean.tc2_dn, mp))
+
+        rows = [
+            (str(w), r.disparity_px, r.sigma_px, r0.disparity_px, float(w))
+            for w, r, r0 in zip(windows, noisy, free, strict=True)
+        ]
+        for g in gammas:
+            d, s, k = ici_select([r.disparity_px for r in noisy], [r.sigma_px for r in noisy], g)
+            d0, _, _ = ici_select([r.disparity_px for r in free], [r.sigma_px for r in free], g)
+            sizes = np.asarray(windows, np.float64)[k[inner & (k >= 0)]]
+            rows.append(
+                (f"ICI gamma {g:g}", d, s, d0, float(sizes.mean()) if sizes.size else math.nan)
+            )
+        for label, d, s, d0, mean_w in rows:
+            both = np.isfinite(d) & np.isfinite(s)
+            ratio = max(_rms((d - truth)[b & both]) / _rms(s[b & both]) for b in bands)
+            worst_nf = max(_rms((d0 - truth)[b]) for b in bands)
+            print(
+                f"| {name} | {label} | {np.isfinite(d[inner]).mean():.3f} | "
+                f"{_rms((d - truth)[inner]):.4f} | {_rms(s[inner]):.4f} | {ratio:.2f} | "
+                f"{worst_nf:.4f} | {mean_w:.1f} |",
                 flush=True,
             )
 
@@ -540,6 +636,14 @@ def main() -> None:
         help="with --windows: also sweep the matcher's presmooth_sigma over these values (px)",
     )
     parser.add_argument(
+        "--adaptive",
+        type=float,
+        nargs="+",
+        metavar="GAMMA",
+        help="with --windows: fixed windows against the per-pixel ICI window choice "
+        "(adaptive_table) for these interval widths gamma",
+    )
+    parser.add_argument(
         "--resolution",
         action="store_true",
         help="only the noise-free error budget against the point truth (resolution_table; "
@@ -554,6 +658,11 @@ def main() -> None:
         return
     if args.resolution:
         resolution_table(args.threads, windows=args.windows)
+        return
+    if (args.presmooth or args.adaptive) and not args.windows:
+        parser.error("--presmooth and --adaptive need --windows")
+    if args.adaptive:
+        adaptive_table(args.windows, args.adaptive, args.threads)
         return
     if args.windows:
         window_table(args.windows, args.threads, presmooth=args.presmooth)
