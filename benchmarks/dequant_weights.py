@@ -21,8 +21,12 @@ of the pixel (compressed TC1, Gaussian sigma 16 px; dark: < 388 DN, as the evalu
 * ``ridge +extras``: the 6 planes, texture- and sigma-weighted copies, ``d_c``'s high-pass
   and 16 grid-phase indicators (TC1 ``y mod 8``, TC2 ``(y - d_c) mod 8``), ridge-regularised:
   what a local linear model of the physics planes adds;
-* ``6 planes fitted on test``, ``6 planes modulated fitted on test`` and ``ridge +extras
-  fitted on test``: the same, with the weights
+* ``ridge +extras +neighbours``: those and the spatial context of the first plane (shifted
+  by 1-6 px along and across the line, box means over 5, 9 and 17 px, ``N_NEIGHBOURS``
+  columns): a linear convolutional model of the residual, fitted in closed form, i.e. a
+  learned model that converges within any budget;
+* ``6 planes fitted on test``, ``6 planes modulated fitted on test``, ``ridge +extras
+  fitted on test`` and ``ridge +extras +neighbours fitted on test``: the same, with the weights
   fitted on the test pairs themselves (in sample). Not a method: the most any weighting of
   these planes could reach there, so the gap to the rows above is what a better fit (more
   training pairs, a trained model of the same inputs) could still win.
@@ -42,6 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+from scipy.ndimage import uniform_filter  # noqa: E402
 
 from kaguyadem import pds  # noqa: E402
 from kaguyadem.dequant_covariates import (  # noqa: E402
@@ -56,6 +61,9 @@ from kaguyadem.stages.dequant import predictor_planes_of_files  # noqa: E402
 
 BORDER_PX = 16
 DARK_DN = 388.0
+NEIGHBOUR_SHIFTS_PX = (1, 2, 3, 4, 6)
+NEIGHBOUR_BOXES_PX = (5, 9, 17)
+N_NEIGHBOURS = 4 * len(NEIGHBOUR_SHIFTS_PX) + len(NEIGHBOUR_BOXES_PX)
 
 
 def scene_planes(
@@ -78,6 +86,12 @@ def scene_planes(
     extras = [planes[0] * tex, planes[1] * tex, planes[0] * rel_sigma, planes[1] * rel_sigma]
     extras.append(d_c - nan_gaussian(d_c, 4.0))
     extras += [(ph == k).astype(np.float32) for ph in (ph1, ph2) for k in range(8)]
+    # spatial context (the last N_NEIGHBOURS columns): the blend's first plane at +-1..6 px
+    # along and across the line, and its box means over 5, 9 and 17 px
+    p0 = np.nan_to_num(planes[0])
+    for shift in NEIGHBOUR_SHIFTS_PX:
+        extras += [np.roll(p0, sgn * shift, axis) for axis in (0, 1) for sgn in (1, -1)]
+    extras += [uniform_filter(p0, size) for size in NEIGHBOUR_BOXES_PX]
     x = np.stack(planes + extras, axis=-1)
     z = np.stack(covariate_planes(dn), axis=-1)
     t = d_c - d_u
@@ -117,10 +131,12 @@ def main() -> None:
         "6 planes": [0, 1, 2, 3, 4, 5],
         "6 planes per band": [0, 1, 2, 3, 4, 5],
         "6 planes modulated": "modulated",
-        "ridge +extras": None,
+        "ridge +extras": "extras",
+        "ridge +extras +neighbours": None,
         "6 planes fitted on test": [0, 1, 2, 3, 4, 5],
         "6 planes modulated fitted on test": "modulated",
-        "ridge +extras fitted on test": None,
+        "ridge +extras fitted on test": "extras",
+        "ridge +extras +neighbours fitted on test": None,
     }
     scored: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {v: [] for v in variants}
     for table in tables:
@@ -136,7 +152,10 @@ def main() -> None:
                 w = _fit(xmt, tt) if fit_on_test else _fit(xm, t)
                 scored[name].append((tt, xmt @ w, lmt))
                 continue
-            cols = cols if cols is not None else list(range(x.shape[1]))
+            if cols == "extras":
+                cols = list(range(x.shape[1] - N_NEIGHBOURS))
+            elif cols is None:
+                cols = list(range(x.shape[1]))
             if name.endswith("per band"):
                 pred = np.zeros_like(tt)
                 for dark in (True, False):
