@@ -390,7 +390,6 @@ def window_table(
     )
     print("|" + "---|" * 12)
 
-    rms = _rms
     for name, seed, kw in WINDOW_SCENES:
         pair, clean, inner, bands = _window_scene(seed, kw, size)
         c1, c2 = jpeg.compress(pair.tc1_dn, "SF008S_A"), jpeg.compress(pair.tc2_dn, "SF008S_A")
@@ -406,12 +405,12 @@ def window_table(
             ok = np.isfinite(noise) & np.isfinite(sig)
             within = float(np.mean(np.abs(noise[ok]) < 2 * sig[ok])) if ok.any() else math.nan
             both = np.isfinite(d) & np.isfinite(res.sigma_px)
-            ratio = max(rms((d - truth)[b & both]) / rms(res.sigma_px[b & both]) for b in bands)
-            worst_nf = max(rms((d0 - truth)[b]) for b in bands)
+            ratio = max(_rms((d - truth)[b & both]) / _rms(res.sigma_px[b & both]) for b in bands)
+            worst_nf = max(_rms((d0 - truth)[b]) for b in bands)
             print(
                 f"| {name} | {w} | {ps:g} | {np.isfinite(d[inner]).mean():.3f} | "
-                f"{rms((d - truth)[inner]):.4f} | {rms((d0 - truth)[inner]):.4f} | "
-                f"{rms(noise):.4f} | {rms(sig):.4f} | {within:.3f} | "
+                f"{_rms((d - truth)[inner]):.4f} | {_rms((d0 - truth)[inner]):.4f} | "
+                f"{_rms(noise):.4f} | {_rms(sig):.4f} | {within:.3f} | "
                 f"{np.nanstd((dc - d)[inner]):.4f} | {ratio:.2f} | {worst_nf:.4f} |",
                 flush=True,
             )
