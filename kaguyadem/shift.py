@@ -121,8 +121,9 @@ def make_shifted_pair(
     own quantisation noise of 1/sqrt(12) DN). Give ``image_dn`` unrounded then: shifting an
     already rounded image and rounding it again quantises the right view twice, which snaps
     its level edges back to the pixel grid and pulls the match toward the integer shift
-    (measured on a 512^2 synthetic mare TC1 at shift 97.3: -0.084 px at 10 DN, -0.003 px
-    with one rounding per view).
+    (measured on the TC1 of ``synth.make_pair(seed, (512, 512), target_mean_dn=200,
+    incidence_deg=45, scene_type="mare")`` scaled to 10 DN, shift 97.3: mean error -0.084 /
+    -0.130 px for seeds 1 / 2, -0.002 / -0.012 px with one rounding per view).
     """
     img = np.asarray(image_dn, dtype=np.float32)
     if img.ndim != 2:
