@@ -602,3 +602,23 @@ def test_sensor_gain_keyword_sets_the_noise_at_the_same_dn():
         assert abs(float(dn.mean()) - 200.0) < 0.5
         sd.append(float(dn.std()))
     assert 1.8 < sd[0] / sd[1] < 2.3
+
+
+def test_pair_from_params_regenerates_the_pair_and_its_noise_free_scene():
+    from kaguyadem.dequant_sample import sensor_noise_var
+
+    p = synth.make_pair(5, (64, 64), target_mean_dn=200.0, incidence_deg=45.0)
+    again = synth.pair_from_params(json.loads(json.dumps(p.params)))  # as scene.json holds it
+    for a, b in ((p.tc1_dn, again.tc1_dn), (p.tc2_dn, again.tc2_dn)):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(p.disparity_px, again.disparity_px)
+    clean = synth.pair_from_params(p.params, noise=False)
+    np.testing.assert_array_equal(p.disparity_px, clean.disparity_px)  # same terrain, same views
+    a, b = sensor_noise_var(
+        p.params["dn_per_count"], p.params["gain_e_per_count"], p.params["read_noise_e"]
+    )
+    noise = p.tc1_dn - clean.tc1_dn
+    assert abs(float(noise.mean())) < 0.5
+    assert float(noise.std()) == pytest.approx(np.sqrt(a * float(clean.tc1_dn.mean()) + b), rel=0.1)
+    with pytest.raises(KaguyaDemError, match="seed"):
+        synth.pair_from_params({"shape": [64, 64]})
