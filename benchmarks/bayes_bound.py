@@ -1,0 +1,388 @@
+"""The most any correction could cut on a finished synthetic run's test pairs: a Bayes bound.
+
+A correction ``r_hat`` predicts the residual ``r = d_c - d_u`` from the compressed pair. The
+best any method can do, in mean square, is ``d_c - E[d_u | compressed pair]``. On a synthetic
+run the scene is known, so this benchmark computes the predictor of a method that knows
+*more* than the compressed pair, namely also the noise-free scene ``s``:
+``d_c - E[d_u | compressed pair, s]``. Conditioning on more information cannot raise the
+mean square error, so no correction (``dequant``, a trained model, anything yet to be
+written) can cut the error SD by more than this one does. Up to Monte Carlo noise and the
+Gaussian approximation of the sensor noise, that makes it an upper bound.
+
+What is left unknown is the sensor noise ``n`` of each view (``d_u`` is the match of
+``s + n``). Given ``s``, the compression tells it only through the bins: every DCT
+coefficient of ``s + n`` lay in the quantization bin of its observed level. The noise is
+white, so its coefficients are independent ``N(0, sigma^2)``, with ``sigma^2 = a * DN + b``
+from the synthetic sensor (:func:`kaguyadem.dequant_sample.sensor_noise_var`, ``DN`` the
+block's noise-free mean). The posterior therefore draws each coefficient's noise from that
+Gaussian truncated to ``bin - s`` (:func:`scene_known_draw`). ``--draws K`` such pairs are
+matched with the run's own matcher settings, and their mean is ``E[d_u | ., s]``.
+
+A second column bounds the ``dequant`` family itself: Monte Carlo with the best prior that
+treats coefficients independently. That prior is the image's own *true* distribution of each
+frequency's coefficient given its level, i.e. the uncompressed coefficients grouped by
+(frequency, level) (:func:`true_prior_pair`, antithetic like
+:func:`kaguyadem.dequant_sample.posterior_pair`). No prior fitted per table or per image can
+know more about one coefficient than that.
+
+For each (test pair, table) of the run's dark test pairs (mean DN < 388; ``--all`` for every
+test pair), on the pixels where ``d_u``, ``d_c``, the run's ``dequant`` correction and both
+bounds are valid (16-px border off), it prints:
+
+* ``sd_res_px``: SD of ``r``;
+* ``dequant_r`` / ``dequant_cut_pct``: the run's ``dequant`` correction as the workflow
+  applies it (``results/predictions/dequant/scenes``);
+* ``dequant_mc_r``: the run's Monte Carlo predictor alone (``d_c - d_dq``, the Laplacian
+  prior with the sensor's noise in the zero bins), the plane the next column bounds;
+* ``true_prior_r`` / ``true_prior_cut_pct``: the independent-coefficient bound;
+* ``bound_r`` / ``bound_cut_pct``: the scene-known predictor, as drawn;
+* ``bound_r_mc`` / ``bound_cut_mc_pct``: the same, corrected for its Monte Carlo noise
+  (estimated from two halves of the draws; the cut is then that of the best scaled
+  predictor, ``1 - sqrt(1 - r^2)``).
+
+A row with table ``all`` pools a pair's tables, the last one every (pair, table). Each pair
+is regenerated from its ``scene.json`` (:func:`kaguyadem.synth.pair_from_params`), and the
+run's inputs are checked to be the regenerated products and their recompression. A run
+compressed on raw counts (``compression.dn_per_count``) is refused. Run (demo: 52 s on 2
+cores; reproduce run: about 3 min)::
+
+    .venv/bin/python benchmarks/bayes_bound.py --results results
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+import zlib
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from scipy.special import ndtr, ndtri  # noqa: E402
+
+from kaguyadem import jpeg, pds, stereo, synth  # noqa: E402
+from kaguyadem.constants import DN_BANDS  # noqa: E402
+from kaguyadem.dequant_blocks import (  # noqa: E402
+    as_qtable,
+    block_dct,
+    block_idct,
+    level_shift_for,
+    quantization_levels,
+)
+from kaguyadem.dequant_sample import sensor_noise_var  # noqa: E402
+from kaguyadem.evaluate import markdown_table  # noqa: E402
+from kaguyadem.methods import applied_residual  # noqa: E402
+from kaguyadem.stages._io import read_raster  # noqa: E402
+
+BORDER_PX = 16
+#: pairs darker than this (mean DN) are the issue's "dark test pairs"
+DARK_DN = DN_BANDS[1]
+
+
+def scene_known_draw(
+    compressed_dn: np.ndarray,
+    clean_dn: np.ndarray,
+    table: str | np.ndarray,
+    rng: np.random.Generator,
+    noise_var_dn: tuple[float, float],
+    phase_yx: Sequence[int] = (0, 0),
+) -> np.ndarray:
+    """One draw of the uncompressed image given its compressed levels and the noise-free scene.
+
+    Per coefficient of every usable whole block, ``s + n`` with ``s`` the noise-free scene's
+    coefficient and ``n ~ N(0, sigma^2)`` truncated so that ``s + n`` stays in the bin of the
+    observed level (``sigma^2 = a * m + b``, ``m`` the block's noise-free mean DN). Unusable
+    blocks and the partial blocks at the edges keep the compressed DN. float64, the shape of
+    ``compressed_dn``.
+    """
+    q = as_qtable(table)
+    levels, usable, grid = quantization_levels(compressed_dn, q, phase_yx)
+    shift = level_shift_for()
+    s = block_dct(clean_dn, phase_yx, level_shift=shift)
+    a, b = (float(v) for v in noise_var_dn)
+    block_mean = np.maximum(grid.blocks(np.asarray(clean_dn, np.float64)).mean(axis=(2, 3)), 0.0)
+    sigma = np.sqrt(np.maximum(a * block_mean + b, 1e-12))[..., None, None]
+    lo = ((levels - 0.5) * q - s) / sigma
+    hi = ((levels + 0.5) * q - s) / sigma
+    p_lo, p_hi = ndtr(lo), ndtr(hi)
+    u = p_lo + rng.random(levels.shape) * (p_hi - p_lo)
+    z = ndtri(np.clip(u, 1e-15, 1.0 - 1e-15))
+    # a bin so far in the Gaussian's tail that both CDFs round off: its edge nearest to 0
+    z = np.where(p_hi - p_lo > 1e-12, np.clip(z, lo, hi), np.clip(0.0, lo, hi))
+    pixels = block_idct(s + sigma * z, level_shift=shift)
+    image = np.asarray(compressed_dn, np.float64)
+    pixels = np.where(usable[..., None, None], pixels, grid.blocks(image))
+    return grid.paste(image, pixels)
+
+
+def true_prior_pair(
+    compressed_dn: np.ndarray,
+    true_dn: np.ndarray,
+    table: str | np.ndarray,
+    rng: np.random.Generator,
+    phase_yx: Sequence[int] = (0, 0),
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean image and one deviation under the image's own true (frequency, level) prior.
+
+    For each frequency and observed level the uncompressed coefficients ``true_dn`` had in the
+    usable blocks of that level form the prior: the mean is their average, a draw a random
+    one of them (with replacement). ``mean +- deviation`` as in
+    :func:`kaguyadem.dequant_sample.posterior_pair`; unusable blocks keep the compressed DN
+    and a zero deviation. float64.
+    """
+    q = as_qtable(table)
+    levels, usable, grid = quantization_levels(compressed_dn, q, phase_yx)
+    shift = level_shift_for()
+    f_true = block_dct(true_dn, phase_yx, level_shift=shift)
+    mean_f = levels * q.astype(np.float64)
+    draw_f = mean_f.copy()
+    for u in range(8):
+        for v in range(8):
+            lv, f = levels[..., u, v][usable], f_true[..., u, v][usable]
+            order = np.argsort(lv, kind="stable")
+            lv_sorted, f_sorted = lv[order], f[order]
+            keys, start, count = np.unique(lv_sorted, return_index=True, return_counts=True)
+            group = np.searchsorted(keys, lv)
+            mean_f[..., u, v][usable] = (np.add.reduceat(f_sorted, start) / count)[group]
+            pick = start[group] + np.minimum(
+                (rng.random(lv.shape) * count[group]).astype(np.int64), count[group] - 1
+            )
+            draw_f[..., u, v][usable] = f_sorted[pick]
+    image = np.asarray(compressed_dn, np.float64)
+    mean_px = np.where(
+        usable[..., None, None], block_idct(mean_f, level_shift=shift), grid.blocks(image)
+    )
+    dev_px = np.where(usable[..., None, None], block_idct(draw_f - mean_f, level_shift=0.0), 0.0)
+    return grid.paste(image, mean_px), grid.paste(np.zeros_like(image), dev_px)
+
+
+def _mean_match(pairs, params: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean disparity of the matched pairs and the means of their two halves (even / odd)."""
+    ds = np.stack([stereo.match(a, b, params) for a, b in pairs])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: no match there
+        mean, even, odd = (np.nanmean(x, axis=0) for x in (ds, ds[::2], ds[1::2]))
+    return mean, even, odd
+
+
+def _cut(target: np.ndarray, pred: np.ndarray) -> float:
+    return 100.0 * (1.0 - float(np.std(target - pred) / np.std(target)))
+
+
+def _corr(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def _fail(path: Path | str, problem: str) -> None:
+    print(f"{path}: {problem}", file=sys.stderr)
+    raise SystemExit(1)
+
+
+def score(
+    r: np.ndarray,
+    r_dq: np.ndarray,
+    r_mc: np.ndarray,
+    r_prior: np.ndarray,
+    bound: tuple[np.ndarray, ...],
+) -> dict[str, float]:
+    """The columns of one row from the scored pixels' residual and predictions (1-D)."""
+    r_bound, even, odd = bound
+    mc_var = float(np.var(even - odd)) / 4.0  # Monte Carlo variance of the full mean
+    r_raw = _corr(r_bound, r)
+    r_corr = min(r_raw / np.sqrt(max(1.0 - mc_var / float(np.var(r_bound)), 1e-6)), 1.0)
+    return {
+        "sd_res_px": float(np.std(r)),
+        "dequant_r": _corr(r_dq, r),
+        "dequant_cut_pct": _cut(r, r_dq),
+        "dequant_mc_r": _corr(r_mc, r),
+        "true_prior_r": _corr(r_prior, r),
+        "true_prior_cut_pct": _cut(r, r_prior),
+        "bound_r": r_raw,
+        "bound_cut_pct": _cut(r, r_bound),
+        "bound_r_mc": r_corr,
+        "bound_cut_mc_pct": 100.0 * (1.0 - np.sqrt(1.0 - r_corr**2)),
+    }
+
+
+def dequant_residual(
+    res: Path, pair: str, table: str, d_c: np.ndarray, tc1_c: np.ndarray
+) -> np.ndarray:
+    """The run's ``dequant`` correction of one (pair, table) as the workflow applies it.
+
+    ``d_c`` minus the calibrated dequantized disparity of the rule's outputs
+    (``results/dequant/<pair>/<table>``) with the table's weights (``results/dequant/gains``),
+    NaN as no correction. Where the run wrote the scene prediction
+    (``results/predictions/dequant/scenes``) it must agree to 1e-4 px.
+    """
+    from kaguyadem.stages.dequant import calibrated_dq_of_files
+
+    dq = res / "dequant" / pair / table
+    cross = dq / "disparity_cross.tif"
+    calibrated = calibrated_dq_of_files(
+        d_c,
+        read_raster(dq / "disparity.tif"),
+        str(res / "dequant" / "gains" / f"{table}.json"),
+        str(dq / "disparity_mean.tif"),
+        str(cross) if cross.is_file() else None,
+        tc1_c,
+    )
+    r_hat = applied_residual(d_c - calibrated)
+    scene = res / "predictions" / "dequant" / "scenes" / pair / f"{table}.tif"
+    if scene.is_file():
+        written = applied_residual(read_raster(scene))
+        if np.max(np.abs(written - r_hat)) > 1e-4:
+            _fail(scene, "is not the correction the run's dequant outputs and weights give")
+    return r_hat
+
+
+def pair_rows(
+    res: Path, pair: str, scene_json: Path, tables: list[str], args: argparse.Namespace
+) -> tuple[list[dict[str, Any]], list[np.ndarray]]:
+    """Rows of one test pair, and the stacked scored values (r, dequant, MC, prior, bound x 3)."""
+    meta = json.loads(scene_json.read_text())
+    params = meta["params"]
+    noisy = synth.pair_from_params(params)
+    clean = synth.pair_from_params(params, noise=False)
+    noise_var = sensor_noise_var(
+        params["dn_per_count"], params["gain_e_per_count"], params["read_noise_e"]
+    )
+    views_u = []
+    for view, regen in (("tc1", noisy.tc1_dn), ("tc2", noisy.tc2_dn)):
+        label = scene_json.parent / meta["files"][f"{view}_lbl"]
+        dn, _ = pds.read_image(label)
+        if (
+            dn.shape != regen.shape
+            or not np.array_equal(np.isnan(dn), np.isnan(regen))
+            or (np.nanmax(np.abs(dn - regen)) > 0.5)
+        ):
+            _fail(label, "is not the pair its scene.json regenerates (edited or another version)")
+        views_u.append(dn)
+    disp = res / "disparity" / pair
+    d_u = read_raster(disp / "uncompressed" / "disparity.tif")
+    rows, stacked = [], []
+    for table in tables:
+        t0 = time.perf_counter()
+        comp = []
+        for view, dn_u in zip(("TC1", "TC2"), views_u, strict=True):
+            lbl = res / "compressed" / pair / table / f"{view}.lbl"
+            dn_c, _ = pds.read_image(lbl)
+            # a pixel in 10^5 may round the other way (float DCT): allow 1 in 10^3
+            if np.nanmean(np.abs(dn_c - jpeg.compress(dn_u, table)) > 0.5) > 1e-3:
+                _fail(
+                    lbl,
+                    "is not the DN-domain compression of its uncompressed product "
+                    "(a run with compression.dn_per_count is not supported)",
+                )
+            comp.append(dn_c)
+        info = json.loads((disp / table / "info.json").read_text())
+        mp = {**info["params"], "threads": args.threads}
+        d_c = read_raster(disp / table / "disparity.tif")
+        r_dq = dequant_residual(res, pair, table, d_c, comp[0])
+        r_mc = d_c - read_raster(res / "dequant" / pair / table / "disparity.tif")
+        rng = np.random.default_rng([args.seed, zlib.crc32(f"{pair}/{table}".encode())])
+        draws = [
+            (
+                scene_known_draw(comp[0], clean.tc1_dn, table, rng, noise_var),
+                scene_known_draw(comp[1], clean.tc2_dn, table, rng, noise_var),
+            )
+            for _ in range(args.draws)
+        ]
+        bound = _mean_match(draws, mp)
+        prior_pairs = []
+        for _ in range(max(args.draws // 2, 1)):
+            m1, e1 = true_prior_pair(comp[0], views_u[0], table, rng)
+            m2, e2 = true_prior_pair(comp[1], views_u[1], table, rng)
+            prior_pairs += [(m1 + e1, m2 + e2), (m1 - e1, m2 - e2)]
+        d_prior = _mean_match(prior_pairs, mp)[0]
+        ok = np.isfinite(np.stack([d_u, d_c, r_mc, d_prior, *bound])).all(axis=0)
+        ok[:BORDER_PX] = ok[-BORDER_PX:] = False
+        ok[:, :BORDER_PX] = ok[:, -BORDER_PX:] = False
+        r = (d_c - d_u)[ok]
+        values = [r, r_dq[ok], r_mc[ok], (d_c - d_prior)[ok], *((d_c - b)[ok] for b in bound)]
+        rows.append(
+            {
+                "pair": pair,
+                "mean_dn": float(np.nanmean(views_u[0])),
+                "table": table,
+                "n_pixels": int(ok.sum()),
+                **score(*values[:4], tuple(values[4:])),
+            }
+        )
+        stacked.append(np.stack(values))
+        print(f"  {pair} {table}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+    return rows, stacked
+
+
+def pooled_row(pair: str, mean_dn: float, stacked: list[np.ndarray]) -> dict[str, Any]:
+    """The row of several (pair, table) scored together (``table`` "all")."""
+    pooled = np.concatenate(stacked, axis=1)
+    return {
+        "pair": pair,
+        "mean_dn": mean_dn,
+        "table": "all",
+        "n_pixels": int(pooled.shape[1]),
+        **score(*pooled[:4], tuple(pooled[4:])),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--results", type=Path, default=Path("results"))
+    ap.add_argument("--draws", type=int, default=16, help="scene-known draws per pair (even)")
+    ap.add_argument("--all", action="store_true", help="every test pair, not only the dark ones")
+    ap.add_argument("--tables", nargs="*", help="only these tables (default: the run's)")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    if args.draws < 2 or args.draws % 2:
+        ap.error("--draws must be even and >= 2 (two halves estimate the Monte Carlo noise)")
+    res = args.results
+    pairs_csv, index_csv = res / "pairs.csv", res / "tiles" / "index.csv"
+    for path in (pairs_csv, index_csv):
+        if not path.is_file():
+            _fail(path, "missing (run the workflow first)")
+    pairs = pd.read_csv(pairs_csv, dtype={"pair_id": str})
+    index = pd.read_csv(index_csv, dtype={"pair": str})
+    test = sorted(set(index.loc[index["split"] == "test", "pair"]))
+    rows: list[dict[str, Any]] = []
+    stacked: list[np.ndarray] = []
+    for pair in test:
+        row = pairs.loc[pairs["pair_id"] == pair].iloc[0]
+        if not args.all and float(row["mean_dn"]) >= DARK_DN:
+            continue
+        tc1 = Path(str(row["tc1_path"]))
+        tc1 = tc1 if tc1.is_absolute() else res.resolve().parent / tc1
+        scene_json = tc1.parent / "scene.json"
+        if not scene_json.is_file():
+            print(f"{pair}: no scene.json beside {tc1} (not a synthetic pair), skipped")
+            continue
+        gains = res / "dequant" / "gains"
+        tables = sorted(
+            p.name
+            for p in (res / "dequant" / pair).iterdir()
+            if (gains / f"{p.name}.json").is_file()
+        )
+        if args.tables:
+            tables = [t for t in tables if t in args.tables]
+        got, values = pair_rows(res, pair, scene_json, tables, args)
+        rows += got
+        stacked += values
+        if len(values) > 1:
+            rows.append(pooled_row(pair, got[0]["mean_dn"], values))
+    if not rows:
+        _fail(res, "no synthetic test pair to score (dequant predictions and scene.json needed)")
+    rows.append(pooled_row("all pairs", float("nan"), stacked))
+    print(f"\n{res}: the residual r = d_c - d_u, the run's dequant, and the bounds (px, %)\n")
+    print(markdown_table(pd.DataFrame(rows)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

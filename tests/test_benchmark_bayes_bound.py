@@ -1,0 +1,94 @@
+"""benchmarks/bayes_bound.py: the posterior draws its bound rests on, and its command line."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.ndimage import gaussian_filter
+
+from kaguyadem import jpeg
+from kaguyadem.dequant_blocks import block_dct, quantization_levels
+
+ROOT = Path(__file__).resolve().parents[1]
+NOISE_VAR = (0.133, 1.5)  # var = a * DN + b: ~5.3 DN at 200 DN
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location(
+        "bench_bayes", ROOT / "benchmarks" / "bayes_bound.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _scene(seed: int = 0, shape=(64, 72)) -> tuple[np.ndarray, np.ndarray]:
+    """A noise-free textured scene around 200 DN and one noisy, integer exposure of it."""
+    rng = np.random.default_rng(seed)
+    clean = 200.0 + 25.0 * gaussian_filter(rng.standard_normal(shape), 1.2) / 0.23
+    sigma = np.sqrt(NOISE_VAR[0] * clean + NOISE_VAR[1])
+    return clean, np.rint(clean + sigma * rng.standard_normal(shape))
+
+
+@pytest.mark.parametrize("table", ["SF008S_A", "DRV_S100"])
+def test_scene_known_draws_stay_in_every_observed_bin(table):
+    draw = _module().scene_known_draw
+    clean, noisy = _scene()
+    comp = jpeg.compress(noisy, table)
+    levels, usable, _ = quantization_levels(comp, table)
+    assert usable.mean() > 0.9
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        image = draw(comp, clean, table, rng, NOISE_VAR)
+        again, _, _ = quantization_levels(image, table)
+        np.testing.assert_array_equal(again[usable], levels[usable])
+        assert not np.allclose(image, comp)  # a draw, not the decoded image
+
+
+def test_scene_known_draws_carry_the_sensor_noise_where_the_bins_do_not_cut_it():
+    draw = _module().scene_known_draw
+    clean, noisy = _scene(2)
+    q = np.full((8, 8), 400.0)  # AC bins ~75 sigma wide around a scene of +-40 DN
+    q[0, 0] = 2.0
+    comp = jpeg.compress(noisy, q)
+    rng = np.random.default_rng(3)
+    noise = block_dct(draw(comp, clean, q, rng, NOISE_VAR)) - block_dct(clean)
+    ac = noise.reshape(*noise.shape[:2], 64)[..., 1:]
+    sigma = np.sqrt(NOISE_VAR[0] * clean.mean() + NOISE_VAR[1])
+    assert float(ac.std()) == pytest.approx(sigma, rel=0.05)
+    assert abs(float(ac.mean())) < 0.1 * sigma
+
+
+def test_true_prior_draws_are_true_coefficients_of_their_level_and_the_mean_their_average():
+    pair = _module().true_prior_pair
+    clean, noisy = _scene(4)
+    table = "DRV_S050"
+    comp = jpeg.compress(noisy, table)
+    levels, usable, _ = quantization_levels(comp, table)
+    true_f = block_dct(noisy)
+    mean, dev = pair(comp, noisy, table, np.random.default_rng(5))
+    mean_f, draw_f = block_dct(mean), block_dct(mean + dev)
+    for u, v in ((0, 1), (3, 2), (7, 7)):
+        lv, f = levels[..., u, v][usable], true_f[..., u, v][usable]
+        for k in np.unique(lv):
+            group = lv == k
+            np.testing.assert_allclose(mean_f[..., u, v][usable][group], f[group].mean(), atol=1e-3)
+            drawn = draw_f[..., u, v][usable][group]
+            assert np.min(np.abs(drawn[:, None] - f[group][None, :]), axis=1).max() < 1e-3
+    assert float(np.abs(dev).max()) > 1.0
+    np.testing.assert_allclose(mean_f[..., 0, 0][~usable], block_dct(comp)[..., 0, 0][~usable])
+
+
+def test_command_line_refuses_odd_draws_and_a_missing_run(tmp_path, capsys):
+    main = _module().main
+    with pytest.raises(SystemExit) as odd:
+        main(["--results", str(tmp_path), "--draws", "3"])
+    assert odd.value.code == 2
+    with pytest.raises(SystemExit) as missing:
+        main(["--results", str(tmp_path)])
+    assert missing.value.code == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == f"{tmp_path / 'pairs.csv'}: missing (run the workflow first)"
