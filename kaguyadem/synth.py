@@ -559,23 +559,6 @@ def make_pair(seed: int, shape: tuple[int, int] = (512, 512), **scene: Any) -> S
     )
 
 
-def pair_from_params(params: Mapping[str, Any], **overrides: Any) -> SyntheticPair:
-    """The pair whose :attr:`SyntheticPair.params` (a ``scene.json``'s ``params``) these are.
-
-    ``make_pair(params["seed"], params["shape"], **scene)`` with the scene keywords of
-    ``params`` (the derived quantities dropped) and ``overrides`` on top, e.g.
-    ``noise=False`` for the same scene as the camera would see it without sensor noise (the
-    terrain, albedo and renders are drawn from their own seeds, so only the sensor step
-    changes). Missing ``seed`` or ``shape`` raise :class:`KaguyaDemError`.
-    """
-    if "seed" not in params or "shape" not in params:
-        raise KaguyaDemError("scene params need 'seed' and 'shape' (a scene.json's params)")
-    scene = {k: params[k] for k in _PARAM_KEYS if k in params}
-    scene.update(overrides)
-    shape = tuple(int(n) for n in params["shape"])
-    return make_pair(int(params["seed"]), (shape[0], shape[1]), **scene)
-
-
 def make_terrain(
     seed: int, shape: tuple[int, int] = (512, 512), **scene: Any
 ) -> tuple[np.ndarray, float]:
@@ -597,5 +580,6 @@ from .synth_catalog import (  # noqa: E402  (re-exported; it imports make_pair l
     catalog_class,
     catalog_scene_params,
     make_catalog,
+    pair_from_params,
     synthesize_scene,
 )

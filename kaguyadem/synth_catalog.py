@@ -23,12 +23,16 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .errors import KaguyaDemError
+
+if TYPE_CHECKING:
+    from .synth import SyntheticPair
 
 #: (name, scene_type, DN range, incidence range (deg), moving direction) of the classes.
 CATALOG_CLASSES: tuple[tuple[str, str, tuple[float, float], tuple[float, float], int], ...] = (
@@ -125,3 +129,22 @@ def make_catalog(
         )
         paths.append(Path(meta["paths"]["scene_json"]))
     return paths
+
+
+def pair_from_params(params: Mapping[str, Any], **overrides: Any) -> SyntheticPair:
+    """The pair whose :attr:`SyntheticPair.params` (a ``scene.json``'s ``params``) these are.
+
+    ``make_pair(params["seed"], params["shape"], **scene)`` with the scene keywords of
+    ``params`` (the derived quantities dropped) and ``overrides`` on top, e.g.
+    ``noise=False`` for the same scene as the camera would see it without sensor noise (the
+    terrain, albedo and renders are drawn from their own seeds, so only the sensor step
+    changes). Missing ``seed`` or ``shape`` raise :class:`KaguyaDemError`.
+    """
+    if "seed" not in params or "shape" not in params:
+        raise KaguyaDemError("scene params need 'seed' and 'shape' (a scene.json's params)")
+    from .synth import _PARAM_KEYS, make_pair
+
+    scene = {k: params[k] for k in _PARAM_KEYS if k in params}
+    scene.update(overrides)
+    shape = tuple(int(n) for n in params["shape"])
+    return make_pair(int(params["seed"]), (shape[0], shape[1]), **scene)
