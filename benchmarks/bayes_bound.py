@@ -38,7 +38,12 @@ bounds are valid (16-px border off), it prints:
 * ``bound_r`` / ``bound_cut_pct``: the scene-known predictor, as drawn;
 * ``bound_r_mc`` / ``bound_cut_mc_pct``: the same, corrected for its Monte Carlo noise
   (estimated from two halves of the draws; the cut is then that of the best scaled
-  predictor, ``1 - sqrt(1 - r^2)``).
+  predictor, ``1 - sqrt(1 - r^2)``);
+* ``blur<S>_r`` / ``blur<S>_cut_pct`` (``--scene-blur-px S ...``): the same draws around the
+  scene blurred by a Gaussian of ``S`` px, its lost detail taken as zero. This is not a
+  bound (it is not the posterior given the blurred scene), but a diagnostic of the scales
+  the knowable part lives at: what a perfect model of the scene at that resolution would
+  give.
 
 A row with table ``all`` pools a pair's tables, the last one every (pair, table). Each pair
 is regenerated from its ``scene.json`` (:func:`kaguyadem.synth.pair_from_params`), and the
@@ -65,6 +70,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+from scipy.ndimage import gaussian_filter  # noqa: E402
 from scipy.special import ndtr, ndtri  # noqa: E402
 
 from kaguyadem import jpeg, pds, stereo, synth  # noqa: E402
@@ -191,8 +197,10 @@ def score(
     r_mc: np.ndarray,
     r_prior: np.ndarray,
     bound: tuple[np.ndarray, ...],
+    blurred: Mapping[float, np.ndarray] | None = None,
 ) -> dict[str, float]:
-    """The columns of one row from the scored pixels' residual and predictions (1-D)."""
+    """The columns of one row from the scored pixels' residual and predictions (1-D);
+    ``blurred``: the predictors with the scene known up to a blur of that many px."""
     r_bound, even, odd = bound
     mc_var = float(np.var(even - odd)) / 4.0  # Monte Carlo variance of the full mean
     r_raw = _corr(r_bound, r)
@@ -208,7 +216,18 @@ def score(
         "bound_cut_pct": _cut(r, r_bound),
         "bound_r_mc": r_corr,
         "bound_cut_mc_pct": 100.0 * (1.0 - np.sqrt(1.0 - r_corr**2)),
+        **{
+            k: v
+            for px, pred in (blurred or {}).items()
+            for k, v in ((f"blur{px:g}_r", _corr(pred, r)), (f"blur{px:g}_cut_pct", _cut(r, pred)))
+        },
     }
+
+
+def _scores(values: Sequence[np.ndarray], blur_px: Sequence[float]) -> dict[str, float]:
+    """:func:`score` of the stacked ``r, dequant, MC, prior, bound x 3, blurred...``."""
+    blurred = dict(zip(blur_px, values[7:], strict=True))
+    return score(*values[:4], tuple(values[4:7]), blurred)
 
 
 def dequant_residual(
@@ -286,7 +305,11 @@ def pair_rows(
         d_c = read_raster(disp / table / "disparity.tif")
         r_dq = dequant_residual(res, pair, table, d_c, comp[0])
         r_mc = d_c - read_raster(res / "dequant" / pair / table / "disparity.tif")
-        rng = np.random.default_rng([args.seed, zlib.crc32(f"{pair}/{table}".encode())])
+        # one stream per predictor, so that --scene-blur-px leaves the others' draws alone
+        seq = np.random.SeedSequence([args.seed, zlib.crc32(f"{pair}/{table}".encode())])
+        rng, rng_prior, *rng_blur = (
+            np.random.default_rng(c) for c in seq.spawn(2 + len(args.scene_blur_px))
+        )
         draws = [
             (
                 scene_known_draw(comp[0], clean.tc1_dn, table, rng, noise_var),
@@ -295,24 +318,36 @@ def pair_rows(
             for _ in range(args.draws)
         ]
         bound = _mean_match(draws, mp)
+        d_blur = []
+        for px, rng_b in zip(args.scene_blur_px, rng_blur, strict=True):
+            s1, s2 = (gaussian_filter(v, px) for v in (clean.tc1_dn, clean.tc2_dn))
+            pairs = [
+                (
+                    scene_known_draw(comp[0], s1, table, rng_b, noise_var),
+                    scene_known_draw(comp[1], s2, table, rng_b, noise_var),
+                )
+                for _ in range(args.draws)
+            ]
+            d_blur.append(_mean_match(pairs, mp)[0])
         prior_pairs = []
         for _ in range(max(args.draws // 2, 1)):
-            m1, e1 = true_prior_pair(comp[0], views_u[0], table, rng)
-            m2, e2 = true_prior_pair(comp[1], views_u[1], table, rng)
+            m1, e1 = true_prior_pair(comp[0], views_u[0], table, rng_prior)
+            m2, e2 = true_prior_pair(comp[1], views_u[1], table, rng_prior)
             prior_pairs += [(m1 + e1, m2 + e2), (m1 - e1, m2 - e2)]
         d_prior = _mean_match(prior_pairs, mp)[0]
-        ok = np.isfinite(np.stack([d_u, d_c, r_mc, d_prior, *bound])).all(axis=0)
+        ok = np.isfinite(np.stack([d_u, d_c, r_mc, d_prior, *bound, *d_blur])).all(axis=0)
         ok[:BORDER_PX] = ok[-BORDER_PX:] = False
         ok[:, :BORDER_PX] = ok[:, -BORDER_PX:] = False
         r = (d_c - d_u)[ok]
-        values = [r, r_dq[ok], r_mc[ok], (d_c - d_prior)[ok], *((d_c - b)[ok] for b in bound)]
+        values = [r, r_dq[ok], r_mc[ok], (d_c - d_prior)[ok]]
+        values += [(d_c - b)[ok] for b in (*bound, *d_blur)]
         rows.append(
             {
                 "pair": pair,
                 "mean_dn": float(np.nanmean(views_u[0])),
                 "table": table,
                 "n_pixels": int(ok.sum()),
-                **score(*values[:4], tuple(values[4:])),
+                **_scores(values, args.scene_blur_px),
             }
         )
         stacked.append(np.stack(values))
@@ -320,7 +355,9 @@ def pair_rows(
     return rows, stacked
 
 
-def pooled_row(pair: str, mean_dn: float, stacked: list[np.ndarray]) -> dict[str, Any]:
+def pooled_row(
+    pair: str, mean_dn: float, stacked: list[np.ndarray], blur_px: Sequence[float] = ()
+) -> dict[str, Any]:
     """The row of several (pair, table) scored together (``table`` "all")."""
     pooled = np.concatenate(stacked, axis=1)
     return {
@@ -328,7 +365,7 @@ def pooled_row(pair: str, mean_dn: float, stacked: list[np.ndarray]) -> dict[str
         "mean_dn": mean_dn,
         "table": "all",
         "n_pixels": int(pooled.shape[1]),
-        **score(*pooled[:4], tuple(pooled[4:])),
+        **_scores(pooled, blur_px),
     }
 
 
@@ -340,6 +377,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tables", nargs="*", help="only these tables (default: the run's)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--scene-blur-px",
+        type=float,
+        nargs="*",
+        default=[],
+        metavar="SIGMA",
+        help="also the predictor that knows the scene only up to a Gaussian blur of SIGMA px",
+    )
     args = ap.parse_args(argv)
     if args.draws < 2 or args.draws % 2:
         ap.error("--draws must be even and >= 2 (two halves estimate the Monte Carlo noise)")
@@ -375,10 +420,10 @@ def main(argv: list[str] | None = None) -> int:
         rows += got
         stacked += values
         if len(values) > 1:
-            rows.append(pooled_row(pair, got[0]["mean_dn"], values))
+            rows.append(pooled_row(pair, got[0]["mean_dn"], values, args.scene_blur_px))
     if not rows:
         _fail(res, "no synthetic test pair to score (dequant predictions and scene.json needed)")
-    rows.append(pooled_row("all pairs", float("nan"), stacked))
+    rows.append(pooled_row("all pairs", float("nan"), stacked, args.scene_blur_px))
     print(f"\n{res}: the residual r = d_c - d_u, the run's dequant, and the bounds (px, %)\n")
     print(markdown_table(pd.DataFrame(rows)))
     return 0
