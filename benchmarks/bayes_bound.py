@@ -117,11 +117,16 @@ def scene_known_draw(
     sigma = np.sqrt(np.maximum(a * block_mean + b, 1e-12))[..., None, None]
     lo = ((levels - 0.5) * q - s) / sigma
     hi = ((levels + 0.5) * q - s) / sigma
-    p_lo, p_hi = ndtr(lo), ndtr(hi)
+    # inversion on the lower tail: a bin above the mean is drawn mirrored, where ndtr is exact
+    flip = lo > 0.0
+    lo_t, hi_t = np.where(flip, -hi, lo), np.where(flip, -lo, hi)
+    p_lo, p_hi = ndtr(lo_t), ndtr(hi_t)
     u = p_lo + rng.random(levels.shape) * (p_hi - p_lo)
-    z = ndtri(np.clip(u, 1e-15, 1.0 - 1e-15))
-    # a bin so far in the Gaussian's tail that both CDFs round off: its edge nearest to 0
-    z = np.where(p_hi - p_lo > 1e-12, np.clip(z, lo, hi), np.clip(0.0, lo, hi))
+    z = ndtri(np.clip(u, 1e-300, 1.0 - 1e-16))
+    # a bin so far in the tail that both CDFs underflow: just inside its edge nearest the mean
+    # (by 1e-3 of the bin, more than float32 images round it)
+    z = np.where(p_hi - p_lo > 0.0, np.clip(z, lo_t, hi_t), hi_t - 1e-3 * (hi_t - lo_t))
+    z = np.where(flip, -z, z)
     pixels = block_idct(s + sigma * z, level_shift=shift)
     image = np.asarray(compressed_dn, np.float64)
     pixels = np.where(usable[..., None, None], pixels, grid.blocks(image))

@@ -92,3 +92,21 @@ def test_command_line_refuses_odd_draws_and_a_missing_run(tmp_path, capsys):
     assert missing.value.code == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1] == f"{tmp_path / 'pairs.csv'}: missing (run the workflow first)"
+
+
+def test_scene_known_draws_of_bins_far_in_the_noise_tail_stay_in_them():
+    draw = _module().scene_known_draw
+    q = np.full((8, 8), 16.0)
+    for base_dn in (0.0, 600.0):  # DC levels below and above the level shift (512)
+        clean, noisy = _scene(6, (16, 16))
+        clean, noisy = clean + base_dn, noisy + base_dn
+        comp = jpeg.compress(noisy, q)
+        levels, usable, _ = quantization_levels(comp, q)
+        sigma = np.sqrt(NOISE_VAR[0] * clean.mean() + NOISE_VAR[1])
+        # the scene's DC coefficient 9 and 60 sigma off its observed bin, on both sides (the
+        # DC of an 8x8 block is 8 x its mean)
+        for off in (9.0, -9.0, 60.0, -60.0):
+            image = draw(comp, clean + off * sigma / 8.0, q, np.random.default_rng(7), NOISE_VAR)
+            again, _, _ = quantization_levels(image, q)
+            assert np.isfinite(image).all()
+            np.testing.assert_array_equal(again[usable], levels[usable])
