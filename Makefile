@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 CORES ?= all
 SNAKEMAKE := $(BIN)/snakemake
 
-.PHONY: setup demo test test-fast lint dry-run report benchmarks readme-results test-slurm clean
+.PHONY: setup demo test test-fast lint dry-run report benchmarks benchmarks-results readme-results test-slurm clean
 
 # The stamp is written only after every install step succeeded, so an interrupted or failed
 # install is redone by the next `make`; a change to pyproject.toml reinstalls.
@@ -65,6 +65,14 @@ benchmarks: setup
 	$(BIN)/python benchmarks/dequant.py
 	$(BIN)/python benchmarks/residual_ceiling.py
 	$(BIN)/python benchmarks/qtable_estimate.py --size 768 --dn 1500 200
+
+## benchmarks-results: score a finished synthetic run (RESULTS=results): against the truth,
+## every weighting of the dequant predictors, and the most any correction could cut
+RESULTS ?= results
+benchmarks-results: setup
+	$(BIN)/python benchmarks/against_truth.py --results $(RESULTS)
+	$(BIN)/python benchmarks/dequant_weights.py --results $(RESULTS)
+	$(BIN)/python benchmarks/bayes_bound.py --results $(RESULTS)
 
 ## readme-results: copy the last demo's results/summary.md and timing into README's Results
 readme-results: setup
