@@ -2,24 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
+from conftest import load_benchmark
 
 from kaguyadem.dem import write_geotiff
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 def _module():
-    spec = importlib.util.spec_from_file_location(
-        "against_truth", ROOT / "benchmarks" / "against_truth.py"
-    )
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("against_truth")
 
 
 def test_a_perfect_correction_is_as_good_as_d_u_and_none_removes_nothing(tmp_path):

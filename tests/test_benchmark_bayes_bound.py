@@ -2,27 +2,19 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
+from conftest import load_benchmark
 from scipy.ndimage import gaussian_filter
 
 from kaguyadem import jpeg
 from kaguyadem.dequant_blocks import block_dct, quantization_levels
 
-ROOT = Path(__file__).resolve().parents[1]
 NOISE_VAR = (0.133, 1.5)  # var = a * DN + b: ~5.3 DN at 200 DN
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location(
-        "bench_bayes", ROOT / "benchmarks" / "bayes_bound.py"
-    )
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("bayes_bound")
 
 
 def _scene(seed: int = 0, shape=(64, 72)) -> tuple[np.ndarray, np.ndarray]:

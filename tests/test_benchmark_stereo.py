@@ -2,19 +2,12 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
-
-ROOT = Path(__file__).resolve().parents[1]
+from conftest import load_benchmark
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("bench_stereo", ROOT / "benchmarks" / "stereo.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("stereo")
 
 
 def test_ici_keeps_growing_the_window_while_it_agrees_and_stops_at_a_bias():
