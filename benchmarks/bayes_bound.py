@@ -183,6 +183,42 @@ def _mean_match(pairs, params: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarra
     return mean, even, odd
 
 
+def bound_disparity(
+    compressed: Sequence[np.ndarray],
+    clean: Sequence[np.ndarray],
+    table: str | np.ndarray,
+    rng: np.random.Generator,
+    noise_var_dn: tuple[float, float],
+    params: Mapping[str, Any],
+    n_draws: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``E[d_u | compressed pair, scene]`` by ``n_draws`` :func:`scene_known_draw` pairs.
+
+    ``compressed`` / ``clean``: the (TC1, TC2) compressed and noise-free images, each in its
+    own geometry; ``params`` the matcher's. Returns the mean disparity and the means of the
+    even and odd draws (their difference estimates the Monte Carlo noise:
+    :func:`mc_corrected_r`).
+    """
+    pairs = [
+        tuple(
+            scene_known_draw(c, s, table, rng, noise_var_dn)
+            for c, s in zip(compressed, clean, strict=True)
+        )
+        for _ in range(n_draws)
+    ]
+    return _mean_match(pairs, params)
+
+
+def mc_corrected_r(
+    target: np.ndarray, pred: np.ndarray, pred_even: np.ndarray, pred_odd: np.ndarray
+) -> float:
+    """``corr(pred, target)`` with the Monte Carlo noise of ``pred`` (the mean of two halves
+    ``pred_even``, ``pred_odd`` of its draws) taken out of its variance (at most 1)."""
+    mc_var = float(np.var(pred_even - pred_odd)) / 4.0  # Monte Carlo variance of the full mean
+    r_raw = _corr(pred, target)
+    return min(r_raw / np.sqrt(max(1.0 - mc_var / float(np.var(pred)), 1e-6)), 1.0)
+
+
 def _cut(target: np.ndarray, pred: np.ndarray) -> float:
     return 100.0 * (1.0 - float(np.std(target - pred) / np.std(target)))
 
@@ -207,9 +243,7 @@ def score(
     """The columns of one row from the scored pixels' residual and predictions (1-D);
     ``blurred``: the predictors with the scene known up to a blur of that many px."""
     r_bound, even, odd = bound
-    mc_var = float(np.var(even - odd)) / 4.0  # Monte Carlo variance of the full mean
-    r_raw = _corr(r_bound, r)
-    r_corr = min(r_raw / np.sqrt(max(1.0 - mc_var / float(np.var(r_bound)), 1e-6)), 1.0)
+    r_corr = mc_corrected_r(r, r_bound, even, odd)
     return {
         "sd_res_px": float(np.std(r)),
         "dequant_r": _corr(r_dq, r),
@@ -217,7 +251,7 @@ def score(
         "dequant_mc_r": _corr(r_mc, r),
         "true_prior_r": _corr(r_prior, r),
         "true_prior_cut_pct": _cut(r, r_prior),
-        "bound_r": r_raw,
+        "bound_r": _corr(r_bound, r),
         "bound_cut_pct": _cut(r, r_bound),
         "bound_r_mc": r_corr,
         "bound_cut_mc_pct": 100.0 * (1.0 - np.sqrt(1.0 - r_corr**2)),
@@ -315,25 +349,14 @@ def pair_rows(
         rng, rng_prior, *rng_blur = (
             np.random.default_rng(c) for c in seq.spawn(2 + len(args.scene_blur_px))
         )
-        draws = [
-            (
-                scene_known_draw(comp[0], clean.tc1_dn, table, rng, noise_var),
-                scene_known_draw(comp[1], clean.tc2_dn, table, rng, noise_var),
-            )
-            for _ in range(args.draws)
-        ]
-        bound = _mean_match(draws, mp)
+        scene = (clean.tc1_dn, clean.tc2_dn)
+        bound = bound_disparity(comp, scene, table, rng, noise_var, mp, args.draws)
         d_blur = []
         for px, rng_b in zip(args.scene_blur_px, rng_blur, strict=True):
-            s1, s2 = (gaussian_filter(v, px) for v in (clean.tc1_dn, clean.tc2_dn))
-            pairs = [
-                (
-                    scene_known_draw(comp[0], s1, table, rng_b, noise_var),
-                    scene_known_draw(comp[1], s2, table, rng_b, noise_var),
-                )
-                for _ in range(args.draws)
-            ]
-            d_blur.append(_mean_match(pairs, mp)[0])
+            blurred = [gaussian_filter(v, px) for v in scene]
+            d_blur.append(
+                bound_disparity(comp, blurred, table, rng_b, noise_var, mp, args.draws)[0]
+            )
         prior_pairs = []
         for _ in range(max(args.draws // 2, 1)):
             m1, e1 = true_prior_pair(comp[0], views_u[0], table, rng_prior)
