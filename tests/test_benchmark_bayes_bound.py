@@ -102,3 +102,16 @@ def test_scene_known_draws_of_bins_far_in_the_noise_tail_stay_in_them():
             again, _, _ = quantization_levels(image, q)
             assert np.isfinite(image).all()
             np.testing.assert_array_equal(again[usable], levels[usable])
+
+
+def test_mc_corrected_r_takes_the_draws_noise_out():
+    corrected = _module().mc_corrected_r
+    rng = np.random.default_rng(8)
+    t = rng.standard_normal(200_000)
+    even, odd = t + rng.standard_normal(t.size), t + rng.standard_normal(t.size)
+    pred = 0.5 * (even + odd)  # the target plus Monte Carlo noise of variance 1/2
+    assert np.corrcoef(pred, t)[0, 1] == pytest.approx(np.sqrt(1 / 1.5), abs=0.01)
+    assert corrected(t, pred, even, odd) == pytest.approx(1.0, abs=0.01)
+    # plus an error of its own (variance 1): only the Monte Carlo part is taken out
+    worse = pred + rng.standard_normal(t.size)
+    assert corrected(t, worse, even, odd) == pytest.approx(np.sqrt(1 / 2), abs=0.01)
