@@ -37,7 +37,13 @@ the Monte Carlo zero bins with the synthetic sensor's noise model, as the workfl
 ``dequant.noise`` does (default: without); ``--cross-view`` adds the cross-view predictor
 ``d_c - d_dq_cross`` (:mod:`kaguyadem.dequant_cross`, ``r cross``) and its smoothing to the
 blend, as the workflow's ``dequant.cross_view`` does (default: the four planes;
-``--cross-tau-scale`` its ``tau_scale``). Run (2 cores, ~3 min)::
+``--cross-tau-scale`` its ``tau_scale``). ``--bound N`` adds ``bound_r`` / ``bound_cut_pct``:
+the predictor ``d_c - E[d_u | compressed pair, noise-free scene]`` of
+``benchmarks/bayes_bound.py`` on realization 0, from ``N`` draws, corrected for its Monte
+Carlo noise (an upper bound on any correction; unlike ``oracle`` it keeps this realization's
+``d_c``); ``--scene-blur-px S ...`` with it adds ``blur<S>_r``, the same draws around the
+scene blurred by ``S`` px (a diagnostic of the scales the knowable part lives at). Run (2
+cores, ~3 min)::
 
     .venv/bin/python benchmarks/residual_ceiling.py
     .venv/bin/python benchmarks/residual_ceiling.py --electrons-factor 8   # a quieter sensor
@@ -54,8 +60,10 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np  # noqa: E402
+from scipy.ndimage import gaussian_filter  # noqa: E402
 
 from kaguyadem import dequant, jpeg, sensor, stereo, synth  # noqa: E402
+from kaguyadem.dequant_sample import sensor_noise_var  # noqa: E402
 from kaguyadem.evaluate import markdown_table  # noqa: E402
 from kaguyadem.stages.dequant import predictor_planes  # noqa: E402
 
@@ -99,8 +107,6 @@ def scene_rows(args: argparse.Namespace, scene: str, dn: float, seed: int) -> li
     dpc = args.dn_per_count
     noise_var = None
     if args.mc_noise:
-        from kaguyadem.dequant_sample import sensor_noise_var
-
         gain = sensor.GAIN_E_PER_COUNT * args.electrons_factor
         noise_var = sensor_noise_var(sensor.DN_PER_COUNT, gain, sensor.READ_NOISE_E)
     for table in args.tables:
@@ -144,6 +150,33 @@ def scene_rows(args: argparse.Namespace, scene: str, dn: float, seed: int) -> li
         oracle = np.mean([r[ok] for r in res[1:]], axis=0)
         xo = np.column_stack([x, oracle])
         blend_o = xo @ np.linalg.lstsq(xo, t, rcond=None)[0]
+        bound = {}
+        if args.bound:
+            from bayes_bound import bound_disparity, mc_corrected_r
+
+            rng_b = np.random.default_rng([seed, 11])
+            nv_true = sensor_noise_var(
+                sensor.DN_PER_COUNT,
+                sensor.GAIN_E_PER_COUNT * args.electrons_factor,
+                sensor.READ_NOISE_E,
+            )
+            mean, even, odd = (
+                d_c[0] - b
+                for b in bound_disparity(
+                    comp[0], (p.tc1_dn, p.tc2_dn), table, rng_b, nv_true, mp, args.bound
+                )
+            )
+            good = ok & np.isfinite(mean + even + odd)
+            r_b = mc_corrected_r(res[0][good], mean[good], even[good], odd[good])
+            bound = {"bound_r": r_b, "bound_cut_pct": 100.0 * (1.0 - np.sqrt(1.0 - r_b**2))}
+            for px in args.scene_blur_px:
+                blurred = [gaussian_filter(v, px) for v in (p.tc1_dn, p.tc2_dn)]
+                pred = (
+                    d_c[0]
+                    - bound_disparity(comp[0], blurred, table, rng_b, nv_true, mp, args.bound)[0]
+                )
+                fine = good & np.isfinite(pred)
+                bound[f"blur{px:g}_r"] = _corr(pred[fine], res[0][fine])
         rows.append(
             {
                 "scene": scene,
@@ -162,6 +195,7 @@ def scene_rows(args: argparse.Namespace, scene: str, dn: float, seed: int) -> li
                 "oracle_r": _corr(oracle, t),
                 "blend_oracle_r": _corr(blend_o, t),
                 "blend_oracle_cut_pct": 100.0 * (1.0 - float(np.std(t - blend_o) / np.std(t))),
+                **bound,
             }
         )
         print(f"  {scene}:{dn:g} seed {seed} {table} done", file=sys.stderr, flush=True)
@@ -187,9 +221,28 @@ def main() -> None:
     ap.add_argument(
         "--window", type=int, default=None, help="the matcher's window (px; default: its own)"
     )
+    ap.add_argument(
+        "--scene-blur-px",
+        type=float,
+        nargs="*",
+        default=[],
+        metavar="SIGMA",
+        help="with --bound: also the scene known only up to a Gaussian blur of SIGMA px",
+    )
+    ap.add_argument(
+        "--bound",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also the Bayes bound of benchmarks/bayes_bound.py from N scene-known draws (even)",
+    )
     args = ap.parse_args()
     if args.realizations < 2:
         ap.error("--realizations must be at least 2")
+    if args.bound and (args.bound % 2 or args.dn_per_count):
+        ap.error("--bound needs an even number of draws and the coder on DN")
+    if args.scene_blur_px and not args.bound:
+        ap.error("--scene-blur-px needs --bound")
     args.window = args.window or stereo.MatchParams.window
     t0 = time.time()
     rows = []
