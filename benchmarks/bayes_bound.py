@@ -31,7 +31,8 @@ bounds are valid (16-px border off), it prints:
 
 * ``sd_res_px``: SD of ``r``;
 * ``dequant_r`` / ``dequant_cut_pct``: the run's ``dequant`` correction as the workflow
-  applies it (``results/predictions/dequant/scenes``);
+  applies it, from the rule's outputs and the table's weights (:func:`dequant_residual`;
+  checked against ``results/predictions/dequant/scenes`` where the run wrote it);
 * ``dequant_mc_r``: the run's Monte Carlo predictor alone (``d_c - d_dq``, the Laplacian
   prior with the sensor's noise in the zero bins), the plane the next column bounds;
 * ``true_prior_r`` / ``true_prior_cut_pct``: the independent-coefficient bound;
@@ -48,8 +49,9 @@ bounds are valid (16-px border off), it prints:
 A row with table ``all`` pools a pair's tables, the last one every (pair, table). Each pair
 is regenerated from its ``scene.json`` (:func:`kaguyadem.synth.pair_from_params`), and the
 run's inputs are checked to be the regenerated products and their recompression. A run
-compressed on raw counts (``compression.dn_per_count``) is refused. Run (demo: 52 s on 2
-cores; reproduce run: about 3 min)::
+compressed on raw counts (``compression.dn_per_count``) is refused. Run (2 cores: the demo's
+results 31 s, 2 min with ``--scene-blur-px 0.5 1 2``; ``config/reproduce.yaml``'s 2 min 41 s,
+5 min with ``--scene-blur-px 0.5 1``)::
 
     .venv/bin/python benchmarks/bayes_bound.py --results results
 """
@@ -303,7 +305,7 @@ def dequant_residual(
 def pair_rows(
     res: Path, pair: str, scene_json: Path, tables: list[str], args: argparse.Namespace
 ) -> tuple[list[dict[str, Any]], list[np.ndarray]]:
-    """Rows of one test pair, and the stacked scored values (r, dequant, MC, prior, bound x 3)."""
+    """Rows of one test pair, and its stacked scored values (:func:`_scores`' order)."""
     meta = json.loads(scene_json.read_text())
     params = meta["params"]
     noisy = synth.pair_from_params(params)
