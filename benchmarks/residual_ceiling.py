@@ -34,9 +34,9 @@ coarse tables it understates what knowing the scene would add; ``benchmarks/baye
 bounds that with this realization's ``d_c`` kept. ``--dn-per-count N`` runs the coder (and
 the dequant) on raw counts of ``N`` DN (``compression.dn_per_count``; default on DN);
 ``--mc-noise`` draws the Monte Carlo zero bins with the synthetic sensor's noise model, as
-the workflow's ``dequant.noise`` does (default: without); ``--cross-view`` adds the cross-view predictor
-``d_c - d_dq_cross`` (:mod:`kaguyadem.dequant_cross`, ``r cross``) and its smoothing to the
-blend, as the workflow's ``dequant.cross_view`` does (default: the four planes;
+the workflow's ``dequant.noise`` does (default: without); ``--cross-view`` adds the
+cross-view predictor ``d_c - d_dq_cross`` (:mod:`kaguyadem.dequant_cross`, ``r cross``) and
+its smoothing to the blend, as the workflow's ``dequant.cross_view`` does (default: the four planes;
 ``--cross-tau-scale`` its ``tau_scale``). ``--bound N`` adds ``bound_r`` / ``bound_cut_pct``:
 the predictor ``d_c - E[d_u | compressed pair, noise-free scene]`` of
 ``benchmarks/bayes_bound.py`` on realization 0, from ``N`` draws, corrected for its Monte
