@@ -399,6 +399,13 @@ def pooled_row(
     }
 
 
+def add_scene_blur_option(ap: argparse.ArgumentParser, help_text: str) -> None:
+    """``--scene-blur-px SIGMA ...`` (floats, default none), here and in residual_ceiling.py."""
+    ap.add_argument(
+        "--scene-blur-px", type=float, nargs="*", default=[], metavar="SIGMA", help=help_text
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--results", type=Path, default=Path("results"))
@@ -407,13 +414,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tables", nargs="*", help="only these tables (default: the run's)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument(
-        "--scene-blur-px",
-        type=float,
-        nargs="*",
-        default=[],
-        metavar="SIGMA",
-        help="also the predictor that knows the scene only up to a Gaussian blur of SIGMA px",
+    add_scene_blur_option(
+        ap, "also the predictor that knows the scene only up to a Gaussian blur of SIGMA px"
     )
     args = ap.parse_args(argv)
     if args.draws < 2 or args.draws % 2:

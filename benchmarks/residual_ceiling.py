@@ -203,6 +203,8 @@ def scene_rows(args: argparse.Namespace, scene: str, dn: float, seed: int) -> li
 
 
 def main() -> None:
+    from bayes_bound import add_scene_blur_option  # benchmarks/ is this script's sys.path[0]
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--size", type=int, default=320)
     ap.add_argument("--scenes", nargs="+", default=["highland:200", "mare:200"])
@@ -221,14 +223,7 @@ def main() -> None:
     ap.add_argument(
         "--window", type=int, default=None, help="the matcher's window (px; default: its own)"
     )
-    ap.add_argument(
-        "--scene-blur-px",
-        type=float,
-        nargs="*",
-        default=[],
-        metavar="SIGMA",
-        help="with --bound: also the scene known only up to a Gaussian blur of SIGMA px",
-    )
+    add_scene_blur_option(ap, "with --bound: also the scene known only up to a blur of SIGMA px")
     ap.add_argument(
         "--bound",
         type=int,
