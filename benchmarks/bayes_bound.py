@@ -54,6 +54,7 @@ results 31 s, 2 min with ``--scene-blur-px 0.5 1 2``; ``config/reproduce.yaml``'
 5 min with ``--scene-blur-px 0.5 1``)::
 
     .venv/bin/python benchmarks/bayes_bound.py --results results
+    .venv/bin/python benchmarks/bayes_bound.py --results results --scene-blur-px 1 --figure bound.png
 """
 
 from __future__ import annotations
@@ -399,6 +400,42 @@ def pooled_row(
     }
 
 
+def plot_bounds(path: str | Path, frame: pd.DataFrame) -> None:
+    """A PNG of the cut per (pair, table): ``dequant``, each blurred scene and the bound.
+
+    One panel per pair (its rows with table ``all`` are the last group), grouped bars per
+    table; the bound is the Monte Carlo-corrected one, the blurred scenes' cuts as drawn.
+    Written atomically.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from kaguyadem import atomic
+
+    rows = frame[frame["pair"] != "all pairs"]
+    pairs = list(dict.fromkeys(rows["pair"]))
+    blur = [c for c in frame.columns if c.startswith("blur") and c.endswith("_cut_pct")]
+    series = [("dequant", "dequant_cut_pct")]
+    series += [(f"scene to {c[4:-8]} px", c) for c in blur]
+    series += [("bound (scene known)", "bound_cut_mc_pct")]
+    fig, axes = plt.subplots(1, len(pairs), figsize=(5.5 * len(pairs), 3.8), squeeze=False)
+    width = 0.8 / len(series)
+    for ax, pair in zip(axes[0], pairs, strict=True):
+        sub = rows[rows["pair"] == pair]
+        x = np.arange(len(sub))
+        for k, (label, col) in enumerate(series):
+            ax.bar(x + (k - (len(series) - 1) / 2) * width, sub[col], width, label=label)
+        ax.set_xticks(x, list(sub["table"]), rotation=30, fontsize=8)
+        ax.axhline(0.0, color="0.6", linewidth=0.8)
+        ax.set_ylabel("cut of SD(d_c - d_u) (%)")
+        ax.set_title(f"{pair} (mean DN {float(sub['mean_dn'].iloc[0]):.0f})", fontsize=9)
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle("What the correction cuts, and the most any correction could", fontsize=10)
+    atomic.save_figure(path, fig)
+
+
 def add_scene_blur_option(ap: argparse.ArgumentParser, help_text: str) -> None:
     """``--scene-blur-px SIGMA ...`` (floats, default none), here and in residual_ceiling.py."""
     ap.add_argument(
@@ -417,6 +454,7 @@ def main(argv: list[str] | None = None) -> int:
     add_scene_blur_option(
         ap, "also the predictor that knows the scene only up to a Gaussian blur of SIGMA px"
     )
+    ap.add_argument("--figure", type=Path, help="also write the cuts as a PNG here")
     args = ap.parse_args(argv)
     if args.draws < 2 or args.draws % 2:
         ap.error("--draws must be even and >= 2 (two halves estimate the Monte Carlo noise)")
@@ -457,7 +495,11 @@ def main(argv: list[str] | None = None) -> int:
         _fail(res, "no synthetic test pair to score (dequant predictions and scene.json needed)")
     rows.append(pooled_row("all pairs", float("nan"), stacked, args.scene_blur_px))
     print(f"\n{res}: the residual r = d_c - d_u, the run's dequant, and the bounds (px, %)\n")
-    print(markdown_table(pd.DataFrame(rows)))
+    frame = pd.DataFrame(rows)
+    print(markdown_table(frame))
+    if args.figure:
+        plot_bounds(args.figure, frame)
+        print(f"\nfigure: {args.figure}")
     return 0
 
 

@@ -115,3 +115,31 @@ def test_mc_corrected_r_takes_the_draws_noise_out():
     # plus an error of its own (variance 1): only the Monte Carlo part is taken out
     worse = pred + rng.standard_normal(t.size)
     assert corrected(t, worse, even, odd) == pytest.approx(np.sqrt(1 / 2), abs=0.01)
+
+
+def test_the_figure_has_a_panel_per_pair_and_a_bar_per_series(tmp_path, monkeypatch):
+    import pandas as pd
+
+    plot = _module().plot_bounds
+    frame = pd.DataFrame(
+        {
+            "pair": ["a", "a", "a", "b", "all pairs"],
+            "mean_dn": [200.0, 200.0, 200.0, 250.0, float("nan")],
+            "table": ["SF008S_A", "DRV_S100", "all", "SF008S_A", "all"],
+            "dequant_cut_pct": [15.0, 20.0, 18.0, 11.0, 16.0],
+            "blur1_cut_pct": [13.0, 21.0, 17.0, 9.0, 15.0],
+            "bound_cut_mc_pct": [20.0, 45.0, 36.0, 17.0, 35.0],
+        }
+    )
+    import matplotlib.pyplot as plt
+
+    saved, real = [], plt.Figure.savefig
+    monkeypatch.setattr(
+        plt.Figure, "savefig", lambda fig, *a, **k: saved.append(fig) or real(fig, *a, **k)
+    )
+    plot(tmp_path / "bound.png", frame)
+    assert (tmp_path / "bound.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    (fig,) = saved
+    axes = [ax for ax in fig.axes if ax.get_title()]
+    assert [ax.get_title() for ax in axes] == ["a (mean DN 200)", "b (mean DN 250)"]
+    assert [len(ax.patches) for ax in axes] == [9, 3]  # tables x (dequant, blur, bound)
