@@ -102,6 +102,9 @@ def scene_known_draw(
     rng: np.random.Generator,
     noise_var_dn: tuple[float, float],
     phase_yx: Sequence[int] = (0, 0),
+    *,
+    dn_per_count: float | None = None,
+    max_dn: float | None = None,
 ) -> np.ndarray:
     """One draw of the uncompressed image given its compressed levels and the noise-free scene.
 
@@ -109,11 +112,26 @@ def scene_known_draw(
     coefficient and ``n ~ N(0, sigma^2)`` truncated so that ``s + n`` stays in the bin of the
     observed level (``sigma^2 = a * m + b``, ``m`` the block's noise-free mean DN). Unusable
     blocks and the partial blocks at the edges keep the compressed DN. float64, the shape of
-    ``compressed_dn``.
+    ``compressed_dn``. ``dn_per_count``: the coder ran on raw counts of that many DN
+    (``jpeg.compress(..., dn_per_count=)``), so the draw is made on the count scale (the noise
+    model divided accordingly) and multiplied back.
     """
+    if dn_per_count is not None:
+        k = float(dn_per_count)
+        a, b = (float(v) for v in noise_var_dn)
+        counts = scene_known_draw(
+            np.rint(np.asarray(compressed_dn, np.float64) / k),
+            np.asarray(clean_dn, np.float64) / k,
+            table,
+            rng,
+            (a / k, b / k**2),
+            phase_yx,
+            max_dn=float(jpeg.MAX_COUNT),
+        )
+        return counts * k
     q = as_qtable(table)
-    levels, usable, grid = quantization_levels(compressed_dn, q, phase_yx)
-    shift = level_shift_for()
+    levels, usable, grid = quantization_levels(compressed_dn, q, phase_yx, max_dn=max_dn)
+    shift = level_shift_for(max_dn)
     s = block_dct(clean_dn, phase_yx, level_shift=shift)
     a, b = (float(v) for v in noise_var_dn)
     block_mean = np.maximum(grid.blocks(np.asarray(clean_dn, np.float64)).mean(axis=(2, 3)), 0.0)
@@ -194,6 +212,7 @@ def bound_disparity(
     noise_var_dn: tuple[float, float],
     params: Mapping[str, Any],
     n_draws: int,
+    dn_per_count: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``E[d_u | compressed pair, scene]`` by ``n_draws`` :func:`scene_known_draw` pairs.
 
@@ -204,7 +223,7 @@ def bound_disparity(
     """
     pairs = [
         tuple(
-            scene_known_draw(c, s, table, rng, noise_var_dn)
+            scene_known_draw(c, s, table, rng, noise_var_dn, dn_per_count=dn_per_count)
             for c, s in zip(compressed, clean, strict=True)
         )
         for _ in range(n_draws)

@@ -163,7 +163,7 @@ def scene_rows(args: argparse.Namespace, scene: str, dn: float, seed: int) -> li
             mean, even, odd = (
                 d_c[0] - b
                 for b in bound_disparity(
-                    comp[0], (p.tc1_dn, p.tc2_dn), table, rng_b, nv_true, mp, args.bound
+                    comp[0], (p.tc1_dn, p.tc2_dn), table, rng_b, nv_true, mp, args.bound, dpc
                 )
             )
             good = ok & np.isfinite(mean + even + odd)
@@ -173,7 +173,9 @@ def scene_rows(args: argparse.Namespace, scene: str, dn: float, seed: int) -> li
                 blurred = [gaussian_filter(v, px) for v in (p.tc1_dn, p.tc2_dn)]
                 pred = (
                     d_c[0]
-                    - bound_disparity(comp[0], blurred, table, rng_b, nv_true, mp, args.bound)[0]
+                    - bound_disparity(comp[0], blurred, table, rng_b, nv_true, mp, args.bound, dpc)[
+                        0
+                    ]
                 )
                 fine = good & np.isfinite(pred)
                 bound[f"blur{px:g}_r"] = _corr(pred[fine], res[0][fine])
@@ -234,8 +236,8 @@ def main() -> None:
     args = ap.parse_args()
     if args.realizations < 2:
         ap.error("--realizations must be at least 2")
-    if args.bound and (args.bound % 2 or args.dn_per_count):
-        ap.error("--bound needs an even number of draws and the coder on DN")
+    if args.bound % 2:
+        ap.error("--bound needs an even number of draws")
     if args.scene_blur_px and not args.bound:
         ap.error("--scene-blur-px needs --bound")
     args.window = args.window or stereo.MatchParams.window

@@ -143,3 +143,25 @@ def test_the_figure_has_a_panel_per_pair_and_a_bar_per_series(tmp_path, monkeypa
     axes = [ax for ax in fig.axes if ax.get_title()]
     assert [ax.get_title() for ax in axes] == ["a (mean DN 200)", "b (mean DN 250)"]
     assert [len(ax.patches) for ax in axes] == [9, 3]  # tables x (dequant, blur, bound)
+
+
+def test_scene_known_draws_on_the_count_scale_stay_in_the_count_coders_bins():
+    draw = _module().scene_known_draw
+    clean, _ = _scene(9)
+    rng = np.random.default_rng(10)
+    k = 4.0  # DN per raw count; the sensor's noise on the DN scale
+    noisy = k * np.rint(
+        (clean + np.sqrt(NOISE_VAR[0] * clean + NOISE_VAR[1]) * rng.standard_normal(clean.shape))
+        / k
+    )
+    comp = jpeg.compress(noisy, "SF008S_A", dn_per_count=k)
+    counts = np.rint(comp / k)
+    levels, usable, _ = quantization_levels(counts, "SF008S_A", max_dn=float(jpeg.MAX_COUNT))
+    assert usable.mean() > 0.9
+    image = draw(comp, clean, "SF008S_A", rng, NOISE_VAR, dn_per_count=k)
+    again, _, _ = quantization_levels(image / k, "SF008S_A", max_dn=float(jpeg.MAX_COUNT))
+    np.testing.assert_array_equal(again[usable], levels[usable])
+    # the noise comes back on the DN scale: about the sensor's sigma (a variance not divided
+    # by k^2 on the count scale would give 1.7x that here)
+    noise = (image - clean)[8:-8, 8:-8]
+    assert float(noise.std()) == pytest.approx(np.sqrt(NOISE_VAR[0] * 200 + NOISE_VAR[1]), rel=0.3)
