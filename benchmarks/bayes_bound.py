@@ -44,7 +44,11 @@ bounds are valid (16-px border off), it prints:
   scene blurred by a Gaussian of ``S`` px, its lost detail taken as zero. This is not a
   bound (it is not the posterior given the blurred scene), but a diagnostic of the scales
   the knowable part lives at: what a perfect model of the scene at that resolution would
-  give.
+  give;
+* ``two_view_r`` / ``two_view_cut_pct`` (``--two-view SWEEPS``): ``E[d_u | compressed pair]``
+  itself, the predictor the bound bounds, under a flat prior on the scene and without
+  knowing it: a Gibbs sampler over the two uncompressed views (:func:`two_view_draws`)
+  whose draws share one texture, as the two exposures of one ground do.
 
 A row with table ``all`` pools a pair's tables, the last one every (pair, table). Each pair
 is regenerated from its ``scene.json`` (:func:`kaguyadem.synth.pair_from_params`), and the
@@ -195,6 +199,53 @@ def true_prior_pair(
     return grid.paste(image, mean_px), grid.paste(np.zeros_like(image), dev_px)
 
 
+def two_view_draws(
+    compressed: Sequence[np.ndarray],
+    start: Sequence[np.ndarray],
+    disparity_px: np.ndarray,
+    table: str | np.ndarray,
+    rng: np.random.Generator,
+    noise_var_dn: tuple[float, float],
+    n_draws: int,
+    burn_sweeps: int,
+    cross_track_px: float = 0.0,
+    dn_per_count: float | None = None,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Draws of the uncompressed pair given both compressed views, the scene unknown.
+
+    The two views are ``u_i = s_i + n_i`` of one ground ``s`` (TC2's ``s`` is TC1's moved by
+    the disparity) with independent sensor noise of variance ``sigma^2``. Under a flat prior
+    on ``s``, ``u_1`` given ``u_2`` is ``N(W u_2, 2 sigma^2)`` (``W``: TC2 into TC1's geometry
+    by ``disparity_px`` and ``cross_track_px``, brightness matched by
+    :func:`kaguyadem.dequant_cross.local_gain_match`), restricted to ``u_1``'s observed bins,
+    and the same the other way. A Gibbs sweep draws TC1 given TC2 and then TC2 given TC1, each
+    with :func:`scene_known_draw` (the other view in the scene's place, twice the noise
+    variance). From ``start`` (e.g. the conditional-mean pair), ``burn_sweeps`` sweeps are
+    discarded and the next ``n_draws`` kept. Unlike the per-image Monte Carlo, where each
+    view draws its lost detail on its own, these draws share one texture, constrained by both
+    views' bins. Where the other view is unknown (outside the overlap) a view's own current
+    draw stands in. ``dn_per_count``: the coder ran on counts (as for
+    :func:`scene_known_draw`). float32 pairs.
+    """
+    from kaguyadem.dequant_cross import local_gain_match
+    from kaguyadem.transfer import fill_disparity, to_left_geometry, to_right_geometry
+
+    d = fill_disparity(np.asarray(disparity_px, np.float32))[0]
+    c1, c2 = (np.asarray(c, np.float64) for c in compressed)
+    x1, x2 = (np.asarray(x, np.float64) for x in start)
+    noise_var = tuple(2.0 * float(v) for v in noise_var_dn)
+    kw = {"dn_per_count": dn_per_count}
+    kept = []
+    for sweep in range(burn_sweeps + n_draws):
+        o1 = local_gain_match(to_left_geometry(x2, d, cross_track_px), x1)
+        x1 = scene_known_draw(c1, np.where(np.isfinite(o1), o1, x1), table, rng, noise_var, **kw)
+        o2 = local_gain_match(to_right_geometry(x1, d, c2.shape, cross_track_px), x2)
+        x2 = scene_known_draw(c2, np.where(np.isfinite(o2), o2, x2), table, rng, noise_var, **kw)
+        if sweep >= burn_sweeps:
+            kept.append((x1.astype(np.float32), x2.astype(np.float32)))
+    return kept
+
+
 def _mean_match(pairs, params: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean disparity of the matched pairs and the means of their two halves (even / odd)."""
     ds = np.stack([stereo.match(a, b, params) for a, b in pairs])
@@ -261,9 +312,11 @@ def score(
     r_prior: np.ndarray,
     bound: tuple[np.ndarray, ...],
     blurred: Mapping[float, np.ndarray] | None = None,
+    two_view: np.ndarray | None = None,
 ) -> dict[str, float]:
     """The columns of one row from the scored pixels' residual and predictions (1-D);
-    ``blurred``: the predictors with the scene known up to a blur of that many px."""
+    ``blurred``: the predictors with the scene known up to a blur of that many px;
+    ``two_view``: the two-view posterior's predictor."""
     r_bound, even, odd = bound
     r_corr = mc_corrected_r(r, r_bound, even, odd)
     return {
@@ -282,13 +335,21 @@ def score(
             for px, pred in (blurred or {}).items()
             for k, v in ((f"blur{px:g}_r", _corr(pred, r)), (f"blur{px:g}_cut_pct", _cut(r, pred)))
         },
+        **(
+            {}
+            if two_view is None
+            else {"two_view_r": _corr(two_view, r), "two_view_cut_pct": _cut(r, two_view)}
+        ),
     }
 
 
 def _scores(values: Sequence[np.ndarray], blur_px: Sequence[float]) -> dict[str, float]:
-    """:func:`score` of the stacked ``r, dequant, MC, prior, bound x 3, blurred...``."""
-    blurred = dict(zip(blur_px, values[7:], strict=True))
-    return score(*values[:4], tuple(values[4:7]), blurred)
+    """:func:`score` of the stacked ``r, dequant, MC, prior, bound x 3, blurred...`` and, when
+    one more is there, the two-view posterior's."""
+    n_blur = len(blur_px)
+    blurred = dict(zip(blur_px, values[7 : 7 + n_blur], strict=True))
+    two_view = values[7 + n_blur] if len(values) > 7 + n_blur else None
+    return score(*values[:4], tuple(values[4:7]), blurred, two_view)
 
 
 def dequant_residual(
@@ -366,10 +427,12 @@ def pair_rows(
         d_c = read_raster(disp / table / "disparity.tif")
         r_dq = dequant_residual(res, pair, table, d_c, comp[0])
         r_mc = d_c - read_raster(res / "dequant" / pair / table / "disparity.tif")
-        # one stream per predictor, so that --scene-blur-px leaves the others' draws alone
+        # one stream per predictor, so that --scene-blur-px and --two-view leave the others'
+        # draws alone (the two-view stream is the last child: the others keep their index)
         seq = np.random.SeedSequence([args.seed, zlib.crc32(f"{pair}/{table}".encode())])
-        rng, rng_prior, *rng_blur = (
-            np.random.default_rng(c) for c in seq.spawn(2 + len(args.scene_blur_px))
+        n_blur = len(args.scene_blur_px)
+        rng, rng_prior, *rng_blur, rng_two = (
+            np.random.default_rng(c) for c in seq.spawn(3 + n_blur)
         )
         scene = (clean.tc1_dn, clean.tc2_dn)
         bound = bound_disparity(comp, scene, table, rng, noise_var, mp, args.draws)
@@ -379,18 +442,29 @@ def pair_rows(
             d_blur.append(
                 bound_disparity(comp, blurred, table, rng_b, noise_var, mp, args.draws)[0]
             )
+        d_two = []
+        if args.two_view:
+            from kaguyadem.dequant import dequantize
+
+            start = [dequantize(c, table) for c in comp]
+            ct = float(info.get("cross_track_px") or 0.0)
+            drawn = two_view_draws(
+                comp, start, d_c, table, rng_two, noise_var, args.draws, args.two_view, ct
+            )
+            d_two.append(_mean_match(drawn, mp)[0])
         prior_pairs = []
         for _ in range(max(args.draws // 2, 1)):
             m1, e1 = true_prior_pair(comp[0], views_u[0], table, rng_prior)
             m2, e2 = true_prior_pair(comp[1], views_u[1], table, rng_prior)
             prior_pairs += [(m1 + e1, m2 + e2), (m1 - e1, m2 - e2)]
         d_prior = _mean_match(prior_pairs, mp)[0]
-        ok = np.isfinite(np.stack([d_u, d_c, r_mc, d_prior, *bound, *d_blur])).all(axis=0)
+        ok = np.isfinite(np.stack([d_u, d_c, r_mc, d_prior, *bound, *d_blur, *d_two]))
+        ok = ok.all(axis=0)
         ok[:BORDER_PX] = ok[-BORDER_PX:] = False
         ok[:, :BORDER_PX] = ok[:, -BORDER_PX:] = False
         r = (d_c - d_u)[ok]
         values = [r, r_dq[ok], r_mc[ok], (d_c - d_prior)[ok]]
-        values += [(d_c - b)[ok] for b in (*bound, *d_blur)]
+        values += [(d_c - b)[ok] for b in (*bound, *d_blur, *d_two)]
         rows.append(
             {
                 "pair": pair,
@@ -438,6 +512,8 @@ def plot_bounds(path: str | Path, frame: pd.DataFrame) -> None:
     blur = [c for c in frame.columns if c.startswith("blur") and c.endswith("_cut_pct")]
     series = [("dequant", "dequant_cut_pct")]
     series += [(f"scene to {c[4:-8]} px", c) for c in blur]
+    if "two_view_cut_pct" in frame.columns:
+        series += [("two-view posterior", "two_view_cut_pct")]
     series += [("bound (scene known)", "bound_cut_mc_pct")]
     fig, axes = plt.subplots(1, len(pairs), figsize=(5.5 * len(pairs), 3.8), squeeze=False)
     width = 0.8 / len(series)
@@ -473,10 +549,20 @@ def main(argv: list[str] | None = None) -> int:
     add_scene_blur_option(
         ap, "also the predictor that knows the scene only up to a Gaussian blur of SIGMA px"
     )
+    ap.add_argument(
+        "--two-view",
+        type=int,
+        default=0,
+        metavar="SWEEPS",
+        help="also the two-view posterior, E[d_u | compressed pair] with the scene unknown "
+        "(Gibbs: SWEEPS burn-in sweeps, then --draws kept; 0: not computed)",
+    )
     ap.add_argument("--figure", type=Path, help="also write the cuts as a PNG here")
     args = ap.parse_args(argv)
     if args.draws < 2 or args.draws % 2:
         ap.error("--draws must be even and >= 2 (two halves estimate the Monte Carlo noise)")
+    if args.two_view < 0:
+        ap.error("--two-view must be >= 0 (burn-in sweeps; 0: off)")
     res = args.results
     pairs_csv, index_csv = res / "pairs.csv", res / "tiles" / "index.csv"
     for path in (pairs_csv, index_csv):

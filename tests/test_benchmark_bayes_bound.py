@@ -129,6 +129,7 @@ def test_the_figure_has_a_panel_per_pair_and_a_bar_per_series(tmp_path, monkeypa
             "dequant_cut_pct": [15.0, 20.0, 18.0, 11.0, 16.0],
             "blur1_cut_pct": [13.0, 21.0, 17.0, 9.0, 15.0],
             "bound_cut_mc_pct": [20.0, 45.0, 36.0, 17.0, 35.0],
+            "two_view_cut_pct": [8.0, 6.0, 7.0, 10.0, 8.0],
         }
     )
     import matplotlib.pyplot as plt
@@ -142,7 +143,10 @@ def test_the_figure_has_a_panel_per_pair_and_a_bar_per_series(tmp_path, monkeypa
     (fig,) = saved
     axes = [ax for ax in fig.axes if ax.get_title()]
     assert [ax.get_title() for ax in axes] == ["a (mean DN 200)", "b (mean DN 250)"]
-    assert [len(ax.patches) for ax in axes] == [9, 3]  # tables x (dequant, blur, bound)
+    # tables x (dequant, blur, two-view, bound)
+    assert [len(ax.patches) for ax in axes] == [12, 4]
+    labels = [t.get_text() for t in axes[0].get_legend().get_texts()]
+    assert labels == ["dequant", "scene to 1 px", "two-view posterior", "bound (scene known)"]
 
 
 def test_scene_known_draws_on_the_count_scale_stay_in_the_count_coders_bins():
@@ -165,3 +169,51 @@ def test_scene_known_draws_on_the_count_scale_stay_in_the_count_coders_bins():
     # by k^2 on the count scale would give 1.7x that here)
     noise = (image - clean)[8:-8, 8:-8]
     assert float(noise.std()) == pytest.approx(np.sqrt(NOISE_VAR[0] * 200 + NOISE_VAR[1]), rel=0.3)
+
+
+@pytest.mark.parametrize("table", ["SF008S_A", "DRV_S100"])
+def test_two_view_draws_share_one_texture_and_keep_both_views_bins(table):
+    from scipy.ndimage import shift as shift_image
+
+    from kaguyadem.dequant import dequantize
+    from kaguyadem.transfer import to_left_geometry
+
+    bb = _module()
+    rng = np.random.default_rng(11)
+    ground = 200.0 + 25.0 * gaussian_filter(rng.standard_normal((96, 72)), 1.0) / 0.28
+    d_px = 3.5  # TC2's grid falls half a line off TC1's on the ground
+    clean1 = ground[8:72]
+    clean2 = shift_image(ground, (-d_px, 0.0), order=3)[8:72]  # to_left_geometry's convention
+    noisy = [
+        np.rint(c + np.sqrt(NOISE_VAR[0] * c + NOISE_VAR[1]) * rng.standard_normal(c.shape))
+        for c in (clean1, clean2)
+    ]
+    comp = [jpeg.compress(n, table) for n in noisy]
+    start = [dequantize(c, table) for c in comp]
+    disparity = np.full(clean1.shape, d_px, np.float32)
+
+    def inconsistency(tc1, tc2):  # var(TC1 - TC2 in TC1's geometry), inner pixels
+        diff = (tc1 - to_left_geometry(tc2, disparity))[8:-8, 8:-8]
+        return float(np.nanvar(diff))
+
+    draws = bb.two_view_draws(
+        comp, start, disparity, table, np.random.default_rng(12), NOISE_VAR, 4, 10
+    )
+    assert len(draws) == 4
+    for view in (0, 1):
+        levels, usable, _ = quantization_levels(comp[view], table)
+        assert usable.mean() > 0.9
+        for pair in draws:
+            again, _, _ = quantization_levels(pair[view], table)
+            np.testing.assert_array_equal(again[usable], levels[usable])
+    # the draws differ between the views by what the two exposures of one ground differ by
+    # (the sensor noise of both), not more, as each view's own draws around its own estimate do
+    truth = inconsistency(*noisy)
+    two_view = np.mean([inconsistency(*pair) for pair in draws])
+
+    def own_draw(view):  # a view's draw around its own estimate, the other view unused
+        return bb.scene_known_draw(comp[view], start[view], table, rng, NOISE_VAR)
+
+    own = np.mean([inconsistency(own_draw(0), own_draw(1)) for _ in range(4)])
+    assert two_view == pytest.approx(truth, rel=0.15)
+    assert two_view < 0.85 * own
