@@ -42,8 +42,11 @@ the predictor ``d_c - E[d_u | compressed pair, noise-free scene]`` of
 ``benchmarks/bayes_bound.py`` on realization 0, from ``N`` draws, corrected for its Monte
 Carlo noise (an upper bound on any correction; unlike ``oracle`` it keeps this realization's
 ``d_c``); ``--scene-blur-px S ...`` with it adds ``blur<S>_r``, the same draws around the
-scene blurred by ``S`` px (a diagnostic of the scales the knowable part lives at). Run (2
-cores, ~3 min)::
+scene blurred by ``S`` px (a diagnostic of the scales the knowable part lives at).
+``--two-view SWEEPS`` adds ``two_view_r``, the two-view posterior ``d_c - E[d_u | compressed
+pair]`` with the scene unknown (``bayes_bound.two_view_draws``: ``SWEEPS`` Gibbs sweeps of
+burn-in, then 16 kept draws), and ``blend_two_view_r`` / ``blend_two_view_cut_pct``, the
+blend with it as one more plane. Run (2 cores, ~3 min)::
 
     .venv/bin/python benchmarks/residual_ceiling.py
     .venv/bin/python benchmarks/residual_ceiling.py --electrons-factor 8   # a quieter sensor
@@ -84,6 +87,46 @@ def _inner(shape: tuple[int, int]) -> np.ndarray:
 
 def _corr(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(a, b)[0, 1])
+
+
+#: kept draws of the two-view posterior (``--two-view``)
+TWO_VIEW_DRAWS = 16
+
+
+def two_view_scores(
+    args: argparse.Namespace,
+    comp: tuple[np.ndarray, np.ndarray],
+    d_c: np.ndarray,
+    table: str,
+    seed: int,
+    planes: np.ndarray,
+    target: np.ndarray,
+    ok: np.ndarray,
+) -> dict[str, float]:
+    """``two_view_r`` and the blend of ``planes`` (pixels x planes, on ``ok``) with it added."""
+    from bayes_bound import _mean_match, two_view_draws
+
+    dpc = args.dn_per_count
+    nv = sensor_noise_var(
+        sensor.DN_PER_COUNT, sensor.GAIN_E_PER_COUNT * args.electrons_factor, sensor.READ_NOISE_E
+    )
+    start = [dequant.dequantize(c, table, dn_per_count=dpc) for c in comp]
+    rng = np.random.default_rng([seed, 13])
+    draws = two_view_draws(
+        comp, start, d_c, table, rng, nv, TWO_VIEW_DRAWS, args.two_view, dn_per_count=dpc
+    )
+    pred = (
+        d_c - _mean_match(draws, stereo.MatchParams(threads=args.threads, window=args.window))[0]
+    )[ok]
+    fine = np.isfinite(pred)
+    x = np.column_stack([planes[fine], pred[fine]])
+    t = target[fine]
+    blend = x @ np.linalg.lstsq(x, t, rcond=None)[0]
+    return {
+        "two_view_r": _corr(pred[fine], t),
+        "blend_two_view_r": _corr(blend, t),
+        "blend_two_view_cut_pct": 100.0 * (1.0 - float(np.std(t - blend) / np.std(t))),
+    }
 
 
 def scene_rows(args: argparse.Namespace, scene: str, dn: float, seed: int) -> list[dict]:
@@ -151,6 +194,8 @@ def scene_rows(args: argparse.Namespace, scene: str, dn: float, seed: int) -> li
         xo = np.column_stack([x, oracle])
         blend_o = xo @ np.linalg.lstsq(xo, t, rcond=None)[0]
         bound = {}
+        if args.two_view:
+            bound.update(two_view_scores(args, comp[0], d_c[0], table, seed, x, t, ok))
         if args.bound:
             from bayes_bound import bound_disparity, mc_corrected_r
 
@@ -233,7 +278,16 @@ def main() -> None:
         metavar="N",
         help="also the Bayes bound of benchmarks/bayes_bound.py from N scene-known draws (even)",
     )
+    ap.add_argument(
+        "--two-view",
+        type=int,
+        default=0,
+        metavar="SWEEPS",
+        help="also the two-view posterior (Gibbs, SWEEPS burn-in sweeps; 0: off)",
+    )
     args = ap.parse_args()
+    if args.two_view < 0:
+        ap.error("--two-view must be >= 0")
     if args.realizations < 2:
         ap.error("--realizations must be at least 2")
     if args.bound % 2:
