@@ -54,11 +54,13 @@ A row with table ``all`` pools a pair's tables, the last one every (pair, table)
 is regenerated from its ``scene.json`` (:func:`kaguyadem.synth.pair_from_params`), and the
 run's inputs are checked to be the regenerated products and their recompression. A run
 compressed on raw counts (``compression.dn_per_count``) is refused. Run (2 cores: the demo's
-results 31 s, 2 min with ``--scene-blur-px 0.5 1 2``; ``config/reproduce.yaml``'s 2 min 41 s,
-5 min with ``--scene-blur-px 0.5 1``)::
+results 31 s, 2 min with ``--scene-blur-px 0.5 1 2``, 1 min 16 s with ``--two-view 20``;
+``config/reproduce.yaml``'s 2 min 41 s, 5 min with ``--scene-blur-px 0.5 1``, 8 min with
+``--two-view 20``)::
 
     .venv/bin/python benchmarks/bayes_bound.py --results results
     .venv/bin/python benchmarks/bayes_bound.py --results results --scene-blur-px 1 --figure bound.png
+    .venv/bin/python benchmarks/bayes_bound.py --results results --two-view 20
 """
 
 from __future__ import annotations
