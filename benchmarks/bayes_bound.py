@@ -84,6 +84,7 @@ from scipy.special import ndtr, ndtri  # noqa: E402
 
 from kaguyadem import jpeg, pds, stereo, synth  # noqa: E402
 from kaguyadem.constants import DN_BANDS  # noqa: E402
+from kaguyadem.dequant import dequantize  # noqa: E402
 from kaguyadem.dequant_blocks import (  # noqa: E402
     as_qtable,
     block_dct,
@@ -91,10 +92,12 @@ from kaguyadem.dequant_blocks import (  # noqa: E402
     level_shift_for,
     quantization_levels,
 )
+from kaguyadem.dequant_cross import local_gain_match  # noqa: E402
 from kaguyadem.dequant_sample import sensor_noise_var  # noqa: E402
 from kaguyadem.evaluate import markdown_table  # noqa: E402
 from kaguyadem.methods import applied_residual  # noqa: E402
 from kaguyadem.stages._io import read_raster  # noqa: E402
+from kaguyadem.transfer import fill_disparity, to_left_geometry, to_right_geometry  # noqa: E402
 
 BORDER_PX = 16
 #: pairs darker than this (mean DN) are the issue's "dark test pairs"
@@ -229,9 +232,6 @@ def two_view_draws(
     draw stands in. ``dn_per_count``: the coder ran on counts (as for
     :func:`scene_known_draw`). float32 pairs.
     """
-    from kaguyadem.dequant_cross import local_gain_match
-    from kaguyadem.transfer import fill_disparity, to_left_geometry, to_right_geometry
-
     d = fill_disparity(np.asarray(disparity_px, np.float32))[0]
     c1, c2 = (np.asarray(c, np.float64) for c in compressed)
     x1, x2 = (np.asarray(x, np.float64) for x in start)
@@ -248,7 +248,7 @@ def two_view_draws(
     return kept
 
 
-def _mean_match(pairs, params: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def mean_match(pairs, params: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean disparity of the matched pairs and the means of their two halves (even / odd)."""
     ds = np.stack([stereo.match(a, b, params) for a, b in pairs])
     with warnings.catch_warnings():
@@ -281,7 +281,7 @@ def bound_disparity(
         )
         for _ in range(n_draws)
     ]
-    return _mean_match(pairs, params)
+    return mean_match(pairs, params)
 
 
 def mc_corrected_r(
@@ -446,20 +446,18 @@ def pair_rows(
             )
         d_two = []
         if args.two_view:
-            from kaguyadem.dequant import dequantize
-
             start = [dequantize(c, table) for c in comp]
             ct = float(info.get("cross_track_px") or 0.0)
             drawn = two_view_draws(
                 comp, start, d_c, table, rng_two, noise_var, args.draws, args.two_view, ct
             )
-            d_two.append(_mean_match(drawn, mp)[0])
+            d_two.append(mean_match(drawn, mp)[0])
         prior_pairs = []
         for _ in range(max(args.draws // 2, 1)):
             m1, e1 = true_prior_pair(comp[0], views_u[0], table, rng_prior)
             m2, e2 = true_prior_pair(comp[1], views_u[1], table, rng_prior)
             prior_pairs += [(m1 + e1, m2 + e2), (m1 - e1, m2 - e2)]
-        d_prior = _mean_match(prior_pairs, mp)[0]
+        d_prior = mean_match(prior_pairs, mp)[0]
         ok = np.isfinite(np.stack([d_u, d_c, r_mc, d_prior, *bound, *d_blur, *d_two]))
         ok = ok.all(axis=0)
         ok[:BORDER_PX] = ok[-BORDER_PX:] = False

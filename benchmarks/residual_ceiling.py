@@ -99,25 +99,22 @@ def two_view_scores(
     d_c: np.ndarray,
     table: str,
     seed: int,
+    noise_var: tuple[float, float],
+    mp: stereo.MatchParams,
     planes: np.ndarray,
     target: np.ndarray,
     ok: np.ndarray,
 ) -> dict[str, float]:
     """``two_view_r`` and the blend of ``planes`` (pixels x planes, on ``ok``) with it added."""
-    from bayes_bound import _mean_match, two_view_draws
+    from bayes_bound import mean_match, two_view_draws
 
     dpc = args.dn_per_count
-    nv = sensor_noise_var(
-        sensor.DN_PER_COUNT, sensor.GAIN_E_PER_COUNT * args.electrons_factor, sensor.READ_NOISE_E
-    )
     start = [dequant.dequantize(c, table, dn_per_count=dpc) for c in comp]
     rng = np.random.default_rng([seed, 13])
     draws = two_view_draws(
-        comp, start, d_c, table, rng, nv, TWO_VIEW_DRAWS, args.two_view, dn_per_count=dpc
+        comp, start, d_c, table, rng, noise_var, TWO_VIEW_DRAWS, args.two_view, dn_per_count=dpc
     )
-    pred = (
-        d_c - _mean_match(draws, stereo.MatchParams(threads=args.threads, window=args.window))[0]
-    )[ok]
+    pred = (d_c - mean_match(draws, mp)[0])[ok]
     fine = np.isfinite(pred)
     x = np.column_stack([planes[fine], pred[fine]])
     t = target[fine]
@@ -148,10 +145,11 @@ def scene_rows(args: argparse.Namespace, scene: str, dn: float, seed: int) -> li
     d_u = [stereo.match(a, b, mp) for a, b in views]
     rows = []
     dpc = args.dn_per_count
-    noise_var = None
-    if args.mc_noise:
-        gain = sensor.GAIN_E_PER_COUNT * args.electrons_factor
-        noise_var = sensor_noise_var(sensor.DN_PER_COUNT, gain, sensor.READ_NOISE_E)
+    # the sensor's noise model (DN^2 = a DN + b) of these realizations
+    nv_true = sensor_noise_var(
+        sensor.DN_PER_COUNT, sensor.GAIN_E_PER_COUNT * args.electrons_factor, sensor.READ_NOISE_E
+    )
+    noise_var = nv_true if args.mc_noise else None
     for table in args.tables:
         comp = [
             (jpeg.compress(a, table, dn_per_count=dpc), jpeg.compress(b, table, dn_per_count=dpc))
@@ -195,16 +193,12 @@ def scene_rows(args: argparse.Namespace, scene: str, dn: float, seed: int) -> li
         blend_o = xo @ np.linalg.lstsq(xo, t, rcond=None)[0]
         bound = {}
         if args.two_view:
-            bound.update(two_view_scores(args, comp[0], d_c[0], table, seed, x, t, ok))
+            scores = two_view_scores(args, comp[0], d_c[0], table, seed, nv_true, mp, x, t, ok)
+            bound.update(scores)
         if args.bound:
             from bayes_bound import bound_disparity, mc_corrected_r
 
             rng_b = np.random.default_rng([seed, 11])
-            nv_true = sensor_noise_var(
-                sensor.DN_PER_COUNT,
-                sensor.GAIN_E_PER_COUNT * args.electrons_factor,
-                sensor.READ_NOISE_E,
-            )
             mean, even, odd = (
                 d_c[0] - b
                 for b in bound_disparity(
