@@ -74,7 +74,7 @@ benchmarks-results: setup
 	$(BIN)/python benchmarks/dequant_weights.py --results $(RESULTS)
 	$(BIN)/python benchmarks/bayes_bound.py --results $(RESULTS)
 
-## readme-results: copy the last demo's results/summary.md and timing into README's Results
+## readme-results: copy the last demo's results/summary.md and timing into docs/results.md and README's demo table
 readme-results: setup
 	$(BIN)/python benchmarks/readme_results.py
 

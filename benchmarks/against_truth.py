@@ -43,7 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from kaguyadem.evaluate import markdown_table  # noqa: E402
+from kaguyadem.evaluate.residuals import markdown_table  # noqa: E402
 from kaguyadem.methods import applied_residual  # noqa: E402
 from kaguyadem.stages._io import read_raster  # noqa: E402
 

@@ -13,7 +13,7 @@ What is left unknown is the sensor noise ``n`` of each view (``d_u`` is the matc
 ``s + n``). Given ``s``, the compression tells it only through the bins: every DCT
 coefficient of ``s + n`` lay in the quantization bin of its observed level. The noise is
 white, so its coefficients are independent ``N(0, sigma^2)``, with ``sigma^2 = a * DN + b``
-from the synthetic sensor (:func:`kaguyadem.dequant_sample.sensor_noise_var`, ``DN`` the
+from the synthetic sensor (:func:`kaguyadem.dequant.sample.sensor_noise_var`, ``DN`` the
 block's noise-free mean). The posterior therefore draws each coefficient's noise from that
 Gaussian truncated to ``bin - s`` (:func:`scene_known_draw`). ``--draws K`` such pairs are
 matched with the run's own matcher settings, and their mean is ``E[d_u | ., s]``.
@@ -22,7 +22,7 @@ A second column bounds the ``dequant`` family itself: Monte Carlo with the best 
 treats coefficients independently. That prior is the image's own *true* distribution of each
 frequency's coefficient given its level, i.e. the uncompressed coefficients grouped by
 (frequency, level) (:func:`true_prior_pair`, antithetic like
-:func:`kaguyadem.dequant_sample.posterior_pair`). No prior fitted per table or per image can
+:func:`kaguyadem.dequant.sample.posterior_pair`). No prior fitted per table or per image can
 know more about one coefficient than that.
 
 For each (test pair, table) of the run's dark test pairs (mean DN < 388; ``--all`` for every
@@ -51,7 +51,7 @@ bounds are valid (16-px border off), it prints:
   whose draws share one texture, as the two exposures of one ground do.
 
 A row with table ``all`` pools a pair's tables, the last one every (pair, table). Each pair
-is regenerated from its ``scene.json`` (:func:`kaguyadem.synth.pair_from_params`), and the
+is regenerated from its ``scene.json`` (:func:`kaguyadem.scene.catalog.pair_from_params`), and the
 run's inputs are checked to be the regenerated products and their recompression. A run
 compressed on raw counts (``compression.dn_per_count``) is refused. Run (2 cores: the demo's
 results 31 s, 2 min with ``--scene-blur-px 0.5 1 2``, 1 min 16 s with ``--two-view 20``;
@@ -82,22 +82,27 @@ import pandas as pd  # noqa: E402
 from scipy.ndimage import gaussian_filter  # noqa: E402
 from scipy.special import ndtr, ndtri  # noqa: E402
 
-from kaguyadem import jpeg, pds, stereo, synth  # noqa: E402
+from kaguyadem import stereo
+from kaguyadem.compression import jpeg
 from kaguyadem.constants import DN_BANDS  # noqa: E402
-from kaguyadem.dequant import dequantize  # noqa: E402
-from kaguyadem.dequant_blocks import (  # noqa: E402
+from kaguyadem.dequant.blocks import (
     as_qtable,
     block_dct,
     block_idct,
     level_shift_for,
     quantization_levels,
 )
-from kaguyadem.dequant_cross import local_gain_match  # noqa: E402
-from kaguyadem.dequant_sample import sensor_noise_var  # noqa: E402
-from kaguyadem.evaluate import markdown_table  # noqa: E402
+from kaguyadem.dequant.cross import local_gain_match  # noqa: E402
+from kaguyadem.dequant.rematch import dequantize  # noqa: E402
+from kaguyadem.dequant.sample import sensor_noise_var  # noqa: E402
+from kaguyadem.evaluate.residuals import markdown_table  # noqa: E402
+from kaguyadem.io import pds
 from kaguyadem.methods import applied_residual  # noqa: E402
+from kaguyadem.scene import (
+    catalog,  # noqa: E402
+)
 from kaguyadem.stages._io import read_raster  # noqa: E402
-from kaguyadem.transfer import fill_disparity, to_left_geometry, to_right_geometry  # noqa: E402
+from kaguyadem.stereo.transfer import fill_disparity, to_left_geometry, to_right_geometry  # noqa: E402
 
 BORDER_PX = 16
 #: pairs darker than this (mean DN) are the issue's "dark test pairs"
@@ -175,7 +180,7 @@ def true_prior_pair(
     For each frequency and observed level the uncompressed coefficients ``true_dn`` had in the
     usable blocks of that level form the prior: the mean is their average, a draw a random
     one of them (with replacement). ``mean +- deviation`` as in
-    :func:`kaguyadem.dequant_sample.posterior_pair`; unusable blocks keep the compressed DN
+    :func:`kaguyadem.dequant.sample.posterior_pair`; unusable blocks keep the compressed DN
     and a zero deviation. float64.
     """
     q = as_qtable(table)
@@ -222,7 +227,7 @@ def two_view_draws(
     the disparity) with independent sensor noise of variance ``sigma^2``. Under a flat prior
     on ``s``, ``u_1`` given ``u_2`` is ``N(W u_2, 2 sigma^2)`` (``W``: TC2 into TC1's geometry
     by ``disparity_px`` and ``cross_track_px``, brightness matched by
-    :func:`kaguyadem.dequant_cross.local_gain_match`), restricted to ``u_1``'s observed bins,
+    :func:`kaguyadem.dequant.cross.local_gain_match`), restricted to ``u_1``'s observed bins,
     and the same the other way. A Gibbs sweep draws TC1 given TC2 and then TC2 given TC1, each
     with :func:`scene_known_draw` (the other view in the scene's place, twice the noise
     variance). From ``start`` (e.g. the conditional-mean pair), ``burn_sweeps`` sweeps are
@@ -391,8 +396,8 @@ def pair_rows(
     """Rows of one test pair, and its stacked scored values (:func:`_scores`' order)."""
     meta = json.loads(scene_json.read_text())
     params = meta["params"]
-    noisy = synth.pair_from_params(params)
-    clean = synth.pair_from_params(params, noise=False)
+    noisy = catalog.pair_from_params(params)
+    clean = catalog.pair_from_params(params, noise=False)
     noise_var = sensor_noise_var(
         params["dn_per_count"], params["gain_e_per_count"], params["read_noise_e"]
     )
@@ -505,7 +510,7 @@ def plot_bounds(path: str | Path, frame: pd.DataFrame) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from kaguyadem import atomic
+    from kaguyadem.io import atomic
 
     rows = frame[frame["pair"] != "all pairs"]
     pairs = list(dict.fromkeys(rows["pair"]))

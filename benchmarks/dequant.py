@@ -1,29 +1,29 @@
 """Benchmark the training-free ``dequant`` correction against the LPF baseline on synthetic pairs.
 
 Run as ``.venv/bin/python benchmarks/dequant.py [--size N] [--seeds 1 2 3] [--tables ...]``.
-Scenes: :func:`kaguyadem.synth.make_pair` (``scene_type`` highland and mare,
+Scenes: :func:`kaguyadem.scene.synth.make_pair` (``scene_type`` highland and mare,
 ``target_mean_dn`` 200 and 600, ``incidence_deg`` 45, ``N x N``), both views compressed with
-:func:`kaguyadem.jpeg.compress`, matched with :mod:`kaguyadem.stereo` (``converge_px=1.0``,
+:func:`kaguyadem.compression.jpeg.compress`, matched with :mod:`kaguyadem.stereo` (``converge_px=1.0``,
 ``min_texture_snr=0``: most pixels valid). Truth of the correction is the residual
 ``d_c - d_u`` (compressed minus uncompressed match). For every method the predicted residual
 ``r_hat`` gives ``d_corr = d_c - r_hat`` and the table prints, averaged over the seeds (pixels
 valid in ``d_c``, ``d_u`` and ``d_corr``): SD(d_c - d_u) before, SD(d_corr - d_u) after, the
 cut in %, and the Pearson r between ``r_hat`` and ``d_c - d_u``. Methods:
 
-* ``lpf``: the paper's Gaussian low-pass baseline (:func:`kaguyadem.models.lpf.lpf_residual`);
-* ``dq laplace``: :func:`kaguyadem.dequant.dequant_disparity` with the plain per-image
+* ``lpf``: the paper's Gaussian low-pass baseline (:func:`kaguyadem.learn.models.lpf.lpf_residual`);
+* ``dq laplace``: :func:`kaguyadem.dequant.rematch.dequant_disparity` with the plain per-image
   Laplacian (no training);
 * ``dq laplace act4``: the same with lambda per block-activity class (4 classes);
-* ``dq fitted act4``: :func:`kaguyadem.dequant.fit_prior` per table on the TRUE training
+* ``dq fitted act4``: :func:`kaguyadem.dequant.rematch.fit_prior` per table on the TRUE training
   images (``--train-seeds``, both scene types and both DN levels pooled, as the workflow would
   fit one prior per table on its training split);
 * ``dq mcN``: the Monte Carlo posterior mean (``dequant_disparity(n_samples=N)``: ``N``
   antithetic pairs of Laplacian posterior draws of both images, ``2 N`` matches);
 * ``dq mcN noise``: the same with the sensor noise model of the synthetic scenes
-  (:func:`kaguyadem.dequant_sample.sensor_noise_var` of ``synth.DN_PER_COUNT``,
+  (:func:`kaguyadem.dequant.sample.sensor_noise_var` of ``synth.DN_PER_COUNT``,
   ``GAIN_E_PER_COUNT``, ``READ_NOISE_E``) for the zero-bin draws;
 * ``... gain``: an MC variant times one gain per table fitted on the training pairs
-  (:func:`kaguyadem.dequant.fit_residual_weights`, training pairs = ``--train-seeds`` of
+  (:func:`kaguyadem.dequant.rematch.fit_residual_weights`, training pairs = ``--train-seeds`` of
   every ``--train-scenes`` case, table by table);
 * ``... + lpf``: per-table weights of an MC variant's and the ``lpf`` residuals fitted on the
   training pairs the same way;
@@ -47,10 +47,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 from scipy import ndimage  # noqa: E402
 
-from kaguyadem import dequant, jpeg, stereo, synth  # noqa: E402
-from kaguyadem.dequant_prior import laplace_prior  # noqa: E402
-from kaguyadem.dequant_sample import sensor_noise_var  # noqa: E402
-from kaguyadem.models.lpf import lpf_residual  # noqa: E402
+from kaguyadem import stereo
+from kaguyadem.compression import jpeg
+from kaguyadem.dequant import rematch
+from kaguyadem.dequant.prior import laplace_prior  # noqa: E402
+from kaguyadem.dequant.sample import sensor_noise_var  # noqa: E402
+from kaguyadem.learn.models.lpf import lpf_residual  # noqa: E402
+from kaguyadem.scene import synth  # noqa: E402
 
 SCENES = [("highland", 200), ("mare", 200), ("highland", 600), ("mare", 600)]
 
@@ -93,10 +96,10 @@ def _warp_to_tc2(img1: np.ndarray, d: np.ndarray, shape2: tuple[int, int]) -> np
 
 def _project(x: np.ndarray, comp: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Clip ``x``'s block coefficients into the quantization bins of ``comp``."""
-    levels, usable, grid = dequant.quantization_levels(comp, q)
-    coeff = dequant.block_dct(x.astype(np.float32))
+    levels, usable, grid = rematch.quantization_levels(comp, q)
+    coeff = rematch.block_dct(x.astype(np.float32))
     coeff = np.clip(coeff, (levels - 0.5) * q, (levels + 0.5) * q)
-    rec = np.where(usable[..., None, None], dequant.block_idct(coeff), grid.blocks(comp))
+    rec = np.where(usable[..., None, None], rematch.block_idct(coeff), grid.blocks(comp))
     return grid.paste(comp, rec)
 
 
@@ -116,8 +119,8 @@ def joint_disparity(
     weight: float = 0.25,
 ) -> np.ndarray:
     q = jpeg.table(table).astype(np.float64)
-    x1 = dequant.dequantize(c1, q).astype(np.float64)
-    x2 = dequant.dequantize(c2, q).astype(np.float64)
+    x1 = rematch.dequantize(c1, q).astype(np.float64)
+    x2 = rematch.dequantize(c2, q).astype(np.float64)
     x1n = _project(_pulled(x1, _warp_to_tc1(x2, d_c), weight), c1, q)
     x2n = _project(_pulled(x2, _warp_to_tc2(x1, d_c, c2.shape), weight), c2, q)
     return stereo.match(x1n, x2n, mp)
@@ -141,9 +144,9 @@ def oracle(p: synth.SyntheticPair, table: str, mp: stereo.MatchParams) -> None:
             continue
         fixed = []
         for c, t in ((c1, t1), (c2, t2)):
-            levels, _, grid = dequant.quantization_levels(c, q)
-            coeff = np.where(sel(levels), dequant.block_dct(t), dequant.block_dct(c))
-            fixed.append(grid.paste(c, dequant.block_idct(coeff)))
+            levels, _, grid = rematch.quantization_levels(c, q)
+            coeff = np.where(sel(levels), rematch.block_dct(t), rematch.block_dct(c))
+            fixed.append(grid.paste(c, rematch.block_idct(coeff)))
         before, after, r = _score(d_c, d_u, d_c - stereo.match(fixed[0], fixed[1], mp))
         print(
             f"oracle {table:9s} true {name:16s}: cut {100 * (1 - after / before):5.1f}% r={r:.3f}",
@@ -213,12 +216,12 @@ def main() -> None:
                 ("dq fitted act4", prior),
             ):
                 preds[name] = (
-                    d_c - dequant.dequant_disparity(c1, c2, tab, match_params=mp, prior=pr)[0]
+                    d_c - rematch.dequant_disparity(c1, c2, tab, match_params=mp, prior=pr)[0]
                 )
             if args.joint:
                 preds["dq joint (exp.)"] = d_c - joint_disparity(c1, c2, tab, d_c, mp)
         for name in mcs:
-            d_mc, _ = dequant.dequant_disparity(
+            d_mc, _ = rematch.dequant_disparity(
                 c1,
                 c2,
                 tab,
@@ -237,7 +240,7 @@ def main() -> None:
         for s in args.train_seeds:
             train[(scene, dn, s)] = _pair(s, args.size, scene, dn)
     images = [im for p in train.values() for im in (p.tc1_dn, p.tc2_dn)]
-    priors = {t: dequant.fit_prior(images, t, n_activity_classes=4) for t in args.tables}
+    priors = {t: rematch.fit_prior(images, t, n_activity_classes=4) for t in args.tables}
     weights: dict[tuple[str, str], dict[str, np.ndarray]] = {}
     if mcs:
         train_u = {k: stereo.match(p.tc1_dn, p.tc2_dn, mp) for k, p in train.items()}
@@ -251,8 +254,8 @@ def main() -> None:
                 truths.append(d_c - train_u[k])
             for name in mcs:
                 w = {
-                    "gain": dequant.fit_residual_weights([f[:1] for f in feats[name]], truths),
-                    "blend": dequant.fit_residual_weights(feats[name], truths),
+                    "gain": rematch.fit_residual_weights([f[:1] for f in feats[name]], truths),
+                    "blend": rematch.fit_residual_weights(feats[name], truths),
                 }
                 weights[(tab, name)] = w
                 print(

@@ -16,7 +16,7 @@ of the pixel (compressed TC1, Gaussian sigma 16 px; dark: < 388 DN, as the evalu
   ``6 planes per band`` with separate weights below and above 388 DN;
 * ``6 planes modulated``: the 6 planes and the 6 times each of the two standardised
   covariates of the compressed TC1 (local log contrast and log DN,
-  :mod:`kaguyadem.dequant_covariates`, clipped to the training pairs' 1-99 % range): the
+  :mod:`kaguyadem.dequant.covariates`, clipped to the training pairs' 1-99 % range): the
   rule's blend with ``dequant.modulate: true`` (the default);
 * ``ridge +extras``: the 6 planes, texture- and sigma-weighted copies, ``d_c``'s high-pass
   and 16 grid-phase indicators (TC1 ``y mod 8``, TC2 ``(y - d_c) mod 8``), ridge-regularised:
@@ -48,13 +48,9 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from scipy.ndimage import uniform_filter  # noqa: E402
 
-from kaguyadem import pds  # noqa: E402
-from kaguyadem.dequant_covariates import (  # noqa: E402
-    covariate_planes,
-    standardise,
-    training_range,
-)
-from kaguyadem.evaluate import markdown_table  # noqa: E402
+from kaguyadem.dequant.covariates import covariate_planes, standardise, training_range
+from kaguyadem.evaluate.residuals import markdown_table  # noqa: E402
+from kaguyadem.io import pds  # noqa: E402
 from kaguyadem.smoothing import nan_gaussian  # noqa: E402
 from kaguyadem.stages._io import read_raster  # noqa: E402
 from kaguyadem.stages.dequant import predictor_planes_of_files  # noqa: E402
@@ -70,7 +66,7 @@ def scene_planes(
     results: Path, pair: str, table: str
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Feature matrix (n, k), residual (n,), local mean DN (n,) and the raw covariates of
-    :func:`kaguyadem.dequant_covariates.covariate_planes` (n, 2) of one (pair, table)."""
+    :func:`kaguyadem.dequant.covariates.covariate_planes` (n, 2) of one (pair, table)."""
     disp = results / "disparity" / pair
     dq = results / "dequant" / pair / table
     d_c = read_raster(str(disp / table / "disparity.tif"))

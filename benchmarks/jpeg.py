@@ -1,4 +1,4 @@
-"""Benchmark kaguyadem.jpeg.compress on one core.
+"""Benchmark kaguyadem.compression.jpeg.compress on one core.
 
 Run as ``.venv/bin/python benchmarks/jpeg.py [--repeat N] [--islow]``. Prints a table of image
 size, best-of-N seconds and Mpix/s for the default float DCT (and, with ``--islow``, the
@@ -17,7 +17,7 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from kaguyadem.jpeg import compress  # noqa: E402
+from kaguyadem.compression.jpeg import compress  # noqa: E402
 
 SIZES = [(512, 512), (1024, 1024), (2048, 2048), (3208, 4656)]
 

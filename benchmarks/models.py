@@ -25,7 +25,7 @@ from typing import Any
 
 import torch
 
-from kaguyadem.models import build_model
+from kaguyadem.learn.models import build_model
 
 BATCH = 4
 

@@ -1,4 +1,4 @@
-"""Coverage and correctness of kaguyadem.qtable_estimate on synthetic compressed scenes.
+"""Coverage and correctness of kaguyadem.compression.estimate on synthetic compressed scenes.
 
 Run as ``.venv/bin/python benchmarks/qtable_estimate.py [--size 768] [--dn 200 1500]
 [--products 4] [--tables all]``. For every mean DN, ``--products`` synthetic scenes
@@ -21,8 +21,9 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from kaguyadem import jpeg, synth  # noqa: E402
-from kaguyadem.qtable_estimate import ZIGZAG, combine_estimates, estimate_table  # noqa: E402
+from kaguyadem.compression import jpeg  # noqa: E402
+from kaguyadem.compression.estimate import ZIGZAG, combine_estimates, estimate_table  # noqa: E402
+from kaguyadem.scene import synth  # noqa: E402
 
 
 def _counts(est, truth: np.ndarray) -> tuple[int, int, int]:

@@ -1,8 +1,8 @@
 """How much of the compression residual ``d_c - d_u`` a correction can know: the sensor noise.
 
-For each synthetic scene (:func:`kaguyadem.synth.make_pair` with ``noise=False``: the
+For each synthetic scene (:func:`kaguyadem.scene.synth.make_pair` with ``noise=False``: the
 continuous scene as the camera would see it without noise) this draws ``K`` independent
-sensor-noise realizations (:func:`kaguyadem.sensor.sensor_dn`, the synthetic sensor's shot,
+sensor-noise realizations (:func:`kaguyadem.scene.sensor.sensor_dn`, the synthetic sensor's shot,
 read and A/D noise), compresses each with a table and matches the compressed and the
 uncompressed pair. It prints, per scene and table:
 
@@ -35,7 +35,7 @@ bounds that with this realization's ``d_c`` kept. ``--dn-per-count N`` runs the 
 the dequant) on raw counts of ``N`` DN (``compression.dn_per_count``; default on DN);
 ``--mc-noise`` draws the Monte Carlo zero bins with the synthetic sensor's noise model, as
 the workflow's ``dequant.noise`` does (default: without); ``--cross-view`` adds the
-cross-view predictor ``d_c - d_dq_cross`` (:mod:`kaguyadem.dequant_cross`, ``r cross``) and
+cross-view predictor ``d_c - d_dq_cross`` (:mod:`kaguyadem.dequant.cross`, ``r cross``) and
 its smoothing to the blend, as the workflow's ``dequant.cross_view`` does (default: the four planes;
 ``--cross-tau-scale`` its ``tau_scale``). ``--bound N`` adds ``bound_r`` / ``bound_cut_pct``:
 the predictor ``d_c - E[d_u | compressed pair, noise-free scene]`` of
@@ -65,9 +65,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import numpy as np  # noqa: E402
 from scipy.ndimage import gaussian_filter  # noqa: E402
 
-from kaguyadem import dequant, jpeg, sensor, stereo, synth  # noqa: E402
-from kaguyadem.dequant_sample import sensor_noise_var  # noqa: E402
-from kaguyadem.evaluate import markdown_table  # noqa: E402
+from kaguyadem import stereo  # noqa: E402
+from kaguyadem.compression import jpeg
+from kaguyadem.dequant import rematch
+from kaguyadem.dequant.sample import sensor_noise_var  # noqa: E402
+from kaguyadem.evaluate.residuals import markdown_table  # noqa: E402
+from kaguyadem.scene import sensor, synth
 from kaguyadem.stages.dequant import predictor_planes  # noqa: E402
 
 BORDER_PX = 20
@@ -109,7 +112,7 @@ def two_view_scores(
     from bayes_bound import mean_match, two_view_draws
 
     dpc = args.dn_per_count
-    start = [dequant.dequantize(c, table, dn_per_count=dpc) for c in comp]
+    start = [rematch.dequantize(c, table, dn_per_count=dpc) for c in comp]
     rng = np.random.default_rng([seed, 13])
     draws = two_view_draws(
         comp, start, d_c, table, rng, noise_var, TWO_VIEW_DRAWS, args.two_view, dn_per_count=dpc
@@ -157,7 +160,7 @@ def scene_rows(args: argparse.Namespace, scene: str, dn: float, seed: int) -> li
         ]
         d_c = [stereo.match(a, b, mp) for a, b in comp]
         res = [c - u for c, u in zip(d_c, d_u, strict=True)]
-        d_mc, extra = dequant.dequant_disparity(
+        d_mc, extra = rematch.dequant_disparity(
             comp[0][0],
             comp[0][1],
             table,

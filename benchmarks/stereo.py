@@ -14,7 +14,7 @@ Prints ONE table: per test case and method the error SD, RMS, median and 99th pe
   disparity +97 everywhere (``left[y] = right[y - 97]``);
 * ``frac 97.3``: the same with the right image Fourier-shifted by 0.3 lines (true 97.3);
 * ``frac 97.3 + noise``: as before with independent noise (sigma 10 DN) added to both;
-* ``synth pair``: a rendered pair from :func:`kaguyadem.synth.make_pair` with its truth
+* ``synth pair``: a rendered pair from :func:`kaguyadem.scene.synth.make_pair` with its truth
   disparity (if that module is importable; size ``--synth-size``), and ``synth (box
   truth)``: the same against the truth averaged over the matching window (box, the
   matcher's default size), which removes the sub-window relief no window matcher can
@@ -55,7 +55,7 @@ import numpy as np  # noqa: E402
 
 from kaguyadem import stereo  # noqa: E402
 from kaguyadem.constants import TC_LOOK_ANGLE_DEG  # noqa: E402
-from kaguyadem.shift import fourier_shift_lines  # noqa: E402
+from kaguyadem.evaluate.shift import fourier_shift_lines  # noqa: E402
 from kaguyadem.smoothing import nan_box  # noqa: E402
 
 SEARCH_PX = 32
@@ -295,7 +295,7 @@ def band_table(threads: int) -> None:
     matcher's model + resolution error), RMS(d - d_noise-free) (the noise-induced error),
     RMS sigma_px and the share of |d - d_noise-free| < 2 sigma_px. DN band: 15 x 15 mean.
     """
-    from kaguyadem import synth
+    from kaguyadem.scene import synth
 
     for name, seed, shape, kw in BAND_SCENES:
         inc = 45.0 if kw["target_mean_dn"] < 500 else 60.0
@@ -346,7 +346,7 @@ def _window_scene(
     """A scene of :data:`WINDOW_SCENES`: the pair with sensor noise, the same pair noise-free,
     the inner region (clear of the edges and of the line offset) and its |grad d| bands below
     0.2 px/px with at least 100 pixels (issue 15's per-band criteria)."""
-    from kaguyadem import synth
+    from kaguyadem.scene import synth
 
     pair = synth.make_pair(seed, (size, size), incidence_deg=45.0, **kw)
     clean = synth.make_pair(seed, (size, size), incidence_deg=45.0, noise=False, **kw)
@@ -379,7 +379,7 @@ def window_table(
     default 0, the matcher's default), a row each: smoothing both images trades the
     compression residual (high-frequency) against resolution.
     """
-    from kaguyadem import jpeg
+    from kaguyadem.compression import jpeg
 
     presmooth = presmooth or [0.0]
 
@@ -523,7 +523,7 @@ def resolution_table(threads: int, size: int = 768, windows: list[int] | None = 
     Noise-free renders (``make_pair(seed, (size, size), target_mean_dn=200,
     incidence_deg=45, scene_type=S, noise=False)``). Columns, RMS against the point truth:
     ``rendered``: the matcher on the rendered pair; ``warp``: the matcher on TC1 and TC1
-    warped by the truth (:func:`kaguyadem.shift.warp_lines`: one scene seen twice, no
+    warped by the truth (:func:`kaguyadem.evaluate.shift.warp_lines`: one scene seen twice, no
     renderer or photometric difference); ``box w`` / ``quad w``: the truth minus its
     constant (the affine window's centre value) / quadratic least-squares fit over the
     matcher's window, the error of an ideal window matcher on uniform texture; ``box 3``:
@@ -537,8 +537,8 @@ def resolution_table(threads: int, size: int = 768, windows: list[int] | None = 
     as ``tests/test_synth.py`` renders it). ``windows``: the matcher's window sizes (default:
     the default window), one block of rows each.
     """
-    from kaguyadem import render, synth
-    from kaguyadem.shift import warp_lines
+    from kaguyadem.evaluate.shift import warp_lines
+    from kaguyadem.scene import render, synth
 
     windows = windows or [stereo.MatchParams().window]
     print(
@@ -703,7 +703,7 @@ def main() -> None:
     )
     del image, shifted
     try:
-        from kaguyadem import synth
+        from kaguyadem.scene import synth
     except ImportError:
         synth = None
     if synth is not None and hasattr(synth, "make_pair"):
@@ -729,7 +729,7 @@ def main() -> None:
             "synth 7", pair7.tc1_dn, pair7.tc2_dn, pair7.disparity_px, top7, args.threads, versus
         )
     else:
-        print("kaguyadem.synth.make_pair not available: no rendered-pair case")
+        print("kaguyadem.scene.synth.make_pair not available: no rendered-pair case")
     if not pandora_available():
         print("Pandora (CNES) not installed (heavy numba/xarray stack): not benchmarked")
     print(

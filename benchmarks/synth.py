@@ -1,11 +1,11 @@
-"""Calibration table of the synthetic scenes (kaguyadem.synth) against the paper's regime.
+"""Calibration table of the synthetic scenes (kaguyadem.scene.synth) against the paper's regime.
 
 Run as ``.venv/bin/python benchmarks/synth.py [--size N] [--seed S] [--acceptance]
 [--timings] [--full-size]``. For mare / highland x target mean DN {200, 600, 1500}
 (incidence 45 deg, ``N x N`` pixels, default 512) it renders a pair with sensor noise,
-compresses both images with table SF008S_A (:func:`kaguyadem.jpeg.compress`), matches the
+compresses both images with table SF008S_A (:func:`kaguyadem.compression.jpeg.compress`), matches the
 uncompressed (``d_u``) and compressed (``d_c``) pair with the CURRENT matcher's defaults
-(:func:`kaguyadem.stereo.match`) and prints one row:
+(:func:`kaguyadem.stereo.pipeline.match`) and prints one row:
 
 * ``valid``: fraction of pixels where both ``d_u`` and ``d_c`` are valid;
 * ``SD(dc-du)``: the compression noise of the disparity (the paper's residual);
@@ -18,7 +18,7 @@ uncompressed (``d_u``) and compressed (``d_c``) pair with the CURRENT matcher's 
 * ``std/mean``: the TC1 scene contrast.
 
 ``--table2 [SIGMA ...]`` prints paper Table II's known-shift experiment
-(:func:`kaguyadem.shift.shift_experiment`, SF008S_A, shift 97) on a 1550-DN synthetic TC1 image
+(:func:`kaguyadem.evaluate.shift.shift_experiment`, SF008S_A, shift 97) on a 1550-DN synthetic TC1 image
 rendered with each Gaussian MTF sigma (px; default 0.5 1.0 1.5), at brightness scales 1,
 0.13 and 0.05, next to the paper's 0.017 px (1552 DN) and 0.095 px (scale 0.05): the
 compression error of the disparity without any sensor noise between the views.
@@ -26,7 +26,7 @@ compression error of the disparity without any sensor noise between the views.
 the default), as ``compression.dn_per_count`` sets it.
 
 ``--acceptance`` adds issue 14's acceptance case (768 x 768, mare, 200 DN, incidence 45,
-noise-free); ``--timings`` times :func:`~kaguyadem.synth.make_pair` at 320^2 and 768^2
+noise-free); ``--timings`` times :func:`~kaguyadem.scene.synth.make_pair` at 320^2 and 768^2
 (``--full-size``: also 3208 x 4656), wall and CPU seconds (wall times on a shared machine
 are noisy; the CPU time is what one free core would take).
 """
@@ -43,7 +43,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from kaguyadem import jpeg, stereo, synth  # noqa: E402
+from kaguyadem import stereo
+from kaguyadem.compression import jpeg
+from kaguyadem.scene import synth  # noqa: E402
 from kaguyadem.smoothing import nan_box  # noqa: E402
 
 RELAXED = {"converge_px": 1.0, "min_texture_snr": 0.0}
@@ -109,7 +111,7 @@ def table2(
     sigmas: list[float], seed: int, size: int, threads: int, dn_per_counts: list[float]
 ) -> None:
     """Known-shift compression error (px) of 1550-DN scenes per MTF sigma, as paper Table II."""
-    from kaguyadem import shift
+    from kaguyadem.evaluate import shift
 
     scales = (1.0, 0.13, 0.05)
     print(f"known-shift experiment (SF008S_A, shift 97), {size}^2, seed {seed}")

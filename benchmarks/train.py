@@ -4,19 +4,19 @@ Throughput: ``.venv/bin/python benchmarks/train.py [--threads 2] [--steps 6] [--
 table of images/s for one AdamW training step (forward + backward + step) on 128 x 128 crops
 and for inference on 256 x 256 tiles, for ``unet`` and ``unet_tablecond`` with the default and
 a small channel set, plus crops/s of the data pipeline (feature computation of
-:func:`kaguyadem.models.tiledata.tile_sample` on 256-px tiles). Timings on a shared machine are
+:func:`kaguyadem.learn.models.tiledata.tile_sample` on 256-px tiles). Timings on a shared machine are
 noisy: the median of ``--steps`` timed steps after two warm-up steps is reported.
 
 Learning in the paper's regime: ``benchmarks/train.py --regime DIR [--size 768] [--budget-s 60]
 [--methods unet,unet_tablecond] [--config JSON]``. Builds four synthetic dark-highland scenes
-(:func:`kaguyadem.synth.make_pair` seeds 1-4, ``target_mean_dn=200``, incidence 45 deg),
+(:func:`kaguyadem.scene.synth.make_pair` seeds 1-4, ``target_mean_dn=200``, incidence 45 deg),
 compresses both images with SF008S_A, matches the uncompressed and the compressed pair with
 relaxed filters (``converge_px=1``, ``min_texture_snr=0``) and cuts 128-px tiles with the
 matcher's quality and sigma planes: seeds 1 and 2 train (stride 64), seed 4 validates, seed 3
 is the test scene (stride 128). Each method then trains for ``--budget-s`` seconds and is
 scored on the test scene's tiles: r, R^2 (1 - var(r - r_hat) / var(r)), the cut of the
 error SD and the slope of r_hat on r, over all valid pixels and over the clean ones
-(:func:`kaguyadem.tiles.clean_mask`); ``lpf`` is scored beside. Results go to
+(:func:`kaguyadem.learn.tiles.clean_mask`); ``lpf`` is scored beside. Results go to
 ``DIR/results.json``.
 """
 
@@ -31,8 +31,8 @@ import numpy as np
 import torch
 from scipy import ndimage
 
-from kaguyadem.models import build_model
-from kaguyadem.models.tiledata import tile_sample
+from kaguyadem.learn.models import build_model
+from kaguyadem.learn.models.tiledata import tile_sample
 
 STATS = {"dn_median": 300.0, "dn_log_mean": 5.6, "dn_log_std": 0.6, "residual_sd": 0.2}
 CHANNELS = {"default": (24, 48, 96, 192), "small": (16, 32, 64, 128)}
@@ -102,7 +102,9 @@ REGIME_TABLE = "SF008S_A"
 
 def regime_scene(seed: int, size: int) -> dict[str, np.ndarray]:
     """One dark-highland scene: compressed images, both disparities, quality and sigma."""
-    from kaguyadem import jpeg, stereo, synth
+    from kaguyadem import stereo
+    from kaguyadem.compression import jpeg
+    from kaguyadem.scene import synth
 
     pair = synth.make_pair(
         seed, (size, size), scene_type="highland", target_mean_dn=200.0, incidence_deg=45.0
@@ -129,7 +131,7 @@ def regime_tiles(out: Path, size: int, tile: int = 128) -> tuple:
 
     import pandas as pd
 
-    from kaguyadem import tiles
+    from kaguyadem.learn import tiles
 
     frames = []
     for seed, role in REGIME_ROLES.items():
@@ -162,7 +164,7 @@ def regime_tiles(out: Path, size: int, tile: int = 128) -> tuple:
 
 def score(residual: np.ndarray, predicted: np.ndarray, quality: np.ndarray) -> dict:
     """r, R^2, SD cut and slope over all valid pixels and over the clean ones."""
-    from kaguyadem.tiles import clean_mask
+    from kaguyadem.learn.tiles import clean_mask
 
     out = {}
     ok = np.isfinite(residual) & np.isfinite(predicted)
@@ -181,9 +183,9 @@ def score(residual: np.ndarray, predicted: np.ndarray, quality: np.ndarray) -> d
 
 def regime_predict(model, tiles_dir: Path, test, stats) -> tuple[np.ndarray, ...]:
     """Residual, prediction (px) and quality of every test tile (features from the shards)."""
-    from kaguyadem.models.features import residual_to_px
-    from kaguyadem.models.tiledata import ShardCache, tile_sample
-    from kaguyadem.train import collate
+    from kaguyadem.learn.models.features import residual_to_px
+    from kaguyadem.learn.models.tiledata import ShardCache, tile_sample
+    from kaguyadem.learn.train_loop import collate
 
     cache = ShardCache(tiles_dir, 1)
     res, pred, qual = [], [], []
@@ -192,7 +194,7 @@ def regime_predict(model, tiles_dir: Path, test, stats) -> tuple[np.ndarray, ...
         k = int(row.shard_index)
         m = arrays["mask"][k].astype(bool)
         if model == "lpf":
-            from kaguyadem.models import lpf_residual
+            from kaguyadem.learn.models.lpf import lpf_residual
 
             p = lpf_residual(arrays["disp_c"][k])
         else:
@@ -209,7 +211,8 @@ def regime(args: argparse.Namespace) -> None:
     """Build the regime's tiles (or reuse them), train each method, score the test scene."""
     import json
 
-    from kaguyadem.train import load_model, train
+    from kaguyadem.learn.train import train
+    from kaguyadem.learn.train_io import load_model
 
     out = Path(args.regime)
     tiles_dir = out / "tiles"

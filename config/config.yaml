@@ -10,13 +10,13 @@ catalog:
 synthetic:
   # the catalog cycles dark mare (160-280 DN), bright highland (1300-2000 DN), dark highland
   # (160-280 DN) and mid mare (450-800 DN), incidence 30-70 deg, both moving directions
-  # (kaguyadem.synth_catalog): with n_pairs >= 3 at least half the pairs are dark but lit
+  # (kaguyadem.scene.catalog): with n_pairs >= 3 at least half the pairs are dark but lit
   # (the paper's regime) and the grouped split (split.seed 0) holds out a dark pair; with 7
   # the test pairs are both dark (scenes 2, 4), one dark pair validates (6) and one trains (0)
   n_pairs: 7
   shape: [320, 320]      # lines x samples of each image (3208 x 4656 also works)
   seed: 2025
-  # extra kaguyadem.synth.make_pair keyword arguments for every scene; d0_px is the disparity
+  # extra kaguyadem.scene.synth.make_pair keyword arguments for every scene; d0_px is the disparity
   # of zero height (a fractional value keeps integer-locked matchers honest; small, so that
   # little of each small demo image falls outside the other view)
   scene: {d0_px: 12.4}
@@ -59,18 +59,18 @@ dequant:
   n_samples: 8
   seed: 0
   # the sensor's noise model for the draws of the zero bins (null: off); the synthetic
-  # sensor's constants (kaguyadem.sensor) - give your camera's for real data
+  # sensor's constants (kaguyadem.scene.sensor) - give your camera's for real data
   noise: {dn_per_count: 4.0, gain_e_per_count: 30.0, read_noise_e: 20.0}
-  # cross-view dequantization (kaguyadem.dequant_cross): each image's coefficients moved to
+  # cross-view dequantization (kaguyadem.dequant.cross): each image's coefficients moved to
   # their mean given the other view of the ground (transferred by the disparity), inside their
   # own bins; rule dequant_gain weighs its predictor with the others. tau_scale: multiplier
   # of the measured observation error; iterations: rounds of dequantize + rematch (2 matches)
   cross_view: {enabled: true, tau_scale: 0.5, iterations: 2}
   # rule dequant_gain: each predictor's weight also varies linearly with the compressed TC1's
-  # local contrast and brightness (kaguyadem.dequant_covariates; docs/dequant.md)
+  # local contrast and brightness (kaguyadem.dequant.covariates; docs/dequant.md)
   modulate: true
 
-# Stage 3: stereo matching (kaguyadem.stereo.MatchParams fields; checked at `snakemake -n`).
+# Stage 3: stereo matching (kaguyadem.stereo.params.MatchParams fields; checked at `snakemake -n`).
 # threads: the disparity and dequant rules' threads; every matching job gives the matcher the
 # threads its job got (so a profile's set-threads reaches it too). They change no disparity,
 # so changing them reruns nothing. The demo's 320^2 jobs spend much of their time starting

@@ -1,7 +1,7 @@
 # Conda environment for `snakemake --sdm conda` (rules use the library from this checkout).
 # UNTESTED: no conda channel is reachable from this project's machines or CI, so
 # `snakemake --sdm conda` has never resolved or run it; pip + .venv (`make setup`) is the
-# supported install (README, "Install"). Keep the pip list identical to
+# supported install (docs/usage.md, "Install"). Keep the pip list identical to
 # [project.dependencies] in pyproject.toml (tests/test_envs.py checks it).
 name: kaguyadem
 channels:

@@ -1,4 +1,4 @@
-"""The ``kaguyadem`` command line.
+"""The kaguyadem command line (``kaguyadem --help`` prints the same, as plain text).
 
     kaguyadem --version                        # the package version
     kaguyadem label PATH                       # a product's label fields as JSON
@@ -23,24 +23,24 @@ from pathlib import Path
 from typing import Any
 
 from .errors import KaguyaDemError
+from .scene import catalog
 
 
 def _cmd_label(args: argparse.Namespace) -> None:
-    from .pds import read_label
+    from .io.pds import read_label
 
     print(json.dumps(read_label(args.path).to_dict(), indent=2, default=str))
 
 
 def _cmd_synth(args: argparse.Namespace) -> None:
-    from . import synth
 
-    paths = synth.make_catalog(args.out, n_pairs=args.pairs, shape=tuple(args.size), seed=args.seed)
+    paths = catalog.make_catalog(args.out, n_pairs=args.pairs, shape=tuple(args.size), seed=args.seed)
     for p in paths:
         print(p)
 
 
 def _cmd_compress(args: argparse.Namespace) -> None:
-    from .jpeg import set_registry_file
+    from .compression.jpeg import set_registry_file
     from .stages.compress import compress_product
 
     set_registry_file(args.table_file)
@@ -66,8 +66,8 @@ def _cmd_match(args: argparse.Namespace) -> None:
 
 
 def _cmd_shift_test(args: argparse.Namespace) -> None:
-    from .jpeg import set_registry_file
-    from .shift import run_shift_test
+    from .compression.jpeg import set_registry_file
+    from .evaluate.shift import run_shift_test
 
     set_registry_file(args.table_file)
     frame = run_shift_test(
@@ -126,10 +126,10 @@ def _cmd_apply(args: argparse.Namespace) -> None:
 
 
 def _cmd_estimate_table(args: argparse.Namespace) -> None:
-    from . import qtable_estimate as qe
-    from .atomic import write_text
+    from .compression import estimate as qe
     from .errors import LabelError
-    from .pds import read_image
+    from .io.atomic import write_text
+    from .io.pds import read_image
 
     ests, ids = [], []
     for path in args.products:
@@ -177,26 +177,49 @@ def _load_yaml(path: str) -> dict[str, Any]:
     return data
 
 
+DESCRIPTION = (
+    "Correct the onboard DCT-compression noise of Kaguya (SELENE) Terrain Camera stereo\n"
+    "pairs: read, compress, match and correct TC products, and run the known-shift\n"
+    "experiment."
+)
+
+
+def _epilog() -> str:
+    """The examples of the module docstring, as plain text."""
+    lines = __doc__.split("\n\n", 1)[1].rstrip().splitlines()
+    return "examples:\n" + "\n".join(lines)
+
+
+def _add(sub: Any, name: str, help: str) -> argparse.ArgumentParser:
+    """A subcommand whose ``--help`` starts with its one-line summary."""
+    return sub.add_parser(name, help=help, description=help[0].upper() + help[1:] + ".")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``kaguyadem`` command."""
     from . import __version__
 
-    parser = argparse.ArgumentParser(prog="kaguyadem", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="kaguyadem",
+        description=DESCRIPTION,
+        epilog=_epilog(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("label", help="print a TC product's label fields as JSON")
+    p = _add(sub, "label", help="print a TC product's label fields as JSON")
     p.add_argument("path")
     p.set_defaults(func=_cmd_label)
 
-    p = sub.add_parser("synth", help="generate synthetic TC stereo pairs (PDS3 + truth)")
+    p = _add(sub, "synth", help="generate synthetic TC stereo pairs (PDS3 + truth)")
     p.add_argument("--out", required=True)
     p.add_argument("--pairs", type=int, default=4)
     p.add_argument("--size", type=int, nargs=2, default=(512, 512), metavar=("H", "W"))
     p.add_argument("--seed", type=int, default=2025)
     p.set_defaults(func=_cmd_synth)
 
-    p = sub.add_parser("compress", help="simulate onboard DCT compression of a product")
+    p = _add(sub, "compress", help="simulate onboard DCT compression of a product")
     p.add_argument("input")
     p.add_argument("--table", required=True)
     p.add_argument("--out", required=True)
@@ -204,14 +227,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dn-per-count", type=float, default=None)
     p.set_defaults(func=_cmd_compress)
 
-    p = sub.add_parser("match", help="disparity of a TC1/TC2 pair")
+    p = _add(sub, "match", help="disparity of a TC1/TC2 pair")
     p.add_argument("tc1")
     p.add_argument("tc2")
     p.add_argument("--out", required=True)
     p.add_argument("--params", default=None, help="YAML file of stereo parameters")
     p.set_defaults(func=_cmd_match)
 
-    p = sub.add_parser("shift-test", help="the known-shift experiment (paper Table II)")
+    p = _add(sub, "shift-test", help="the known-shift experiment (paper Table II)")
     p.add_argument("images", nargs="+")
     p.add_argument("--shift", type=float, default=97)
     p.add_argument("--scales", type=float, nargs="+", default=[1.0, 0.75, 0.5, 0.25, 0.1, 0.05])
@@ -228,7 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--table-file", default=None)
     p.set_defaults(func=_cmd_shift_test)
 
-    p = sub.add_parser("train", help="train a residual model on a tile index")
+    p = _add(sub, "train", help="train a residual model on a tile index")
     p.add_argument("--method", required=True)
     p.add_argument("--index", required=True, help="index.csv (stats.json beside it)")
     p.add_argument("--out", required=True)
@@ -236,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=None)
     p.set_defaults(func=_cmd_train)
 
-    p = sub.add_parser("apply", help="correct a compressed TC pair with a trained model")
+    p = _add(sub, "apply", help="correct a compressed TC pair (dequant, or a trained model)")
     p.add_argument("tc1")
     p.add_argument("tc2")
     p.add_argument("--model", default=None, help="a trained model folder (model.json)")
@@ -274,8 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--table-file", default=None)
     p.set_defaults(func=_cmd_apply)
 
-    p = sub.add_parser(
-        "estimate-table", help="estimate a product's quantization table from its image"
+    p = _add(sub, "estimate-table", help="estimate a product's quantization table from its image"
     )
     p.add_argument("products", nargs="+", help="compressed products of one Q_TABLE_ID")
     p.add_argument("--out", default=None, help="registry YAML to write (default: stdout)")

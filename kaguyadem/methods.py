@@ -1,7 +1,7 @@
 """The one registry of residual methods: names, learned or not, which take the table.
 
 Torch-free, so the workflow (config checks, wildcards), the CLI and the models all import it
-without loading a network library. ``kaguyadem.models`` maps the learned names to their
+without loading a network library. ``kaguyadem.learn.models`` maps the learned names to their
 classes; ``config/schema.yaml``'s method enums are checked against :data:`METHODS` by the
 test suite.
 """
@@ -27,7 +27,7 @@ class Method:
     learned : needs a ``train`` job and a model folder.
     uses_table : the prediction depends on the quantization table of the pair, so one model
         (or no model) serves every table of the registry.
-    module, class_name : where a learned method's :class:`~kaguyadem.models.ResidualModel`
+    module, class_name : where a learned method's :class:`~kaguyadem.learn.models.base.ResidualModel`
         subclass lives (imported on first use).
     summary : one line for the README and the report.
     """
@@ -54,7 +54,7 @@ _ALL: tuple[Method, ...] = (
         "unet",
         True,
         False,
-        "kaguyadem.models.unet",
+        "kaguyadem.learn.models.unet",
         "ResidualUNet",
         "U-Net on the rectified compressed pair (one model per table set)",
     ),
@@ -62,7 +62,7 @@ _ALL: tuple[Method, ...] = (
         "unet_tablecond",
         True,
         True,
-        "kaguyadem.models.unet",
+        "kaguyadem.learn.models.unet",
         "TableCondUNet",
         "U-Net conditioned on the quantization table (one model for all tables)",
     ),
@@ -70,7 +70,7 @@ _ALL: tuple[Method, ...] = (
         "diffusion",
         True,
         False,
-        "kaguyadem.models.diffusion",
+        "kaguyadem.learn.models.diffusion",
         "DiffusionResidual",
         "Palette-style conditional diffusion model (the paper's method)",
     ),
@@ -78,7 +78,7 @@ _ALL: tuple[Method, ...] = (
         "stereonet",
         True,
         False,
-        "kaguyadem.models.stereonet",
+        "kaguyadem.learn.models.stereonet",
         "StereoNetResidual",
         "recurrent stereo refinement of d_c (IGEV++-like baseline)",
     ),

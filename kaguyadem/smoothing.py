@@ -1,7 +1,7 @@
 """NaN-aware smoothing of disparity and image planes (numpy and OpenCV, no torch).
 
 :func:`nan_gaussian` is used by the feature planes of the learned models
-(:mod:`kaguyadem.models.features`), the LPF baseline (:mod:`kaguyadem.models.lpf`) and the
+(:mod:`kaguyadem.learn.models.features`), the LPF baseline (:mod:`kaguyadem.learn.models.lpf`) and the
 ``dequant`` weights (:mod:`kaguyadem.stages.dequant`), so that all three smooth with the same
 kernel. :func:`nan_box` is the window average of a truth disparity: what a window matcher of
 that size can resolve (the benchmarks' "box truth").

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import jpeg
+from .compression import jpeg
 from .errors import ConfigError, TableError
 from .methods import LEARNED as LEARNED_METHODS
 
@@ -49,12 +49,12 @@ def _names(value: Any) -> list[str]:
 
 
 def check_stereo_params(stereo: Any, config_path: str) -> None:
-    """The ``stereo:`` block against :class:`kaguyadem.stereo.MatchParams`.
+    """The ``stereo:`` block against :class:`kaguyadem.stereo.params.MatchParams`.
 
     An unknown key or a bad value fails here (``snakemake -n``), naming the config file and
     the key, instead of inside every disparity job.
     """
-    from .stereo import make_params
+    from .stereo.params import make_params
 
     if not isinstance(stereo, dict):
         raise ConfigError("stereo: must be a mapping of MatchParams fields", config_path)

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from kaguyadem.scene import products
+
 ROOT = Path(__file__).resolve().parents[1]
 TEST_CONFIG = ROOT / "config" / "test.yaml"
 
@@ -73,7 +75,7 @@ def e2e_run(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def tc_products(tmp_path_factory) -> dict[str, tuple[Path, Path]]:
     """Two small synthetic uncompressed pairs ``{"a": (tc1_lbl, tc2_lbl), "b": ...}``."""
-    from kaguyadem import synth
+    from kaguyadem.scene import synth
 
     root = tmp_path_factory.mktemp("products")
     out = {}
@@ -86,6 +88,6 @@ def tc_products(tmp_path_factory) -> dict[str, tuple[Path, Path]]:
             incidence_deg=50.0,
             latitude=-40.0 + 30 * seed,
         )
-        paths = synth.write_pair(pair, root / name)
+        paths = products.write_pair(pair, root / name)
         out[name] = (paths["tc1_lbl"], paths["tc2_lbl"])
     return out

@@ -1,7 +1,7 @@
 """``apply`` refuses a model trained for other quantization tables; ``--force`` overrides.
 
 The models here are untrained (random weights of a tiny network, written with
-:func:`kaguyadem.train.save_model`): only the table check and the written outputs matter.
+:func:`kaguyadem.learn.train_io.save_model`): only the table check and the written outputs matter.
 """
 
 from __future__ import annotations
@@ -13,9 +13,10 @@ import pytest
 
 from kaguyadem.cli import main as cli
 from kaguyadem.errors import KaguyaDemError
-from kaguyadem.models import build_model
-from kaguyadem.stages import apply_stage, compress_stage
-from kaguyadem.train import save_model
+from kaguyadem.learn.models import build_model
+from kaguyadem.learn.train_io import save_model
+from kaguyadem.stages.compress import compress_stage
+from kaguyadem.stages.dem import apply_stage
 
 STATS = {
     "dn_median": 900.0,
@@ -108,7 +109,8 @@ def test_apply_dequant_uses_the_weights_and_the_settings_they_name(compressed, t
     # and dequant settings (here 1 antithetic pair, no noise model) are recorded in info.json
     import numpy as np
 
-    from kaguyadem import pds, stereo
+    from kaguyadem import stereo
+    from kaguyadem.io import pds
     from kaguyadem.stages._io import read_raster
 
     weights = tmp_path / "SF008S_A.json"
@@ -143,7 +145,8 @@ def test_apply_dequant_uses_the_weights_and_the_settings_they_name(compressed, t
 
 def test_matcher_settings_are_resolved_and_differences_named():
     from kaguyadem.errors import ConfigError
-    from kaguyadem.stereo import MatchParams, matcher_settings, settings_differences, settings_for
+    from kaguyadem.stereo.params import MatchParams
+    from kaguyadem.stereo.provenance import matcher_settings, settings_differences, settings_for
 
     default = matcher_settings(None)
     assert default == matcher_settings({}) == matcher_settings({"threads": 7})
@@ -182,7 +185,7 @@ def test_matcher_settings_are_resolved_and_differences_named():
 
 
 def test_apply_adopts_the_models_matcher_settings_and_refuses_others(compressed, tmp_path, capsys):
-    from kaguyadem.stereo import matcher_settings
+    from kaguyadem.stereo.provenance import matcher_settings
 
     c1, c2 = compressed
     model = tmp_path / "unet_w11"
@@ -210,7 +213,8 @@ def test_apply_adopts_the_models_matcher_settings_and_refuses_others(compressed,
 
 def test_apply_dequant_checks_the_weights_matcher_settings(compressed, tmp_path):
     from kaguyadem.errors import ConfigError
-    from kaguyadem.stereo import MatchParams, matcher_settings
+    from kaguyadem.stereo.params import MatchParams
+    from kaguyadem.stereo.provenance import matcher_settings
 
     weights = tmp_path / "SF008S_A.json"
     out = tmp_path / "o"
@@ -237,9 +241,9 @@ def test_apply_dequant_runs_the_cross_view_when_its_weights_use_it(compressed, t
     # pair dequantized against each other with the settings the JSON names
     import numpy as np
 
-    from kaguyadem import pds
-    from kaguyadem.dequant import dequant_disparity
-    from kaguyadem.dequant_prior import laplace_prior
+    from kaguyadem.dequant.prior import laplace_prior
+    from kaguyadem.dequant.rematch import dequant_disparity
+    from kaguyadem.io import pds
     from kaguyadem.stages._io import read_raster
 
     cross = {"enabled": True, "tau_scale": 0.5, "iterations": 1}
@@ -279,10 +283,11 @@ def test_apply_dequant_weighs_by_the_pairs_own_tc1_with_modulated_weights(compre
     # pair's own compressed TC1 and gives what calibrated_dq gives for them
     import numpy as np
 
-    from kaguyadem import pds, stereo
-    from kaguyadem.dequant import dequant_disparity
-    from kaguyadem.dequant_covariates import covariate_planes
-    from kaguyadem.dequant_prior import laplace_prior
+    from kaguyadem import stereo
+    from kaguyadem.dequant.covariates import covariate_planes
+    from kaguyadem.dequant.prior import laplace_prior
+    from kaguyadem.dequant.rematch import dequant_disparity
+    from kaguyadem.io import pds
     from kaguyadem.stages._io import read_raster
     from kaguyadem.stages.dequant import calibrated_dq, read_weights
 

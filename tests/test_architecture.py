@@ -56,7 +56,7 @@ def test_train_method_sections_are_the_learned_methods():
 
 
 def test_models_package_uses_the_registry():
-    from kaguyadem import models
+    from kaguyadem.learn import models
 
     assert models.METHODS == methods.METHODS
     assert tuple(models.LEARNED) == methods.LEARNED
@@ -183,7 +183,7 @@ def test_a_stage_module_imports_without_torch(module):
     [("paper.yaml", 24, 4), ("reproduce.yaml", 12, 2)],  # paper: unet(s), diffusion, stereonet
 )
 def test_shipped_configs_pass_the_checks_and_plan(tmp_path, name, n_scenes, n_learned):
-    """The configs README and the Slurm profile name pass the schema and every config check
+    """The configs the docs and the Slurm profile name pass the schema and every config check
     of common.smk, and plan their first stage (the pair selection is a checkpoint, so a dry
     run shows the synthesis jobs): a key renamed in the code cannot rot in them unseen."""
     from conftest import run_snakemake

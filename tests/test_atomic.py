@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kaguyadem import atomic
+from kaguyadem.io import atomic
 
 
 def test_save_npz_round_trips_what_the_shards_hold(tmp_path):
@@ -43,7 +43,7 @@ def test_a_killed_writers_temp_file_is_removed_by_the_next_write(tmp_path):
     # the next successful write of the same file removes them, and nothing of other files
     import os
 
-    from kaguyadem import atomic
+    from kaguyadem.io import atomic
 
     stale = tmp_path / ".disparity.tif.abc123.tmp.tif"
     side = tmp_path / ".disparity.tif.abc123.tmp.tif.aux.xml"

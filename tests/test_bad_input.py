@@ -13,11 +13,13 @@ import numpy as np
 import pytest
 from conftest import ROOT, subprocess_env
 
-from kaguyadem import jpeg, pds
 from kaguyadem.cli import main as cli
-from kaguyadem.dem import write_geotiff
+from kaguyadem.compression import jpeg
 from kaguyadem.errors import KaguyaDemError
-from kaguyadem.stages import compress_stage, dem_stage
+from kaguyadem.io import pds
+from kaguyadem.io.geotiff import write_geotiff
+from kaguyadem.stages.compress import compress_stage
+from kaguyadem.stages.dem import dem_stage
 
 
 @pytest.fixture(scope="module")
@@ -195,7 +197,7 @@ def test_corrupt_model_checkpoint(products, tmp_path, capsys):
     out = tmp_path / "ap"
     assert cli(["apply", str(c1), str(c2), "--model", str(model), "--out", str(out)]) == 1
     # the temporary path contains "model": the message must name the weights file and the
-    # problem, as README documents
+    # problem, as docs/usage.md documents
     _one_line_error(
         capsys,
         f"{model / 'model.safetensors'}: corrupt or unreadable weights file (SafetensorError",

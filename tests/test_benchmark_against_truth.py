@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import load_benchmark
 
-from kaguyadem.dem import write_geotiff
+from kaguyadem.io.geotiff import write_geotiff
 
 
 def _module():

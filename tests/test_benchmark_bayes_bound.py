@@ -7,8 +7,8 @@ import pytest
 from conftest import load_benchmark
 from scipy.ndimage import gaussian_filter
 
-from kaguyadem import jpeg
-from kaguyadem.dequant_blocks import block_dct, quantization_levels
+from kaguyadem.compression import jpeg
+from kaguyadem.dequant.blocks import block_dct, quantization_levels
 
 NOISE_VAR = (0.133, 1.5)  # var = a * DN + b: ~5.3 DN at 200 DN
 
@@ -175,8 +175,8 @@ def test_scene_known_draws_on_the_count_scale_stay_in_the_count_coders_bins():
 def test_two_view_draws_share_one_texture_and_keep_both_views_bins(table):
     from scipy.ndimage import shift as shift_image
 
-    from kaguyadem.dequant import dequantize
-    from kaguyadem.transfer import to_left_geometry
+    from kaguyadem.dequant.rematch import dequantize
+    from kaguyadem.stereo.transfer import to_left_geometry
 
     bb = _module()
     rng = np.random.default_rng(11)

@@ -1,4 +1,4 @@
-"""Tests for kaguyadem.dem and kaguyadem.geotiff: geometry, COG I/O, slopes, metrics, plots."""
+"""Tests for kaguyadem.dem and kaguyadem.io.geotiff: geometry, COG I/O, slopes, metrics, plots."""
 
 from __future__ import annotations
 
@@ -10,9 +10,13 @@ import pandas as pd
 import pytest
 import rasterio
 
-from kaguyadem import dem
 from kaguyadem.constants import gsd_m
+from kaguyadem.dem import height as dem_height
+from kaguyadem.dem import metrics, plots
+from kaguyadem.dem import shade as dem_shade
 from kaguyadem.errors import ImageError, KaguyaDemError
+from kaguyadem.io import geotiff
+from kaguyadem.scene import products
 
 GSD = gsd_m(100.0)  # 9.66 m/px
 TAN2 = 2 * math.tan(math.radians(15.0))
@@ -32,20 +36,20 @@ def _terrain(shape=(96, 128), seed=0):
 def test_height_disparity_round_trip_and_sign():
     h = _terrain()
     for direction in (1, -1):
-        d = dem.disparity_from_height(h, gsd_m=GSD, d0_px=3.25, moving_direction=direction)
-        back = dem.height_from_disparity(d, gsd_m=GSD, d0_px=3.25, moving_direction=direction)
+        d = dem_height.disparity_from_height(h, gsd_m=GSD, d0_px=3.25, moving_direction=direction)
+        back = dem_height.height_from_disparity(d, gsd_m=GSD, d0_px=3.25, moving_direction=direction)
         np.testing.assert_allclose(back, h, atol=1e-3)
         assert back.dtype == np.float32
     # +1 (TC1 forward): higher ground -> larger disparity; -1 flips it
-    hi_up = dem.disparity_from_height(100.0, gsd_m=GSD, d0_px=0.0, moving_direction=1)
-    hi_dn = dem.disparity_from_height(100.0, gsd_m=GSD, d0_px=0.0, moving_direction=-1)
+    hi_up = dem_height.disparity_from_height(100.0, gsd_m=GSD, d0_px=0.0, moving_direction=1)
+    hi_dn = dem_height.disparity_from_height(100.0, gsd_m=GSD, d0_px=0.0, moving_direction=-1)
     assert float(hi_up) == pytest.approx(100.0 * TAN2 / GSD, rel=1e-6)
     assert float(hi_dn) == pytest.approx(-float(hi_up), rel=1e-6)
     # ~18 m of height per pixel of disparity at 100 km
-    one_px = dem.height_from_disparity(1.0, gsd_m=GSD, d0_px=0.0)
+    one_px = dem_height.height_from_disparity(1.0, gsd_m=GSD, d0_px=0.0)
     assert 17.5 < float(one_px) < 19.0
     with pytest.raises(KaguyaDemError):
-        dem.height_from_disparity(1.0, gsd_m=GSD, d0_px=0.0, moving_direction=0)
+        dem_height.height_from_disparity(1.0, gsd_m=GSD, d0_px=0.0, moving_direction=0)
 
 
 def test_synthetic_disparity_of_known_surface():
@@ -55,11 +59,11 @@ def test_synthetic_disparity_of_known_surface():
     d0 = 5.0
     disparity = (d0 + surface * (2 * math.tan(math.radians(15))) / GSD).astype(np.float32)
     disparity[0, 0] = np.nan
-    h = dem.height_from_disparity(disparity, gsd_m=GSD, d0_px=d0)
+    h = dem_height.height_from_disparity(disparity, gsd_m=GSD, d0_px=d0)
     assert np.isnan(h[0, 0])
     np.testing.assert_allclose(h[1:, 1:], surface[1:, 1:], atol=0.01)
     # asymmetric look angles: the same disparity means a different height
-    h2 = dem.height_from_disparity(disparity, gsd_m=GSD, d0_px=d0, look_angle_deg=(15.0, 25.0))
+    h2 = dem_height.height_from_disparity(disparity, gsd_m=GSD, d0_px=d0, look_angle_deg=(15.0, 25.0))
     ratio = TAN2 / (math.tan(math.radians(15)) + math.tan(math.radians(25)))
     np.testing.assert_allclose(h2[40, 50], surface[40, 50] * ratio, rtol=1e-5)
 
@@ -68,24 +72,24 @@ def test_remove_plane_recovers_coefficients():
     y, x = np.mgrid[0:50, 0:70].astype(np.float64)
     plane = 0.3 * x - 0.7 * y + 12.0
     plane[5:9, 5:30] = np.nan
-    flat, (a, b, c) = dem.remove_plane(plane)
+    flat, (a, b, c) = dem_height.remove_plane(plane)
     assert np.isnan(flat[6, 10]) and flat.dtype == np.float32
     assert (a, b, c) == pytest.approx((0.3, -0.7, 12.0), abs=1e-9)
     assert np.nanmax(np.abs(flat)) < 1e-4
     # with terrain on top: same coefficients as an independent lstsq on the valid pixels
     z = plane + _terrain((50, 70), seed=3)
-    flat, coeffs = dem.remove_plane(z)
+    flat, coeffs = dem_height.remove_plane(z)
     ok = np.isfinite(z)
     design = np.column_stack([x[ok], y[ok], np.ones(ok.sum())])
     expected, *_ = np.linalg.lstsq(design, z[ok], rcond=None)
     assert coeffs == pytest.approx(tuple(expected), abs=1e-6)
     assert abs(np.nanmean(flat)) < 1e-4
     with pytest.raises(KaguyaDemError):
-        dem.remove_plane(np.full((5, 5), np.nan))
+        dem_height.remove_plane(np.full((5, 5), np.nan))
     line = np.full((5, 5), np.nan)
     line[2, :] = 1.0
     with pytest.raises(KaguyaDemError):
-        dem.remove_plane(line)
+        dem_height.remove_plane(line)
 
 
 # ------------------------------------------------------------------------------ GeoTIFF
@@ -96,7 +100,7 @@ CORNERS = [(10.2, 30.0), (10.1, 30.6), (9.4, 29.9), (9.3, 30.5)]  # UL, UR, LL, 
 
 def test_geotransform_from_corners_reproduces_corners():
     shape = (400, 300)
-    transform, residual = dem.geotransform_from_corners(CORNERS, shape)
+    transform, residual = geotiff.geotransform_from_corners(CORNERS, shape)
     assert residual < 1e-9  # these corners form a parallelogram
     for (lat, lon), (row, col) in zip(
         CORNERS, [(0, 0), (0, 300), (400, 0), (400, 300)], strict=True
@@ -106,11 +110,11 @@ def test_geotransform_from_corners_reproduces_corners():
     # a non-parallelogram leaves a residual of the right size
     skewed = list(CORNERS)
     skewed[3] = (9.3, 30.54)
-    _, residual = dem.geotransform_from_corners(skewed, shape)
+    _, residual = geotiff.geotransform_from_corners(skewed, shape)
     assert 0.005 < residual < 0.02
     # across the 0/360 meridian
     wrap = [(1.0, 359.9), (1.0, 0.1), (0.0, 359.9), (0.0, 0.1)]
-    t, residual = dem.geotransform_from_corners(wrap, (100, 100))
+    t, residual = geotiff.geotransform_from_corners(wrap, (100, 100))
     assert residual < 1e-9 and t.a == pytest.approx(0.002)
 
 
@@ -218,24 +222,24 @@ def test_cog_validator_rejects_a_plain_tiled_geotiff(tmp_path):
     # the old writer's layout: overview IFDs and data after the main image
     assert any("smallest overview" in p for p in problems), problems
     assert any("LAYOUT=COG" in p for p in problems), problems
-    dem.write_geotiff(tmp_path / "cog.tif", height)
+    geotiff.write_geotiff(tmp_path / "cog.tif", height)
     assert cog_problems(tmp_path / "cog.tif") == []
 
 
 def test_geotiff_is_cog_with_crs_nan_nodata_unit_and_overviews(tmp_path):
     height = _terrain((600, 560))
     height[10:20, 30:50] = np.nan
-    transform, _ = dem.geotransform_from_corners(CORNERS, height.shape)
+    transform, _ = geotiff.geotransform_from_corners(CORNERS, height.shape)
     path = tmp_path / "dem.tif"
-    dem.write_geotiff(
+    geotiff.write_geotiff(
         path, height, transform=transform, tags={"PRODUCT": "unit-test", "units": "m"}
     )
-    back, profile = dem.read_geotiff(path)
+    back, profile = geotiff.read_geotiff(path)
     assert back.dtype == np.float32 and back.shape == height.shape
     np.testing.assert_array_equal(np.isnan(back), np.isnan(height))
     np.testing.assert_array_equal(back[~np.isnan(back)], height[~np.isnan(height)])
     assert math.isnan(profile["nodata"])
-    assert profile["crs"] == dem.lunar_crs() and profile["crs"].is_geographic
+    assert profile["crs"] == geotiff.lunar_crs() and profile["crs"].is_geographic
     assert "1737400" in profile["crs"].to_wkt()
     assert profile["transform"].almost_equals(transform)
     # the COG driver halves until the overview fits one 256 px tile: 300x280, 150x140
@@ -253,61 +257,61 @@ def test_geotiff_is_cog_with_crs_nan_nodata_unit_and_overviews(tmp_path):
         assert np.isfinite(ovr[6:9, 16:24]).sum() < ovr[6:9, 16:24].size
     assert [p.name for p in tmp_path.iterdir()] == ["dem.tif"]  # no temp or sidecar left
     # an explicit unit wins over the tag; a finite nodata is still possible
-    dem.write_geotiff(path, height, units="px", nodata=-32768.0, overviews=False)
-    back, profile = dem.read_geotiff(path)
+    geotiff.write_geotiff(path, height, units="px", nodata=-32768.0, overviews=False)
+    back, profile = geotiff.read_geotiff(path)
     assert profile["units"] == ("px",) and profile["nodata"] == -32768.0
     assert profile["overviews"] == [] and np.isnan(back[15, 40]) and cog_problems(path) == []
 
 
 def test_geotiff_gcps_small_and_multiband(tmp_path):
     small = _terrain((12, 30))
-    gcps = dem.gcps_from_corners(CORNERS, small.shape)
-    dem.write_geotiff(tmp_path / "g.tif", small, gcps=gcps)
-    back, profile = dem.read_geotiff(tmp_path / "g.tif")
+    gcps = geotiff.gcps_from_corners(CORNERS, small.shape)
+    geotiff.write_geotiff(tmp_path / "g.tif", small, gcps=gcps)
+    back, profile = geotiff.read_geotiff(tmp_path / "g.tif")
     np.testing.assert_array_equal(back, small)
     assert profile["overviews"] == []  # smaller than one tile
-    assert len(profile["gcps"]) == 4 and profile["gcps_crs"] == dem.lunar_crs()
+    assert len(profile["gcps"]) == 4 and profile["gcps_crs"] == geotiff.lunar_crs()
     lr = profile["gcps"][3]
     assert (lr.row, lr.col, lr.x, lr.y) == (12, 30, 30.5, 9.3)
     assert cog_problems(tmp_path / "g.tif") == []
     stack = np.stack([small, 2 * small])
-    dem.write_geotiff(
+    geotiff.write_geotiff(
         tmp_path / "m.tif", stack, overviews=False, descriptions=["residual", "uncertainty"]
     )
-    back, _ = dem.read_geotiff(tmp_path / "m.tif")
+    back, _ = geotiff.read_geotiff(tmp_path / "m.tif")
     assert back.shape == (2, 12, 30)
     np.testing.assert_array_equal(back[1], 2 * small)
     with rasterio.open(tmp_path / "m.tif") as src:
         assert src.descriptions == ("residual", "uncertainty")
     with pytest.raises(KaguyaDemError):
-        dem.write_geotiff(
+        geotiff.write_geotiff(
             tmp_path / "x.tif", small, transform=rasterio.Affine.identity(), gcps=gcps
         )
     with pytest.raises(KaguyaDemError):
-        dem.write_geotiff(tmp_path / "x.tif", small, descriptions=["a", "b"])
+        geotiff.write_geotiff(tmp_path / "x.tif", small, descriptions=["a", "b"])
     with pytest.raises(ImageError):
-        dem.write_geotiff(tmp_path / "x.tif", small, dtype="uint8")  # not integers
+        geotiff.write_geotiff(tmp_path / "x.tif", small, dtype="uint8")  # not integers
     assert not (tmp_path / "x.tif").exists()
 
 
 def test_longitudes_are_written_in_minus_180_to_180():
     np.testing.assert_allclose(
-        dem.wrap_longitude_deg([0.0, 179.9, 180.0, 270.0, 359.9, -190.0]),
+        geotiff.wrap_longitude_deg([0.0, 179.9, 180.0, 270.0, 359.9, -190.0]),
         [0.0, 179.9, -180.0, -90.0, -0.1, 170.0],
         atol=1e-9,
     )
     east = [(lat, lon + 180.0) for lat, lon in CORNERS]  # 210.0 .. 210.6 east = -150 .. -149.4
-    t, _ = dem.geotransform_from_corners(east, (400, 300))
+    t, _ = geotiff.geotransform_from_corners(east, (400, 300))
     assert t.c == pytest.approx(-150.0) and (t @ (300, 400))[0] == pytest.approx(-149.5)
-    gcps = dem.gcps_from_corners(east, (400, 300))
+    gcps = geotiff.gcps_from_corners(east, (400, 300))
     assert [g.x for g in gcps] == pytest.approx([-150.0, -149.4, -150.1, -149.5])
     # across 0/360: continuous, UL in [-180, 180)
     wrap = [(1.0, 359.9), (1.0, 0.1), (0.0, 359.9), (0.0, 0.1)]
-    t, _ = dem.geotransform_from_corners(wrap, (100, 100))
+    t, _ = geotiff.geotransform_from_corners(wrap, (100, 100))
     assert t.c == pytest.approx(-0.1) and (t @ (100, 0))[0] == pytest.approx(0.1)
     # across 180: continuous past 180 rather than a jump to -180
     date_line = [(1.0, 179.9), (1.0, 180.1), (0.0, 179.9), (0.0, 180.1)]
-    t, _ = dem.geotransform_from_corners(date_line, (100, 100))
+    t, _ = geotiff.geotransform_from_corners(date_line, (100, 100))
     assert t.c == pytest.approx(179.9) and t.a == pytest.approx(0.002)
 
 
@@ -315,45 +319,45 @@ def test_hillshade_geotiff_beside_the_png(tmp_path):
     ref = _terrain((300, 270), seed=4)
     noisy = ref + np.random.default_rng(2).normal(0, 3, ref.shape).astype(np.float32)
     noisy[:5] = np.nan
-    transform, _ = dem.geotransform_from_corners(CORNERS, ref.shape)
+    transform, _ = geotiff.geotransform_from_corners(CORNERS, ref.shape)
     path = tmp_path / "hillshade.tif"
-    dem.write_hillshade_geotiff(
+    dem_shade.write_hillshade_geotiff(
         path, {"compressed": noisy, "reference": ref}, 10.0, transform=transform
     )
     assert cog_problems(path) == []
     with rasterio.open(path) as src:
         assert src.dtypes == ("uint8", "uint8") and src.nodata == 0
         assert src.descriptions == ("compressed", "reference")
-        assert src.crs == dem.lunar_crs() and src.transform.almost_equals(transform)
+        assert src.crs == geotiff.lunar_crs() and src.transform.almost_equals(transform)
         raw = src.read()
-    expected = dem.hillshade_bytes(dem.hillshade(ref, 10.0))
+    expected = dem_shade.hillshade_bytes(dem_shade.hillshade(ref, 10.0))
     np.testing.assert_array_equal(raw[1], expected)
     assert raw[1].min() >= 1  # 0 is reserved for no data
     # NaN heights (and their gradient neighbours) are no data
     assert (raw[0][:5] == 0).all() and (raw[0][6:] > 0).all()
     np.testing.assert_array_equal(
-        dem.hillshade_bytes(np.array([0.0, 0.5, 1.0, np.nan])), [1, 128, 255, 0]
+        dem_shade.hillshade_bytes(np.array([0.0, 0.5, 1.0, np.nan])), [1, 128, 255, 0]
     )
     with pytest.raises(ImageError):
-        dem.write_hillshade_geotiff(tmp_path / "x.tif", {"a": ref, "b": ref[:10]}, 10.0)
+        dem_shade.write_hillshade_geotiff(tmp_path / "x.tif", {"a": ref, "b": ref[:10]}, 10.0)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["hillshade.tif"]
 
 
 def test_synthetic_truth_dem_is_a_cog_in_metres(tmp_path):
-    from kaguyadem import synth
+    from kaguyadem.scene import synth
 
     pair = synth.make_pair(3, (64, 64))
-    paths = synth.write_pair(pair, tmp_path)
+    paths = products.write_pair(pair, tmp_path)
     for key, unit in (("truth_dem", "m"), ("truth_disparity", "px")):
         assert cog_problems(paths[key]) == [], key
-        back, profile = dem.read_geotiff(paths[key])
+        back, profile = geotiff.read_geotiff(paths[key])
         assert math.isnan(profile["nodata"]) and profile["units"] == (unit,)
-        assert profile["crs"] == dem.lunar_crs() and profile["dtype"] == "float32"
+        assert profile["crs"] == geotiff.lunar_crs() and profile["dtype"] == "float32"
         assert -180.0 <= profile["transform"].c < 180.0
 
 
 def test_lunar_crs_is_moon_sphere():
-    crs = dem.lunar_crs()
+    crs = geotiff.lunar_crs()
     assert crs.is_geographic
     wkt = crs.to_wkt()
     assert "1737400" in wkt and ("Moon" in wkt)
@@ -364,14 +368,14 @@ def test_write_into_unwritable_folder_names_folder(tmp_path):
     blocker.write_text("I am a file")
     for target in (blocker / "dem.tif", blocker / "sub" / "dem.tif"):
         with pytest.raises(KaguyaDemError) as info:
-            dem.write_geotiff(target, np.zeros((16, 16), np.float32))
+            geotiff.write_geotiff(target, np.zeros((16, 16), np.float32))
         assert str(blocker) in str(info.value) and "\n" not in str(info.value)
     with pytest.raises(ImageError):
-        dem.read_geotiff(tmp_path / "missing.tif")
+        geotiff.read_geotiff(tmp_path / "missing.tif")
     bad = tmp_path / "bad.tif"
     bad.write_bytes(b"not a tiff at all")
     with pytest.raises(ImageError) as info:
-        dem.read_geotiff(bad)
+        geotiff.read_geotiff(bad)
     assert str(bad) in str(info.value)
 
 
@@ -382,18 +386,18 @@ def test_write_into_unwritable_folder_names_folder(tmp_path):
 def test_slope_on_analytic_plane(baseline):
     y, x = np.mgrid[0:40, 0:50].astype(np.float64) * 10.0
     plane = 0.1 * x
-    s = dem.slope_deg(plane, 10.0, baseline)
+    s = dem_shade.slope_deg(plane, 10.0, baseline)
     interior = s[3:-3, 3:-3]
     np.testing.assert_allclose(interior, math.degrees(math.atan(0.1)), atol=1e-4)
     tilted = 0.1 * x - 0.2 * y
-    s2 = dem.slope_deg(tilted, 10.0, baseline)[3:-3, 3:-3]
+    s2 = dem_shade.slope_deg(tilted, 10.0, baseline)[3:-3, 3:-3]
     np.testing.assert_allclose(s2, math.degrees(math.atan(math.hypot(0.1, 0.2))), atol=1e-4)
 
 
 def test_slope_baselines_differ_on_rough_terrain():
     z = _terrain((80, 80), seed=5) * 0.5 + np.random.default_rng(1).normal(0, 2, (80, 80))
-    s10 = dem.slope_deg(z, 10.0, 10.0)
-    s30 = dem.slope_deg(z, 10.0, 30.0)
+    s10 = dem_shade.slope_deg(z, 10.0, 10.0)
+    s30 = dem_shade.slope_deg(z, 10.0, 30.0)
     # border: 1 px NaN at 10 m, 2 px at 30 m
     assert np.isnan(s10[0]).all() and np.isfinite(s10[1:-1, 1:-1]).all()
     assert np.isnan(s30[1]).all() and np.isfinite(s30[2:-2, 2:-2]).all()
@@ -407,22 +411,22 @@ def test_slope_baselines_differ_on_rough_terrain():
 
 def test_hillshade_orientation_and_range():
     y, x = np.mgrid[0:30, 0:30].astype(np.float64) * 10.0
-    flat = dem.hillshade(np.zeros((30, 30)), 10.0, azimuth_deg=315, altitude_deg=45)
+    flat = dem_shade.hillshade(np.zeros((30, 30)), 10.0, azimuth_deg=315, altitude_deg=45)
     np.testing.assert_allclose(flat, math.sin(math.radians(45)), atol=1e-6)
     # ground rising to the east faces west: lit by a western (270 deg) light, dark under an
     # eastern one (normal (-0.5, 0, 1)/|.| against light (+-cos45, 0, sin45))
     rising_east = 0.5 * x
-    lit = dem.hillshade(rising_east, 10.0, azimuth_deg=270.0, altitude_deg=45.0)
-    unlit = dem.hillshade(rising_east, 10.0, azimuth_deg=90.0, altitude_deg=45.0)
+    lit = dem_shade.hillshade(rising_east, 10.0, azimuth_deg=270.0, altitude_deg=45.0)
+    unlit = dem_shade.hillshade(rising_east, 10.0, azimuth_deg=90.0, altitude_deg=45.0)
     c45 = math.cos(math.radians(45))
     np.testing.assert_allclose(lit, (0.5 * c45 + c45) / math.sqrt(1.25), atol=1e-6)
     np.testing.assert_allclose(unlit, (-0.5 * c45 + c45) / math.sqrt(1.25), atol=1e-6)
     # ground rising to the north (decreasing line index) faces south
     rising_north = -0.5 * y
-    south = dem.hillshade(rising_north, 10.0, azimuth_deg=180.0).mean()
-    north = dem.hillshade(rising_north, 10.0, azimuth_deg=0.0).mean()
+    south = dem_shade.hillshade(rising_north, 10.0, azimuth_deg=180.0).mean()
+    north = dem_shade.hillshade(rising_north, 10.0, azimuth_deg=0.0).mean()
     assert south > 0.9 > 0.4 > north
-    shade = dem.hillshade(_terrain(), 10.0)
+    shade = dem_shade.hillshade(_terrain(), 10.0)
     assert shade.dtype == np.float32 and 0.0 <= shade.min() and shade.max() <= 1.0
 
 
@@ -434,7 +438,7 @@ def test_nmad_rmse_on_hand_made_arrays():
     height = np.array(
         [[1, -1, 1, -1], [1, -1, 1, -1], [1, -1, 1, -1], [3, -1, 1, np.nan]], np.float32
     )
-    m = dem.dem_metrics(height, ref, spacing_m=10.0)
+    m = metrics.dem_metrics(height, ref, spacing_m=10.0)
     e = height[np.isfinite(height)].astype(np.float64)
     assert m["n_pixels"] == 15
     # e: seven 1, seven -1, one 3
@@ -442,7 +446,7 @@ def test_nmad_rmse_on_hand_made_arrays():
     assert m["mean_m"] == pytest.approx(e.mean()) and m["mean_m"] == pytest.approx(3 / 15)
     # median 1 (8th of 15 sorted); |e - 1| = 0 x7, 2 x8 -> median 2
     assert m["median_m"] == 1.0 and m["nmad_m"] == pytest.approx(1.4826 * 2)
-    assert dem.nmad(np.array([1.0, 2.0, 3.0, 4.0, 100.0])) == pytest.approx(1.4826 * 1.0)
+    assert metrics.nmad(np.array([1.0, 2.0, 3.0, 4.0, 100.0])) == pytest.approx(1.4826 * 1.0)
     for key in ("slope_rmse_deg_10m", "slope_medae_deg_10m", "slope_rmse_deg_30m"):
         assert key in m
 
@@ -451,7 +455,7 @@ def test_dem_metrics_slope_error_of_known_tilt():
     y, x = np.mgrid[0:40, 0:40].astype(np.float64) * 10.0
     ref = np.zeros_like(x)
     tilted = 0.05 * x + 1.0
-    m = dem.dem_metrics(tilted, ref, spacing_m=10.0, dn=np.full(x.shape, 500.0))
+    m = metrics.dem_metrics(tilted, ref, spacing_m=10.0, dn=np.full(x.shape, 500.0))
     expected = math.degrees(math.atan(0.05))
     assert m["slope_rmse_deg_10m"] == pytest.approx(expected, abs=1e-6)
     assert m["slope_medae_deg_30m"] == pytest.approx(expected, abs=1e-6)
@@ -466,7 +470,7 @@ def test_dem_metrics_by_band():
     ref = _terrain(shape, seed=7)
     err = np.zeros(shape, np.float32)
     err[:, :64], err[:, 64:128], err[:, 128:192], err[:, 192:] = 4.0, 3.0, 2.0, 1.0
-    table = dem.dem_metrics_by_band(ref + err, ref, dn, 10.0)
+    table = metrics.dem_metrics_by_band(ref + err, ref, dn, 10.0)
     assert isinstance(table, pd.DataFrame)
     assert list(table["band"]) == ["<155", "155-388", "388-776", ">=776", "all"]
     rows = table.set_index("band")
@@ -479,14 +483,14 @@ def test_dem_metrics_by_band():
         math.sqrt(np.mean(err.astype(float) ** 2)), rel=1e-5
     )
     assert rows["n_pixels"].iloc[:4].sum() == 64 * 256
-    dark = dem.dem_metrics_by_band(ref + err, ref, np.full(shape, 50.0), 10.0).set_index("band")
+    dark = metrics.dem_metrics_by_band(ref + err, ref, np.full(shape, 50.0), 10.0).set_index("band")
     assert dark.loc[">=776", "n_pixels"] == 0 and math.isnan(dark.loc[">=776", "rmse_m"])
 
 
 def test_local_mean_dn_is_nan_aware():
     dn = np.full((40, 40), 200.0)
     dn[:, :20] = np.nan
-    local = dem.local_mean_dn(dn, 8)
+    local = metrics.local_mean_dn(dn, 8)
     assert np.all(local[:, 20:] == pytest.approx(200.0))
     assert np.isnan(local[:, :15]).all()
 
@@ -505,13 +509,13 @@ def test_plots_write_pngs(tmp_path):
     noisy = ref + np.random.default_rng(0).normal(0, 3, ref.shape).astype(np.float32)
     corrected = ref + 0.3 * (noisy - ref)
     dems = {"compressed": noisy, "corrected": corrected, "reference": ref}
-    dem.plot_hillshades(tmp_path / "hs.png", dems, 10.0, suptitle="test")
+    plots.plot_hillshades(tmp_path / "hs.png", dems, 10.0, suptitle="test")
     w, h = _png_size(tmp_path / "hs.png")
     assert w > 2.5 * h
-    errors, slopes = dem.error_maps({"compressed": noisy, "corrected": corrected}, ref, 10.0)
+    errors, slopes = metrics.error_maps({"compressed": noisy, "corrected": corrected}, ref, 10.0)
     assert np.nanstd(errors["corrected"]) < np.nanstd(errors["compressed"])
     assert np.nanstd(slopes["corrected"]) < np.nanstd(slopes["compressed"])
-    dem.plot_error_maps(tmp_path / "err.png", errors, slope_errors=slopes, slope_baseline_m=30)
+    plots.plot_error_maps(tmp_path / "err.png", errors, slope_errors=slopes, slope_baseline_m=30)
     w2, h2 = _png_size(tmp_path / "err.png")
     assert w2 > 0 and h2 > 0.5 * w2 / 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["err.png", "hs.png"]

@@ -1,4 +1,4 @@
-"""Tests of the training-free dequantization (kaguyadem.dequant, kaguyadem.dequant_prior)."""
+"""Tests of the training-free dequantization (kaguyadem.dequant.rematch, kaguyadem.dequant.prior)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from kaguyadem import dequant, jpeg, stereo, synth
-from kaguyadem.dequant_prior import (
+from kaguyadem import stereo
+from kaguyadem.compression import jpeg
+from kaguyadem.dequant import rematch
+from kaguyadem.dequant.prior import (
     DequantPrior,
     laplace_lambda,
     laplace_offset,
@@ -16,8 +18,9 @@ from kaguyadem.dequant_prior import (
     read_prior,
     write_prior,
 )
-from kaguyadem.dequant_sample import lambda_from_offset, posterior_pair, sensor_noise_var
+from kaguyadem.dequant.sample import lambda_from_offset, posterior_pair, sensor_noise_var
 from kaguyadem.errors import ConfigError, ImageError, KaguyaDemError, TableError
+from kaguyadem.scene import synth
 
 TABLE = "SF008S_A"
 
@@ -35,7 +38,7 @@ def fitted() -> DequantPrior:
     train = synth.make_pair(
         11, (128, 128), scene_type="highland", target_mean_dn=200, incidence_deg=45.0
     )
-    return dequant.fit_prior([train.tc1_dn, train.tc2_dn], TABLE, n_activity_classes=3)
+    return rematch.fit_prior([train.tc1_dn, train.tc2_dn], TABLE, n_activity_classes=3)
 
 
 def _ac_error(coeff: np.ndarray, truth: np.ndarray) -> float:
@@ -48,29 +51,29 @@ def _ac_error(coeff: np.ndarray, truth: np.ndarray) -> float:
 def test_coefficients_move_toward_truth(dark_pair, fitted, table):
     truth = dark_pair.tc1_dn
     comp = jpeg.compress(truth, table)
-    f_true = dequant.block_dct(truth)
-    before = _ac_error(dequant.block_dct(comp), f_true)
-    after = _ac_error(dequant.block_dct(dequant.dequantize(comp, table)), f_true)
+    f_true = rematch.block_dct(truth)
+    before = _ac_error(rematch.block_dct(comp), f_true)
+    after = _ac_error(rematch.block_dct(rematch.dequantize(comp, table)), f_true)
     # mean |AC error| measured: SF008S_A 2.274 -> 2.027 (-10.9 %), DRV_S100 5.109 -> 4.965
     # (-2.8 %)
     gain = 1 - after / before
     assert gain > {"SF008S_A": 0.109, "DRV_S100": 0.028}[table] / 3
     if table == TABLE:  # the fitted prior too (measured 2.274 -> 2.020, -11.2 %)
-        fit = _ac_error(dequant.block_dct(dequant.dequantize(comp, table, prior=fitted)), f_true)
+        fit = _ac_error(rematch.block_dct(rematch.dequantize(comp, table, prior=fitted)), f_true)
         assert 1 - fit / before > 0.112 / 3
         # pixel RMS error too (measured 3.007 -> 2.688 DN, -10.6 %)
         rms = lambda a: float(np.sqrt(np.mean((a - truth) ** 2)))  # noqa: E731
-        assert rms(dequant.dequantize(comp, table)) < rms(comp) * (1 - 0.106 / 3)
+        assert rms(rematch.dequantize(comp, table)) < rms(comp) * (1 - 0.106 / 3)
 
 
 @pytest.mark.parametrize("prior_kind", ["laplace", "laplace4", "fitted"])
 def test_output_stays_in_its_quantization_bins(dark_pair, fitted, prior_kind):
     prior = {"laplace": None, "laplace4": laplace_prior(4), "fitted": fitted}[prior_kind]
     comp = jpeg.compress(dark_pair.tc2_dn, TABLE)
-    out = dequant.dequantize(comp, TABLE, prior=prior)
+    out = rematch.dequantize(comp, TABLE, prior=prior)
     q = jpeg.table(TABLE).astype(float)
-    levels, usable, _ = dequant.quantization_levels(comp, TABLE)
-    pos = dequant.block_dct(out) / q - levels  # position inside the bin, units of q
+    levels, usable, _ = rematch.quantization_levels(comp, TABLE)
+    pos = rematch.block_dct(out) / q - levels  # position inside the bin, units of q
     assert usable.mean() > 0.9
     assert np.abs(pos[usable]).max() <= 0.5 + 1e-4
     # zero levels and DC stay at the bin centre; non-zero levels move toward zero
@@ -84,10 +87,10 @@ def test_output_stays_in_its_quantization_bins(dark_pair, fitted, prior_kind):
 @pytest.mark.parametrize("crop", [(0, 0), (1, 0), (3, 5), (7, 7), (0, 6)])
 def test_phase_of_a_crop(dark_pair, fitted, crop):
     comp = jpeg.compress(dark_pair.tc1_dn, TABLE)
-    full = dequant.dequantize(comp, TABLE, prior=fitted)
+    full = rematch.dequantize(comp, TABLE, prior=fitted)
     cy, cx = crop
     phase = ((-cy) % 8, (-cx) % 8)
-    sub = dequant.dequantize(comp[cy:, cx:], TABLE, phase_yx=phase, prior=fitted)
+    sub = rematch.dequantize(comp[cy:, cx:], TABLE, phase_yx=phase, prior=fitted)
     py, px = phase
     # whole blocks of the crop are the same pixels as in the full image
     np.testing.assert_allclose(
@@ -99,19 +102,19 @@ def test_phase_of_a_crop(dark_pair, fitted, crop):
     np.testing.assert_array_equal(sub[:py], comp[cy : cy + py, cx:])
     np.testing.assert_array_equal(sub[:, :px], comp[cy:, cx : cx + px])
     if crop != (0, 0):  # a wrong phase gives something else
-        wrong = dequant.dequantize(comp[cy:, cx:], TABLE, prior=fitted)
+        wrong = rematch.dequantize(comp[cy:, cx:], TABLE, prior=fitted)
         assert np.abs(wrong - sub).max() > 1.0
 
 
 def test_trailing_partial_blocks_and_per_image_laplace_on_a_crop(dark_pair):
     comp = jpeg.compress(dark_pair.tc1_dn[:203, :197], TABLE)
-    out = dequant.dequantize(comp, TABLE)
+    out = rematch.dequantize(comp, TABLE)
     np.testing.assert_array_equal(out[200:], comp[200:])
     np.testing.assert_array_equal(out[:, 192:], comp[:, 192:])
     assert np.abs(out[:200, :192] - comp[:200, :192]).max() > 0.5
     # the Laplacian's lambda comes from the blocks seen: a crop changes it only slightly
-    full = dequant.dequantize(jpeg.compress(dark_pair.tc1_dn, TABLE), TABLE)
-    sub = dequant.dequantize(jpeg.compress(dark_pair.tc1_dn, TABLE)[5:, 2:], TABLE, phase_yx=(3, 6))
+    full = rematch.dequantize(jpeg.compress(dark_pair.tc1_dn, TABLE), TABLE)
+    sub = rematch.dequantize(jpeg.compress(dark_pair.tc1_dn, TABLE)[5:, 2:], TABLE, phase_yx=(3, 6))
     assert np.abs(sub[3:195, 6:198] - full[8:200, 8:200]).mean() < 0.014  # measured 0.0047
 
 
@@ -120,8 +123,8 @@ def test_nan_pixels(dark_pair, fitted):
     holed = comp.copy()
     holed[10, 20] = np.nan  # block (1, 2)
     holed[100:117, 50:60] = np.nan  # blocks (12..14, 6..7)
-    out = dequant.dequantize(holed, TABLE, prior=fitted)
-    ref = dequant.dequantize(comp, TABLE, prior=fitted)
+    out = rematch.dequantize(holed, TABLE, prior=fitted)
+    ref = rematch.dequantize(comp, TABLE, prior=fitted)
     assert np.array_equal(np.isnan(out), np.isnan(holed))
     # a block with a NaN is left as it is; every other block is as without NaN
     np.testing.assert_array_equal(
@@ -132,7 +135,7 @@ def test_nan_pixels(dark_pair, fitted):
     bad[8:16, 16:24] = True
     bad[96:120, 48:64] = True
     np.testing.assert_allclose(out[~bad], ref[~bad], atol=1e-4)
-    all_nan = dequant.dequantize(np.full((16, 16), np.nan, np.float32), TABLE)
+    all_nan = rematch.dequantize(np.full((16, 16), np.nan, np.float32), TABLE)
     assert np.isnan(all_nan).all()
 
 
@@ -141,8 +144,8 @@ def test_clipped_blocks_are_left_alone():
     img[:8, :8] = 0.0
     img[3, 3] = 9.0
     comp = jpeg.compress(img, "DRV_S100")
-    out = dequant.dequantize(comp, "DRV_S100")
-    _, usable, _ = dequant.quantization_levels(comp, "DRV_S100")
+    out = rematch.dequantize(comp, "DRV_S100")
+    _, usable, _ = rematch.quantization_levels(comp, "DRV_S100")
     assert not usable[0, 0]
     np.testing.assert_array_equal(out[:8, :8], comp[:8, :8])
     assert out.min() >= 0.0
@@ -151,20 +154,20 @@ def test_clipped_blocks_are_left_alone():
 def test_max_dn_and_dn_per_count_follow_compress(dark_pair):
     img8 = np.clip(dark_pair.tc1_dn[:64, :64] / 4.0, 0, 255).round().astype(np.float32)
     comp = jpeg.compress(img8, "DRV_S050", max_dn=255)
-    out = dequant.dequantize(comp, "DRV_S050", max_dn=255)
-    assert dequant.level_shift_for(255) == 128.0 and dequant.level_shift_for(None) == 512.0
+    out = rematch.dequantize(comp, "DRV_S050", max_dn=255)
+    assert rematch.level_shift_for(255) == 128.0 and rematch.level_shift_for(None) == 512.0
     q = jpeg.table("DRV_S050").astype(float)
-    levels, usable, _ = dequant.quantization_levels(comp, q, max_dn=255)
-    pos = dequant.block_dct(out, level_shift=128) / q - levels
+    levels, usable, _ = rematch.quantization_levels(comp, q, max_dn=255)
+    pos = rematch.block_dct(out, level_shift=128) / q - levels
     assert usable.any() and np.abs(pos[usable]).max() <= 0.5 + 1e-4
     assert np.abs(pos[usable][..., 0, 0]).max() < 1e-3  # DC on its lattice: shift is right
     assert out.max() <= 255.0
     # raw counts: compress divided by dn_per_count; dequantize does the same
     comp_c = jpeg.compress(dark_pair.tc1_dn, TABLE, dn_per_count=4.0)
-    out_c = dequant.dequantize(comp_c, TABLE, dn_per_count=4.0)
+    out_c = rematch.dequantize(comp_c, TABLE, dn_per_count=4.0)
     counts = np.rint(comp_c / 4.0)
-    levels, usable, _ = dequant.quantization_levels(counts, TABLE, max_dn=1023)
-    pos = dequant.block_dct(out_c / 4.0) / jpeg.table(TABLE) - levels
+    levels, usable, _ = rematch.quantization_levels(counts, TABLE, max_dn=1023)
+    pos = rematch.block_dct(out_c / 4.0) / jpeg.table(TABLE) - levels
     assert np.abs(pos[usable]).max() <= 0.5 + 1e-4
     assert not np.allclose(out_c, comp_c)
 
@@ -193,7 +196,7 @@ def test_prior_round_trip(fitted, tmp_path):
     again = read_prior(tmp_path / "prior.json")
     img = jpeg.compress(synth.make_pair(5, (64, 64)).tc1_dn, TABLE)
     np.testing.assert_array_equal(
-        dequant.dequantize(img, TABLE, prior=again), dequant.dequantize(img, TABLE, prior=fitted)
+        rematch.dequantize(img, TABLE, prior=again), rematch.dequantize(img, TABLE, prior=fitted)
     )
     lap = laplace_prior(4)
     assert DequantPrior.from_dict(json.loads(json.dumps(lap.to_dict()))) == lap
@@ -203,23 +206,23 @@ def test_prior_round_trip(fitted, tmp_path):
 def test_bad_input_errors(dark_pair, fitted, tmp_path):
     comp = jpeg.compress(dark_pair.tc1_dn[:64, :64], TABLE)
     with pytest.raises(ImageError, match="2-D"):
-        dequant.dequantize(comp[None], TABLE)
+        rematch.dequantize(comp[None], TABLE)
     with pytest.raises(ImageError, match="real-valued"):
-        dequant.dequantize(comp.astype(complex), TABLE)
+        rematch.dequantize(comp.astype(complex), TABLE)
     with pytest.raises(ImageError, match="phase_yx"):
-        dequant.dequantize(comp, TABLE, phase_yx=(8, 0))
+        rematch.dequantize(comp, TABLE, phase_yx=(8, 0))
     with pytest.raises(ImageError, match="no whole 8x8 block"):
-        dequant.dequantize(comp[:7], TABLE)
+        rematch.dequantize(comp[:7], TABLE)
     with pytest.raises(TableError, match="8x8"):
-        dequant.dequantize(comp, np.ones((4, 4)))
+        rematch.dequantize(comp, np.ones((4, 4)))
     with pytest.raises(TableError, match="unknown quantization table"):
-        dequant.dequantize(comp, "NO_SUCH")
+        rematch.dequantize(comp, "NO_SUCH")
     with pytest.raises(TableError, match="fitted for table SF008S_A"):
-        dequant.dequantize(comp, "DRV_S100", prior=fitted)
+        rematch.dequantize(comp, "DRV_S100", prior=fitted)
     with pytest.raises(ImageError, match="dn_per_count"):
-        dequant.dequantize(comp, TABLE, dn_per_count=0)
+        rematch.dequantize(comp, TABLE, dn_per_count=0)
     with pytest.raises(ImageError, match="prior must be"):
-        dequant.dequantize(comp, TABLE, prior={"kind": "laplace"})
+        rematch.dequantize(comp, TABLE, prior={"kind": "laplace"})
     with pytest.raises(ConfigError, match="kind"):
         DequantPrior(kind="gauss")
     bad = fitted.to_dict()
@@ -234,7 +237,7 @@ def test_bad_input_errors(dark_pair, fitted, tmp_path):
     with pytest.raises(ConfigError, match="not a dequant prior"):
         DequantPrior.from_dict({"format": "other"})
     with pytest.raises(ImageError, match="at least one training image"):
-        dequant.fit_prior([], TABLE)
+        rematch.fit_prior([], TABLE)
 
 
 def test_dequant_disparity_cuts_the_compression_error(dark_pair):
@@ -243,7 +246,7 @@ def test_dequant_disparity_cuts_the_compression_error(dark_pair):
     c2 = jpeg.compress(dark_pair.tc2_dn, TABLE)
     d_u = stereo.match(dark_pair.tc1_dn, dark_pair.tc2_dn, mp)
     d_c = stereo.match(c1, c2, mp)
-    d_dq, extra = dequant.dequant_disparity(c1, c2, TABLE, match_params=mp)
+    d_dq, extra = rematch.dequant_disparity(c1, c2, TABLE, match_params=mp)
     assert d_dq.shape == d_c.shape and extra["quality"].shape == d_c.shape
     assert set(extra) >= {"quality", "sigma_px", "tc1_dq_dn", "tc2_dq_dn", "info"}
     m = np.isfinite(d_c) & np.isfinite(d_u) & np.isfinite(d_dq)
@@ -259,11 +262,11 @@ def test_dequant_disparity_cuts_the_compression_error(dark_pair):
 def test_posterior_draws(dark_pair, fitted):
     comp = jpeg.compress(dark_pair.tc1_dn, "DRV_S100")
     q = jpeg.table("DRV_S100").astype(float)
-    levels, usable, _ = dequant.quantization_levels(comp, q)
+    levels, usable, _ = rematch.quantization_levels(comp, q)
     mean, dev = posterior_pair(comp, "DRV_S100", np.random.default_rng(1))
     # the mean is the Laplacian conditional mean of dequantize (measured: identical)
-    np.testing.assert_allclose(mean, dequant.dequantize(comp, "DRV_S100"), atol=1e-3)
-    pos = dequant.block_dct(mean + dev) / q - levels
+    np.testing.assert_allclose(mean, rematch.dequantize(comp, "DRV_S100"), atol=1e-3)
+    pos = rematch.block_dct(mean + dev) / q - levels
     assert np.abs(pos[usable]).max() <= 0.5 + 1e-4  # a draw lies in every bin
     zero = usable[..., None, None] & (levels == 0)
     zero[..., 0, 0] = False
@@ -271,7 +274,7 @@ def test_posterior_draws(dark_pair, fitted):
     again, dev2 = posterior_pair(comp, "DRV_S100", np.random.default_rng(1))
     np.testing.assert_array_equal(dev, dev2)  # deterministic for a seed
     _, dev_nz = posterior_pair(comp, "DRV_S100", np.random.default_rng(1), zero_bins=False)
-    pos_nz = dequant.block_dct(mean + dev_nz) / q - levels
+    pos_nz = rematch.block_dct(mean + dev_nz) / q - levels
     assert np.abs(pos_nz[zero]).max() < 1e-4
     holed = comp.copy()
     holed[5, 5] = np.nan
@@ -280,8 +283,8 @@ def test_posterior_draws(dark_pair, fitted):
     np.testing.assert_array_equal(d_h[:8, :8][~np.isnan(holed[:8, :8])], 0.0)
     comp_s = jpeg.compress(dark_pair.tc1_dn, TABLE)
     m_f, d_f = posterior_pair(comp_s, TABLE, np.random.default_rng(0), prior=fitted)
-    lv_s, us_s, _ = dequant.quantization_levels(comp_s, TABLE)
-    pos_f = dequant.block_dct(m_f + d_f) / jpeg.table(TABLE) - lv_s
+    lv_s, us_s, _ = rematch.quantization_levels(comp_s, TABLE)
+    pos_f = rematch.block_dct(m_f + d_f) / jpeg.table(TABLE) - lv_s
     assert np.abs(pos_f[us_s]).max() <= 0.5 + 1e-4
 
 
@@ -304,7 +307,7 @@ def test_monte_carlo_disparity_where_the_mean_fails(dark_pair):
         c2 = jpeg.compress(pair.tc2_dn, "DRV_S100")
         d_u = stereo.match(pair.tc1_dn, pair.tc2_dn, mp)
         d_c = stereo.match(c1, c2, mp)
-        d_mc, extra = dequant.dequant_disparity(c1, c2, "DRV_S100", match_params=mp, n_samples=2)
+        d_mc, extra = rematch.dequant_disparity(c1, c2, "DRV_S100", match_params=mp, n_samples=2)
         assert extra["n_matches"] == 5 and np.nanmax(extra["sigma_px"]) > 0
         m = np.isfinite(d_c) & np.isfinite(d_u) & np.isfinite(d_mc)
         return (d_c - d_u)[m], (d_c - d_mc)[m]
@@ -323,7 +326,7 @@ def test_monte_carlo_disparity_where_the_mean_fails(dark_pair):
     assert 0.0 < gain < 1.0
     assert cut > 0.035 / 3
     with pytest.raises(ImageError, match="n_samples"):
-        dequant.dequant_disparity(dark_pair.tc1_dn, dark_pair.tc2_dn, "DRV_S100", n_samples=-1)
+        rematch.dequant_disparity(dark_pair.tc1_dn, dark_pair.tc2_dn, "DRV_S100", n_samples=-1)
 
 
 def test_fit_residual_weights():
@@ -333,10 +336,10 @@ def test_fit_residual_weights():
         1.3 * a - 0.4 * b + 0.01 * rng.standard_normal(a.shape) for a, b in zip(f1, f2, strict=True)
     ]
     truth[0][0, 0] = np.nan
-    w = dequant.fit_residual_weights(list(zip(f1, f2, strict=True)), truth)
+    w = rematch.fit_residual_weights(list(zip(f1, f2, strict=True)), truth)
     np.testing.assert_allclose(w, [1.3, -0.4], atol=0.0008)  # measured error <= 0.00027
     with pytest.raises(ImageError, match="one feature list"):
-        dequant.fit_residual_weights([(f1[0],)], truth)
+        rematch.fit_residual_weights([(f1[0],)], truth)
 
 
 def test_noise_aware_zero_bin_draws(dark_pair):
@@ -344,12 +347,12 @@ def test_noise_aware_zero_bin_draws(dark_pair):
     assert a == pytest.approx(4 / 30) and b == pytest.approx((80 / 30) ** 2 + 16 / 12)
     comp = jpeg.compress(dark_pair.tc1_dn, "DRV_S100")
     q = jpeg.table("DRV_S100").astype(float)
-    levels, usable, _ = dequant.quantization_levels(comp, q)
+    levels, usable, _ = rematch.quantization_levels(comp, q)
     zero77 = usable & (levels[..., 7, 7] == 0)
     spread = {}
     for key, noise in (("laplace", None), ("noise", (a, b))):
         mean, dev = posterior_pair(comp, "DRV_S100", np.random.default_rng(1), noise_var_dn=noise)
-        pos = dequant.block_dct(mean + dev) / q - levels
+        pos = rematch.block_dct(mean + dev) / q - levels
         assert np.abs(pos[usable]).max() <= 0.5 + 1e-4
         spread[key] = float(np.std(pos[..., 7, 7][zero77]))
     # all (7, 7) levels are 0: lambda = inf, the Laplacian draws nothing (measured 6e-8); the

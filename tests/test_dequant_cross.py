@@ -1,20 +1,18 @@
-"""Cross-view dequantization (kaguyadem.dequant_cross) and the geometry transfer it uses."""
+"""Cross-view dequantization (kaguyadem.dequant.cross) and the geometry transfer it uses."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from kaguyadem import jpeg, stereo, synth
-from kaguyadem.dequant import dequant_disparity, dequantize
-from kaguyadem.dequant_blocks import quantization_levels
-from kaguyadem.dequant_cross import (
-    cross_view_disparity,
-    local_gain_match,
-    observed_posterior_mean,
-)
+from kaguyadem import stereo
+from kaguyadem.compression import jpeg
+from kaguyadem.dequant.blocks import quantization_levels
+from kaguyadem.dequant.cross import cross_view_disparity, local_gain_match, observed_posterior_mean
+from kaguyadem.dequant.rematch import dequant_disparity, dequantize
 from kaguyadem.errors import ImageError
-from kaguyadem.transfer import fill_disparity, to_left_geometry, to_right_geometry
+from kaguyadem.scene import synth
+from kaguyadem.stereo.transfer import fill_disparity, to_left_geometry, to_right_geometry
 
 
 def _texture(h: int, w: int) -> np.ndarray:

@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from kaguyadem.geotiff import write_geotiff
+from kaguyadem.io.geotiff import write_geotiff
 from kaguyadem.stages.dequant import calibrated_dq, dequant_gain_stage, read_weights
-from kaguyadem.stereo import matcher_settings
+from kaguyadem.stereo.provenance import matcher_settings
 
 
 def _raster(path, array):
@@ -213,7 +213,7 @@ def test_cross_view_config_becomes_dequant_disparity_keywords():
 
 
 def _tc1(path, dn):
-    from kaguyadem import pds
+    from kaguyadem.io import pds
 
     label = pds.TCLabel(
         product_id=path.stem, instrument_id="TC1", lines=0, line_samples=0, q_table_id="SF008S_A"
@@ -323,7 +323,7 @@ def test_malformed_modulation_is_named(tmp_path):
 
 
 def test_covariate_planes_measure_contrast_and_brightness():
-    from kaguyadem.dequant_covariates import covariate_planes, standardise
+    from kaguyadem.dequant.covariates import covariate_planes, standardise
 
     rng = np.random.default_rng(9)
     dn = 400.0 * (1.0 + 0.2 * rng.choice([-1.0, 1.0], (128, 128)))
@@ -363,7 +363,7 @@ def test_report_tables_each_tables_blend(tmp_path):
 
 
 def test_family_weights_follow_the_modulation_within_the_fitted_range():
-    from kaguyadem.dequant_plots import family_weights
+    from kaguyadem.dequant.plots import family_weights
 
     modulation = {
         "covariates": ["log_contrast", "log_dn"],
@@ -391,9 +391,9 @@ def test_no_training_pair_still_draws_its_figure(tmp_path):
 
 
 def test_blend_weights_are_the_least_squares_of_the_whole_design(monkeypatch):
-    from kaguyadem import dequant_blend
+    from kaguyadem.dequant import blend
 
-    monkeypatch.setattr(dequant_blend, "CHUNK_ROWS", 7)  # many chunks, one of them partial
+    monkeypatch.setattr(blend, "CHUNK_ROWS", 7)  # many chunks, one of them partial
     rng = np.random.default_rng(11)
     x = [rng.normal(size=100).astype(np.float32) for _ in range(3)]
     zs = [rng.normal(size=100).astype(np.float32)]
@@ -401,9 +401,9 @@ def test_blend_weights_are_the_least_squares_of_the_whole_design(monkeypatch):
     x64, z64 = [xk.astype(np.float64) for xk in x], zs[0].astype(np.float64)
     design = np.column_stack([*x64, *(xk * z64 for xk in x64)])
     expect = np.linalg.lstsq(design, t.astype(np.float64), rcond=None)[0]
-    w = dequant_blend.blend_weights(x, t, zs)
+    w = blend.blend_weights(x, t, zs)
     np.testing.assert_allclose(w, expect, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(dequant_blend.blend_predict(x, w, zs), design @ expect, atol=1e-9)
+    np.testing.assert_allclose(blend.blend_predict(x, w, zs), design @ expect, atol=1e-9)
 
 
 def test_the_fit_samples_large_scenes_down_to_its_pixel_cap(tmp_path, monkeypatch):

@@ -1,4 +1,4 @@
-"""Tests of kaguyadem.models.diffusion (tiny sizes, oracle epsilon predictors)."""
+"""Tests of kaguyadem.learn.models.diffusion (tiny sizes, oracle epsilon predictors)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from diffusers import DDPMScheduler, UNet2DModel
 from safetensors.torch import load_file, save_file
 
 from kaguyadem.errors import ConfigError
-from kaguyadem.models import build_model
-from kaguyadem.models.diffusion import (
+from kaguyadem.learn.models import build_model
+from kaguyadem.learn.models.diffusion import (
     PRESETS,
     DiffusionResidual,
     build,
@@ -252,10 +252,11 @@ def test_config_round_trip_and_errors():
 
 
 def test_trainer_calls_after_step_and_model_file_keeps_ema(tmp_path):
-    """kaguyadem.train drives the EMA through after_step; model.safetensors round-trips it."""
+    """kaguyadem.learn.train drives the EMA through after_step; model.safetensors round-trips it."""
     from _toy_tiles import write_toy_dataset
 
-    from kaguyadem.train import load_model, train
+    from kaguyadem.learn.train import train
+    from kaguyadem.learn.train_io import load_model
 
     toy = write_toy_dataset(tmp_path / "toy")
     cfg = {"epochs": 1, "crop": 32, "batch": 2, "max_steps_per_epoch": 3, "model": TINY}

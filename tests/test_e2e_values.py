@@ -29,15 +29,12 @@ import pytest
 import yaml
 from conftest import ROOT
 
-from kaguyadem import pds
-from kaguyadem.dem import read_geotiff
-from kaguyadem.height import disparity_to_height
-from kaguyadem.stages import (
-    dem_stage,
-    disparity_stage,
-    shift_experiment_stage,
-    synthesize_stage,
-)
+from kaguyadem.dem.label import disparity_to_height
+from kaguyadem.io import pds
+from kaguyadem.io.geotiff import read_geotiff
+from kaguyadem.stages.dem import dem_stage
+from kaguyadem.stages.disparity import disparity_stage, shift_experiment_stage
+from kaguyadem.stages.synth import synthesize_stage
 
 TEST_CFG = yaml.safe_load((ROOT / "config" / "test.yaml").read_text())
 

@@ -1,4 +1,4 @@
-"""Tests of kaguyadem.evaluate: metrics on hand-made arrays, streaming sums, tables, figures."""
+"""Tests of kaguyadem.evaluate.residuals: metrics on hand-made arrays, streaming sums, tables, figures."""
 
 from __future__ import annotations
 
@@ -9,9 +9,8 @@ import pandas as pd
 import pytest
 from _toy_tiles import write_toy_dataset
 
-from kaguyadem import atomic
 from kaguyadem.constants import dn_band
-from kaguyadem.evaluate import (
+from kaguyadem.evaluate.residuals import (
     evaluate,
     metres_per_px,
     metrics_from_sums,
@@ -22,7 +21,8 @@ from kaguyadem.evaluate import (
     residual_examples,
     write_metrics,
 )
-from kaguyadem.infer import predict_tiles
+from kaguyadem.io import atomic
+from kaguyadem.learn.infer import predict_tiles
 
 
 def _metrics(r_hat, r, valid=None, method="m", **kw):

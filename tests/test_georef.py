@@ -15,11 +15,12 @@ import numpy as np
 import pytest
 import rasterio
 
-from kaguyadem import pds, synth
+from kaguyadem.dem.label import disparity_to_height, georef
 from kaguyadem.errors import KaguyaDemError
-from kaguyadem.geotiff import read_geotiff
-from kaguyadem.height import disparity_to_height, georef
-from kaguyadem.stages import dem_stage
+from kaguyadem.io import pds
+from kaguyadem.io.geotiff import read_geotiff
+from kaguyadem.scene import products, synth
+from kaguyadem.stages.dem import dem_stage
 
 #: TC detector IFOV (rad/px) and look angle (deg), written out here on purpose: a changed
 #: constant in the library must fail these tests.
@@ -153,7 +154,7 @@ def test_georef_across_the_meridian_and_without_corners():
     corners = [(1.0, 359.9), (1.0, 0.1), (0.0, 359.9), (0.0, 0.1)]
     ref = georef(_label(corners=corners), (10, 20))
     assert ref["transform"].a == pytest.approx(0.2 / 20)  # continuous, not -359.8 / 20
-    # GeoTIFF longitudes are written in -180..180 (kaguyadem.geotiff), continuous across 0
+    # GeoTIFF longitudes are written in -180..180 (kaguyadem.io.geotiff), continuous across 0
     assert (ref["transform"] @ (0, 0))[0] == pytest.approx(-0.1)
     assert (ref["transform"] @ (20, 10))[0] == pytest.approx(0.1)
     assert georef(_label(), (10, 20)) == {}
@@ -162,14 +163,14 @@ def test_georef_across_the_meridian_and_without_corners():
 @pytest.fixture(scope="module")
 def product(tmp_path_factory) -> dict[str, Path]:
     pair = synth.make_pair(5, (96, 80), d0_px=6.3, latitude=-35.0, longitude=359.98)
-    return synth.write_pair(pair, tmp_path_factory.mktemp("georef"))
+    return products.write_pair(pair, tmp_path_factory.mktemp("georef"))
 
 
 def test_written_dem_corners_are_the_label_corners(product, tmp_path):
     label = pds.read_label(product["tc1_lbl"])
     assert len(label.corners) == 4
     disp = tmp_path / "d.tif"
-    from kaguyadem.dem import write_geotiff
+    from kaguyadem.io.geotiff import write_geotiff
 
     write_geotiff(disp, np.full(label.shape, 6.3, np.float32))
     dem = tmp_path / "dem.tif"
@@ -191,7 +192,7 @@ def test_written_dem_corners_are_the_label_corners(product, tmp_path):
 
 def test_a_missing_correction_keeps_the_uncorrected_disparity(product, tmp_path):
     """A NaN in the residual (a method without an answer there) leaves d_c, not a hole."""
-    from kaguyadem.dem import write_geotiff
+    from kaguyadem.io.geotiff import write_geotiff
 
     label = pds.read_label(product["tc1_lbl"])
     disp = tmp_path / "d.tif"

@@ -1,4 +1,4 @@
-"""Tests of kaguyadem.infer: tile predictions and seam-free full-scene blending."""
+"""Tests of kaguyadem.learn.infer: tile predictions and seam-free full-scene blending."""
 
 from __future__ import annotations
 
@@ -12,16 +12,17 @@ from _images import smooth_noise
 from _toy_tiles import write_toy_dataset
 
 from kaguyadem.errors import ConfigError
-from kaguyadem.infer import (
+from kaguyadem.learn.infer import (
     blend_window,
     load_tile_predictions,
     predict_scene,
     predict_tiles,
     tile_spans,
 )
-from kaguyadem.models import build_model, lpf_residual
-from kaguyadem.models.base import ResidualModel
-from kaguyadem.models.features import make_inputs
+from kaguyadem.learn.models import build_model
+from kaguyadem.learn.models.base import ResidualModel
+from kaguyadem.learn.models.features import make_inputs
+from kaguyadem.learn.models.lpf import lpf_residual
 
 STATS = {"dn_median": 300.0, "dn_log_mean": 5.6, "dn_log_std": 0.6, "residual_sd": 0.25}
 

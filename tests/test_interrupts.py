@@ -1,7 +1,7 @@
 """Interrupts and reruns.
 
 * A training killed after its first epoch checkpoint continues from that epoch: driven
-  through :func:`kaguyadem.train.train` in a subprocess that blocks right after writing the
+  through :func:`kaguyadem.learn.train.train` in a subprocess that blocks right after writing the
   checkpoint and is then sent SIGINT (deterministic: no sleep decides where it stops).
 * The workflow killed in the disparity stage (SIGINT to the process group) and in the train
   stage (the process group frozen once a partial checkpoint exists, then SIGKILLed) recovers
@@ -30,10 +30,10 @@ from conftest import TEST_CONFIG, run_snakemake, snakemake_cmd, subprocess_env
 from safetensors.torch import load_file
 from slurm.compare_outputs import compare_trees
 
-import kaguyadem.train as train_mod
+import kaguyadem.learn.train as train_mod
 
 TEST_CONFIG_DATA = yaml.safe_load(TEST_CONFIG.read_text())
-from kaguyadem.train import LOG_COLUMNS  # noqa: E402  (train_log.csv's columns)
+from kaguyadem.learn.train_io import LOG_COLUMNS  # noqa: E402  (train_log.csv's columns)
 
 # --------------------------------------------------------------------- train, in a subprocess
 EPOCHS = 3
@@ -54,7 +54,7 @@ CHILD = textwrap.dedent(
     """
     import json, sys, time
     from pathlib import Path
-    import kaguyadem.train as tm
+    import kaguyadem.learn.train as tm
 
     args = json.loads(sys.argv[1])
     if args["block"]:

@@ -1,4 +1,4 @@
-"""Tests for kaguyadem.jpeg: quantization-table registry and the DCT-compression simulator."""
+"""Tests for kaguyadem.compression.jpeg: quantization-table registry and the DCT-compression simulator."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from _images import dark as _dark
 from _images import textured as _textured
 from PIL import Image
 
-from kaguyadem import jpeg
+from kaguyadem.compression import jpeg
 from kaguyadem.errors import ImageError, TableError
 
 SF008S_A = np.array(

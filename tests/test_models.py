@@ -1,4 +1,4 @@
-"""Tests of kaguyadem.models: LPF baseline, features, U-Nets, registry, tile sampling."""
+"""Tests of kaguyadem.learn.models: LPF baseline, features, U-Nets, registry, tile sampling."""
 
 from __future__ import annotations
 
@@ -8,19 +8,21 @@ import torch
 from scipy import ndimage
 
 from kaguyadem.errors import ConfigError
-from kaguyadem.models import METHODS, build_model, lpf_residual, predict_residual_px
-from kaguyadem.models.base import masked_loss, pad_to_multiple, select_aux
-from kaguyadem.models.features import (
+from kaguyadem.learn.models import build_model, predict_residual_px
+from kaguyadem.learn.models.base import masked_loss, pad_to_multiple, select_aux
+from kaguyadem.learn.models.features import (
     AUX_ALWAYS,
     aux_channel_slices,
     feature_halo_px,
     make_inputs,
     make_target,
-    nan_gaussian,
     phase_planes,
 )
-from kaguyadem.models.tiledata import crop_of_sample, tile_sample
-from kaguyadem.tiles import clean_mask
+from kaguyadem.learn.models.lpf import lpf_residual
+from kaguyadem.learn.models.tiledata import crop_of_sample, tile_sample
+from kaguyadem.learn.tiles import clean_mask
+from kaguyadem.methods import METHODS
+from kaguyadem.smoothing import nan_gaussian
 
 STATS = {"dn_median": 300.0, "dn_log_mean": 5.6, "dn_log_std": 0.6, "residual_sd": 0.2}
 TINY = {"channels": [8, 16, 32], "groups": 4}

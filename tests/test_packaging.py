@@ -1,7 +1,7 @@
 """Install and packaging: licence, version, declared dependencies, cheap imports.
 
 The supported install is pip into ``.venv`` (``make setup``); the conda environment of
-``envs/`` is untested (README, "Install"; tests/test_envs.py only checks that it lists the
+``envs/`` is untested (docs/usage.md, "Install"; tests/test_envs.py only checks that it lists the
 same packages).
 """
 
@@ -78,8 +78,8 @@ def test_version_option_prints_the_package_version():
 def test_library_glue_imports_no_heavy_package():
     # what every workflow job imports before its real work, and the CLI's parser
     code = (
-        "import sys, kaguyadem, kaguyadem.runner, kaguyadem.dem, kaguyadem.geotiff, "
-        "kaguyadem.plots, kaguyadem.console, kaguyadem.cli; "
+        "import sys, kaguyadem, kaguyadem.runner, kaguyadem.dem, kaguyadem.io.geotiff, "
+        "kaguyadem.io.preview, kaguyadem.console, kaguyadem.cli; "
         "heavy = ('cv2', 'matplotlib', 'torch', 'diffusers', 'rasterio', 'scipy', 'pandas'); "
         "print(','.join(m for m in heavy if m in sys.modules))"
     )

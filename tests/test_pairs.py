@@ -6,9 +6,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from kaguyadem import pds
 from kaguyadem.errors import PairError
-from kaguyadem.pairs import PairLimits, footprint_overlap, read_pairs, select_pairs, spread_select
+from kaguyadem.io import pds
+from kaguyadem.io.pairs import (
+    PairLimits,
+    footprint_overlap,
+    read_pairs,
+    select_pairs,
+    spread_select,
+)
 
 
 def _label(inst, lat, lon, rev=100, mode="W", q=None, inc=50.0, az=90.0, half=0.5):

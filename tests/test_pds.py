@@ -10,9 +10,9 @@ from string import Template
 import numpy as np
 import pytest
 
-from kaguyadem import pds
 from kaguyadem.cli import main as cli_main
 from kaguyadem.errors import ImageError, LabelError
+from kaguyadem.io import pds
 
 JAXA_LABEL = """PDS_VERSION_ID = "PDS3"
 /* JAXA product-search style label (attached) */
@@ -424,7 +424,7 @@ def test_cli_compress_l2b0_changes_stored_dn_little(tmp_path, mean_dn):
 
 def test_l2b0_tiles_and_dn_bands_see_stored_dn(tmp_path):
     from kaguyadem.constants import dn_band
-    from kaguyadem.tiles import make_tiles, tile_rows
+    from kaguyadem.learn.tiles import make_tiles, tile_rows
 
     path, _ = write_l2b0(tmp_path)
     dn, _ = pds.read_image(path)
@@ -469,7 +469,7 @@ AUDIT = {
 def test_l2b0_keywords_the_pipeline_uses(tmp_path, dialect):
     """Each label keyword the pipeline turns into a number, with its unit (docs/pds.md)."""
     from kaguyadem.constants import TC_ADC_BITS, TC_IFOV_RAD, TC_LOOK_ANGLE_DEG, gsd_m
-    from kaguyadem.dem import geotransform_from_corners
+    from kaguyadem.io.geotiff import geotransform_from_corners
 
     path, stored = write_l2b0(tmp_path, dialect, "uncompressed")
     label, want = pds.read_label(path), AUDIT[dialect]

@@ -1,4 +1,4 @@
-"""Tests for kaguyadem.qtable_estimate: reading the quantization table back from an image.
+"""Tests for kaguyadem.compression.estimate: reading the quantization table back from an image.
 
 Measured values (this machine, the scenes below) are in comments; tolerances follow them.
 """
@@ -10,9 +10,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from kaguyadem import cli, jpeg, pds, synth
-from kaguyadem import qtable_estimate as qe
+from kaguyadem import cli
+from kaguyadem.compression import estimate, jpeg
+from kaguyadem.compression import estimate as qe
 from kaguyadem.errors import ImageError, TableError
+from kaguyadem.io import pds
+from kaguyadem.scene import synth
 
 # JPEG zig-zag order (ITU T.81 figure A.6), natural-order indices of the first 15 positions
 FIRST_15 = [0, 1, 8, 16, 9, 2, 3, 10, 17, 24, 32, 25, 18, 11, 4]
@@ -49,7 +52,7 @@ def test_zigzag_is_the_jpeg_order():
 
 
 def test_jpeg_reexports_estimate_table():
-    assert jpeg.estimate_table is qe.estimate_table
+    assert estimate.estimate_table is qe.estimate_table
 
 
 @pytest.mark.parametrize(
@@ -268,15 +271,15 @@ def test_dequant_with_the_estimate_equals_dequant_with_the_true_table():
     """Where the estimate cannot read a step, every coefficient of that frequency is zero:
     the conditional-mean dequantization keeps zero levels at zero whatever the step, so the
     result is the same as with the true table."""
-    from kaguyadem import dequant
+    from kaguyadem.dequant import rematch
 
     truth = jpeg.table("DRV_S050")
     img = jpeg.compress(synth.make_pair(3, (256, 256), target_mean_dn=800.0).tc1_dn, truth)
     est = qe.estimate_table(img)
     unread = ~est.identified()
     assert np.all(est.all_zero[unread])  # every unread step is an all-zero frequency
-    a = dequant.dequantize(img, truth)
-    b = dequant.dequantize(img, est.filled_table().astype(float))
+    a = rematch.dequantize(img, truth)
+    b = rematch.dequantize(img, est.filled_table().astype(float))
     assert np.nanmax(np.abs(a - b)) < 1e-6
 
 

@@ -1,4 +1,4 @@
-"""Tests of the push-broom renderer (kaguyadem.render): footprint integration and geometry."""
+"""Tests of the push-broom renderer (kaguyadem.scene.render): footprint integration and geometry."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from kaguyadem import render
+from kaguyadem.scene import render
 
 GSD = 10.0
 K = math.tan(math.radians(15.0)) / GSD  # image lines per metre of height

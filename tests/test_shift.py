@@ -1,4 +1,4 @@
-"""Tests of kaguyadem.shift: the known-shift experiment (paper Table II) and image loading."""
+"""Tests of kaguyadem.evaluate.shift: the known-shift experiment (paper Table II) and image loading."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from kaguyadem import shift
 from kaguyadem.errors import ImageError, KaguyaDemError
+from kaguyadem.evaluate import shift
 
 
 def _image(shape: tuple[int, int], seed: int = 0) -> np.ndarray:
@@ -74,7 +74,7 @@ def test_fractional_shift_is_not_pixel_locked_in_the_dark() -> None:
     """At 10 DN a rendered TC1's levels are a few DN apart; rounding the shifted copy of the
     rounded image snapped its level edges to the pixel grid and pulled the match toward the
     integer shift (measured -0.082 px at shift 20.3); rounded once per view, -0.005 px."""
-    from kaguyadem import synth
+    from kaguyadem.scene import synth
 
     pair = synth.make_pair(
         1, (256, 256), target_mean_dn=200.0, incidence_deg=45.0, scene_type="mare"
@@ -98,7 +98,7 @@ def test_coder_on_raw_counts_quantizes_coarser(image: np.ndarray) -> None:
 
 
 def test_all_tables(image: np.ndarray) -> None:
-    from kaguyadem import jpeg
+    from kaguyadem.compression import jpeg
 
     small = image[:128, :96]
     df = shift.shift_experiment(small, shift=9, scales=(0.5,), table="all", progress=False)
@@ -154,7 +154,7 @@ def test_load_any_image(tmp_path, image: np.ndarray) -> None:
         dst.write(arr, 1)
     back = shift.load_any_image(tmp_path / "a.tif")
     assert np.isnan(back[0, 0]) and np.array_equal(back[1:], image[1:])
-    from kaguyadem import pds
+    from kaguyadem.io import pds
 
     label = pds.TCLabel(
         product_id="TC1W2B0_01_00100N123E0456", instrument_id="TC1", lines=0, line_samples=0

@@ -8,7 +8,7 @@ import pytest
 
 from kaguyadem import stereo as st
 from kaguyadem.errors import ConfigError, ImageError
-from kaguyadem.shift import fourier_shift_lines
+from kaguyadem.evaluate.shift import fourier_shift_lines
 from kaguyadem.smoothing import nan_box
 
 
@@ -117,7 +117,7 @@ def test_nan_in_right_image_propagates(image: np.ndarray) -> None:
 
 
 def test_compression_adds_noise_at_low_dn(image: np.ndarray) -> None:
-    from kaguyadem import jpeg
+    from kaguyadem.compression import jpeg
 
     s = 21
     dark = np.round(image * 0.08)
@@ -384,7 +384,7 @@ def test_dark_faint_pixels_are_kept() -> None:
 
 
 def test_dark_rendered_mare_is_matched() -> None:
-    from kaguyadem import synth
+    from kaguyadem.scene import synth
 
     pair = synth.make_pair(
         11, (256, 256), scene_type="mare", target_mean_dn=200.0, incidence_deg=45.0

@@ -1,4 +1,4 @@
-"""Tests of kaguyadem.models.stereonet (sign convention, volume ops, tiny training)."""
+"""Tests of kaguyadem.learn.models.stereonet (sign convention, volume ops, tiny training)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from kaguyadem.errors import ConfigError
-from kaguyadem.models import build_model
-from kaguyadem.models.stereonet import (
+from kaguyadem.learn.models import build_model
+from kaguyadem.learn.models.stereonet import (
     StereoNetResidual,
     build,
     convex_upsample,

@@ -1,4 +1,4 @@
-"""Tests of the synthetic TC stereo scenes (kaguyadem.synth, kaguyadem.terrain)."""
+"""Tests of the synthetic TC stereo scenes (kaguyadem.scene.synth, kaguyadem.scene.terrain)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,10 @@ import cv2
 import numpy as np
 import pytest
 
-from kaguyadem import pds, synth, terrain
 from kaguyadem.constants import MOON_RADIUS_M, TC_LOOK_ANGLE_DEG
 from kaguyadem.errors import KaguyaDemError
+from kaguyadem.io import pds
+from kaguyadem.scene import catalog, labels, products, render, synth, terrain
 
 SHAPE = (128, 160)
 TAN15 = math.tan(math.radians(TC_LOOK_ANGLE_DEG))
@@ -116,15 +117,15 @@ def test_ground_rows_seen_takes_first_hit_behind_a_wall():
     height = np.zeros((200, 3), np.float32)
     height[50:61] = 400.0  # a 400 m high, 11 rows thick wall (k*h = 10.7 rows)
     cams = np.array([40.0, 65.0, 75.0])
-    fwd = synth.ground_rows_seen(height, k, +1, cams)[:, 0]
+    fwd = render.ground_rows_seen(height, k, +1, cams)[:, 0]
     # forward (ray toward +row): the wall top hides rows 61..70
     assert fwd[0] == pytest.approx(40.0)
     assert fwd[1] == pytest.approx(65.0 - k * 400.0, abs=1e-4)
     assert fwd[2] == pytest.approx(75.0)
-    hidden = synth._hidden_from(height, k, +1, np.array([[30.0], [65.0], [80.0]]), np.array([0]))
+    hidden = render.hidden_from(height, k, +1, np.array([[30.0], [65.0], [80.0]]), np.array([0]))
     assert hidden[:, 0].tolist() == [False, True, False]
     # looking the other way the shadow zone is in front of the wall (rows 40..49)
-    aft = synth.ground_rows_seen(height, k, -1, np.array([30.0, 45.0, 80.0]))[:, 0]
+    aft = render.ground_rows_seen(height, k, -1, np.array([30.0, 45.0, 80.0]))[:, 0]
     assert aft[0] == pytest.approx(30.0)
     assert aft[1] == pytest.approx(45.0 + k * 400.0, abs=1e-4)
     assert aft[2] == pytest.approx(80.0)
@@ -236,24 +237,24 @@ def test_fractal_relief_amplitude():
 
 # --------------------------------------------------------------------------- photometry
 def test_lunar_lambert_known_values():
-    assert float(synth.lunar_lambert_l(0.0)) == pytest.approx(1.0)
+    assert float(render.lunar_lambert_l(0.0)) == pytest.approx(1.0)
     a = 60.0
-    assert float(synth.lunar_lambert_l(a)) == pytest.approx(
+    assert float(render.lunar_lambert_l(a)) == pytest.approx(
         1 - 0.019 * 60 + 2.42e-4 * 3600 - 1.46e-6 * 216000
     )
-    assert float(synth.lunar_lambert_l(60.0)) == pytest.approx(0.41584, abs=1e-5)
+    assert float(render.lunar_lambert_l(60.0)) == pytest.approx(0.41584, abs=1e-5)
     # normal incidence and emission at zero phase: R = 2 * 1 * 1 / 2 = 1
-    assert float(synth.lunar_lambert(1.0, 1.0, 0.0)) == pytest.approx(1.0)
+    assert float(render.lunar_lambert(1.0, 1.0, 0.0)) == pytest.approx(1.0)
     big_l = 1 - 0.019 * 30 + 2.42e-4 * 900 - 1.46e-6 * 27000
     expected = 2 * big_l * 0.5 / 1.5 + (1 - big_l) * 0.5
-    assert float(synth.lunar_lambert(0.5, 1.0, 30.0)) == pytest.approx(expected, rel=1e-6)
-    assert float(synth.lunar_lambert(-0.2, 0.9, 30.0)) == 0.0  # self-shadowed
+    assert float(render.lunar_lambert(0.5, 1.0, 30.0)) == pytest.approx(expected, rel=1e-6)
+    assert float(render.lunar_lambert(-0.2, 0.9, 30.0)) == 0.0  # self-shadowed
     # sun and view geometry: phase of a nadir sun and a 15 deg camera is 15 deg
     sun = synth.sun_vector(0.0, 0.0)
     assert synth.phase_angle_deg(sun, synth.view_vector(1)) == pytest.approx(15.0)
     # sun from the north lights north-facing slopes (height rising toward +line = south)
     ramp = np.tile(np.arange(20, dtype=np.float32)[:, None] * 2.0, (1, 20))
-    n = synth.surface_normals(ramp, 10.0)
+    n = render.surface_normals(ramp, 10.0)
     mu0 = sum(c * s for c, s in zip(n, synth.sun_vector(60.0, 0.0), strict=True))
     assert float(mu0[10, 10]) > math.cos(math.radians(60.0))
 
@@ -292,7 +293,7 @@ def test_labels_product_ids_and_corners():
     # each product is named by its own footprint centre, like the real pairs
     # (TC1W2B0_01_02936N034E0938 / TC2W2B0_01_02936N036E0938)
     lat2, lon2 = b.scene_center_latitude, b.scene_center_longitude
-    assert b.product_id == synth.product_id("TC2", 2936, lat2, lon2)
+    assert b.product_id == labels.product_id("TC2", 2936, lat2, lon2)
     far = synth.make_pair(9, SHAPE, latitude=-12.34, offset_lines=500.0, revolution=2936, **LIT)
     assert far.tc2_label.product_id.startswith("TC2W2B0_01_02936S125E")
     assert a.instrument_id == "TC1" and b.instrument_id == "TC2"
@@ -325,7 +326,7 @@ def test_write_pair_round_trip(tmp_path):
     import rasterio
 
     pair = synth.make_pair(13, (64, 96), offset_lines=3.0, **LIT)
-    paths = synth.write_pair(pair, tmp_path / "scene")
+    paths = products.write_pair(pair, tmp_path / "scene")
     for key in ("tc1_lbl", "tc1_img", "tc2_lbl", "tc2_img", "truth_dem", "truth_disparity"):
         assert paths[key].is_file(), key
     assert paths["tc1_lbl"].name == pair.tc1_label.product_id + ".lbl"
@@ -352,7 +353,7 @@ def test_write_pair_round_trip(tmp_path):
 
 
 def test_make_catalog_spreads_scenes(tmp_path):
-    paths = synth.make_catalog(tmp_path, n_pairs=3, shape=(48, 64), seed=5, d0_px=8.0)
+    paths = catalog.make_catalog(tmp_path, n_pairs=3, shape=(48, 64), seed=5, d0_px=8.0)
     assert len(paths) == 3 and all(p.name == "scene.json" and p.is_file() for p in paths)
     metas = [json.loads(p.read_text()) for p in paths]
     assert len({m["pair_id"] for m in metas}) == 3
@@ -366,8 +367,8 @@ def test_make_catalog_spreads_scenes(tmp_path):
         "dark highland",
     ]
     # deterministic: the catalog parameters of a scene depend only on (seed, index, n)
-    assert synth.catalog_scene_params(5, 1, 3) == synth.catalog_scene_params(5, 1, 3)
-    assert synth.catalog_scene_params(5, 1, 3)[0] != synth.catalog_scene_params(5, 2, 3)[0]
+    assert catalog.catalog_scene_params(5, 1, 3) == catalog.catalog_scene_params(5, 1, 3)
+    assert catalog.catalog_scene_params(5, 1, 3)[0] != catalog.catalog_scene_params(5, 2, 3)[0]
 
 
 # --------------------------------------------------------------------------- consistency
@@ -443,8 +444,9 @@ def test_rendered_views_match_one_scene_seen_twice(scene_type, monkeypatch):
     fixed (both looks see one radiance field) 0.005-0.014 px: the renderer's geometry is
     consistent to ~0.01 px, the rest is the photometry of the fore and aft looks.
     """
-    from kaguyadem import render, stereo
-    from kaguyadem.shift import warp_lines
+    from kaguyadem import stereo
+    from kaguyadem.evaluate.shift import warp_lines
+    from kaguyadem.scene import render
 
     def difference() -> float:
         pair = synth.make_pair(
@@ -545,9 +547,9 @@ def _is_dark_lit(params) -> bool:
 
 @pytest.mark.parametrize("n", [3, 4, 5, 6, 7, 8, 12])
 def test_catalog_mix_and_dark_test_pair(n):
-    from kaguyadem import tiles
+    from kaguyadem.learn import tiles
 
-    params = [synth.catalog_scene_params(2025, i, n)[1] for i in range(n)]
+    params = [catalog.catalog_scene_params(2025, i, n)[1] for i in range(n)]
     dark = [_is_dark_lit(p) for p in params]
     assert 2 * sum(dark) >= n
     assert {p["scene_type"] for p in params} == {"mare", "highland"}
@@ -556,7 +558,7 @@ def test_catalog_mix_and_dark_test_pair(n):
     assert min(dns) < 300.0 and max(dns) > 1300.0 and max(dns) <= 2000.0
     # the pair ids sort in index order, and the default grouped split holds out a dark pair
     ids = [
-        synth.product_id("TC1", p["revolution"], p["latitude"], p["longitude"]).split("_")[-1]
+        labels.product_id("TC1", p["revolution"], p["latitude"], p["longitude"]).split("_")[-1]
         if "longitude" in p
         else f"{p['revolution']:05d}"
         for p in params
@@ -571,12 +573,12 @@ def test_default_config_catalog_puts_a_dark_pair_in_the_test_split():
 
     import yaml
 
-    from kaguyadem import tiles
+    from kaguyadem.learn import tiles
 
     cfg = yaml.safe_load((Path(__file__).parents[1] / "config" / "config.yaml").read_text())
     syn, split = cfg["synthetic"], cfg["split"]
     n = int(syn["n_pairs"])
-    params = [synth.catalog_scene_params(syn["seed"], i, n, **syn["scene"])[1] for i in range(n)]
+    params = [catalog.catalog_scene_params(syn["seed"], i, n, **syn["scene"])[1] for i in range(n)]
     ids = [f"{p['revolution']:05d}" for p in params]
     held = tiles.test_pairs(
         ids,
@@ -593,7 +595,7 @@ def test_sensor_gain_keyword_sets_the_noise_at_the_same_dn():
     # a flat 200-DN scene (50 counts): 4x the electrons per count halves the shot and read
     # noise in counts (sqrt(50*30)/30 and 20/30 -> 1/2 and 1/4 of them), so with the A/D
     # rounding the DN noise falls by ~2.0x, and the mean stays 200 DN
-    from kaguyadem import sensor
+    from kaguyadem.scene import sensor
 
     flat = np.full((256, 256), 200.0 / sensor.DN_PER_COUNT)
     sd = []
@@ -605,14 +607,14 @@ def test_sensor_gain_keyword_sets_the_noise_at_the_same_dn():
 
 
 def test_pair_from_params_regenerates_the_pair_and_its_noise_free_scene():
-    from kaguyadem.dequant_sample import sensor_noise_var
+    from kaguyadem.dequant.sample import sensor_noise_var
 
     p = synth.make_pair(5, (64, 64), target_mean_dn=200.0, incidence_deg=45.0)
-    again = synth.pair_from_params(json.loads(json.dumps(p.params)))  # as scene.json holds it
+    again = catalog.pair_from_params(json.loads(json.dumps(p.params)))  # as scene.json holds it
     for a, b in ((p.tc1_dn, again.tc1_dn), (p.tc2_dn, again.tc2_dn)):
         np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(p.disparity_px, again.disparity_px)
-    clean = synth.pair_from_params(p.params, noise=False)
+    clean = catalog.pair_from_params(p.params, noise=False)
     np.testing.assert_array_equal(p.disparity_px, clean.disparity_px)  # same terrain, same views
     a, b = sensor_noise_var(
         p.params["dn_per_count"], p.params["gain_e_per_count"], p.params["read_noise_e"]
@@ -621,4 +623,4 @@ def test_pair_from_params_regenerates_the_pair_and_its_noise_free_scene():
     assert abs(float(noise.mean())) < 0.5
     assert float(noise.std()) == pytest.approx(np.sqrt(a * float(clean.tc1_dn.mean()) + b), rel=0.1)
     with pytest.raises(KaguyaDemError, match="seed"):
-        synth.pair_from_params({"shape": [64, 64]})
+        catalog.pair_from_params({"shape": [64, 64]})

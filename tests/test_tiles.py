@@ -8,7 +8,7 @@ import pytest
 from _images import bright_texture as _texture
 from scipy import ndimage
 
-from kaguyadem import tiles
+from kaguyadem.learn import tiles
 
 
 def test_rectify_aligns_known_disparity():

@@ -1,4 +1,4 @@
-"""Tests of kaguyadem.train: loss goes down, resume, determinism, checkpoints, model files."""
+"""Tests of kaguyadem.learn.train: loss goes down, resume, determinism, checkpoints, model files."""
 
 from __future__ import annotations
 
@@ -12,12 +12,15 @@ import torch
 from _toy_tiles import write_toy_dataset
 from safetensors.torch import load_file
 
-import kaguyadem.train as train_mod
+import kaguyadem.learn.train as train_mod
 from kaguyadem.errors import CheckpointError, ConfigError
-from kaguyadem.models.features import make_inputs
-from kaguyadem.models.tiledata import TileCropStream, split_train_val
-from kaguyadem.tiles import assign_split
-from kaguyadem.train import load_model, train
+from kaguyadem.learn import train_loop
+from kaguyadem.learn import train_val as train_val_mod
+from kaguyadem.learn.models.features import make_inputs
+from kaguyadem.learn.models.tiledata import TileCropStream, split_train_val
+from kaguyadem.learn.tiles import assign_split
+from kaguyadem.learn.train import train
+from kaguyadem.learn.train_io import load_model
 
 TINY = {"channels": [8, 16], "groups": 4, "aux": ["phase1_y", "phase2_y", "grad_y"]}
 CFG = {
@@ -138,7 +141,7 @@ def test_auto_resume_retrains_finished_or_stale_and_continues_interrupted(
     for name in ("last.json", "last.safetensors"):
         src = trained.out_dir / "checkpoints" / name
         (out / "checkpoints" / name).write_bytes(src.read_bytes())
-    with caplog.at_level("WARNING", logger="kaguyadem.train"):
+    with caplog.at_level("WARNING", logger="kaguyadem.learn.train"):
         res = _run(toy, out, resume="auto")
     assert "its training had finished; training afresh" in caplog.text
     assert res.stopped == "epochs" and list(res.log["epoch"]) == [1, 2]
@@ -152,7 +155,7 @@ def test_auto_resume_retrains_finished_or_stale_and_continues_interrupted(
         _run(toy, out, resume="auto")
     monkeypatch.setattr(train_mod, "plot_loss", real_plot)
     caplog.clear()
-    with caplog.at_level("WARNING", logger="kaguyadem.train"):
+    with caplog.at_level("WARNING", logger="kaguyadem.learn.train"):
         res = _run(toy, out, resume="auto")
     assert "afresh" not in caplog.text
     _assert_same_weights(trained.model_path, res.model_path)
@@ -171,7 +174,7 @@ def test_auto_resume_retrains_finished_or_stale_and_continues_interrupted(
     with pytest.raises(CheckpointError, match="other tiles"):
         _run(toy, out, stats_json=new_stats)
     caplog.clear()
-    with caplog.at_level("WARNING", logger="kaguyadem.train"):
+    with caplog.at_level("WARNING", logger="kaguyadem.learn.train"):
         res = _run(toy, out, stats_json=new_stats, resume="auto")
     assert "trained on other tiles" in caplog.text and "last.json" in caplog.text
     fresh = _run(toy, tmp_path / "fresh", stats_json=new_stats, resume="auto")
@@ -272,15 +275,15 @@ def test_bad_config_and_method(toy, tmp_path):
         _run(toy, tmp_path / "x", epoch=3)
     with pytest.raises(ConfigError, match="not trainable"):
         _run(toy, tmp_path / "y", method="lpf")
-    cfg = train_mod.resolve_config("unet", {"lr": 1e-3, "warmup_steps": 10})
-    lrs = [train_mod.learning_rate(cfg, s, 100, 0.0) for s in range(100)]
+    cfg = train_loop.resolve_config("unet", {"lr": 1e-3, "warmup_steps": 10})
+    lrs = [train_loop.learning_rate(cfg, s, 100, 0.0) for s in range(100)]
     assert lrs[0] == pytest.approx(1e-4) and max(lrs) <= 1e-3 + 1e-12
     assert all(a >= b for a, b in zip(lrs[10:], lrs[11:], strict=False))  # cosine decay
     assert lrs[-1] < 0.05 * 1e-3
     # a time budget anneals by elapsed time too
-    timed = train_mod.resolve_config("unet", {"time_budget_min": 1.0})
-    assert train_mod.learning_rate(timed, 60, 1000, 59.0) < 0.05 * timed["lr"]
-    assert train_mod.resolve_config("unet", {"batch_size": 3})["batch"] == 3
+    timed = train_loop.resolve_config("unet", {"time_budget_min": 1.0})
+    assert train_loop.learning_rate(timed, 60, 1000, 59.0) < 0.05 * timed["lr"]
+    assert train_loop.resolve_config("unet", {"batch_size": 3})["batch"] == 3
 
 
 def test_validation_on_a_held_out_val_pair_with_metrics(toy, tmp_path):
@@ -315,15 +318,15 @@ def test_validation_on_a_held_out_val_pair_with_metrics(toy, tmp_path):
 
 def test_prediction_metrics():
     t = np.linspace(-1, 1, 101)
-    m = train_mod.prediction_metrics(0.5 * t, t)
+    m = train_val_mod.prediction_metrics(0.5 * t, t)
     assert m["r"] == pytest.approx(1.0) and m["slope"] == pytest.approx(0.5)
     assert m["slope_target_on_pred"] == pytest.approx(2.0) and m["r2"] == pytest.approx(0.75)
-    assert train_mod.prediction_metrics(np.zeros(101), t)["slope"] == 0.0
+    assert train_val_mod.prediction_metrics(np.zeros(101), t)["slope"] == 0.0
 
 
 def _scripted_validation(monkeypatch, r2s: list[float]) -> None:
     """Make every validation return the next R^2 of ``r2s`` (the first: the untrained model)."""
-    import kaguyadem.train_val as val_mod
+    import kaguyadem.learn.train_val as val_mod
 
     scores = iter(r2s)
 

@@ -13,7 +13,7 @@ import pytest
 import yaml
 from conftest import ROOT, run_snakemake, subprocess_env
 
-from kaguyadem.stereo import matcher_settings
+from kaguyadem.stereo.provenance import matcher_settings
 
 SNAKEMAKE = [sys.executable, "-m", "snakemake"]
 
@@ -92,7 +92,7 @@ def test_lint_is_clean(tmp_path):
     ],
 )
 def test_bad_config_is_one_clear_line(tmp_path, changes, message):
-    """The message README documents: ``<config file>: <problem>`` on one line."""
+    """The message docs/usage.md documents: ``<config file>: <problem>`` on one line."""
     cfg = _config(tmp_path, **changes)
     out = snakemake(tmp_path, "-n", configfile=cfg)
     assert out.returncode != 0

@@ -1,4 +1,4 @@
-# Quantization-table registry for kaguyadem.jpeg (8x8 tables, natural row-major order:
+# Quantization-table registry for kaguyadem.compression.jpeg (8x8 tables, natural row-major order:
 # row = vertical frequency u, column = horizontal frequency v, DC top-left).
 #
 # Each entry: name, source ("JAXA" = JAXA's own table, "derived" = a stand-in made here),
@@ -8,13 +8,13 @@
 # 31 of them. The 31 "DRV_*" entries are NOT JAXA's tables: they are stand-ins that span mild
 # to strong compression on the family SF008S_A belongs to (SF008S_A equals the JPEG Annex K
 # luminance table scaled with the IJG formula at 16% in 62 of 64 entries). They were made with
-# kaguyadem.jpeg.annex_k_scaled(scale, tilt):
+# kaguyadem.compression.jpeg.annex_k_scaled(scale, tilt):
 #   DRV_Snnn        q = (q_annexK * nnn + 50) // 100, clamped to 1..255 (IJG / libjpeg scaling)
 #   DRV_Snnn_STEEP  DRV_Snnn * (1 + 0.8 * ((u+v)/14 - 0.5)), rounded half up, clamped 1..255
 #   DRV_Snnn_FLAT   DRV_Snnn * (1 - 0.6 * ((u+v)/14 - 0.5)), rounded half up, clamped 1..255
 #
 # To use JAXA's real tables, put them in a file of this format and point the workflow at it
-# (kaguyadem.jpeg.set_registry_file / load_registry(extra_path=...)): entries there override
+# (kaguyadem.compression.jpeg.set_registry_file / load_registry(extra_path=...)): entries there override
 # these by name and new names are added.
 tables:
   - name: SF008S_A

@@ -13,44 +13,19 @@ rule file              module                      stage functions
 ``select.smk``         :mod:`.select`              ``select_pairs_stage``
 ``compress.smk``       :mod:`.compress`            ``compress_stage`` (``compress_product``)
 ``disparity.smk``      :mod:`.disparity`           ``disparity_stage``, ``shift_experiment_stage``
+``dequant.smk``        :mod:`.dequant`             ``dequant_prior_stage``, ``dequant_stage``,
+                                                   ``dequant_gain_stage``
 ``tiles.smk``          :mod:`.tiles`               ``tile_stage``, ``tile_index_stage``
 ``learn.smk``          :mod:`.learn`               ``train_stage``, ``infer_stage``, ``evaluate_stage``
 ``dem.smk``            :mod:`.dem`                 ``infer_scene_stage``, ``dem_stage``,
                                                    ``dem_compare_stage``, ``dem_summary_stage``,
                                                    ``apply_stage``
-``report.smk``         :mod:`.report`              ``report_stage``
+``report.smk``         :mod:`.report`              ``report_stage``, ``disparity_sheet_stage``
 =====================  ==========================  =========================================
 
-The names are re-exported here for callers that do not care which room a stage is in.
+The script imports the module of its rule file (``from kaguyadem.stages.dem import
+dem_stage``); this ``__init__`` imports nothing, so a job loads only its own stage.
+
+Layer 6. May import: every package below it; stages never import each other except
+:mod:`.dem` (``apply`` runs the dequant stage's calibration) and :mod:`.tiles`.
 """
-
-from __future__ import annotations
-
-from .compress import compress_product, compress_stage
-from .dem import apply_stage, dem_compare_stage, dem_stage, dem_summary_stage, infer_scene_stage
-from .disparity import disparity_stage, shift_experiment_stage
-from .learn import evaluate_stage, infer_stage, train_stage
-from .report import report_stage
-from .select import select_pairs_stage
-from .synth import synthesize_stage
-from .tiles import tile_index_stage, tile_stage
-
-__all__ = [
-    "apply_stage",
-    "compress_product",
-    "compress_stage",
-    "dem_compare_stage",
-    "dem_stage",
-    "dem_summary_stage",
-    "disparity_stage",
-    "evaluate_stage",
-    "infer_scene_stage",
-    "infer_stage",
-    "report_stage",
-    "select_pairs_stage",
-    "shift_experiment_stage",
-    "synthesize_stage",
-    "tile_index_stage",
-    "tile_stage",
-    "train_stage",
-]

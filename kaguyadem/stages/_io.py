@@ -14,7 +14,7 @@ from ..errors import KaguyaDemError
 
 def read_raster(path: str | os.PathLike) -> np.ndarray:
     """Band 1 of a GeoTIFF as float32 (NaN nodata)."""
-    from ..dem import read_geotiff
+    from ..io.geotiff import read_geotiff
 
     return read_geotiff(path)[0]
 
@@ -26,7 +26,7 @@ def match_products(
     tc2: str | os.PathLike,
     stereo: Mapping[str, Any] | None,
 ) -> Any:
-    """:func:`kaguyadem.stereo.match_pair`, with the products named in any error it raises."""
+    """:func:`kaguyadem.stereo.pipeline.match_pair`, with the products named in any error it raises."""
     from .. import stereo as st
 
     try:

@@ -27,8 +27,9 @@ def compress_product(
     """
     from dataclasses import replace
 
-    from .. import jpeg, pds
+    from ..compression import jpeg
     from ..errors import ImageError
+    from ..io import pds
 
     codes, _ = pds.read_stored(in_path)
     dn, label = pds.read_image(in_path)
@@ -63,7 +64,7 @@ def compress_stage(
     dn_per_count: float | None = None,
 ) -> None:
     """Compress both images of a pair, independently, with ``table``."""
-    from .. import jpeg
+    from ..compression import jpeg
 
     jpeg.set_registry_file(table_file)
     compress_product(tc1, table, out_tc1, dn_per_count=dn_per_count)

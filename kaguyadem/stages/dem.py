@@ -9,8 +9,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .. import atomic
 from ..errors import ImageError, KaguyaDemError
+from ..io import atomic
 from ..methods import applied_residual
 from ._io import check_matched, match_products, read_raster
 
@@ -22,7 +22,8 @@ def _scene_inputs(
     tc1: str, tc2: str, disparity: str
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Any]:
     """TC1 DN, TC2 DN rectified by the disparity, the disparity, TC1's label."""
-    from .. import pds, tiles
+    from ..io import pds
+    from ..learn import tiles
 
     dn1, l1 = pds.read_image(tc1)
     dn2, _ = pds.read_image(tc2)
@@ -59,10 +60,10 @@ def infer_scene_stage(
     ``tc1_dq`` / ``tc2_dq`` (TC2 geometry, rectified here) - for ``dequant`` (which reads
     ``disp_dq``) and for learned models with aux planes; ``dequant_gain`` calibrates ``disp_dq``
     (with ``disp_dq_mean`` and ``disp_dq_cross``) as the tile stage does."""
-    from .. import jpeg
-    from ..dem import write_geotiff
-    from ..height import georef
-    from ..infer import predict_scene_residual
+    from ..compression import jpeg
+    from ..dem.label import georef
+    from ..io.geotiff import write_geotiff
+    from ..learn.infer import predict_scene_residual
 
     jpeg.set_registry_file(table_file)
     dn1, tc2r, disp, label = _scene_inputs(tc1, tc2, disparity)
@@ -83,7 +84,7 @@ def infer_scene_stage(
             disp, planes["disp_dq"], dequant_gain, disp_dq_mean, disp_dq_cross, dn1
         )
     if tc2_dq:
-        from ..tiles import rectify
+        from ..learn.tiles import rectify
 
         planes["tc2r_dq"] = rectify(read_raster(tc2_dq), disp)
     out = predict_scene_residual(
@@ -118,9 +119,9 @@ def dem_stage(
     match) the uncorrected ``d_c`` is kept, as :func:`apply_stage` does and as the evaluation
     scores it: a method without an answer leaves the pixel as it was instead of a hole.
     """
-    from .. import pds
-    from ..dem import write_geotiff
-    from ..height import disparity_to_height, georef
+    from ..dem.label import disparity_to_height, georef
+    from ..io import pds
+    from ..io.geotiff import write_geotiff
 
     label = pds.read_label(tc1)
     disp = read_raster(disparity)
@@ -166,9 +167,10 @@ def dem_compare_stage(
     (``hillshade_tif``: the hillshades as a georeferenced GeoTIFF, one band per DEM)."""
     import pandas as pd
 
-    from .. import pds
-    from ..dem import dem_metrics_by_band, error_maps, plot_error_maps, plot_hillshades
-    from ..height import label_gsd_m
+    from ..dem.label import label_gsd_m
+    from ..dem.metrics import dem_metrics_by_band, error_maps
+    from ..dem.plots import plot_error_maps, plot_hillshades
+    from ..io import pds
 
     dn, label = pds.read_image(tc1)
     spacing = label_gsd_m(label)
@@ -198,8 +200,8 @@ def dem_compare_stage(
         panels["truth"] = refs["truth"]
     plot_hillshades(hillshade, panels, spacing, suptitle=f"{pair} — {table}: hillshades")
     if hillshade_tif:
-        from ..dem import write_hillshade_geotiff
-        from ..height import georef
+        from ..dem.label import georef
+        from ..dem.shade import write_hillshade_geotiff
 
         write_hillshade_geotiff(hillshade_tif, panels, spacing, **georef(label, ref.shape))
     err_h, err_s = error_maps(dems, ref, spacing, baseline_m=30.0)
@@ -236,8 +238,8 @@ def _apply_dequant(
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """The calibrated dequantized disparity of a pair, with the settings its
     :class:`~kaguyadem.stages.dequant.DequantWeights` name."""
-    from ..dequant import dequant_disparity
-    from ..dequant_sample import sensor_noise_var
+    from ..dequant.rematch import dequant_disparity
+    from ..dequant.sample import sensor_noise_var
     from .dequant import calibrated_dq, cross_view_kwargs
 
     opts = weights.settings
@@ -303,7 +305,7 @@ def apply_stage(
     ``dequant_gain`` rule's JSON, which also says which dequant settings they were fitted for:
     ``n_samples``, ``noise``, ``seed``). Without it: the conditional-mean rematch, gain 1.
     A ``Q_TABLE_ID`` that the registry does not hold is estimated from both images
-    (:func:`kaguyadem.qtable_estimate.resolve_table`; said in the log and ``info``), unless
+    (:func:`kaguyadem.compression.estimate.resolve_table`; said in the log and ``info``), unless
     ``estimate_table`` is False.
 
     ``stereo``: the matcher settings. A correction is only valid for the matcher it was fitted
@@ -314,11 +316,14 @@ def apply_stage(
     """
     import logging
 
-    from .. import jpeg, pds, tiles
-    from ..dem import plot_hillshades, write_geotiff
-    from ..height import disparity_to_height, georef
-    from ..pairs import check_pair_labels
-    from ..stereo import matcher_settings, settings_for
+    from ..compression import jpeg
+    from ..dem.label import disparity_to_height, georef
+    from ..dem.plots import plot_hillshades
+    from ..io import pds
+    from ..io.geotiff import write_geotiff
+    from ..io.pairs import check_pair_labels
+    from ..learn import tiles
+    from ..stereo.provenance import matcher_settings, settings_for
     from .dequant import read_weights
 
     jpeg.set_registry_file(table_file)
@@ -340,7 +345,7 @@ def apply_stage(
         method = str(meta["method"])
         aux = tuple(getattr(model, "config", {}).get("aux", ()) or ())
         on_dequant = bool({"tc1_dq", "tc2r_dq", "disp_dq"} & set(aux))  # a model on dequant
-        from ..train_io import model_json_path
+        from ..learn.train_io import model_json_path
 
         fitted.append((str(model_json_path(model_dir)), (meta.get("stats") or {}).get("stereo")))
     weights = read_weights(dequant_gain if on_dequant else None)  # only read when used
@@ -368,7 +373,7 @@ def apply_stage(
             "model": None,
         }
     else:
-        from ..infer import predict_scene_residual
+        from ..learn.infer import predict_scene_residual
 
         stats = meta.get("stats") or json.loads((Path(model_dir) / "stats.json").read_text())
         tc2r = tiles.rectify(dn2, disp)
@@ -404,7 +409,7 @@ def apply_stage(
         suptitle=f"{l1.product_id} ({table}) corrected with {method}",
     )
     if hillshade_tif:
-        from ..dem import write_hillshade_geotiff
+        from ..dem.shade import write_hillshade_geotiff
 
         write_hillshade_geotiff(
             hillshade_tif, {"compressed": height_c, "corrected": height}, hinfo["gsd_m"], **ref
@@ -432,8 +437,8 @@ def _apply_table(
     """The pair's 8x8 table: the registered one of its ``Q_TABLE_ID``, else estimated."""
     import logging
 
-    from .. import jpeg
-    from ..qtable_estimate import resolve_table
+    from ..compression import jpeg
+    from ..compression.estimate import resolve_table
 
     table, info = resolve_table(label, dn1, dn2, allow_estimate=estimate)
     if isinstance(table, str):
@@ -446,8 +451,8 @@ def _apply_table(
 
 def _apply_model(model_dir: str, table: str, force: bool) -> tuple[Any, dict[str, Any]]:
     """The trained model of ``model_dir``, refused for a table it was not trained on."""
+    from ..learn.train_io import load_model
     from ..methods import check_model_table
-    from ..train import load_model
 
     model, meta = load_model(model_dir)
     check_model_table(meta, table, model_dir, force)
@@ -457,7 +462,7 @@ def _apply_model(model_dir: str, table: str, force: bool) -> tuple[Any, dict[str
 def _apply_prior(prior: str | None, table_q: np.ndarray) -> Any:
     """The dequantization prior for ``apply``: the fitted one of this very table, else the
     training-free Laplacian prior."""
-    from ..dequant_prior import laplace_prior, read_prior
+    from ..dequant.prior import laplace_prior, read_prior
 
     if prior and Path(prior).exists():
         fitted = read_prior(prior)

@@ -5,7 +5,7 @@ uncompressed images (prior ``fitted``) or writes the training-free Laplacian pri
 (``laplace``); ``dequant_stage`` dequantizes both compressed images of a (pair, table) with it,
 each in its own 8x8 grid, and rematches them with the same matcher parameters as the
 ``disparity`` rule. The ``dequant`` method's residual is then ``d_c - d_dq``
-(:mod:`kaguyadem.dequant`, ``docs/dequant.md``).
+(:mod:`kaguyadem.dequant.rematch`, ``docs/dequant.md``).
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from .. import atomic
 from ..errors import KaguyaDemError
+from ..io import atomic
 from ._io import check_matched, read_raster
 
 
@@ -37,9 +37,11 @@ def dequant_prior_stage(
     ``kind="fitted"``: offsets measured on the images (compressed here with the table);
     ``kind="laplace"``: the per-image Laplacian prior, which needs no training image.
     """
-    from .. import dequant, jpeg, pds
-    from ..dequant_prior import laplace_prior, write_prior
+    from ..compression import jpeg
+    from ..dequant.prior import laplace_prior, write_prior
+    from ..dequant.rematch import fit_prior
     from ..errors import ConfigError
+    from ..io import pds
 
     jpeg.set_registry_file(table_file)
     q = jpeg.table(table)
@@ -50,7 +52,7 @@ def dequant_prior_stage(
             raise ConfigError(
                 "a fitted dequant prior needs training images (no training pair)", prior
             )
-        fitted = dequant.fit_prior(
+        fitted = fit_prior(
             (pds.read_image(p)[0] for p in images),
             q,
             n_activity_classes=n_activity_classes,
@@ -91,21 +93,22 @@ def dequant_stage(
     predictor of :func:`dequant_gain_stage`), the two dequantized images (each in its own
     geometry, float32 DN) and ``info`` JSON. ``n_samples`` > 0 matches that
     many antithetic pairs of posterior draws instead of the conditional means once
-    (:func:`kaguyadem.dequant.dequant_disparity`, draws from ``seed``); ``noise`` the sensor
+    (:func:`kaguyadem.dequant.rematch.dequant_disparity`, draws from ``seed``); ``noise`` the sensor
     model of the zero-bin draws (``dn_per_count``, ``gain_e_per_count``, ``read_noise_e``:
-    :func:`kaguyadem.dequant_sample.sensor_noise_var`; None: off); ``dn_per_count`` as the
+    :func:`kaguyadem.dequant.sample.sensor_noise_var`; None: off); ``dn_per_count`` as the
     compression used. ``cross_view`` (``enabled``, ``tau_scale``, ``iterations``) also
-    dequantizes the pair against each other (:mod:`kaguyadem.dequant_cross`) and writes its
+    dequantizes the pair against each other (:mod:`kaguyadem.dequant.cross`) and writes its
     disparity ``d_x`` to ``disparity_cross`` (the third predictor of
     :func:`dequant_gain_stage`; without ``enabled``, the conditional-mean disparity again).
     """
-    from .. import jpeg, pds
-    from ..dem import write_geotiff
-    from ..dequant import dequant_disparity
-    from ..dequant_prior import read_prior
+    from ..compression import jpeg
+    from ..dem.label import georef
+    from ..dequant.prior import read_prior
+    from ..dequant.rematch import dequant_disparity
     from ..errors import ImageError
-    from ..height import georef
-    from ..pairs import check_pair_labels
+    from ..io import pds
+    from ..io.geotiff import write_geotiff
+    from ..io.pairs import check_pair_labels
 
     jpeg.set_registry_file(table_file)
     dn1, l1 = pds.read_image(tc1)
@@ -113,7 +116,7 @@ def dequant_stage(
     check_pair_labels(tc1, tc2, l1, l2)
     if not l1.compressed:
         raise ImageError("dequant needs a compressed product (Q_TABLE_ID is N/A)", tc1)
-    from ..dequant_sample import sensor_noise_var
+    from ..dequant.sample import sensor_noise_var
 
     the_prior = read_prior(prior)
     noise_var = sensor_noise_var(**dict(noise)) if noise else None
@@ -171,7 +174,7 @@ def dequant_stage(
 
 
 def cross_view_kwargs(cross_view: Mapping[str, Any] | None) -> dict[str, Any]:
-    """:func:`kaguyadem.dequant.dequant_disparity`'s cross-view keywords from the config's
+    """:func:`kaguyadem.dequant.rematch.dequant_disparity`'s cross-view keywords from the config's
     ``dequant.cross_view`` mapping (``enabled``, ``tau_scale``, ``iterations``; None: off)."""
     cv = dict(cross_view or {})
     if not cv.get("enabled", False):
@@ -211,7 +214,7 @@ def predictor_planes(
     ``p = d_c - d_dq`` (Monte Carlo), ``p_m = d_c - d_dq_mean`` (conditional mean; ``p``
     again when ``disp_dq_mean`` is None), their NaN-aware Gaussian smoothings (``smooth_px``:
     they average the Monte Carlo and matcher noise of the predictors, not the residual), then
-    ``p_x = d_c - d_dq_cross`` (cross-view, :mod:`kaguyadem.dequant_cross`; ``p_m`` again when
+    ``p_x = d_c - d_dq_cross`` (cross-view, :mod:`kaguyadem.dequant.cross`; ``p_m`` again when
     None) and its smoothing.
     """
     from ..smoothing import nan_gaussian
@@ -264,12 +267,12 @@ def dequant_gain_stage(
 
     ``tc1_c[i]`` is pair ``i``'s compressed TC1 product; given, and with ``modulate``, each weight also
     varies linearly with the local contrast and brightness of that image
-    (:mod:`kaguyadem.dequant_covariates`): the blend then has the six planes and the six
+    (:mod:`kaguyadem.dequant.covariates`): the blend then has the six planes and the six
     times each standardised covariate (18 weights), and the JSON's ``modulation`` holds the
     covariates' names, window, training median ``center``, clip range ``lo`` / ``hi`` (1st
     and 99th percentiles) and ``weights`` (per covariate, :data:`WEIGHT_KEYS` order), and
     ``r_unmodulated`` / ``cut_pct_train_unmodulated`` the six planes' fit alone. ``figure``:
-    a PNG of the weights against the covariates (:func:`kaguyadem.dequant_plots.plot_blend_weights`).
+    a PNG of the weights against the covariates (:func:`kaguyadem.dequant.plots.plot_blend_weights`).
 
     Writes JSON with the weights (:data:`WEIGHT_KEYS`), ``smooth_px``, ``n_pixels``,
     ``n_pairs``, the correlations ``r`` (blend), ``r_mc``, ``r_mean`` and ``r_cross`` with
@@ -277,19 +280,19 @@ def dequant_gain_stage(
     ``dequant``: the settings the weights belong to (``n_samples``, ``noise``, ``seed``,
     ``dn_per_count``, ``cross_view``; :func:`read_weights` gives them to ``apply``), and
     ``stereo``: the matcher settings of the disparities
-    (``stereo``, resolved by :func:`kaguyadem.stereo.matcher_settings`), which ``apply``
+    (``stereo``, resolved by :func:`kaguyadem.stereo.provenance.matcher_settings`), which ``apply``
     checks or adopts.
     """
-    from .. import pds
-    from ..dequant_blend import blend_predict, blend_weights, sample_pixels
-    from ..dequant_covariates import (
+    from ..dequant.blend import blend_predict, blend_weights, sample_pixels
+    from ..dequant.covariates import (
         COVARIATES,
         SIGMA_PX,
         covariate_planes,
         standardise,
         training_range,
     )
-    from ..stereo import matcher_settings
+    from ..io import pds
+    from ..stereo.provenance import matcher_settings
 
     means, crosses, tc1s = list(disp_dq_mean), list(disp_dq_cross), list(tc1_c)
     if not (len(disp_c) == len(disp_dq) == len(disp_u)) or any(
@@ -367,7 +370,7 @@ def dequant_gain_stage(
         if fits:
             out.update(r=_corr(pred, t), cut_pct_train=_cut_pct(t, pred))
     if figure:
-        from ..dequant_plots import plot_blend_weights
+        from ..dequant.plots import plot_blend_weights
 
         cut = out["cut_pct_train"]
         fit = f"in-sample cut {cut:.1f} %" if np.isfinite(cut) else "no fit"
@@ -413,7 +416,7 @@ class DequantWeights:
         if len(self.weights) != len(WEIGHT_KEYS):
             raise ValueError(f"DequantWeights needs {len(WEIGHT_KEYS)} weights ({WEIGHT_KEYS})")
         if self.modulation is not None:
-            from ..dequant_covariates import COVARIATES
+            from ..dequant.covariates import COVARIATES
 
             m = self.modulation
             k = len(COVARIATES)
@@ -500,7 +503,7 @@ def calibrated_dq(
     that blend the cross-view one ``disp_dq_cross``, modulated weights the compressed TC1
     image ``tc1_dn`` (TC1 geometry, the disparity's shape): each weight is then
     ``w_k + sum_j u_jk z_j`` with ``z`` the standardised covariates
-    (:mod:`kaguyadem.dequant_covariates`). NaN wherever ``d_c`` or ``d_dq`` (or a blended
+    (:mod:`kaguyadem.dequant.covariates`). NaN wherever ``d_c`` or ``d_dq`` (or a blended
     ``d_dq_mean`` / ``d_dq_cross``) is NaN.
     """
     w = (
@@ -520,7 +523,7 @@ def calibrated_dq(
     planes = predictor_planes(dc, disp_dq, disp_dq_mean, w.smooth_px, disp_dq_cross)
     per_pixel: list[Any] = [np.float32(wk) for wk in w.weights]
     if w.modulated:
-        from ..dequant_covariates import SIGMA_PX, covariate_planes, standardise
+        from ..dequant.covariates import SIGMA_PX, covariate_planes, standardise
 
         dn1 = np.asarray(tc1_dn)
         if dn1.shape != dc.shape:

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import atomic
+from ..io import atomic
 from ._io import check_matched, match_products
 
 
@@ -25,10 +25,11 @@ def disparity_stage(
     """Match a TC1/TC2 pair; write disparity, quality (ZNCC) and ``sigma`` (the predicted
     1-sigma precision, px) GeoTIFFs, info JSON (with the rejected pixels by reason) and a
     preview."""
-    from .. import pds, plots
-    from ..dem import write_geotiff
-    from ..height import georef
-    from ..pairs import check_pair_labels
+    from ..dem.label import georef
+    from ..io import pds
+    from ..io.geotiff import write_geotiff
+    from ..io.pairs import check_pair_labels
+    from ..io.preview import disparity_preview
 
     dn1, l1 = pds.read_image(tc1)
     dn2, l2 = pds.read_image(tc2)
@@ -46,7 +47,7 @@ def disparity_stage(
     write_geotiff(quality, result.quality.astype(np.float32), **ref)
     if sigma:
         write_geotiff(sigma, np.asarray(result.sigma_px, np.float32), **ref, tags={"units": "px"})
-    plots.disparity_preview(
+    disparity_preview(
         preview,
         dn1,
         disp,
@@ -74,8 +75,8 @@ def shift_experiment_stage(
     compressed as the run compresses (``dn_per_count``: ``compression.dn_per_count``)."""
     import pandas as pd
 
-    from .. import jpeg
-    from ..shift import plot_shift_experiment, run_shift_test
+    from ..compression import jpeg
+    from ..evaluate.shift import plot_shift_experiment, run_shift_test
 
     jpeg.set_registry_file(table_file)
     common = {"scales": scales, "table": table, "stereo": stereo, "dn_per_count": dn_per_count}

@@ -8,17 +8,17 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from .. import atomic
 from ..errors import KaguyaDemError
+from ..io import atomic
 
-#: The files :func:`kaguyadem.train.train` writes into its folder, by output name.
+#: The files :func:`kaguyadem.learn.train.train` writes into its folder, by output name.
 TRAIN_FILES: dict[str, str] = {
     "model": "model.json",
     "weights": "model.safetensors",
     "log_csv": "train_log.csv",
     "loss": "loss.png",
 }
-#: The file :func:`kaguyadem.infer.predict_tiles` writes beside the per-shard predictions.
+#: The file :func:`kaguyadem.learn.infer.predict_tiles` writes beside the per-shard predictions.
 PREDICTIONS_META = "meta.json"
 
 
@@ -54,7 +54,7 @@ def train_stage(
     another model config or a finished training is set aside (``resume="auto"``), so a rerun
     retrains.
     """
-    from ..train import train
+    from ..learn.train import train
 
     out_dir = _train_folder({"model": model, "weights": weights, "log_csv": log_csv, "loss": loss})
     cfg = dict(train_config or {})
@@ -94,9 +94,9 @@ def infer_stage(
     (the same subset for every method), ``batch``, ``device`` and the model's own prediction
     options (e.g. ``n_samples``, ``steps`` of the diffusion sampler).
     """
-    from ..infer import predict_tiles, resolve_device
-    from ..models.tiledata import read_index
-    from ..tiles import evaluation_tiles
+    from ..learn.infer import predict_tiles, resolve_device
+    from ..learn.models.tiledata import read_index
+    from ..learn.tiles import evaluation_tiles
 
     if Path(predictions).name != PREDICTIONS_META:
         raise KaguyaDemError(f"infer writes its index as {PREDICTIONS_META}", predictions)
@@ -120,10 +120,10 @@ def infer_stage(
 
 def _gsd_by_pair(pairs_csv: str) -> dict[str, float]:
     """Ground sample distance (m) of each pair's TC1 product (100 km altitude when unknown)."""
-    from .. import pds
     from ..constants import gsd_m
-    from ..height import label_gsd_m
-    from ..pairs import read_pairs
+    from ..dem.label import label_gsd_m
+    from ..io import pds
+    from ..io.pairs import read_pairs
 
     out = {}
     for _, row in read_pairs(pairs_csv).iterrows():
@@ -153,9 +153,9 @@ def evaluate_stage(
 
     ``overall_clean``: the overall table again, on the clean-target pixels only (residual
     outliers and low-quality matches masked, as in training; same columns)."""
-    from .. import evaluate as ev
-    from ..models.tiledata import read_index
-    from ..tiles import evaluation_tiles
+    from ..evaluate import residuals as ev
+    from ..learn.models.tiledata import read_index
+    from ..learn.tiles import evaluation_tiles
 
     folders = {m: str(Path(p).parent) for m, p in zip(methods, predictions, strict=True)}
     tiles_dir = Path(index).parent

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .. import atomic
+from ..io import atomic
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -15,7 +15,7 @@ if TYPE_CHECKING:
 
 def _table(frame: pd.DataFrame, cols: list[str], digits: int) -> str:
     """A Markdown table followed by a blank line."""
-    from ..evaluate import markdown_table  # evaluate imports torch: not at stage import
+    from ..evaluate.residuals import markdown_table  # evaluate imports torch: not at stage import
 
     return markdown_table(frame, cols, digits) + "\n"
 
@@ -32,7 +32,7 @@ def report_stage(*, results_dir: str, summary: str) -> str:
     parts.append(_headline(overall, per_pair, pairs))
     clean_csv = res / "metrics" / "overall_clean.csv"
     if clean_csv.exists():
-        from ..evaluate import DARK_BAND
+        from ..evaluate.residuals import DARK_BAND
 
         clean = _cut_table(pd.read_csv(clean_csv), DARK_BAND)
         if not clean.empty:
@@ -171,13 +171,13 @@ def disparity_sheet_stage(
     sheet: str,
     title: str = "",
 ) -> dict[str, float]:
-    """The report's figure of one pair (:func:`kaguyadem.plots.disparity_sheet`) from its
+    """The report's figure of one pair (:func:`kaguyadem.io.preview.disparity_sheet`) from its
     disparity GeoTIFFs; ``variants[i]`` names ``disparities[i]``, ``variants[0]`` is the
     uncompressed reference. The maps are read one at a time. Returns each table's RMS
     difference to the reference (px)."""
     from ..errors import KaguyaDemError
-    from ..geotiff import read_geotiff
-    from ..plots import disparity_sheet
+    from ..io.geotiff import read_geotiff
+    from ..io.preview import disparity_sheet
 
     if len(disparities) != len(variants):
         raise KaguyaDemError(f"{len(disparities)} disparity files for {len(variants)} variants")
@@ -229,7 +229,7 @@ def _headline(overall: pd.DataFrame, per_pair: pd.DataFrame, pairs: pd.DataFrame
     (the paper's Table III: SD of d_c - d_u before and of the corrected disparity after)."""
     import pandas as pd
 
-    from ..evaluate import DARK_BAND
+    from ..evaluate.residuals import DARK_BAND
 
     text = [
         "## The correction (test split)\n",

@@ -7,8 +7,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .. import atomic
 from ..errors import PairError
+from ..io import atomic
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -25,7 +25,7 @@ def select_pairs_stage(
     """Select pairs (or take the pinned list) and write ``pairs.csv`` / ``rejected.csv``."""
     import pandas as pd
 
-    from ..pairs import PairLimits, read_pairs, select_pairs
+    from ..io.pairs import PairLimits, read_pairs, select_pairs
 
     if pinned:
         pairs = read_pairs(pinned)

@@ -7,6 +7,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..scene import catalog
+
 
 def synthesize_stage(
     scene_json: str | os.PathLike,
@@ -19,10 +21,9 @@ def synthesize_stage(
 ) -> dict[str, Any]:
     """Generate synthetic scene ``index`` of a catalog of ``n_scenes`` into its folder
     (the folder of ``scene_json``: TC1/TC2 products, truth DEM and disparity, scene.json)."""
-    from .. import synth
 
     out_dir = Path(scene_json).parent
-    return synth.synthesize_scene(
+    return catalog.synthesize_scene(
         out_dir,
         seed=seed,
         index=index,

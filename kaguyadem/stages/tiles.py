@@ -7,7 +7,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from .. import atomic
+from ..io import atomic
 from ._io import read_raster
 
 
@@ -44,8 +44,10 @@ def tile_stage(
     (``disp_dq_mean``: the conditional-mean pair's disparity, its second predictor;
     ``disp_dq_cross``: the cross-view pair's, its third; :func:`kaguyadem.stages.dequant.calibrated_dq`).
     """
-    from .. import jpeg, pds, tiles
+    from ..compression import jpeg
     from ..errors import ImageError
+    from ..io import pds
+    from ..learn import tiles
 
     jpeg.set_registry_file(table_file)
     dn1, l1 = pds.read_image(tc1)
@@ -103,12 +105,12 @@ def tile_index_stage(
     With ``pairs`` (the pair table) the test pairs are drawn from all selected pairs, as the
     DEM stage does, even if some pair yielded no tile. ``stereo`` is the matcher settings the
     tiles' disparities were matched with: ``stats.json`` records them resolved
-    (:func:`kaguyadem.stereo.matcher_settings`, key ``stereo``), every model's ``model.json``
+    (:func:`kaguyadem.stereo.provenance.matcher_settings`, key ``stereo``), every model's ``model.json``
     copies them, and ``apply`` checks them.
     """
-    from .. import tiles
-    from ..pairs import read_pairs
-    from ..stereo import matcher_settings
+    from ..io.pairs import read_pairs
+    from ..learn import tiles
+    from ..stereo.provenance import matcher_settings
 
     tiles_dir = Path(index).parent
     kw = {

@@ -46,7 +46,7 @@ The returned disparity is relative to the original (uncropped) frames: for a val
 
 Resolution: a window matcher measures the disparity averaged over its window; relief
 below the window is a resolution limit, not a matching error. On the rendered scenes of
-:mod:`kaguyadem.synth` it is 0.10-0.16 px RMS against the point truth with the default 9-px
+:mod:`kaguyadem.scene.synth` it is 0.10-0.16 px RMS against the point truth with the default 9-px
 window (0.13-0.26 px with 15 px, at 0.55-0.8x the image noise; ``benchmarks/stereo.py
 --windows`` prints the trade-off). It is not a low-pass of the truth that a filter could undo:
 sharpening the disparity (``d + k (d - box(d))``, k 0.5-1) changed it by -7 to +5 % on
@@ -58,7 +58,10 @@ Modules: :mod:`.params` (parameters, result types), :mod:`.offset` (global offse
 crop), :mod:`.coarse` (SGBM), :mod:`.splines`, :mod:`.window` and :mod:`.refine` (sub-pixel
 refinement, precision), :mod:`.validity` (outlier test), :mod:`.crosstrack` (cross-track offset),
 :mod:`.pipeline` (:func:`match_pair`), :mod:`.provenance` (the matcher settings a fitted correction
-records, checked by ``apply``).
+records, checked by ``apply``), :mod:`.common` (shared image helpers and the noise model),
+:mod:`.transfer` (an image moved between the TC1 and TC2 geometries by a disparity).
+
+Layer 2. May import: the foundation modules (:mod:`kaguyadem.errors`); numpy, scipy, OpenCV.
 """
 
 from __future__ import annotations

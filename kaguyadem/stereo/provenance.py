@@ -35,7 +35,7 @@ SPEED_ONLY: tuple[str, ...] = ("threads",)
 def matcher_settings(params: MatchParams | Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The disparity-deciding settings of the matcher, resolved (defaults filled in).
 
-    ``params`` as :func:`~kaguyadem.stereo.make_params` takes it (``None`` or ``{}``: the
+    ``params`` as :func:`~kaguyadem.stereo.params.make_params` takes it (``None`` or ``{}``: the
     defaults). The result is JSON-serialisable, one entry per field except :data:`SPEED_ONLY`.
     """
     resolved = dataclasses.asdict(make_params(params))

@@ -75,7 +75,7 @@ _PAIRS_CACHE = {}
 def pairs_frame():
     """The pair table, read once per version of results/pairs.csv (input functions ask for
     it hundreds of times while the DAG is built)."""
-    from kaguyadem.pairs import read_pairs
+    from kaguyadem.io.pairs import read_pairs
 
     path = checkpoints.select_pairs.get().output.pairs
     key = (str(path), os.stat(path).st_mtime_ns)
@@ -98,7 +98,7 @@ def pair_row(pair):
 
 
 def test_pair_ids(wildcards=None):
-    from kaguyadem.tiles import test_pairs
+    from kaguyadem.learn.tiles import test_pairs
 
     return test_pairs(pair_ids(), **SETTINGS.split_kwargs)
 

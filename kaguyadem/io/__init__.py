@@ -1,0 +1,19 @@
+"""Files in and out: PDS3 products, Cloud-Optimized GeoTIFFs, atomic writes, previews, catalogs.
+
+Modules and their public names:
+
+- :mod:`.atomic`: a file exists whole or not at all (``atomic_path``, ``write_bytes``,
+  ``write_text``, ``write_json``, ``write_csv``, ``save_figure``, ``save_npz``).
+- :mod:`.pds`: TC Level-2B0 labels and images in stored DN (``read_label``, ``read_image``,
+  ``write_product``, ``TCLabel``, ``to_radiance``).
+- :mod:`.geotiff`: COG GeoTIFFs in a lunar CRS (``write_geotiff``, ``read_geotiff``,
+  ``lunar_crs``, ``geotransform_from_corners``).
+- :mod:`.preview`: disparity thumbnails and per-pair sheets (``disparity_preview``,
+  ``disparity_sheet``).
+- :mod:`.pairs`: scan a catalog folder and pair TC1/TC2 products by footprint overlap
+  (``scan_catalog``, ``select_pairs``, ``read_pairs``, ``check_pair_labels``).
+
+Layer 1. May import: the foundation modules (:mod:`kaguyadem.errors`,
+:mod:`kaguyadem.constants`), numpy, rasterio, pvl, OpenCV, matplotlib. Nothing else of
+kaguyadem.
+"""

@@ -1,0 +1,21 @@
+"""Synthetic TC stereo scenes with a known truth: terrain, albedo, rendering, sensor, products.
+
+Modules and their public names:
+
+- :mod:`.synth`: one pair, step by step (``make_pair``, ``make_terrain``, ``SyntheticPair``).
+- :mod:`.terrain`: fractal relief and crater populations (``fractal_relief``, ``crater_population``,
+  ``stamp_craters``).
+- :mod:`.albedo`: regional albedo, regolith texture and crater halos (``albedo_field``).
+- :mod:`.render`: illumination, cast shadows and the two push-broom views (``render_view``,
+  ``sun_vector``, ``lunar_lambert``).
+- :mod:`.sensor`: exposure, shot and read noise and the 10-bit A/D (``expose``,
+  ``sensor_dn``).
+- :mod:`.labels`: the PDS3 labels of a synthetic pair (``pair_labels``, ``product_id``).
+- :mod:`.products`: a pair written as PDS3 products with its truth GeoTIFFs and figure
+  (``write_pair``, ``plot_pair``).
+- :mod:`.catalog`: the stratified catalog of scenes the workflow synthesizes
+  (``make_catalog``, ``catalog_scene_params``, ``synthesize_scene``, ``pair_from_params``).
+
+Layer 3. May import: the foundation modules, :mod:`kaguyadem.io`, :mod:`kaguyadem.dem`,
+:mod:`kaguyadem.compression`; numpy, scipy, matplotlib.
+"""

@@ -1,0 +1,133 @@
+"""PDS3-like labels of synthetic TC products: ids, footprints, times, geometry keywords.
+
+Real-style L2B0 product ids (``TC1W2B0_01_<rev><N|S><lat*10>E<lon*10>``), footprint
+corners on a spherical Moon (lines run south along the meridian, samples east), start
+times from a nominal 100 km circular orbit (period 7078 s from 2007-10-19) and the TC2
+acquisition delay of the stereo pair, and the :class:`~kaguyadem.io.pds.TCLabel` of each view.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from ..constants import MOON_RADIUS_M, TC_FULL_SWATH_SAMPLES, TC_LOOK_ANGLE_DEG
+from ..io.pds import DEFAULT_INVALID_VALUES, TCLabel
+
+_EPOCH = _dt.datetime(2007, 10, 19, 0, 0, 0)  # start of the ~100 km circular orbit
+_ORBIT_PERIOD_S = 7078.0
+_GM_MOON = 4.9028e12
+
+#: SCALING_FACTOR of real TC Level-2B0 products (DN to radiance, W/m^2/um/sr).
+L2B0_SCALING_FACTOR = 0.013
+
+
+def product_id(sensor: str, revolution: int, latitude: float, longitude: float) -> str:
+    """Real-style L2B0 stereo product id, e.g. ``TC1W2B0_01_02936N034E0938``."""
+    lat10 = int(round(abs(latitude) * 10))
+    lon10 = int(round((longitude % 360.0) * 10)) % 3600
+    ns = "N" if latitude >= 0 else "S"
+    return f"{sensor}W2B0_01_{int(revolution):05d}{ns}{lat10:03d}E{lon10:04d}"
+
+
+def footprint_corners(
+    center_lat: float, center_lon: float, shape: tuple[int, int], gsd_m: float
+) -> list[tuple[float, float]]:
+    """(lat, lon) of the pixel corners (0,0), (0,W), (H,0), (H,W) = UL, UR, LL, LR (deg).
+
+    Spherical Moon; lines run south along the meridian, samples east.
+    """
+    h, w = shape
+    out = []
+    for row, col in ((0.0, 0.0), (0.0, w), (h, 0.0), (h, w)):
+        lat = center_lat - math.degrees((row - h / 2.0) * gsd_m / MOON_RADIUS_M)
+        dlon = math.degrees((col - w / 2.0) * gsd_m / (MOON_RADIUS_M * math.cos(math.radians(lat))))
+        out.append((round(lat, 6), round((center_lon + dlon) % 360.0, 6)))
+    return out
+
+
+def _illumination_condition(incidence_deg: float, sun_azimuth_deg: float) -> str:
+    if incidence_deg < 45.0:
+        return "NOON"
+    return "MORNING" if (sun_azimuth_deg % 360.0) < 180.0 else "EVENING"
+
+
+def _start_time(revolution: int, latitude: float, extra_s: float = 0.0) -> str:
+    t = _EPOCH + _dt.timedelta(
+        seconds=revolution * _ORBIT_PERIOD_S + (90.0 - latitude) / 360.0 * _ORBIT_PERIOD_S + extra_s
+    )
+    return t.strftime("%Y-%m-%dT%H:%M:%S.") + f"{t.microsecond // 1000:03d}"
+
+
+def pair_labels(
+    p: Mapping[str, Any],
+    images: Mapping[str, np.ndarray],
+    phases_deg: Mapping[str, float],
+    gsd_m: float,
+    d0_total_px: float,
+    offset_samples: float,
+) -> dict[str, TCLabel]:
+    """Labels of the TC1 and TC2 products of a synthetic pair (``{"TC1": ..., "TC2": ...}``).
+
+    ``p`` holds the scene parameters (latitude, longitude, revolution, altitude_km,
+    incidence_deg, sun_azimuth_deg, moving_direction); TC2's footprint centre is
+    ``d0_total_px`` lines south and ``offset_samples`` samples east of TC1's, and it is
+    acquired later by the ground travel time of that distance plus the stereo base.
+    """
+    n_lines, n_samples = images["TC1"].shape
+    shape = (n_lines, n_samples)
+    md = int(p["moving_direction"])
+    tan_look = math.tan(math.radians(TC_LOOK_ANGLE_DEG))
+    lat_c, lon_c = p["latitude"], p["longitude"]
+    lat2 = lat_c - math.degrees(d0_total_px * gsd_m / MOON_RADIUS_M)
+    lon2 = (
+        lon_c
+        + math.degrees(offset_samples * gsd_m / (MOON_RADIUS_M * math.cos(math.radians(lat2))))
+    ) % 360
+    alt_m = p["altitude_km"] * 1000.0
+    v_ground = (
+        math.sqrt(_GM_MOON / (MOON_RADIUS_M + alt_m)) * MOON_RADIUS_M / (MOON_RADIUS_M + alt_m)
+    )
+    dt2 = (d0_total_px * gsd_m + md * 2.0 * alt_m * tan_look) / v_ground
+    first_pixel = 1 + max(0, (TC_FULL_SWATH_SAMPLES - n_samples) // 2)
+    labels = {}
+    for name, lat, lon, extra_s in (("TC1", lat_c, lon_c, 0.0), ("TC2", lat2, lon2, dt2)):
+        img = images[name]
+        labels[name] = TCLabel(
+            product_id=product_id(name, p["revolution"], lat, lon),
+            instrument_id=name,
+            lines=n_lines,
+            line_samples=n_samples,
+            # as real L2B0 products: stored DN x 0.013 = radiance (W/m^2/um/sr); every stage
+            # works on the stored DN, so this only exercises the real scaling end to end
+            scaling_factor=L2B0_SCALING_FACTOR,
+            offset=0.0,
+            invalid_values=DEFAULT_INVALID_VALUES,
+            revolution_number=p["revolution"],
+            swath_mode_id="NOMINAL",
+            first_pixel_number=first_pixel,
+            q_table_id=None,
+            huffman_table_id=None,
+            compression_type="N/A",
+            data_compression_percent_mean=100.0,
+            corners=footprint_corners(lat, lon, shape, gsd_m),
+            scene_center_latitude=round(lat, 6),
+            scene_center_longitude=round(lon, 6),
+            incidence_angle=round(p["incidence_deg"], 4),
+            emission_angle=float(TC_LOOK_ANGLE_DEG),
+            phase_angle=round(phases_deg[name], 4),
+            solar_azimuth_angle=round(p["sun_azimuth_deg"], 4),
+            spacecraft_altitude_km=round(p["altitude_km"], 4),
+            illumination_condition=_illumination_condition(
+                p["incidence_deg"], p["sun_azimuth_deg"]
+            ),
+            corrected_start_time=_start_time(p["revolution"], lat_c, extra_s),
+            scene_average_dn=round(float(img.mean()), 3),
+            scene_stdev_dn=round(float(img.std()), 3),
+            satellite_moving_direction=md,
+        )
+    return labels
