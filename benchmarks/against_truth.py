@@ -22,7 +22,7 @@ DEMs) this prints:
   ``d_c`` towards ``d_u``'s error, closer to ``d_u`` but not to the truth.
 
 ``--planes`` adds a second table: per (pair, table) each of the six dequant predictor planes
-of :func:`kaguyadem.stages.dequant.predictor_planes` (``p``, ``p_m``, their 1.5-px smoothings,
+of :func:`kaguyadem.dequant.weights.predictor_planes` (``p``, ``p_m``, their 1.5-px smoothings,
 the cross-view ``p_x`` and its smoothing) with its SD and its correlation with ``r`` and with
 ``e_u``: which predictor carries a part that follows ``d_u``'s own error.
 
@@ -109,13 +109,13 @@ def score_pair(
     return row
 
 
-#: the planes of :func:`kaguyadem.stages.dequant.predictor_planes`, in its order
+#: the planes of :func:`kaguyadem.dequant.weights.predictor_planes`, in its order
 PLANE_NAMES = ("p", "p_m", "p_smooth", "p_m_smooth", "p_x", "p_x_smooth")
 
 
 def plane_rows(results: Path, pair: str, table: str, truth_path: Path) -> list[dict[str, object]]:
     """Per dequant predictor plane: SD, corr with ``r`` and with ``e_u`` (see ``--planes``)."""
-    from kaguyadem.stages.dequant import predictor_planes_of_files
+    from kaguyadem.dequant.weights import predictor_planes_of_files
 
     dq = results / "dequant" / pair / table
     loaded = load_pair(results, pair, table, truth_path)

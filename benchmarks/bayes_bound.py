@@ -369,7 +369,7 @@ def dequant_residual(
     NaN as no correction. Where the run wrote the scene prediction
     (``results/predictions/dequant/scenes``) it must agree to 1e-4 px.
     """
-    from kaguyadem.stages.dequant import calibrated_dq_of_files
+    from kaguyadem.dequant.weights import calibrated_dq_of_files
 
     dq = res / "dequant" / pair / table
     cross = dq / "disparity_cross.tif"

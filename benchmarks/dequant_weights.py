@@ -2,7 +2,7 @@
 
 Reads a run's folders (``results/disparity``, ``results/dequant``, ``results/compressed``,
 ``results/tiles/index.csv`` for the test split), builds per (pair, table) the six predictor
-planes of :func:`kaguyadem.stages.dequant.predictor_planes` over the whole scene (less a
+planes of :func:`kaguyadem.dequant.weights.predictor_planes` over the whole scene (less a
 16-px border), fits each weighting per table on the non-test pairs (as the ``dequant_gain``
 rule does) and scores it on the test pairs, pooled over the tables, by the local mean DN band
 of the pixel (compressed TC1, Gaussian sigma 16 px; dark: < 388 DN, as the evaluation's band):
@@ -49,11 +49,11 @@ import pandas as pd  # noqa: E402
 from scipy.ndimage import uniform_filter  # noqa: E402
 
 from kaguyadem.dequant.covariates import covariate_planes, standardise, training_range
+from kaguyadem.dequant.weights import predictor_planes_of_files  # noqa: E402
 from kaguyadem.evaluate.residuals import markdown_table  # noqa: E402
 from kaguyadem.io import pds  # noqa: E402
 from kaguyadem.smoothing import nan_gaussian  # noqa: E402
 from kaguyadem.stages._io import read_raster  # noqa: E402
-from kaguyadem.stages.dequant import predictor_planes_of_files  # noqa: E402
 
 BORDER_PX = 16
 DARK_DN = 388.0

@@ -17,7 +17,7 @@ uncompressed pair. It prints, per scene and table:
   ``d_c - d_dq`` (Monte Carlo posterior mean, ``--mc`` antithetic pairs) and
   ``d_c - d_dq_mean`` (conditional-mean rematch), realization 0;
 * ``blend r / cut``: the least-squares blend of the four (``--cross-view``: six) predictors of
-  :func:`kaguyadem.stages.dequant.predictor_planes`, fitted **in sample** (on the scored
+  :func:`kaguyadem.dequant.weights.predictor_planes`, fitted **in sample** (on the scored
   pixels themselves: an upper bound on what the workflow's per-table weights, fitted on
   training pairs, can do with them);
 * ``oracle r`` and ``blend + oracle r / cut``: the mean residual of realizations ``1..K-1``
@@ -69,9 +69,9 @@ from kaguyadem import stereo  # noqa: E402
 from kaguyadem.compression import jpeg
 from kaguyadem.dequant import rematch
 from kaguyadem.dequant.sample import sensor_noise_var  # noqa: E402
+from kaguyadem.dequant.weights import predictor_planes  # noqa: E402
 from kaguyadem.evaluate.residuals import markdown_table  # noqa: E402
 from kaguyadem.scene import sensor, synth
-from kaguyadem.stages.dequant import predictor_planes  # noqa: E402
 
 BORDER_PX = 20
 

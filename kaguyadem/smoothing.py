@@ -2,7 +2,7 @@
 
 :func:`nan_gaussian` is used by the feature planes of the learned models
 (:mod:`kaguyadem.learn.models.features`), the LPF baseline (:mod:`kaguyadem.learn.models.lpf`) and the
-``dequant`` weights (:mod:`kaguyadem.stages.dequant`), so that all three smooth with the same
+``dequant`` weights (:mod:`kaguyadem.dequant.weights`), so that all three smooth with the same
 kernel. :func:`nan_box` is the window average of a truth disparity: what a window matcher of
 that size can resolve (the benchmarks' "box truth").
 """

@@ -287,9 +287,9 @@ def test_apply_dequant_weighs_by_the_pairs_own_tc1_with_modulated_weights(compre
     from kaguyadem.dequant.covariates import covariate_planes
     from kaguyadem.dequant.prior import laplace_prior
     from kaguyadem.dequant.rematch import dequant_disparity
+    from kaguyadem.dequant.weights import calibrated_dq, read_weights
     from kaguyadem.io import pds
     from kaguyadem.stages._io import read_raster
-    from kaguyadem.stages.dequant import calibrated_dq, read_weights
 
     dn1, dn2 = (pds.read_image(p)[0] for p in compressed)
     z = [float(np.nanmedian(c)) for c in covariate_planes(dn1)]

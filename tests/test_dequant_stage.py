@@ -7,8 +7,9 @@ import json
 import numpy as np
 import pytest
 
+from kaguyadem.dequant.weights import calibrated_dq, read_weights
 from kaguyadem.io.geotiff import write_geotiff
-from kaguyadem.stages.dequant import calibrated_dq, dequant_gain_stage, read_weights
+from kaguyadem.stages.dequant import dequant_gain_stage
 from kaguyadem.stereo.provenance import matcher_settings
 
 
@@ -204,7 +205,7 @@ def test_nan_box_is_the_window_mean_of_the_valid_pixels():
 
 
 def test_cross_view_config_becomes_dequant_disparity_keywords():
-    from kaguyadem.stages.dequant import cross_view_kwargs
+    from kaguyadem.dequant.pipeline import cross_view_kwargs
 
     assert cross_view_kwargs(None) == {"cross_view": False}
     assert cross_view_kwargs({"enabled": False, "tau_scale": 0.5}) == {"cross_view": False}

@@ -18,6 +18,12 @@ Modules and their public names, in the order of the pipeline:
   ``dequant_disparity``, ``fit_residual_weights``).
 - :mod:`.covariates`, :mod:`.blend`: the per-table blend of the predictors by local
   contrast and brightness (``covariate_planes``, ``blend_weights``, ``blend_predict``).
+- :mod:`.weights`: a table's fitted weights of the predictor planes and the calibrated
+  disparity they give (``DequantWeights``, ``read_weights``, ``predictor_planes``,
+  ``calibrated_dq``).
+- :mod:`.pipeline`: one compressed pair through all of it, from one place: the rematch with
+  a run's settings, then the calibrated disparity (``DequantSettings``, ``rematch_pair``,
+  ``corrected_disparity``, ``cross_view_kwargs``). The dequant rule and apply call it.
 - :mod:`.plots`: the blend weights as a figure.
 
 Layer 4. May import: the foundation modules, :mod:`kaguyadem.io`,

@@ -1,7 +1,7 @@
 """The least-squares blend of the ``dequant`` predictor planes (rule ``dequant_gain``'s fit).
 
 A table's blend predicts the residual ``r = d_c - d_u`` as ``sum_k (w_k + sum_j u_jk z_j) P_k``:
-the predictor planes ``P_k`` (:func:`kaguyadem.stages.dequant.predictor_planes`) with weights
+the predictor planes ``P_k`` (:func:`kaguyadem.dequant.weights.predictor_planes`) with weights
 ``w_k`` that may vary linearly with standardised covariates ``z_j``
 (:mod:`kaguyadem.dequant.covariates`). The fit runs on pixel samples: :func:`sample_pixels`
 keeps a pair's pixels where every plane is finite (a seeded random subset of them above a

@@ -1,6 +1,6 @@
 """Local image statistics that modulate the weights of the ``dequant`` predictors.
 
-The per-table blend of the dequant predictors (:func:`kaguyadem.stages.dequant.predictor_planes`,
+The per-table blend of the dequant predictors (:func:`kaguyadem.dequant.weights.predictor_planes`,
 fitted by rule ``dequant_gain``) weighs each predictor the same everywhere in a scene. How much
 of the residual a predictor carries depends on the terrain, though: on a rough, contrasty
 highland the Monte Carlo and cross-view rematches pick up a share of the matcher's relief error

@@ -1,7 +1,7 @@
 """Figure of a table's ``dequant`` blend: how much each predictor weighs, by terrain.
 
 Rule ``dequant_gain`` fits six weights per table (the predictor planes of
-:func:`kaguyadem.stages.dequant.predictor_planes`, in the order ``p``, ``p_m``, ``p``
+:func:`kaguyadem.dequant.weights.predictor_planes`, in the order ``p``, ``p_m``, ``p``
 smoothed, ``p_m`` smoothed, ``p_x``, ``p_x`` smoothed), each varying linearly with the
 compressed TC1's log local contrast and log local DN (:mod:`kaguyadem.dequant.covariates`).
 :func:`plot_blend_weights` draws, per predictor family, the sum of its raw and smoothed

@@ -55,7 +55,7 @@ __all__ = [
 ]
 
 #: ``format`` key of a serialised prior.
-PRIOR_FORMAT: str = "kaguyadem.dequant.prior"
+PRIOR_FORMAT: str = "kaguyadem.dequant_prior"  # a file-format name, not a module path
 _VERSION = 1
 _KINDS = ("laplace", "fitted")
 

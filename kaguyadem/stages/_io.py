@@ -1,4 +1,4 @@
-"""What several stages share: reading a raster, matching a pair of products."""
+"""What several stages share: reading a raster or a compressed pair, matching a pair."""
 
 from __future__ import annotations
 
@@ -51,3 +51,25 @@ def check_matched(valid_fraction: float, path: str | os.PathLike) -> None:
             "all-shadow scene, or the images do not overlap",
             path,
         )
+
+
+def read_compressed_pair(
+    tc1: str, tc2: str, table_file: str | None, stage: str
+) -> tuple[np.ndarray, Any, np.ndarray, Any]:
+    """TC1's DN and label, TC2's DN and label of a compressed pair (``table_file``: the
+    table registry to use); refused, naming ``tc1``, when the products are no pair or TC1 is
+    uncompressed (``stage`` names who needs it in that message)."""
+    from ..compression import jpeg
+    from ..errors import ImageError
+    from ..io import pds
+    from ..io.pairs import check_pair_labels
+
+    jpeg.set_registry_file(table_file)
+    dn1, l1 = pds.read_image(tc1)
+    dn2, l2 = pds.read_image(tc2)
+    check_pair_labels(tc1, tc2, l1, l2)
+    if not l1.compressed:
+        raise ImageError(
+            f"{stage} needs a compressed product (Q_TABLE_ID is N/A): nothing to correct", tc1
+        )
+    return dn1, l1, dn2, l2

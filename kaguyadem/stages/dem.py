@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -12,7 +13,7 @@ import numpy as np
 from ..errors import ImageError, KaguyaDemError
 from ..io import atomic
 from ..methods import applied_residual
-from ._io import check_matched, match_products, read_raster
+from ._io import check_matched, match_products, read_compressed_pair, read_raster
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -78,7 +79,7 @@ def infer_scene_stage(
         if path
     }
     if "disp_dq" in planes and dequant_gain:
-        from .dequant import calibrated_dq_of_files
+        from ..dequant.weights import calibrated_dq_of_files
 
         planes["disp_dq"] = calibrated_dq_of_files(
             disp, planes["disp_dq"], dequant_gain, disp_dq_mean, disp_dq_cross, dn1
@@ -227,52 +228,6 @@ def dem_summary_stage(*, metrics: Sequence[str], out: str) -> pd.DataFrame:
     return frame
 
 
-def _apply_dequant(
-    dn1: np.ndarray,
-    dn2: np.ndarray,
-    table_q: np.ndarray,
-    disp_c: np.ndarray,
-    stereo: Mapping[str, Any] | None,
-    prior: Any,
-    weights: Any,
-) -> tuple[np.ndarray, dict[str, Any]]:
-    """The calibrated dequantized disparity of a pair, with the settings its
-    :class:`~kaguyadem.stages.dequant.DequantWeights` name."""
-    from ..dequant.rematch import dequant_disparity
-    from ..dequant.sample import sensor_noise_var
-    from .dequant import calibrated_dq, cross_view_kwargs
-
-    opts = weights.settings
-    noise = opts.get("noise")
-    # the cross view only when the weights use it, with its settings as they were fitted
-    # (the library's defaults where a hand-written JSON names none)
-    fitted_cross = {**dict(opts.get("cross_view") or {}), "enabled": True}
-    cross = cross_view_kwargs(fitted_cross if weights.blends_cross else None)
-    d_dq, extra = dequant_disparity(
-        dn1,
-        dn2,
-        table_q,
-        match_params=stereo,
-        prior=prior,
-        n_samples=int(opts.get("n_samples") or 0),
-        seed=int(opts.get("seed") or 0),
-        noise_var_dn=sensor_noise_var(**dict(noise)) if noise else None,
-        dn_per_count=opts.get("dn_per_count"),
-        **cross,
-    )
-    return (
-        calibrated_dq(
-            disp_c,
-            d_dq,
-            weights,
-            extra["disparity_mean_px"],
-            extra.get("disparity_cross_px"),
-            dn1,
-        ),
-        extra,
-    )
-
-
 def apply_stage(
     *,
     tc1: str,
@@ -313,122 +268,202 @@ def apply_stage(
     (:mod:`kaguyadem.stereo.provenance`): with ``stereo`` None those settings are used (the
     defaults when nothing records any); given settings that differ are refused, naming the
     file and each setting, unless ``force``. ``info`` says which settings matched the pair.
+
+    The steps, in order: read the pair and its table; load the correction (model or dequant
+    weights) and settle the matcher settings; match the compressed pair; predict its
+    residual; write the corrected disparity, the DEM and the summary.
     """
-    import logging
-
-    from ..compression import jpeg
-    from ..dem.label import disparity_to_height, georef
-    from ..dem.plots import plot_hillshades
-    from ..io import pds
-    from ..io.geotiff import write_geotiff
-    from ..io.pairs import check_pair_labels
-    from ..learn import tiles
-    from ..stereo.provenance import matcher_settings, settings_for
-    from .dequant import read_weights
-
-    jpeg.set_registry_file(table_file)
-    dn1, l1 = pds.read_image(tc1)
-    dn2, l2 = pds.read_image(tc2)
-    check_pair_labels(tc1, tc2, l1, l2)
-    if not l1.compressed:
-        raise KaguyaDemError(
-            "apply needs a compressed product (Q_TABLE_ID is N/A): nothing to correct", tc1
-        )
-    table = l1.q_table_id
+    dn1, l1, dn2, l2 = read_compressed_pair(tc1, tc2, table_file, "apply")
     table_q, table_info = _apply_table(l1, dn1, dn2, estimate_table)
-    fitted: list[tuple[str, Any]] = []
-    on_dequant = method == "dequant"
-    if method != "dequant":
-        if not model_dir:
-            raise KaguyaDemError(f"apply with method {method!r} needs a model folder", tc1)
-        model, meta = _apply_model(model_dir, table, force)
-        method = str(meta["method"])
-        aux = tuple(getattr(model, "config", {}).get("aux", ()) or ())
-        on_dequant = bool({"tc1_dq", "tc2r_dq", "disp_dq"} & set(aux))  # a model on dequant
-        from ..learn.train_io import model_json_path
-
-        fitted.append((str(model_json_path(model_dir)), (meta.get("stats") or {}).get("stereo")))
-    weights = read_weights(dequant_gain if on_dequant else None)  # only read when used
-    if on_dequant and dequant_gain:
-        fitted.append((str(dequant_gain), weights.stereo))
-    stereo, notes = settings_for(stereo, fitted, force)
-    for note in notes:
-        logging.getLogger(__name__).warning("%s", note)
-
+    corr = _Correction.load(method, model_dir, dequant_gain, prior, l1.q_table_id, force, tc1)
+    stereo = corr.matcher_settings(stereo, force)
     result = match_products(dn1, dn2, tc1, tc2, stereo)
     disp = result.disparity_px
     check_matched(float(np.isfinite(disp).mean()), tc1)
-    extra_info: dict[str, Any] = {}
-    if method == "dequant":
-        from .dequant import WEIGHT_KEYS
+    residual, extra_info = corr.residual(dn1, dn2, table_q, result, stereo, infer_config)
+    corrected = disp - applied_residual(residual)
+    hinfo = _write_apply_products(
+        l1, disp, corrected, corr.method, disparity, dem, hillshade, hillshade_tif
+    )
+    summary = {
+        "tc1": str(tc1),
+        "tc2": str(tc2),
+        "q_table_id": l1.q_table_id,
+        "table": table_info,
+        "method": corr.method,
+        **extra_info,
+        "valid_fraction": float(np.isfinite(corrected).mean()),
+        "residual_sd_px": float(np.nanstd(residual)),
+        "relative": hinfo["relative"],
+        "stereo": _settings_record(stereo),
+        "match": {k: v for k, v in result.info.items() if k not in ("params", "overlap")},
+    }
+    atomic.write_json(info, summary)
+    return summary
 
-        the_prior = _apply_prior(prior, table_q)
-        d_dq, _ = _apply_dequant(dn1, dn2, table_q, disp, stereo, the_prior, weights)
-        residual = (disp - d_dq).astype(np.float32)
-        extra_info = {
-            "prior": the_prior.kind,
-            "weights": dict(zip(WEIGHT_KEYS, weights.weights, strict=True)),
-            "modulation": dict(weights.modulation) if weights.modulation else None,
-            "dequant": dict(weights.settings),
-            "model": None,
-        }
-    else:
+
+def _settings_record(stereo: Mapping[str, Any] | None) -> dict[str, Any]:
+    from ..stereo.provenance import matcher_settings
+
+    return matcher_settings(stereo)
+
+
+@dataclass
+class _Correction:
+    """What ``apply`` corrects with: ``dequant`` (its weights and prior) or a trained model
+    (which may itself sit on top of ``dequant``: ``on_dequant``)."""
+
+    method: str
+    weights: Any
+    prior: Any
+    on_dequant: bool
+    model: Any = None
+    meta: dict[str, Any] | None = None
+    model_dir: str | None = None
+    fitted: list[tuple[str, Any]] = field(default_factory=list)
+
+    @classmethod
+    def load(
+        cls,
+        method: str | None,
+        model_dir: str | None,
+        dequant_gain: str | None,
+        prior: str | None,
+        table: str,
+        force: bool,
+        tc1: str,
+    ) -> _Correction:
+        """The model (refused for another table unless ``force``) or the dequant weights;
+        the weights are read only when the correction uses them."""
+        from ..dequant.weights import read_weights
+
+        model = meta = None
+        fitted: list[tuple[str, Any]] = []
+        on_dequant = method == "dequant"
+        if not on_dequant:
+            from ..learn.train_io import model_json_path
+
+            if not model_dir:
+                raise KaguyaDemError(f"apply with method {method!r} needs a model folder", tc1)
+            model, meta = _apply_model(model_dir, table, force)
+            method = str(meta["method"])
+            aux = tuple(getattr(model, "config", {}).get("aux", ()) or ())
+            on_dequant = bool({"tc1_dq", "tc2r_dq", "disp_dq"} & set(aux))  # a model on dequant
+            stereo = (meta.get("stats") or {}).get("stereo")
+            fitted.append((str(model_json_path(model_dir)), stereo))
+        weights = read_weights(dequant_gain if on_dequant else None)
+        if on_dequant and dequant_gain:
+            fitted.append((str(dequant_gain), weights.stereo))
+        return cls(str(method), weights, prior, on_dequant, model, meta, model_dir, fitted)
+
+    def matcher_settings(self, stereo: Mapping[str, Any] | None, force: bool) -> Any:
+        """The matcher settings: those the correction was fitted with, or ``stereo`` when they
+        agree (or ``force``)."""
+        import logging
+
+        from ..stereo.provenance import settings_for
+
+        stereo, notes = settings_for(stereo, self.fitted, force)
+        for note in notes:
+            logging.getLogger(__name__).warning("%s", note)
+        return stereo
+
+    def residual(
+        self,
+        dn1: np.ndarray,
+        dn2: np.ndarray,
+        table_q: np.ndarray,
+        result: Any,
+        stereo: Any,
+        infer_config: Mapping[str, Any] | None,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """The predicted residual of the compressed disparity, and what ``info`` says of it."""
+        disp = result.disparity_px
+        if self.method == "dequant":
+            from ..dequant.weights import WEIGHT_KEYS
+
+            the_prior = _apply_prior(self.prior, table_q)
+            d_dq, _ = self._dequant(dn1, dn2, table_q, disp, stereo, the_prior)
+            w = self.weights
+            return (disp - d_dq).astype(np.float32), {
+                "prior": the_prior.kind,
+                "weights": dict(zip(WEIGHT_KEYS, w.weights, strict=True)),
+                "modulation": dict(w.modulation) if w.modulation else None,
+                "dequant": dict(w.settings),
+                "model": None,
+            }
+        from ..learn import tiles
         from ..learn.infer import predict_scene_residual
 
-        stats = meta.get("stats") or json.loads((Path(model_dir) / "stats.json").read_text())
-        tc2r = tiles.rectify(dn2, disp)
+        meta = self.meta or {}
+        stats = meta.get("stats")
+        if not stats:
+            stats = json.loads((Path(str(self.model_dir)) / "stats.json").read_text())
         planes = {"quality": result.quality, "sigma_px": result.sigma_px}
-        if on_dequant:
-            d_dq, dq = _apply_dequant(
-                dn1, dn2, table_q, disp, stereo, _apply_prior(prior, table_q), weights
-            )
+        if self.on_dequant:
+            the_prior = _apply_prior(self.prior, table_q)
+            d_dq, dq = self._dequant(dn1, dn2, table_q, disp, stereo, the_prior)
             planes.update(
                 disp_dq=d_dq,
                 tc1_dq=dq["tc1_dq_dn"],
                 tc2r_dq=tiles.rectify(dq["tc2_dq_dn"], disp),
             )
-        pred = predict_scene_residual(model, dn1, tc2r, disp, table_q, stats, infer_config, planes)
-        residual = pred["residual_px"]
-        extra_info = {"model": str(model_dir)}
-    corrected = disp - applied_residual(residual)
+        tc2r = tiles.rectify(dn2, disp)
+        pred = predict_scene_residual(
+            self.model, dn1, tc2r, disp, table_q, stats, infer_config, planes
+        )
+        return pred["residual_px"], {"model": str(self.model_dir)}
+
+    def _dequant(
+        self,
+        dn1: np.ndarray,
+        dn2: np.ndarray,
+        table_q: np.ndarray,
+        disp: np.ndarray,
+        stereo: Any,
+        prior: Any,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        from ..dequant.pipeline import corrected_disparity
+
+        return corrected_disparity(
+            dn1, dn2, table_q, disp, stereo=stereo, prior=prior, weights=self.weights
+        )
+
+
+def _write_apply_products(
+    l1: Any,
+    disp: np.ndarray,
+    corrected: np.ndarray,
+    method: str,
+    disparity: str,
+    dem: str,
+    hillshade: str,
+    hillshade_tif: str | None,
+) -> dict[str, Any]:
+    """The corrected disparity, its DEM and the hillshades of both DEMs; the height info."""
+    from ..dem.label import disparity_to_height, georef
+    from ..dem.plots import plot_hillshades
+    from ..io.geotiff import write_geotiff
+
     height_c, _ = disparity_to_height(disp, l1)
     height, hinfo = disparity_to_height(corrected, l1)
-
     ref = georef(l1, disp.shape)
     write_geotiff(disparity, corrected, **ref, tags={"units": "px"})
     write_geotiff(
-        dem,
-        height,
-        **ref,
-        tags={"units": "m", "relative": hinfo["relative"], "method": method},
+        dem, height, **ref, tags={"units": "m", "relative": hinfo["relative"], "method": method}
     )
+    shades = {"compressed": height_c, "corrected": height}
     plot_hillshades(
         hillshade,
-        {"compressed": height_c, "corrected": height},
+        shades,
         hinfo["gsd_m"],
-        suptitle=f"{l1.product_id} ({table}) corrected with {method}",
+        suptitle=f"{l1.product_id} ({l1.q_table_id}) corrected with {method}",
     )
     if hillshade_tif:
         from ..dem.shade import write_hillshade_geotiff
 
-        write_hillshade_geotiff(
-            hillshade_tif, {"compressed": height_c, "corrected": height}, hinfo["gsd_m"], **ref
-        )
-    summary = {
-        "tc1": str(tc1),
-        "tc2": str(tc2),
-        "q_table_id": table,
-        "table": table_info,
-        "method": method,
-        **extra_info,
-        "valid_fraction": float(np.isfinite(corrected).mean()),
-        "residual_sd_px": float(np.nanstd(residual)),
-        "relative": hinfo["relative"],
-        "stereo": matcher_settings(stereo),
-        "match": {k: v for k, v in result.info.items() if k not in ("params", "overlap")},
-    }
-    atomic.write_json(info, summary)
-    return summary
+        write_hillshade_geotiff(hillshade_tif, shades, hinfo["gsd_m"], **ref)
+    return hinfo
 
 
 def _apply_table(

@@ -11,15 +11,14 @@ each in its own 8x8 grid, and rematches them with the same matcher parameters as
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..dequant.weights import SMOOTH_PX, WEIGHT_KEYS, predictor_planes
 from ..errors import KaguyaDemError
 from ..io import atomic
-from ._io import check_matched, read_raster
+from ._io import check_matched, read_compressed_pair, read_raster
 
 
 def dequant_prior_stage(
@@ -102,37 +101,15 @@ def dequant_stage(
     :func:`dequant_gain_stage`; without ``enabled``, the conditional-mean disparity again).
     """
     from ..compression import jpeg
-    from ..dem.label import georef
+    from ..dequant.pipeline import DequantSettings, rematch_pair
     from ..dequant.prior import read_prior
-    from ..dequant.rematch import dequant_disparity
-    from ..errors import ImageError
-    from ..io import pds
-    from ..io.geotiff import write_geotiff
-    from ..io.pairs import check_pair_labels
 
-    jpeg.set_registry_file(table_file)
-    dn1, l1 = pds.read_image(tc1)
-    dn2, l2 = pds.read_image(tc2)
-    check_pair_labels(tc1, tc2, l1, l2)
-    if not l1.compressed:
-        raise ImageError("dequant needs a compressed product (Q_TABLE_ID is N/A)", tc1)
-    from ..dequant.sample import sensor_noise_var
-
+    dn1, l1, dn2, l2 = read_compressed_pair(tc1, tc2, table_file, "dequant")
     the_prior = read_prior(prior)
-    noise_var = sensor_noise_var(**dict(noise)) if noise else None
-    disp, extra = dequant_disparity(
-        dn1,
-        dn2,
-        jpeg.table(l1.q_table_id),
-        match_params=stereo,
-        prior=the_prior,
-        n_samples=int(n_samples),
-        dn_per_count=dn_per_count,
-        noise_var_dn=noise_var,
-        seed=int(seed),
-        **cross_view_kwargs(cross_view),
+    settings = DequantSettings(int(n_samples), int(seed), noise, dn_per_count, cross_view)
+    disp, extra = rematch_pair(
+        dn1, dn2, jpeg.table(l1.q_table_id), stereo=stereo, prior=the_prior, settings=settings
     )
-    valid = np.isfinite(disp)
     meta = {
         "tc1": str(tc1),
         "tc2": str(tc2),
@@ -141,98 +118,53 @@ def dequant_stage(
         "n_samples": int(n_samples),
         "n_matches": int(extra["n_matches"]),
         "cross_view": extra.get("cross_view"),
-        "valid_fraction": float(valid.mean()),
+        "valid_fraction": float(np.isfinite(disp).mean()),
         **{k: v for k, v in extra["info"].items() if k not in ("params",)},
     }
     check_matched(meta["valid_fraction"], tc1)
-    ref = georef(l1, disp.shape)
-    write_geotiff(disparity, disp, **ref, tags={"units": "px", "convention": "tc1[y]=tc2[y-d]"})
-    if disparity_mean:
-        write_geotiff(
-            disparity_mean,
-            np.asarray(extra["disparity_mean_px"], np.float32),
-            **ref,
-            tags={"units": "px", "convention": "tc1[y]=tc2[y-d]"},
-        )
-    if disparity_cross:
-        write_geotiff(
-            disparity_cross,
-            np.asarray(extra.get("disparity_cross_px", extra["disparity_mean_px"]), np.float32),
-            **ref,
-            tags={"units": "px", "convention": "tc1[y]=tc2[y-d]"},
-        )
-    write_geotiff(quality, np.asarray(extra["quality"], np.float32), **ref)
-    write_geotiff(tc1_dq, np.asarray(extra["tc1_dq_dn"], np.float32), **ref, tags={"units": "DN"})
-    write_geotiff(
-        tc2_dq,
-        np.asarray(extra["tc2_dq_dn"], np.float32),
-        **georef(l2, dn2.shape),
-        tags={"units": "DN"},
+    _write_dequant_outputs(
+        l1, l2, disp, extra, disparity, quality, tc1_dq, tc2_dq, disparity_mean, disparity_cross
     )
     atomic.write_json(info, meta)
     return meta
 
 
-def cross_view_kwargs(cross_view: Mapping[str, Any] | None) -> dict[str, Any]:
-    """:func:`kaguyadem.dequant.rematch.dequant_disparity`'s cross-view keywords from the config's
-    ``dequant.cross_view`` mapping (``enabled``, ``tau_scale``, ``iterations``; None: off)."""
-    cv = dict(cross_view or {})
-    if not cv.get("enabled", False):
-        return {"cross_view": False}
-    out: dict[str, Any] = {"cross_view": True, "cross_tau_scale": cv.get("tau_scale")}
-    if cv.get("iterations") is not None:
-        out["cross_iterations"] = int(cv["iterations"])
-    return out
+def _write_dequant_outputs(
+    l1: Any,
+    l2: Any,
+    disp: np.ndarray,
+    extra: Mapping[str, Any],
+    disparity: str,
+    quality: str,
+    tc1_dq: str,
+    tc2_dq: str,
+    disparity_mean: str | None,
+    disparity_cross: str | None,
+) -> None:
+    """The ``dequant`` rule's rasters: the disparities and quality in TC1 geometry, each
+    dequantized image in its own."""
+    from ..dem.label import georef
+    from ..io.geotiff import write_geotiff
+
+    ref = georef(l1, disp.shape)
+    px = {"units": "px", "convention": "tc1[y]=tc2[y-d]"}
+    write_geotiff(disparity, disp, **ref, tags=px)
+    if disparity_mean:
+        mean = np.asarray(extra["disparity_mean_px"], np.float32)
+        write_geotiff(disparity_mean, mean, **ref, tags=px)
+    if disparity_cross:
+        cross = extra.get("disparity_cross_px", extra["disparity_mean_px"])
+        write_geotiff(disparity_cross, np.asarray(cross, np.float32), **ref, tags=px)
+    write_geotiff(quality, np.asarray(extra["quality"], np.float32), **ref)
+    write_geotiff(tc1_dq, np.asarray(extra["tc1_dq_dn"], np.float32), **ref, tags={"units": "DN"})
+    tc2_dn = np.asarray(extra["tc2_dq_dn"], np.float32)
+    write_geotiff(tc2_dq, tc2_dn, **georef(l2, tc2_dn.shape), tags={"units": "DN"})
 
 
 #: Pixels per table the weights are fitted on at most: above it each training pair gives a
 #: seeded random subset of ``MAX_FIT_PIXELS // n_pairs`` of its valid pixels, which bounds
 #: the rule's memory on full-size scenes (the demo's and reproduce runs stay below it).
 MAX_FIT_PIXELS: int = 10_000_000
-#: Gaussian sigma (px) of the smoothed copies of the predictors in the weights' blend.
-SMOOTH_PX: float = 1.5
-#: JSON keys of the blend's weights, in the order of :func:`predictor_planes`.
-WEIGHT_KEYS: tuple[str, ...] = (
-    "gain",
-    "gain_mean",
-    "gain_smooth",
-    "gain_mean_smooth",
-    "gain_cross",
-    "gain_cross_smooth",
-)
-
-
-def predictor_planes(
-    disp_c: np.ndarray,
-    disp_dq: np.ndarray,
-    disp_dq_mean: np.ndarray | None,
-    smooth_px: float = SMOOTH_PX,
-    disp_dq_cross: np.ndarray | None = None,
-) -> list[np.ndarray]:
-    """The dequant predictors a table's weights blend, as :data:`WEIGHT_KEYS` orders them.
-
-    ``p = d_c - d_dq`` (Monte Carlo), ``p_m = d_c - d_dq_mean`` (conditional mean; ``p``
-    again when ``disp_dq_mean`` is None), their NaN-aware Gaussian smoothings (``smooth_px``:
-    they average the Monte Carlo and matcher noise of the predictors, not the residual), then
-    ``p_x = d_c - d_dq_cross`` (cross-view, :mod:`kaguyadem.dequant.cross`; ``p_m`` again when
-    None) and its smoothing.
-    """
-    from ..smoothing import nan_gaussian
-
-    dc = np.asarray(disp_c, np.float32)
-    p = dc - np.asarray(disp_dq, np.float32)
-    p_m = p if disp_dq_mean is None else dc - np.asarray(disp_dq_mean, np.float32)
-    p_x = p_m if disp_dq_cross is None else dc - np.asarray(disp_dq_cross, np.float32)
-    p_m, p_x = np.asarray(p_m, np.float32), np.asarray(p_x, np.float32)
-
-    def smooth(x: np.ndarray) -> np.ndarray:
-        return np.where(np.isfinite(x), nan_gaussian(x, smooth_px), np.nan)
-
-    s_p = smooth(p)
-    s_m = s_p if p_m is p else smooth(p_m)
-    return [p, p_m, s_p, s_m, p_x, s_m if p_x is p_m else smooth(p_x)]
-
-
 def dequant_gain_stage(
     *,
     disp_c: Sequence[str],
@@ -392,184 +324,3 @@ def _corr(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(a, b)[0, 1])
 
 
-@dataclass(frozen=True)
-class DequantWeights:
-    """A table's weights of the ``dequant`` predictors (:func:`dequant_gain_stage`).
-
-    The corrected disparity is ``d_c - w . P`` with ``P`` the planes of
-    :func:`predictor_planes` (``weights`` in :data:`WEIGHT_KEYS` order, ``smooth_px`` their
-    smoothing); ``settings`` are the ``dequant`` options (``n_samples``, ``noise``, ``seed``)
-    that produced ``d_dq`` when the weights were fitted (empty: the conditional mean);
-    ``stereo`` the matcher settings of the fitted disparities (None: not recorded);
-    ``modulation`` how the weights vary with the compressed TC1's local contrast and
-    brightness (the ``modulation`` mapping of :func:`dequant_gain_stage`'s JSON; None: they
-    do not, as in JSONs written before it).
-    """
-
-    weights: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    smooth_px: float = SMOOTH_PX
-    settings: Mapping[str, Any] = field(default_factory=dict)
-    stereo: Mapping[str, Any] | None = None
-    modulation: Mapping[str, Any] | None = None
-
-    def __post_init__(self) -> None:
-        if len(self.weights) != len(WEIGHT_KEYS):
-            raise ValueError(f"DequantWeights needs {len(WEIGHT_KEYS)} weights ({WEIGHT_KEYS})")
-        if self.modulation is not None:
-            from ..dequant.covariates import COVARIATES
-
-            m = self.modulation
-            k = len(COVARIATES)
-            if list(m.get("covariates", ())) != list(COVARIATES):
-                raise ValueError(f"modulation covariates must be {list(COVARIATES)}")
-            if not all(len(m.get(key, ())) == k for key in ("center", "lo", "hi", "weights")):
-                raise ValueError(f"modulation needs {k} center, lo, hi and weights rows")
-            if any(len(row) != len(WEIGHT_KEYS) for row in m["weights"]):
-                raise ValueError(f"each modulation weights row needs {len(WEIGHT_KEYS)} values")
-
-    @property
-    def mc(self) -> float:
-        """Weight of the raw Monte Carlo predictor ``d_c - d_dq`` (the "gain")."""
-        return self.weights[0]
-
-    def _any(self, *index: int) -> bool:
-        rows = [self.weights] + [list(r) for r in (self.modulation or {}).get("weights", [])]
-        return any(float(row[i]) != 0.0 for row in rows for i in index)
-
-    @property
-    def modulated(self) -> bool:
-        """Whether a weight varies with the TC1 covariates (the TC1 image is then needed)."""
-        rows = (self.modulation or {}).get("weights", [])
-        return any(float(v) != 0.0 for row in rows for v in row)
-
-    @property
-    def blends_mean(self) -> bool:
-        """Whether a conditional-mean term has a non-zero weight (``d_dq_mean`` needed)."""
-        return self._any(1, 3)
-
-    @property
-    def blends_cross(self) -> bool:
-        """Whether a cross-view term has a non-zero weight (``d_dq_cross`` needed)."""
-        return self._any(4, 5)
-
-
-def read_weights(path: str | None) -> DequantWeights:
-    """The weights a :func:`dequant_gain_stage` JSON holds (``(1, 0, ...)`` without one;
-    keys an older JSON lacks, such as the cross-view weights, are 0).
-
-    A missing, unreadable or malformed file raises :class:`~kaguyadem.errors.KaguyaDemError`
-    naming it.
-    """
-    import json
-    from pathlib import Path
-
-    if not path:
-        return DequantWeights()
-    try:
-        d = json.loads(Path(path).read_text())
-        if not isinstance(d, dict):
-            raise ValueError("not a JSON object")
-        stereo = d.get("stereo")
-        if stereo is not None and not isinstance(stereo, dict):
-            raise ValueError("'stereo' is not a mapping")
-        modulation = d.get("modulation")
-        if modulation is not None and not isinstance(modulation, dict):
-            raise ValueError("'modulation' is not a mapping")
-        return DequantWeights(
-            tuple(float(d.get(k, 0.0)) for k in WEIGHT_KEYS),
-            float(d.get("smooth_px", SMOOTH_PX)),
-            dict(d.get("dequant") or {}),
-            stereo,
-            modulation,
-        )
-    except FileNotFoundError:
-        raise KaguyaDemError("dequant weights not found", path) from None
-    except (OSError, TypeError, ValueError) as exc:
-        raise KaguyaDemError(f"unreadable dequant weights ({exc})", path) from None
-
-
-def calibrated_dq(
-    disp_c: np.ndarray,
-    disp_dq: np.ndarray,
-    weights: DequantWeights | float,
-    disp_dq_mean: np.ndarray | None = None,
-    disp_dq_cross: np.ndarray | None = None,
-    tc1_dn: np.ndarray | None = None,
-) -> np.ndarray:
-    """The calibrated dequantized disparity ``d_c - w . P`` (:func:`predictor_planes`).
-
-    ``weights`` is a :class:`DequantWeights`, or a plain gain ``g`` (``d_c - g (d_c -
-    d_dq)``); weights that blend the conditional-mean predictor need ``disp_dq_mean``, those
-    that blend the cross-view one ``disp_dq_cross``, modulated weights the compressed TC1
-    image ``tc1_dn`` (TC1 geometry, the disparity's shape): each weight is then
-    ``w_k + sum_j u_jk z_j`` with ``z`` the standardised covariates
-    (:mod:`kaguyadem.dequant.covariates`). NaN wherever ``d_c`` or ``d_dq`` (or a blended
-    ``d_dq_mean`` / ``d_dq_cross``) is NaN.
-    """
-    w = (
-        weights
-        if isinstance(weights, DequantWeights)
-        else DequantWeights((float(weights),) + (0.0,) * (len(WEIGHT_KEYS) - 1))
-    )
-    if w.blends_mean and disp_dq_mean is None:
-        raise ValueError("calibrated_dq: these weights blend d_dq_mean; it was not given")
-    if w.blends_cross and disp_dq_cross is None:
-        raise ValueError("calibrated_dq: these weights blend d_dq_cross; it was not given")
-    if w.modulated and tc1_dn is None:
-        raise ValueError("calibrated_dq: these weights vary with TC1; tc1_dn was not given")
-    dc = np.asarray(disp_c, np.float32)
-    if not w.modulated and all(x == 0.0 for x in w.weights[1:]):
-        return (dc - w.mc * (dc - np.asarray(disp_dq, np.float32))).astype(np.float32)
-    planes = predictor_planes(dc, disp_dq, disp_dq_mean, w.smooth_px, disp_dq_cross)
-    per_pixel: list[Any] = [np.float32(wk) for wk in w.weights]
-    if w.modulated:
-        from ..dequant.covariates import SIGMA_PX, covariate_planes, standardise
-
-        dn1 = np.asarray(tc1_dn)
-        if dn1.shape != dc.shape:
-            raise ValueError(f"calibrated_dq: TC1 {dn1.shape} is not the disparity's {dc.shape}")
-        m = w.modulation or {}
-        zs = standardise(
-            covariate_planes(dn1, float(m.get("sigma_px", SIGMA_PX))), m["center"], m["lo"], m["hi"]
-        )
-        for row, z in zip(m["weights"], zs, strict=True):
-            for k, u in enumerate(row):
-                if u:
-                    per_pixel[k] = per_pixel[k] + np.float32(u) * z
-    pred = sum(wk * pk for wk, pk in zip(per_pixel, planes, strict=True) if np.any(wk))
-    return (dc - pred).astype(np.float32)
-
-
-def predictor_planes_of_files(
-    disp_c: np.ndarray, dequant_dir: str | Path, smooth_px: float = SMOOTH_PX
-) -> list[np.ndarray]:
-    """:func:`predictor_planes` of the ``dequant`` rule's outputs in ``dequant_dir``.
-
-    Reads ``disparity.tif``, ``disparity_mean.tif`` and, when present, ``disparity_cross.tif``
-    (absent in runs without the cross view: ``p_x`` is then ``p_m``).
-    """
-    folder = Path(dequant_dir)
-    cross = folder / "disparity_cross.tif"
-    return predictor_planes(
-        disp_c,
-        read_raster(str(folder / "disparity.tif")),
-        read_raster(str(folder / "disparity_mean.tif")),
-        smooth_px,
-        read_raster(str(cross)) if cross.is_file() else None,
-    )
-
-
-def calibrated_dq_of_files(
-    disp_c: np.ndarray,
-    disp_dq: np.ndarray,
-    weights: str,
-    disp_dq_mean: str | None = None,
-    disp_dq_cross: str | None = None,
-    tc1_dn: np.ndarray | None = None,
-) -> np.ndarray:
-    """:func:`calibrated_dq` with the weights JSON, ``disparity_mean.tif`` and
-    ``disparity_cross.tif`` as paths (``tc1_dn``: the compressed TC1 image, for modulated
-    weights)."""
-    mean = read_raster(disp_dq_mean) if disp_dq_mean else None
-    cross = read_raster(disp_dq_cross) if disp_dq_cross else None
-    return calibrated_dq(disp_c, disp_dq, read_weights(weights), mean, cross, tc1_dn)

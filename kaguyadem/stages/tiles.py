@@ -42,7 +42,7 @@ def tile_stage(
     ``dequant_gain`` (the ``dequant_gain`` rule's JSON of weights) calibrates the stored
     ``disp_dq`` so that ``d_c - disp_dq`` is the table's blend of the dequant predictors
     (``disp_dq_mean``: the conditional-mean pair's disparity, its second predictor;
-    ``disp_dq_cross``: the cross-view pair's, its third; :func:`kaguyadem.stages.dequant.calibrated_dq`).
+    ``disp_dq_cross``: the cross-view pair's, its third; :func:`kaguyadem.dequant.weights.calibrated_dq`).
     """
     from ..compression import jpeg
     from ..errors import ImageError
@@ -65,7 +65,7 @@ def tile_stage(
     }
     extra = {k: read_raster(v) for k, v in optional.items() if v}
     if "disp_dq" in extra and dequant_gain:
-        from .dequant import calibrated_dq_of_files
+        from ..dequant.weights import calibrated_dq_of_files
 
         extra["disp_dq"] = calibrated_dq_of_files(
             read_raster(disp_c), extra["disp_dq"], dequant_gain, disp_dq_mean, disp_dq_cross, dn1

@@ -1,0 +1,126 @@
+"""One compressed pair through ``dequant``, from one place: rematch, then calibrate.
+
+1. :func:`rematch_pair`: both images dequantized in their own 8x8 grids with the table's
+   prior and rematched (:func:`kaguyadem.dequant.rematch.dequant_disparity`) with a run's
+   :class:`DequantSettings` (Monte Carlo draws, sensor noise model, cross view). The
+   ``dequant`` rule (:func:`kaguyadem.stages.dequant.dequant_stage`) writes its outputs.
+2. :func:`corrected_disparity`: the same rematch with the settings a table's
+   :class:`~kaguyadem.dequant.weights.DequantWeights` were fitted with, then the calibrated
+   disparity ``d_c - w . P`` (:func:`kaguyadem.dequant.weights.calibrated_dq`). ``apply``
+   corrects a pair with it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .rematch import dequant_disparity
+from .sample import sensor_noise_var
+from .weights import DequantWeights, calibrated_dq
+
+
+def cross_view_kwargs(cross_view: Mapping[str, Any] | None) -> dict[str, Any]:
+    """:func:`kaguyadem.dequant.rematch.dequant_disparity`'s cross-view keywords from the config's
+    ``dequant.cross_view`` mapping (``enabled``, ``tau_scale``, ``iterations``; None: off)."""
+    cv = dict(cross_view or {})
+    if not cv.get("enabled", False):
+        return {"cross_view": False}
+    out: dict[str, Any] = {"cross_view": True, "cross_tau_scale": cv.get("tau_scale")}
+    if cv.get("iterations") is not None:
+        out["cross_iterations"] = int(cv["iterations"])
+    return out
+
+
+
+@dataclass(frozen=True)
+class DequantSettings:
+    """How ``dequant`` rematches a pair: the config's ``dequant:`` block.
+
+    ``n_samples`` antithetic pairs of posterior draws (0: the conditional means once) from
+    ``seed``; ``noise`` the sensor model of the zero-bin draws (``dn_per_count``,
+    ``gain_e_per_count``, ``read_noise_e``; None: off); ``dn_per_count`` the coder's count
+    scale (None: the coder ran on DN); ``cross_view`` the cross-view mapping of
+    :func:`cross_view_kwargs` (None: off).
+    """
+
+    n_samples: int = 0
+    seed: int = 0
+    noise: Mapping[str, float] | None = None
+    dn_per_count: float | None = None
+    cross_view: Mapping[str, Any] | None = None
+
+    @classmethod
+    def of_weights(cls, weights: DequantWeights) -> DequantSettings:
+        """The settings ``weights`` were fitted with; the cross view only when they blend it,
+        with its settings as fitted (the library's defaults where a hand-written JSON names
+        none)."""
+        opts = weights.settings
+        cross = {**dict(opts.get("cross_view") or {}), "enabled": True}
+        return cls(
+            n_samples=int(opts.get("n_samples") or 0),
+            seed=int(opts.get("seed") or 0),
+            noise=opts.get("noise"),
+            dn_per_count=opts.get("dn_per_count"),
+            cross_view=cross if weights.blends_cross else None,
+        )
+
+
+def rematch_pair(
+    tc1_c_dn: np.ndarray,
+    tc2_c_dn: np.ndarray,
+    table_q: np.ndarray | str,
+    *,
+    stereo: Any,
+    prior: Any,
+    settings: DequantSettings,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """The dequantized pair's disparity ``d_dq`` and
+    :func:`~kaguyadem.dequant.rematch.dequant_disparity`'s extras, with ``settings``."""
+    noise = settings.noise
+    return dequant_disparity(
+        tc1_c_dn,
+        tc2_c_dn,
+        table_q,
+        match_params=stereo,
+        prior=prior,
+        n_samples=int(settings.n_samples),
+        seed=int(settings.seed),
+        noise_var_dn=sensor_noise_var(**dict(noise)) if noise else None,
+        dn_per_count=settings.dn_per_count,
+        **cross_view_kwargs(settings.cross_view),
+    )
+
+
+def corrected_disparity(
+    tc1_c_dn: np.ndarray,
+    tc2_c_dn: np.ndarray,
+    table_q: np.ndarray,
+    disp_c_px: np.ndarray,
+    *,
+    stereo: Any,
+    prior: Any,
+    weights: DequantWeights,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """The calibrated dequantized disparity of a compressed pair whose own disparity is
+    ``disp_c_px``, rematched with the settings ``weights`` name; and the rematch's extras."""
+    d_dq, extra = rematch_pair(
+        tc1_c_dn,
+        tc2_c_dn,
+        table_q,
+        stereo=stereo,
+        prior=prior,
+        settings=DequantSettings.of_weights(weights),
+    )
+    calibrated = calibrated_dq(
+        disp_c_px,
+        d_dq,
+        weights,
+        extra["disparity_mean_px"],
+        extra.get("disparity_cross_px"),
+        tc1_c_dn,
+    )
+    return calibrated, extra
