@@ -26,6 +26,6 @@ rule file              module                      stage functions
 The script imports the module of its rule file (``from kaguyadem.stages.dem import
 dem_stage``); this ``__init__`` imports nothing, so a job loads only its own stage.
 
-Layer 6. May import: every package below it; stages never import each other except
-:mod:`.dem` (``apply`` runs the dequant stage's calibration) and :mod:`.tiles`.
+Layer 6. May import: every package below it. The stage modules do not import each other;
+what several of them share is in :mod:`._io`.
 """
