@@ -219,3 +219,16 @@ def test_package_docstrings_name_only_existing_public_names():
 def test_the_package_itself_imports_nothing():
     assert _imports("kaguyadem", PACKAGE / "__init__.py", _modules()) == set()
     assert kaguyadem.__doc__
+
+
+def test_stage_modules_do_not_import_each_other():
+    """A rule's stage calls the library; what stages share is in ``stages._io``."""
+    graph = import_graph()
+    crossings = [
+        f"{m} imports {t}"
+        for m, targets in graph.items()
+        if m.startswith("kaguyadem.stages.")
+        for t in targets
+        if t.startswith("kaguyadem.stages.") and t != "kaguyadem.stages._io"
+    ]
+    assert crossings == []
