@@ -171,7 +171,15 @@ dem:
   methods: [lpf, dequant, unet, unet_tablecond]
 
 apply:
-  model: unet_tablecond  # a learned method of this run, or dequant (no model needed)
+  model: dequant         # dequant (no model needed) or a learned method (of this run, or model_dir)
   pairs: []              # list of {name, tc1, tc2}; empty: the demo's own first test pair
   force: false           # accept a model trained for other tables or matcher settings
   estimate_table: true   # a Q_TABLE_ID the registry lacks is estimated from the images
+  # `snakemake apply_all`: every compressed pair of a folder of products (docs/apply.md)
+  source: pairs          # pairs (the list above) or folder
+  folder: null           # with source: folder, the folder of compressed TC products
+  weights: null          # a dequant_gain JSON of a run (results/dequant/gains/<table>.json)
+  prior: null            # a dequant prior JSON of a run (results/dequant/priors/<table>.json)
+  model_dir: null        # a trained model folder (model.json) to use instead of dequant
+  float: false           # dequantized products as 32-bit reals instead of rounded 16-bit
+  cross_view: false      # dequantize_all: each image against the other view (docs/apply.md)

@@ -159,9 +159,16 @@ properties:
     type: object
     additionalProperties: false
     properties:
-      model: {type: string, default: unet_tablecond}
+      model: {type: string, default: dequant}
       force: {type: boolean, default: false}
       estimate_table: {type: boolean, default: true}
+      source: {type: string, enum: [pairs, folder], default: pairs}
+      folder: {type: ["string", "null"], default: null}
+      weights: {type: ["string", "null"], default: null}
+      prior: {type: ["string", "null"], default: null}
+      model_dir: {type: ["string", "null"], default: null}
+      float: {type: boolean, default: false}
+      cross_view: {type: boolean, default: false}
       pairs:
         type: array
         items:

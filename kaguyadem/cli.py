@@ -9,6 +9,7 @@
     kaguyadem train --method unet --index results/tiles/index.csv --out DIR [--config F]
     kaguyadem apply TC1.lbl TC2.lbl --model results/models/unet_tablecond --out DIR
     kaguyadem apply TC1.lbl TC2.lbl --method dequant --out DIR   # no model needed
+    kaguyadem dequantize TC1.lbl [TC2.lbl] --out DIR [--float]    # products for ISIS / ASP
     kaguyadem estimate-table PRODUCT.lbl [PRODUCT2.lbl ...] [--out tables.yaml] [--name NAME]
 
 Every error is one line naming the file and the problem, with exit status 1.
@@ -100,7 +101,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
 
 
 def _cmd_apply(args: argparse.Namespace) -> None:
-    from .stages.dem import apply_stage
+    from .stages.apply import apply_stage
 
     out = Path(args.out)
     if not args.model and args.method != "dequant":
@@ -121,6 +122,26 @@ def _cmd_apply(args: argparse.Namespace) -> None:
         force=args.force,
         stereo=_load_yaml(args.params) if args.params else None,
         table_file=args.table_file,
+    )
+    print(json.dumps(info, indent=2, default=str))
+
+
+def _cmd_dequantize(args: argparse.Namespace) -> None:
+    from .stages.apply import dequantize_stage
+
+    out = Path(args.out)
+    name = Path(args.tc1).name.split(".")[0]
+    info = dequantize_stage(
+        tc1=args.tc1,
+        tc2=args.tc2,
+        out_dir=str(out),
+        info=str(out / f"{name}.dequantize.json"),
+        prior=args.prior,
+        float32=args.float32,
+        stereo=_load_yaml(args.params) if args.params else None,
+        table_file=args.table_file,
+        estimate_table=not args.no_estimate,
+        cross_view={} if args.cross_view else None,
     )
     print(json.dumps(info, indent=2, default=str))
 
@@ -296,6 +317,35 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--table-file", default=None)
     p.set_defaults(func=_cmd_apply)
+
+    p = _add(
+        sub,
+        "dequantize",
+        help="write dequantized PDS3 products of a compressed product or pair (for ISIS, ASP)",
+    )
+    p.add_argument("tc1", help="a compressed TC product (label or image)")
+    p.add_argument("tc2", nargs="?", default=None, help="its stereo partner: the cross view")
+    p.add_argument("--out", required=True, help="folder for the products (same names)")
+    p.add_argument(
+        "--float",
+        dest="float32",
+        action="store_true",
+        help="32-bit reals instead of 16-bit integers rounded",
+    )
+    p.add_argument("--prior", default=None, help="a fitted prior JSON of the table")
+    p.add_argument(
+        "--cross-view",
+        action="store_true",
+        help="a pair: dequantize each image against the other view instead of on its own",
+    )
+    p.add_argument("--params", default=None, help="YAML file of stereo parameters (a pair)")
+    p.add_argument(
+        "--no-estimate",
+        action="store_true",
+        help="refuse a Q_TABLE_ID the registry lacks instead of estimating it from the images",
+    )
+    p.add_argument("--table-file", default=None)
+    p.set_defaults(func=_cmd_dequantize)
 
     p = _add(sub, "estimate-table", help="estimate a product's quantization table from its image"
     )

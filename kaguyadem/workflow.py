@@ -9,6 +9,7 @@ config file.
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -116,12 +117,16 @@ def check_config(config: dict[str, Any], config_path: str | os.PathLike) -> Sett
         if m not in methods:
             raise ConfigError(f"dem.methods: method {m!r} is not in methods", path)
     apply_model = config.get("apply", {}).get("model")
-    if apply_model and apply_model not in learned and apply_model != "dequant":
+    own_model = bool(config.get("apply", {}).get("model_dir"))
+    if apply_model and apply_model not in learned and apply_model != "dequant" and not own_model:
         raise ConfigError(
             f"apply.model {apply_model!r} is neither dequant nor a learned method of this run",
             path,
         )
-    if not config.get("apply", {}).get("pairs") and not dem_tables:
+    apply = config.get("apply", {})
+    if apply.get("source") == "folder":
+        _check_apply_folder(apply, path)
+    elif not apply.get("pairs") and not dem_tables:
         raise ConfigError("apply.pairs is empty and dem.tables is empty: nothing to apply to", path)
 
     split = config.get("split", {})
@@ -152,3 +157,18 @@ def check_config(config: dict[str, Any], config_path: str | os.PathLike) -> Sett
             "seed": int(split.get("seed", 0)),
         },
     )
+
+
+def _check_apply_folder(apply: Mapping[str, Any], path: str) -> None:
+    """``apply: {source: folder}``: the folder, and the files it names, exist."""
+    folder = apply.get("folder")
+    if not folder:
+        raise ConfigError("apply.source is 'folder' but apply.folder is not set", path)
+    if not Path(folder).is_dir():
+        raise ConfigError(f"apply.folder {folder} is not a folder", path)
+    for key in ("weights", "prior"):
+        if apply.get(key) and not Path(apply[key]).is_file():
+            raise ConfigError(f"apply.{key} {apply[key]} does not exist", path)
+    model_dir = apply.get("model_dir")
+    if model_dir and not (Path(model_dir) / "model.json").is_file():
+        raise ConfigError(f"apply.model_dir {model_dir} holds no model.json", path)

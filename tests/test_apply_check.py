@@ -15,8 +15,8 @@ from kaguyadem.cli import main as cli
 from kaguyadem.errors import KaguyaDemError
 from kaguyadem.learn.models import build_model
 from kaguyadem.learn.train_io import save_model
+from kaguyadem.stages.apply import apply_stage
 from kaguyadem.stages.compress import compress_stage
-from kaguyadem.stages.dem import apply_stage
 
 STATS = {
     "dn_median": 900.0,

@@ -117,6 +117,7 @@ RULE_MODULE = {
     "tiles.smk": "tiles",
     "learn.smk": "learn",
     "dem.smk": "dem",
+    "apply.smk": "apply",
     "report.smk": "report",
 }
 
@@ -133,7 +134,7 @@ def test_each_rule_script_calls_the_stage_module_of_its_rule_file():
             stage = [m for m in imports if m.startswith("kaguyadem.stages")]
             assert stage == [f"kaguyadem.stages.{module}"], (smk, script, stage)
             seen += 1
-    assert seen >= 16
+    assert seen >= 20
 
 
 # Repository paths a tracked file may name. Outputs of a run (results/, logs/, .snakemake/),
@@ -164,7 +165,8 @@ def test_no_tracked_file_names_a_path_the_repository_does_not_hold():
 
 
 @pytest.mark.parametrize(
-    "module", ["compress", "disparity", "dequant", "tiles", "dem", "select", "synth", "report"]
+    "module",
+    ["compress", "disparity", "dequant", "tiles", "dem", "apply", "select", "synth", "report"],
 )
 def test_a_stage_module_imports_without_torch(module):
     """The many small jobs (compress, disparity, dequant, tile) must not pay torch's ~1.5 s

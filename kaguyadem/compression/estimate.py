@@ -431,7 +431,7 @@ def estimate_yaml(est: TableEstimate, name: str, description: str = "") -> str:
 def resolve_table(
     label: Any,
     dn_tc1: np.ndarray,
-    dn_tc2: np.ndarray,
+    dn_tc2: np.ndarray | None,
     *,
     allow_estimate: bool = True,
     max_dn: float | None = None,
@@ -440,7 +440,8 @@ def resolve_table(
 
     Args:
         label: the TC1 product's :class:`~kaguyadem.io.pds.TCLabel` (its ``q_table_id``).
-        dn_tc1, dn_tc2: the two decompressed images (stored DN, NaN invalid).
+        dn_tc1, dn_tc2: the two decompressed images (stored DN, NaN invalid; ``dn_tc2`` None:
+            one product alone).
         allow_estimate: if False, an unregistered table raises :class:`TableError`.
         max_dn: the decoder's upper clip (see :func:`estimate_table`).
 
@@ -464,11 +465,9 @@ def resolve_table(
             "give a table file (compression.table_file / --table-file) that holds it",
             path,
         )
+    images = {"tc1": dn_tc1} if dn_tc2 is None else {"tc1": dn_tc1, "tc2": dn_tc2}
     est = combine_estimates(
-        [
-            estimate_table(dn_tc1, max_dn=max_dn, source="tc1"),
-            estimate_table(dn_tc2, max_dn=max_dn, source="tc2"),
-        ]
+        [estimate_table(dn, max_dn=max_dn, source=name) for name, dn in images.items()]
     )
     filled = est.filled_table()
     n_conf = int(est.identified().sum())

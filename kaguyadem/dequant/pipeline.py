@@ -8,6 +8,9 @@
    :class:`~kaguyadem.dequant.weights.DequantWeights` were fitted with, then the calibrated
    disparity ``d_c - w . P`` (:func:`kaguyadem.dequant.weights.calibrated_dq`). ``apply``
    corrects a pair with it.
+3. :func:`dequantized_images`: the images themselves, for products that other tools read
+   (``kaguyadem dequantize``): each image's conditional mean, or optionally the cross view
+   of a pair; :func:`dequantized_of` takes them from a rematch that made them.
 """
 
 from __future__ import annotations
@@ -124,3 +127,56 @@ def corrected_disparity(
         tc1_c_dn,
     )
     return calibrated, extra
+
+
+def dequantized_of(extra: Mapping[str, Any], cross_view: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """The dequantized images a rematch's extras hold: the conditional means, or with
+    ``cross_view`` the cross view's (which the rematch must have run); each in its own
+    geometry, float32 DN."""
+    if cross_view:
+        return extra["tc1_x_dn"], extra["tc2_x_dn"]
+    return extra["tc1_dq_dn"], extra["tc2_dq_dn"]
+
+
+def dequantized_images(
+    tc1_c_dn: np.ndarray,
+    tc2_c_dn: np.ndarray | None,
+    table_q: np.ndarray,
+    *,
+    prior: Any,
+    stereo: Any = None,
+    cross_view: Mapping[str, Any] | None = None,
+) -> tuple[np.ndarray, np.ndarray | None, dict[str, Any]]:
+    """The dequantized images of one compressed product or of a pair.
+
+    By default each image is its own conditional mean within its quantization bins
+    (:func:`kaguyadem.dequant.rematch.dequantize` with ``prior``): no match is needed, and the
+    image owes nothing to the other view. With ``cross_view`` (a mapping; ``tau_scale``,
+    ``iterations``: :mod:`kaguyadem.dequant.cross`) a pair is instead dequantized each image
+    against the other view, which needs the pair matched (``stereo``) and pulls each image
+    towards the other as the current disparity maps it (measured in ``docs/apply.md``: closer
+    to the uncompressed DN on the coarse tables, but not at ``SF008S_A``, and a worse rematch
+    on some scenes). Returns ``(tc1, tc2, info)``: float32 DN in each image's own geometry
+    (``tc2`` None for one image); ``info`` says what was done (``method``, ``n_matches``)."""
+    from .rematch import dequantize
+
+    if cross_view is None or tc2_c_dn is None:
+        images = [dequantize(x, table_q, prior=prior) for x in (tc1_c_dn, tc2_c_dn) if x is not None]
+        tc2 = np.asarray(images[1], np.float32) if len(images) > 1 else None
+        return np.asarray(images[0], np.float32), tc2, {"method": "conditional mean", "n_matches": 0}
+    cross = {**dict(cross_view), "enabled": True}
+    _, extra = rematch_pair(
+        tc1_c_dn,
+        tc2_c_dn,
+        table_q,
+        stereo=stereo,
+        prior=prior,
+        settings=DequantSettings(cross_view=cross),
+    )
+    tc1, tc2 = dequantized_of(extra, cross_view=True)
+    info = {
+        "method": "cross view",
+        "n_matches": int(extra["n_matches"]),
+        "cross_view": extra.get("cross_view"),
+    }
+    return np.asarray(tc1, np.float32), np.asarray(tc2, np.float32), info

@@ -343,7 +343,8 @@ def dequant_disparity(
         ``tc1_dq_dn`` and ``tc2_dq_dn`` (the conditional-mean images), ``disparity_mean_px``
         (their disparity: the returned one for ``n_samples = 0``, one more match otherwise),
         ``n_matches`` and ``info`` (the matcher's info dict of the last match); with
-        ``cross_view``, ``disparity_cross_px`` (``d_x``) and ``cross_view`` (its settings and
+        ``cross_view``, ``disparity_cross_px`` (``d_x``), ``tc1_x_dn`` / ``tc2_x_dn`` (the
+        cross-view dequantized images) and ``cross_view`` (its settings and
         the observation errors ``tau_over_q``).
     """
     from .. import stereo
@@ -461,6 +462,8 @@ def _cross(
     )
     return {
         "disparity_cross_px": d_x,
+        "tc1_x_dn": x["tc1_x_dn"],
+        "tc2_x_dn": x["tc2_x_dn"],
         "n_matches": extra["n_matches"] + x["n_matches"],
         "cross_view": {
             "tau_scale": kw["tau_scale"],

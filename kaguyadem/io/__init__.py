@@ -10,8 +10,12 @@ Modules and their public names:
   ``lunar_crs``, ``geotransform_from_corners``).
 - :mod:`.preview`: disparity thumbnails and per-pair sheets (``disparity_preview``,
   ``disparity_sheet``).
-- :mod:`.pairs`: scan a catalog folder and pair TC1/TC2 products by footprint overlap
-  (``scan_catalog``, ``select_pairs``, ``read_pairs``, ``check_pair_labels``).
+- :mod:`.pairs`: scan a catalog folder and pair TC1/TC2 products by footprint overlap, the
+  uncompressed ones or the compressed ones (``scan_catalog``, ``select_pairs``,
+  ``read_pairs``, ``check_pair_labels``).
+- :mod:`.rewrite`: a product written again with new pixels, its own label text kept and only
+  the statistics, the sample type and a processing note changed (``rewrite_product``,
+  ``is_rewritten``, ``REWRITTEN_KEYWORDS``, ``NOTE_KEYWORD``).
 
 Layer 1. May import: the foundation modules (:mod:`kaguyadem.errors`,
 :mod:`kaguyadem.constants`), numpy, rasterio, pvl, OpenCV, matplotlib. Nothing else of

@@ -8,6 +8,11 @@ most: for stereo-mode (``W``) products only TC2s of the same revolution qualify;
 mono-mode (``S``) products any revolution within configurable limits on the difference of
 incidence and solar azimuth. Pairs above ``min_overlap`` are kept and up to ``max_pairs``
 are picked spread over latitude and illumination (farthest-point sampling).
+
+With ``compressed=True`` the same code pairs the *compressed* products of a folder instead
+(``apply_all``): each image is read once so that a broken one is rejected at once, both
+products of a pair must share their ``Q_TABLE_ID``, and uncompressed or already
+dequantized products are the rejected ones.
 """
 
 from __future__ import annotations
@@ -73,11 +78,15 @@ def _product_files(folder: Path) -> list[Path]:
     return sorted(labels) + sorted(images)
 
 
-def scan_catalog(folder: str | os.PathLike) -> tuple[list[TCLabel], list[dict]]:
+def scan_catalog(
+    folder: str | os.PathLike, *, compressed: bool = False
+) -> tuple[list[TCLabel], list[dict]]:
     """Read every product label under ``folder``.
 
-    Returns the uncompressed TC1/TC2 labels and the rejected products
-    (``{"product", "reason"}``). Raises :class:`PairError` if the folder holds no product.
+    Returns the uncompressed TC1/TC2 labels (``compressed``: the compressed ones, each image
+    read once so that a truncated or unreadable one is rejected here and not in a later job)
+    and the rejected products (``{"product", "reason"}``). Raises :class:`PairError` if the
+    folder holds no product.
     """
     folder = Path(folder)
     if not folder.is_dir():
@@ -93,10 +102,9 @@ def scan_catalog(folder: str | os.PathLike) -> tuple[list[TCLabel], list[dict]]:
         except KaguyaDemError as exc:
             rejected.append({"product": str(path), "reason": exc.problem})
             continue
-        if label.compressed:
-            rejected.append(
-                {"product": str(path), "reason": f"compressed (Q_TABLE_ID={label.q_table_id})"}
-            )
+        why = _unwanted(label, path, compressed)
+        if why:
+            rejected.append({"product": str(path), "reason": why})
         elif label.instrument_id not in {"TC1", "TC2"}:
             rejected.append(
                 {"product": str(path), "reason": f"not a TC1/TC2 product ({label.instrument_id})"}
@@ -106,6 +114,23 @@ def scan_catalog(folder: str | os.PathLike) -> tuple[list[TCLabel], list[dict]]:
         else:
             kept.append(label)
     return kept, rejected
+
+
+def _unwanted(label: TCLabel, path: Path, compressed: bool) -> str | None:
+    """Why a readable product is not wanted in this scan (None: it is)."""
+    if not compressed:
+        return f"compressed (Q_TABLE_ID={label.q_table_id})" if label.compressed else None
+    if not label.compressed:
+        return "uncompressed (Q_TABLE_ID = N/A): nothing to correct"
+    if "KAGUYADEM_PROCESSING" in label.extra:
+        return "already processed by kaguyadem (KAGUYADEM_PROCESSING)"
+    from .pds import read_stored
+
+    try:
+        read_stored(path)
+    except KaguyaDemError as exc:
+        return exc.problem
+    return None
 
 
 # --- footprint geometry ----------------------------------------------------------------
@@ -257,15 +282,17 @@ def spread_select(frame: pd.DataFrame, max_pairs: int) -> pd.DataFrame:
 
 
 def select_pairs(
-    folder: str | os.PathLike, limits: PairLimits | None = None
+    folder: str | os.PathLike, limits: PairLimits | None = None, *, compressed: bool = False
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Pair the uncompressed TC1/TC2 products under ``folder``.
+    """Pair the uncompressed TC1/TC2 products under ``folder`` (``compressed``: the compressed
+    ones, both of a pair with the same ``Q_TABLE_ID``; the frame then also has a
+    ``q_table_id`` column).
 
     Returns ``(pairs, rejected)`` frames with :data:`PAIR_COLUMNS` / :data:`REJECTED_COLUMNS`.
     Raises :class:`PairError` when no valid pair exists.
     """
     limits = limits or PairLimits()
-    labels, rejected = scan_catalog(folder)
+    labels, rejected = scan_catalog(folder, compressed=compressed)
     tc1s = [lab for lab in labels if lab.instrument_id == "TC1"]
     tc2s = [lab for lab in labels if lab.instrument_id == "TC2"]
     lat_lo, lat_hi = limits.latitude_range
@@ -282,6 +309,8 @@ def select_pairs(
         best_reason = "no TC2 product overlaps"
         for j, tc2 in enumerate(tc2s):
             why = _compatible(tc1, tc2, limits)
+            if why is None and compressed and tc1.q_table_id != tc2.q_table_id:
+                why = f"Q_TABLE_ID {tc1.q_table_id} vs {tc2.q_table_id}"
             if why is not None:
                 best_reason = f"no compatible TC2 ({why})"
                 continue
@@ -322,6 +351,7 @@ def select_pairs(
                 "truth_dem_path": dem,
                 "truth_disparity_path": disp,
                 "d0_px": d0,
+                **({"q_table_id": tc1.q_table_id} if compressed else {}),
             }
         )
     for i, tc1 in enumerate(tc1s):
@@ -337,11 +367,12 @@ def select_pairs(
         common = pd.Series([r["reason"] for r in rejected]).value_counts()
         why = "; ".join(f"{reason} ({n}x)" for reason, n in common.head(2).items())
         raise PairError(
-            f"no valid stereo pair ({len(tc1s)} TC1, {len(tc2s)} TC2 uncompressed, "
+            f"no valid stereo pair ({len(tc1s)} TC1, {len(tc2s)} TC2 "
+            f"{'compressed' if compressed else 'uncompressed'}, "
             f"{len(rejected)} rejected: {why})",
             folder,
         )
-    pairs = pd.DataFrame(rows, columns=PAIR_COLUMNS)
+    pairs = pd.DataFrame(rows, columns=PAIR_COLUMNS + (["q_table_id"] if compressed else []))
     selected = spread_select(pairs, limits.max_pairs)
     for _, row in pairs[~pairs["pair_id"].isin(selected["pair_id"])].iterrows():
         rejected.append(

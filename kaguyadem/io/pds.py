@@ -322,10 +322,10 @@ def _label_from_flat(flat: dict[str, Any], where: dict[str, str], path: Path) ->
 
 
 @dataclass
-class _Located:
+class ProductLocation:  # a product's label, its image file and first image byte (0-based)
     label: TCLabel
     image_path: Path
-    byte_offset: int  # 0-based offset of the first image byte in image_path
+    byte_offset: int
 
 
 def _find_detached_label(image_path: Path) -> Path | None:
@@ -345,7 +345,7 @@ def _resolve_image_file(label_path: Path, name: str) -> Path:
     raise ImageError(f"image file {name} named by ^IMAGE not found", label_path)
 
 
-def _locate(path: str | os.PathLike) -> _Located:
+def locate(path: str | os.PathLike) -> ProductLocation:
     path = Path(path)
     if not path.exists():
         raise LabelError("file not found", path)
@@ -356,7 +356,7 @@ def _locate(path: str | os.PathLike) -> _Located:
         label_path = _find_detached_label(path)
         if label_path is None:
             raise LabelError("no PDS3 label: not attached and no .lbl beside it", path)
-        return _locate(label_path)
+        return locate(label_path)
 
     raw = head
     if _END_RE.search(raw) is None:  # a long attached label: read more
@@ -386,7 +386,7 @@ def _locate(path: str | os.PathLike) -> _Located:
         offset = start - 1
     else:
         offset = (start - 1) * record_bytes
-    return _Located(label=label, image_path=image_path, byte_offset=offset)
+    return ProductLocation(label=label, image_path=image_path, byte_offset=offset)
 
 
 def read_label(path: str | os.PathLike) -> TCLabel:
@@ -396,7 +396,7 @@ def read_label(path: str | os.PathLike) -> TCLabel:
     image (``.img`` / ``.img.gz``) with a detached label beside it. Raises
     :class:`~kaguyadem.errors.LabelError` naming the file for a missing or garbled label.
     """
-    return _locate(path).label
+    return locate(path).label
 
 
 def read_stored(path: str | os.PathLike) -> tuple[np.ndarray, TCLabel]:
@@ -404,7 +404,7 @@ def read_stored(path: str | os.PathLike) -> tuple[np.ndarray, TCLabel]:
     codes included), and its label. ``path`` may be the label or the image (attached or
     detached, gzipped or not). Raises :class:`~kaguyadem.errors.ImageError` for a truncated
     image."""
-    located = _locate(path)
+    located = locate(path)
     label = located.label
     dtype = np.dtype(_SAMPLE_DTYPES[(label.sample_type, label.sample_bits)])
     prefix = int(label.extra.get("LINE_PREFIX_BYTES", 0) or 0)
@@ -554,11 +554,11 @@ def write_product(
     values ``dn`` came from) holds there. SCALING_FACTOR and OFFSET are written as ``label``
     has them (they only relate DN to radiance: :func:`to_radiance`). SCENE_AVERAGE/STDEV/
     MINIMUM/MAXIMUM_DN (and SCENE_MODE_DN, INVALID_PIXELS, FILE_NAME where ``extra`` has them)
-    describe the
-    written image; a label value equal to its new value at the decimals it was printed with is
-    kept, so writing what :func:`read_image` returned (with ``codes``) reproduces the stored
-    values and the label. Both files
-    are written atomically; GDAL's PDS driver reads them. Returns the label as written.
+    describe the written image; a label value equal to its new value at the decimals it was
+    printed with is kept, so writing what :func:`read_image` returned (with ``codes``)
+    reproduces the stored values and the label. Both files are written atomically; GDAL's PDS
+    driver reads them. Returns the label as written. (To keep a product's own label text and
+    layout, :func:`kaguyadem.io.rewrite.rewrite_product`.)
     """
     path_lbl = Path(path_lbl)
     dn = np.asarray(dn, dtype=np.float64)

@@ -18,8 +18,9 @@ rule file              module                      stage functions
 ``tiles.smk``          :mod:`.tiles`               ``tile_stage``, ``tile_index_stage``
 ``learn.smk``          :mod:`.learn`               ``train_stage``, ``infer_stage``, ``evaluate_stage``
 ``dem.smk``            :mod:`.dem`                 ``infer_scene_stage``, ``dem_stage``,
-                                                   ``dem_compare_stage``, ``dem_summary_stage``,
-                                                   ``apply_stage``
+                                                   ``dem_compare_stage``, ``dem_summary_stage``
+``apply.smk``          :mod:`.apply`               ``apply_stage``, ``pair_products_stage``,
+                                                   ``apply_summary_stage``, ``dequantize_stage``
 ``report.smk``         :mod:`.report`              ``report_stage``, ``disparity_sheet_stage``
 =====================  ==========================  =========================================
 

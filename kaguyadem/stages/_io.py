@@ -60,16 +60,32 @@ def read_compressed_pair(
     table registry to use); refused, naming ``tc1``, when the products are no pair or TC1 is
     uncompressed (``stage`` names who needs it in that message)."""
     from ..compression import jpeg
-    from ..errors import ImageError
     from ..io import pds
     from ..io.pairs import check_pair_labels
 
     jpeg.set_registry_file(table_file)
-    dn1, l1 = pds.read_image(tc1)
+    dn1, l1 = read_compressed_product(tc1, stage)
     dn2, l2 = pds.read_image(tc2)
     check_pair_labels(tc1, tc2, l1, l2)
-    if not l1.compressed:
-        raise ImageError(
-            f"{stage} needs a compressed product (Q_TABLE_ID is N/A): nothing to correct", tc1
-        )
     return dn1, l1, dn2, l2
+
+
+def read_compressed_product(path: str, stage: str) -> tuple[np.ndarray, Any]:
+    """A compressed product's DN and label; refused, naming it, when it is uncompressed or
+    was already dequantized by kaguyadem (its ``KAGUYADEM_PROCESSING`` note)."""
+    from ..errors import ImageError
+    from ..io import pds
+    from ..io.rewrite import NOTE_KEYWORD, is_rewritten
+
+    dn, label = pds.read_image(path)
+    if not label.compressed:
+        raise ImageError(
+            f"{stage} needs a compressed product (Q_TABLE_ID is N/A): nothing to correct", path
+        )
+    if is_rewritten(label):
+        raise ImageError(
+            f"already processed by kaguyadem ({NOTE_KEYWORD}: {label.extra[NOTE_KEYWORD]}); "
+            "give the compressed original",
+            path,
+        )
+    return dn, label

@@ -393,3 +393,61 @@ def stage_dem(wildcards=None):
 
 def stage_apply(wildcards=None):
     return [f for name in apply_specs() for f in job_outputs("apply_pair", name=name)]
+
+
+# --- apply_all: the compressed pairs of a folder (checkpoint pair_products) --------------
+def apply_folder_frame():
+    from kaguyadem.io.pairs import read_pairs
+
+    return read_pairs(checkpoints.pair_products.get().output.pairs)
+
+
+def apply_folder_row(pair):
+    frame = apply_folder_frame()
+    rows = frame[frame["pair_id"] == pair]
+    if rows.empty:
+        raise WorkflowError(f"results/apply_all/pairs.csv: no pair {pair!r}")
+    return rows.iloc[0]
+
+
+def apply_model_dir():
+    """The model folder of apply: the user's apply.model_dir, else this run's model."""
+    if config["apply"]["model_dir"]:
+        return config["apply"]["model_dir"]
+    model = config["apply"]["model"]
+    return f"results/models/{model}" if model in LEARNED else None
+
+
+def apply_folder_products(wildcards):
+    row = apply_folder_row(wildcards.pair)
+    return {"tc1": row["tc1_path"], "tc2": row["tc2_path"]}
+
+
+def apply_folder_inputs(wildcards):
+    """A folder pair's products, the user's weights / prior / model when given; only a
+    learned model of this run (no model_dir) brings in the training."""
+    inputs = apply_folder_products(wildcards)
+    for key in ("weights", "prior"):
+        if config["apply"][key]:
+            inputs[key] = config["apply"][key]
+    if config["apply"]["model_dir"]:
+        inputs["model"] = str(Path(config["apply"]["model_dir"]) / "model.json")
+    elif config["apply"]["model"] in LEARNED:
+        inputs["model"] = model_files(config["apply"]["model"])
+    return inputs
+
+
+def all_apply_folder_infos(wildcards):
+    return [f"results/apply_all/{pair}/info.json" for pair in apply_folder_frame()["pair_id"]]
+
+
+def stage_apply_all(wildcards=None):
+    files = [
+        f for pair in apply_folder_frame()["pair_id"] for f in job_outputs("apply_folder_pair", pair=pair)
+    ]
+    return files + job_outputs("pair_products") + job_outputs("apply_summary")
+
+
+def stage_dequantize_all(wildcards=None):
+    pairs = apply_folder_frame()["pair_id"]
+    return [f for pair in pairs for f in job_outputs("dequantize_pair", pair=pair)]

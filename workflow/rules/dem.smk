@@ -1,4 +1,4 @@
-# Stage 6: full-scene residuals, DEMs, their quality, and `apply` to a user's pair.
+# Stage 6: full-scene residuals, DEMs and their quality.
 
 
 rule infer_scene:
@@ -104,47 +104,3 @@ rule dem_summary:
 rule dem_all:
     input:
         stage_dem,
-
-
-rule apply_pair:
-    input:
-        unpack(apply_inputs),
-    output:
-        disparity="results/apply/{name}/disparity_corrected.tif",
-        dem="results/apply/{name}/dem.tif",
-        hillshade=report(
-            "results/apply/{name}/hillshade.png",
-            caption="../report/apply.rst",
-            category="8. Apply",
-        ),
-        hillshade_tif="results/apply/{name}/hillshade.tif",
-        info="results/apply/{name}/info.json",
-    params:
-        method=config["apply"]["model"],
-        model_dir=(
-            f"results/models/{config['apply']['model']}"
-            if config["apply"]["model"] in LEARNED
-            else None
-        ),
-        force=config["apply"]["force"],
-        estimate_table=config["apply"]["estimate_table"],
-        stereo=STEREO,
-        table_file=config["compression"]["table_file"],
-        infer=infer_options(config["apply"]["model"], scene=True),
-    log:
-        rule_log("apply_pair", "name"),
-    benchmark:
-        rule_benchmark("apply_pair", "name")
-    threads: 2
-    resources:
-        mem_mb=6000,
-        runtime=30,
-    conda:
-        "../../envs/kaguyadem.yaml"
-    script:
-        "../scripts/apply.py"
-
-
-rule apply:
-    input:
-        stage_apply,

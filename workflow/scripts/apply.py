@@ -2,7 +2,7 @@
 hillshade and info."""
 
 from kaguyadem.runner import run
-from kaguyadem.stages.dem import apply_stage as main
+from kaguyadem.stages.apply import apply_stage as main
 
 if "snakemake" in globals():
     sm = globals()["snakemake"]

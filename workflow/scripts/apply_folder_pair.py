@@ -1,0 +1,32 @@
+"""Rule apply_folder_pair: correct one compressed pair of apply.folder; write the corrected
+disparity, sigma, DEM, hillshades, dequantized products and info."""
+
+from kaguyadem.runner import run
+from kaguyadem.stages.apply import apply_stage as main
+
+if "snakemake" in globals():
+    sm = globals()["snakemake"]
+    run(
+        main,
+        sm,
+        tc1=sm.input.tc1,
+        tc2=sm.input.tc2,
+        method=sm.params.method,
+        model_dir=sm.params.model_dir,
+        prior=sm.input.get("prior"),
+        dequant_gain=sm.input.get("weights"),
+        disparity=sm.output.disparity,
+        sigma=sm.output.sigma,
+        dem=sm.output.dem,
+        hillshade=sm.output.hillshade,
+        hillshade_tif=sm.output.hillshade_tif,
+        products_dir=sm.output.products,
+        float32=sm.params.float32,
+        info=sm.output.info,
+        force=sm.params.force,
+        estimate_table=sm.params.estimate_table,
+        stereo={**sm.params.stereo, "threads": sm.threads},
+        table_file=sm.params.table_file,
+        infer_config=sm.params.infer,
+        progress=True,
+    )
