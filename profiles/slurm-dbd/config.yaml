@@ -96,6 +96,18 @@ set-resources:
   apply_pair:        # correct one user-supplied pair end to end (CPU)
     mem_mb: 16000
     runtime: 120
+  pair_products:     # pair a folder of compressed products (reads every image once)
+    mem_mb: 4000
+    runtime: 60
+  apply_folder_pair: # correct one full-frame pair of the folder, with its products (CPU)
+    mem_mb: 16000
+    runtime: 60
+  apply_summary:     # one table over the folder's pairs
+    mem_mb: 1000
+    runtime: 10
+  dequantize_pair:   # the dequantized products of one pair of the folder
+    mem_mb: 8000
+    runtime: 30
   disparity_sheet:   # the report's disparity figure of one pair (all tables)
     mem_mb: 2000
     runtime: 10
