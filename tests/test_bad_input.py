@@ -131,11 +131,13 @@ def test_pair_that_does_not_overlap(products, tmp_path, capsys):
     tc2 = products["b"][1]  # another scene
     out = tmp_path / "m"
     assert cli(["match", str(tc1), str(tc2), "--out", str(out)]) == 1
-    _one_line_error(
-        capsys,
-        f"{tc1}: only ",
-        "% of pixels matched: texture-less or all-shadow scene, or the images do not overlap",
-    )
+    # which check stops it depends on the two scenes' texture: too few matches, or a global
+    # offset beyond the search (both one line naming the TC1 product)
+    err = _one_line_error(capsys, f"{tc1}: ")
+    assert (
+        "% of pixels matched: texture-less or all-shadow scene, or the images do not overlap" in err
+        or "exceeds max_cross_track_px" in err
+    ), err
     assert not (out / "disparity.tif").exists()
 
 
@@ -216,3 +218,26 @@ def test_dem_output_folder_not_writable(products, tmp_path):
         )
     dem = blocker / "dem" / "x.tif"
     assert str(err.value) == f"{dem}: cannot create output folder (Not a directory)"
+
+
+@pytest.mark.parametrize("value", ["N/A", "0"])
+def test_a_label_without_a_valid_moving_direction(products, tmp_path, capsys, value):
+    """The sign of heights is unknown: one line naming the product, nothing written."""
+    t1 = _copy_product(products["a"][0], tmp_path / "in")
+    t2 = _copy_product(products["a"][1], tmp_path / "in")
+    _edit_label(
+        t1,
+        "SATELLITE_MOVING_DIRECTION       = 1",
+        f"SATELLITE_MOVING_DIRECTION       = {value}",
+    )
+    out = tmp_path / "m"
+    assert cli(["match", str(t1), str(t2), "--out", str(out)]) == 1
+    _one_line_error(
+        capsys,
+        f"{t1}: no valid SATELLITE_MOVING_DIRECTION (+1 or -1): the sign of heights is unknown",
+    )
+    assert not out.exists() or not any(out.iterdir())
+    # a pair of two directions is refused too, naming the TC2 product
+    _edit_label(t1, f"SATELLITE_MOVING_DIRECTION       = {value}", "SATELLITE_MOVING_DIRECTION       = -1")
+    assert cli(["match", str(t1), str(t2), "--out", str(out)]) == 1
+    _one_line_error(capsys, f"{t2}: mismatched pair: SATELLITE_MOVING_DIRECTION -1 vs 1")

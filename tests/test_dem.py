@@ -10,7 +10,6 @@ import pandas as pd
 import pytest
 import rasterio
 
-from kaguyadem.constants import gsd_m
 from kaguyadem.dem import height as dem_height
 from kaguyadem.dem import metrics, plots
 from kaguyadem.dem import shade as dem_shade
@@ -18,8 +17,8 @@ from kaguyadem.errors import ImageError, KaguyaDemError
 from kaguyadem.io import geotiff
 from kaguyadem.scene import products
 
-GSD = gsd_m(100.0)  # 9.66 m/px
-TAN2 = 2 * math.tan(math.radians(15.0))
+#: Signed metres of height per px of disparity (~17.6 m: 10 m lines, ~15.9 deg emissions).
+PER_PX = 10.0 / (2 * math.tan(math.radians(15.9)))
 
 
 def _terrain(shape=(96, 128), seed=0):
@@ -36,20 +35,19 @@ def _terrain(shape=(96, 128), seed=0):
 def test_height_disparity_round_trip_and_sign():
     h = _terrain()
     for direction in (1, -1):
-        d = dem_height.disparity_from_height(h, gsd_m=GSD, d0_px=3.25, moving_direction=direction)
-        back = dem_height.height_from_disparity(d, gsd_m=GSD, d0_px=3.25, moving_direction=direction)
+        scale = direction * PER_PX
+        d = dem_height.disparity_from_height(h, height_m_per_px=scale, d0_px=3.25)
+        back = dem_height.height_from_disparity(d, height_m_per_px=scale, d0_px=3.25)
         np.testing.assert_allclose(back, h, atol=1e-3)
         assert back.dtype == np.float32
-    # +1 (TC1 forward): higher ground -> larger disparity; -1 flips it
-    hi_up = dem_height.disparity_from_height(100.0, gsd_m=GSD, d0_px=0.0, moving_direction=1)
-    hi_dn = dem_height.disparity_from_height(100.0, gsd_m=GSD, d0_px=0.0, moving_direction=-1)
-    assert float(hi_up) == pytest.approx(100.0 * TAN2 / GSD, rel=1e-6)
+    # a positive scale (+1: TC1 forward): higher ground -> larger disparity; negative flips it
+    hi_up = dem_height.disparity_from_height(100.0, height_m_per_px=PER_PX, d0_px=0.0)
+    hi_dn = dem_height.disparity_from_height(100.0, height_m_per_px=-PER_PX, d0_px=0.0)
+    assert float(hi_up) == pytest.approx(100.0 / PER_PX, rel=1e-6)
     assert float(hi_dn) == pytest.approx(-float(hi_up), rel=1e-6)
-    # ~18 m of height per pixel of disparity at 100 km
-    one_px = dem_height.height_from_disparity(1.0, gsd_m=GSD, d0_px=0.0)
-    assert 17.5 < float(one_px) < 19.0
-    with pytest.raises(KaguyaDemError):
-        dem_height.height_from_disparity(1.0, gsd_m=GSD, d0_px=0.0, moving_direction=0)
+    for bad in (0.0, float("nan")):
+        with pytest.raises(KaguyaDemError):
+            dem_height.height_from_disparity(1.0, height_m_per_px=bad, d0_px=0.0)
 
 
 def test_synthetic_disparity_of_known_surface():
@@ -57,15 +55,11 @@ def test_synthetic_disparity_of_known_surface():
     y, x = np.mgrid[0:80, 0:100].astype(np.float64)
     surface = 200.0 * np.clip(1 - np.hypot(y - 40, x - 50) / 30.0, 0, None) + 2.0 * x
     d0 = 5.0
-    disparity = (d0 + surface * (2 * math.tan(math.radians(15))) / GSD).astype(np.float32)
+    disparity = (d0 + surface / PER_PX).astype(np.float32)
     disparity[0, 0] = np.nan
-    h = dem_height.height_from_disparity(disparity, gsd_m=GSD, d0_px=d0)
+    h = dem_height.height_from_disparity(disparity, height_m_per_px=PER_PX, d0_px=d0)
     assert np.isnan(h[0, 0])
     np.testing.assert_allclose(h[1:, 1:], surface[1:, 1:], atol=0.01)
-    # asymmetric look angles: the same disparity means a different height
-    h2 = dem_height.height_from_disparity(disparity, gsd_m=GSD, d0_px=d0, look_angle_deg=(15.0, 25.0))
-    ratio = TAN2 / (math.tan(math.radians(15)) + math.tan(math.radians(25)))
-    np.testing.assert_allclose(h2[40, 50], surface[40, 50] * ratio, rtol=1e-5)
 
 
 def test_remove_plane_recovers_coefficients():

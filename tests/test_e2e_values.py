@@ -29,7 +29,7 @@ import pytest
 import yaml
 from conftest import ROOT
 
-from kaguyadem.dem.label import disparity_to_height
+from kaguyadem.dem.geometry import disparity_to_height
 from kaguyadem.io import pds
 from kaguyadem.io.geotiff import read_geotiff
 from kaguyadem.stages.dem import dem_stage

@@ -82,11 +82,17 @@ def test_streaming_sums_equal_one_pass_and_mask_nan():
 
 def test_none_method_has_na_agreement_and_metres():
     r = np.array([0.1, -0.2, 0.3, 0.05])
-    m = _metrics(np.zeros(4), r, method="none", m_per_px=metres_per_px(10.0))
+    from kaguyadem.io.pds import TCLabel
+
+    # a -1 label at 100 km, 1.55 km/s x 6.5 ms: the unsigned label geometry, ~17.7 m per px
+    label = TCLabel("TC1W", "TC1", 8, 8, spacecraft_altitude_km=100.0,
+                    spacecraft_ground_speed_km_s=1.55, corrected_sampling_interval_ms=6.5,
+                    satellite_moving_direction=-1)  # fmt: skip
+    k = metres_per_px(label)
+    assert k == pytest.approx(17.73, abs=0.01)
+    m = _metrics(np.zeros(4), r, method="none", m_per_px=k)
     assert math.isnan(m["r"]) and math.isnan(m["r2"])
     assert m["err_mean_px"] == pytest.approx(r.mean())
-    k = 10.0 / (2 * math.tan(math.radians(15)))
-    assert metres_per_px(10.0) == pytest.approx(k)
     assert m["err_sd_m"] == pytest.approx(r.std() * k)
 
 
@@ -133,7 +139,7 @@ def test_evaluate_tables_rows_and_oracle(toy, tmp_path):
     preds = {"none": None, "lpf": None, "lpf_saved": lpf_dir, "oracle": oracle, "half": half}
     hists: dict = {}
     per_pair, overall = evaluate(
-        preds, toy["index_csv"], toy["tiles_dir"], gsd_m=10.0, histograms=hists, progress=False
+        preds, toy["index_csv"], toy["tiles_dir"], m_per_px=18.0, histograms=hists, progress=False
     )
     for col in ["method", "pair", "dn_band", "table", "n_pixels", "err_mean_px", "err_sd_px",
                 "err_mean_m", "err_sd_m", "r", "r2", "slope", "offset", "err_true_mean_px",
@@ -153,7 +159,7 @@ def test_evaluate_tables_rows_and_oracle(toy, tmp_path):
     h = row(overall, "half")
     assert h.r2 == pytest.approx(0.75, abs=2.4e-5)  # measured 8.0e-6 from 0.75
     assert h.slope == pytest.approx(0.5, abs=1e-12)  # measured: exact
-    assert h.err_sd_m == pytest.approx(h.err_sd_px * metres_per_px(10.0), rel=1e-9)
+    assert h.err_sd_m == pytest.approx(h.err_sd_px * 18.0, rel=1e-9)
     # on-the-fly LPF equals the saved LPF predictions
     a, b = row(overall, "lpf"), row(overall, "lpf_saved")
     assert a.n_pixels == b.n_pixels and a.r == pytest.approx(b.r, abs=1e-12)  # measured: equal

@@ -1,8 +1,9 @@
 """Heights from disparity and the georeferencing of rasters in TC1 geometry.
 
 ``disparity_to_height`` and ``georef`` turn a disparity map into a DEM GeoTIFF: the sign
-(terrain that rises gives heights that rise, for either moving direction), the scale
-(1 px of disparity is ``GSD / (2 tan 15 deg)``, ~18.7 m at the 10 m GSD of TC) and the
+(terrain that rises gives heights that rise, for either moving direction), the scale (1 px
+of disparity is ``v t / (tan e_F + tan e_A)``: the metres per line of the label's ground speed
+and line interval over the stereo base of the two emission angles on the curved Moon) and the
 corners (the written raster's corners are the label's corner latitudes and longitudes).
 """
 
@@ -15,26 +16,36 @@ import numpy as np
 import pytest
 import rasterio
 
-from kaguyadem.dem.label import disparity_to_height, georef
-from kaguyadem.errors import KaguyaDemError
+from kaguyadem.dem.geometry import disparity_to_height, georef, label_geometry
+from kaguyadem.errors import KaguyaDemError, LabelError
 from kaguyadem.io import pds
 from kaguyadem.io.geotiff import read_geotiff
 from kaguyadem.scene import products, synth
 from kaguyadem.stages.dem import dem_stage
 
-#: TC detector IFOV (rad/px) and look angle (deg), written out here on purpose: a changed
-#: constant in the library must fail these tests.
+#: TC detector IFOV (rad/px), look angles (deg) of the SPICE kernels and the Moon's radius
+#: (m), written out here on purpose: a changed constant in the library must fail these tests.
 IFOV_RAD = 9.66e-5
-LOOK_DEG = 15.0
-#: Altitude (km) at which the TC GSD is 10 m (the synthetic default).
-ALT_10M_KM = 10.0 / (IFOV_RAD * 1000.0)
+LOOK_DEG = {"TC1": 14.878, "TC2": 15.088}
+RADIUS_M = 1_737_400.0
+
+
+def _emission(look_deg: float, altitude_km: float) -> float:
+    return math.asin((RADIUS_M + altitude_km * 1e3) / RADIUS_M * math.sin(math.radians(look_deg)))
+
+
+def _per_px_m(altitude_km: float, speed_km_s: float, interval_ms: float) -> float:
+    base = sum(math.tan(_emission(a, altitude_km)) for a in LOOK_DEG.values())
+    return speed_km_s * interval_ms / base
 
 
 def _label(
-    moving_direction: int = 1,
-    altitude_km: float | None = ALT_10M_KM,
+    moving_direction: int | None = 1,
+    altitude_km: float | None = 100.0,
     corners: list[tuple[float, float]] | None = None,
     shape: tuple[int, int] = (40, 30),
+    speed_km_s: float | None = 1.55,
+    interval_ms: float | None = 6.5,
 ) -> pds.TCLabel:
     return pds.TCLabel(
         product_id="TC1W2B0_01_00100N000E0000",
@@ -42,6 +53,8 @@ def _label(
         lines=shape[0],
         line_samples=shape[1],
         spacecraft_altitude_km=altitude_km,
+        spacecraft_ground_speed_km_s=speed_km_s,
+        corrected_sampling_interval_ms=interval_ms,
         satellite_moving_direction=moving_direction,
         corners=list(corners or []),
         path="/data/TC1.lbl",
@@ -61,17 +74,22 @@ def _ramp(shape=(40, 30), d0_px=6.0, px_per_line=0.05) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------- disparity_to_height
-def test_scale_one_pixel_is_18_7_m_at_tc_geometry():
-    per_px_m = 10.0 / (2.0 * math.tan(math.radians(LOOK_DEG)))  # 18.66 m
-    assert abs(per_px_m - 18.7) < 0.05
+def test_scale_is_the_lines_ground_step_over_the_stereo_base():
+    # 100 km, 1.55 km/s x 6.5 ms = 10.075 m per line; emissions 15.75 and 15.97 deg
+    per_px_m = _per_px_m(100.0, 1.55, 6.5)
+    assert per_px_m == pytest.approx(17.73, abs=0.01)
     d = np.full((8, 8), 7.0, np.float32)
     h, info = disparity_to_height(d, _label(), d0_px=6.0)
-    assert info["gsd_m"] == pytest.approx(10.0, abs=1e-5)
+    assert info["m_per_line"] == pytest.approx(10.075, rel=1e-9)
+    assert info["m_per_sample"] == pytest.approx(100e3 * IFOV_RAD * 1.0363, rel=1e-3)  # slant
     assert info["relative"] is False and info["d0_px"] == 6.0
     np.testing.assert_allclose(h, per_px_m, rtol=1e-5)
-    # GSD scales with altitude: 50 km gives half the height per pixel
-    h50, _ = disparity_to_height(d, _label(altitude_km=ALT_10M_KM / 2), d0_px=6.0)
-    np.testing.assert_allclose(h50, per_px_m / 2, rtol=1e-5)
+    # the along-track step is the ground speed x interval, not altitude x IFOV: at 50 km and
+    # 1.6 km/s lines are ~10.4 m (2x the 5 m samples); heights per px stay ~18 m
+    h50, info50 = disparity_to_height(d, _label(altitude_km=50.0, speed_km_s=1.6), d0_px=6.0)
+    assert info50["m_per_line"] == pytest.approx(10.4) and info50["m_per_sample"] < 5.1
+    np.testing.assert_allclose(h50, _per_px_m(50.0, 1.6, 6.5), rtol=1e-5)
+    assert 18.0 < float(h50[0, 0]) < 19.0
 
 
 @pytest.mark.parametrize("moving_direction", [1, -1])
@@ -81,9 +99,21 @@ def test_sign_rising_disparity_is_rising_terrain_for_direction_plus_one(moving_d
     h, info = disparity_to_height(d, _label(moving_direction), d0_px=6.0)
     assert info["moving_direction"] == moving_direction
     step = np.diff(h, axis=0)
-    per_px_m = 10.0 / (2.0 * math.tan(math.radians(LOOK_DEG)))
-    np.testing.assert_allclose(step, moving_direction * 0.05 * per_px_m, rtol=1e-4)
+    np.testing.assert_allclose(step, moving_direction * 0.05 * _per_px_m(100, 1.55, 6.5), 1e-4)
     assert h[0, 0] == pytest.approx(0.0, abs=1e-4)  # d == d0 is the zero-height surface
+    assert label_geometry(_label(moving_direction)).forward == (
+        "TC1" if moving_direction == 1 else "TC2"
+    )
+
+
+@pytest.mark.parametrize("bad", [None, 0])
+def test_a_label_without_a_moving_direction_is_refused_unless_one_is_assumed(bad):
+    d = _ramp()
+    with pytest.raises(LabelError) as err:
+        disparity_to_height(d, _label(bad), d0_px=6.0)
+    assert str(err.value).startswith("/data/TC1.lbl: no valid SATELLITE_MOVING_DIRECTION")
+    h, info = disparity_to_height(d, _label(bad), d0_px=6.0, moving_direction=-1)
+    assert info["moving_direction"] == -1 and float(h[-1, 0]) < 0.0
 
 
 @pytest.mark.parametrize("moving_direction", [1, -1])
@@ -98,7 +128,13 @@ def test_heights_of_the_generators_truth_disparity_are_its_truth_dem(moving_dire
     assert float(np.sqrt(np.nanmean(err**2))) < 8.5e-5
     assert _corr(h, pair.dem_m) > 0.999999
     # the opposite direction's label gives the mirrored DEM (what a sign bug would do)
-    flipped = _label(-moving_direction)
+    lab = pair.tc1_label
+    flipped = _label(
+        -moving_direction,
+        lab.spacecraft_altitude_km,
+        speed_km_s=lab.spacecraft_ground_speed_km_s,
+        interval_ms=lab.corrected_sampling_interval_ms,
+    )
     h_wrong, _ = disparity_to_height(pair.disparity_px, flipped, pair.d0_px)
     assert _corr(h_wrong, pair.dem_m) < -0.999
 
@@ -124,10 +160,13 @@ def test_nan_stays_nan_and_no_valid_pixel_names_the_label():
     assert str(err.value) == "/data/TC1.lbl: disparity map has no valid pixel"
 
 
-def test_missing_altitude_assumes_100_km():
+def test_missing_altitude_assumes_100_km_and_missing_timing_square_pixels():
     h, info = disparity_to_height(np.full((4, 4), 7.0, np.float32), _label(altitude_km=None), 6.0)
-    assert info["gsd_m"] == pytest.approx(100.0 * 1000.0 * IFOV_RAD)
-    np.testing.assert_allclose(h, info["gsd_m"] / (2 * math.tan(math.radians(LOOK_DEG))), 1e-5)
+    assert info["altitude_m"] == 100e3
+    np.testing.assert_allclose(h, _per_px_m(100.0, 1.55, 6.5), 1e-5)
+    no_timing = _label(speed_km_s=None, interval_ms=None)
+    h, info = disparity_to_height(np.full((4, 4), 7.0, np.float32), no_timing, 6.0)
+    assert info["m_per_line"] == info["m_per_sample"] and info["line_interval_s"] is None
 
 
 # ------------------------------------------------------------------------------------ georef

@@ -455,12 +455,14 @@ AUDIT = {
         "corners": [(12.30125, 23.4025), (12.30075, 23.48175), (12.3845, 23.403), (12.384, 23.48225)],
         "centre": (12.342625, 23.442375), "altitude_km": 104.382, "moving": -1,
         "angles": (41.25, 97.41), "exposure": ("MIDDLE", 3.25), "revolution": 1234,
+        "timing": (1.541, 6.499981),
     },
     "archive": {
         "corners": [(-34.51225, 301.118), (-34.513, 301.2125), (-34.58975, 301.11725),
                     (-34.5905, 301.21175)],
         "centre": (-34.551375, 301.164875), "altitude_km": 83.617, "moving": 1,
         "angles": (58.73, 262.519), "exposure": ("LONG", 6.5), "revolution": 5678,
+        "timing": (1.572, 6.5),
     },
 }  # fmt: skip
 
@@ -468,7 +470,8 @@ AUDIT = {
 @pytest.mark.parametrize("dialect", sorted(L2B0))
 def test_l2b0_keywords_the_pipeline_uses(tmp_path, dialect):
     """Each label keyword the pipeline turns into a number, with its unit (docs/pds.md)."""
-    from kaguyadem.constants import TC_ADC_BITS, TC_IFOV_RAD, TC_LOOK_ANGLE_DEG, gsd_m
+    from kaguyadem.constants import TC_ADC_BITS, TC_IFOV_RAD, TC_LOOK_ANGLE_DEG
+    from kaguyadem.dem.geometry import label_geometry
     from kaguyadem.io.geotiff import geotransform_from_corners
 
     path, stored = write_l2b0(tmp_path, dialect, "uncompressed")
@@ -482,9 +485,15 @@ def test_l2b0_keywords_the_pipeline_uses(tmp_path, dialect):
     assert (x0 - lon_ul + 180.0) % 360.0 - 180.0 == pytest.approx(0.0, abs=misfit + 1e-9)
     assert y0 == pytest.approx(lat_ul, abs=misfit + 1e-9)
     assert (label.scene_center_latitude, label.scene_center_longitude) == want["centre"]
-    # SPACECRAFT_ALTITUDE (km) -> GSD (m) = altitude x IFOV; ~10 m per pixel at 100 km
+    # SPACECRAFT_ALTITUDE (km) -> emission angles, metres per sample (IFOV x slant range);
+    # SPACECRAFT_GROUND_SPEED (km/s) x CORRECTED_SAMPLING_INTERVAL (ms) -> metres per line
     assert label.spacecraft_altitude_km == want["altitude_km"]
-    assert gsd_m(label.spacecraft_altitude_km) == pytest.approx(want["altitude_km"] * 0.0966)
+    speed, interval = want["timing"]
+    assert label.spacecraft_ground_speed_km_s == speed
+    assert label.corrected_sampling_interval_ms == interval
+    geom = label_geometry(label)
+    assert geom.m_per_line == pytest.approx(speed * interval)
+    assert geom.m_per_sample == pytest.approx(want["altitude_km"] * 0.0966 * 1.035, rel=5e-3)
     # SATELLITE_MOVING_DIRECTION: "-1" (quoted, JAXA) / +1 (archive) -> the height sign
     assert label.satellite_moving_direction == want["moving"]
     assert (label.incidence_angle, label.solar_azimuth_angle) == want["angles"]  # deg

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from kaguyadem.constants import MOON_RADIUS_M, TC_LOOK_ANGLE_DEG
+from kaguyadem.dem.geometry import label_geometry
 from kaguyadem.errors import KaguyaDemError
 from kaguyadem.io import pds
 from kaguyadem.scene import catalog, labels, products, render, synth, terrain
@@ -81,7 +82,11 @@ def test_truth_disparity_follows_dem_and_look_angles(direction):
     d, h = pair.disparity_px, pair.dem_m
     ok = np.isfinite(d)
     assert ok.mean() > 0.5
-    expected = pair.d0_px + direction * 2.0 * TAN15 / pair.gsd_m * h
+    # the labels' geometry: h = height_m_per_px (d - d0), ~17.6 m per px at 10 m lines
+    geom = label_geometry(pair.tc1_label)
+    assert geom.height_m_per_px == pytest.approx(pair.geometry.height_m_per_px, rel=1e-6)
+    assert direction * geom.height_m_per_px == pytest.approx(17.59, abs=0.01)
+    expected = pair.d0_px + h / geom.height_m_per_px
     np.testing.assert_allclose(d[ok], expected[ok], atol=2e-3)
     # the relief gives a real spread of disparity whose sign follows the direction
     assert np.ptp(h) > 40.0
@@ -302,22 +307,27 @@ def test_labels_product_ids_and_corners():
     assert a.invalid_values == (-20000.0, -21000.0, -22000.0, -23000.0)
     assert (a.lines, a.line_samples) == SHAPE
     ul, ur, ll, lr = (np.array(c) for c in a.corners)
-    height_deg = math.degrees(SHAPE[0] * pair.gsd_m / MOON_RADIUS_M)
+    height_deg = math.degrees(SHAPE[0] * pair.m_per_line / MOON_RADIUS_M)
     assert ul[0] - ll[0] == pytest.approx(height_deg, rel=1e-3)  # north up
     assert ur[0] == pytest.approx(ul[0])
     width_deg = math.degrees(
-        SHAPE[1] * pair.gsd_m / (MOON_RADIUS_M * math.cos(math.radians(ul[0])))
+        SHAPE[1] * pair.m_per_sample / (MOON_RADIUS_M * math.cos(math.radians(ul[0])))
     )
     assert (ur[1] - ul[1]) % 360 == pytest.approx(width_deg, rel=1e-3)  # across 0 E
     assert np.mean([c[0] for c in a.corners]) == pytest.approx(-12.34, abs=1e-6)
     # TC2 footprint: d0 lines further along track (south), overlapping most of TC1
     shift = a.scene_center_latitude - b.scene_center_latitude
-    assert shift == pytest.approx(math.degrees(pair.d0_px * pair.gsd_m / MOON_RADIUS_M), rel=1e-3)
-    assert a.emission_angle == 15.0 and a.incidence_angle == pytest.approx(60.0)
+    assert shift == pytest.approx(
+        math.degrees(pair.d0_px * pair.m_per_line / MOON_RADIUS_M), rel=1e-3
+    )
+    assert a.emission_angle == pytest.approx(15.75, abs=0.01)  # TC1's 14.88 deg at ~100 km
+    assert b.emission_angle == pytest.approx(15.98, abs=0.01)
+    assert a.incidence_angle == pytest.approx(60.0)
     assert a.phase_angle != b.phase_angle
     assert a.illumination_condition in {"MORNING", "EVENING"}  # incidence 60
-    assert a.spacecraft_altitude_km == pytest.approx(10.0 / 9.66e-5 / 1000.0, abs=1e-3)
-    assert pair.gsd_m == pytest.approx(10.0)
+    assert a.spacecraft_altitude_km == pytest.approx(99.846, abs=1e-3)  # 10 m per sample
+    assert pair.m_per_sample == pytest.approx(10.0) and pair.m_per_line == pytest.approx(10.0)
+    assert label_geometry(a).m_per_line == pytest.approx(10.0, rel=1e-6)
     assert re.match(r"\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}\.\d{3}$", a.corrected_start_time)
     assert a.corrected_start_time < "2009-07-01" and a.corrected_start_time > "2007-10-19"
 

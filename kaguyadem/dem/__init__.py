@@ -4,9 +4,11 @@ Modules and their public names:
 
 - :mod:`.height`: the parallax arithmetic (``height_from_disparity``,
   ``disparity_from_height``) and the best-fit plane of a relative DEM (``remove_plane``).
-- :mod:`.label`: what a product's label knows of the geometry: altitude, ground sample
-  distance, the sign of the moving direction, the datum and the georeference
-  (``altitude_km``, ``label_gsd_m``, ``disparity_to_height``, ``georef``).
+- :mod:`.geometry`: a product's stereo geometry from its label: metres per line (ground
+  speed x line interval) and per sample, the emission angles of both views on the curved
+  Moon, the signed metres of height per px of disparity, the georeference
+  (``label_geometry``, ``StereoGeometry``, ``emission_deg``, ``slant_range_m``,
+  ``stereo_height_m_per_px``, ``disparity_to_height``, ``georef``).
 - :mod:`.shade`: slope and hillshade (``slope_deg``, ``hillshade``, ``hillshade_bytes``,
   ``write_hillshade_geotiff``).
 - :mod:`.metrics`: DEM errors against a reference, overall and by DN band

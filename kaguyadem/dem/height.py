@@ -1,79 +1,54 @@
 """Heights from TC stereo disparity and back: the parallax arithmetic and plane removal.
 
-TC1 and TC2 look ``look_angle_deg`` (15 deg) fore and aft. With disparity ``d`` in TC1
-geometry (``left[y, x] ~= right[y - d, x]``) the height above the reference surface is
+With disparity ``d`` in TC1 geometry (``left[y, x] ~= right[y - d, x]``) the height above the
+reference surface is
 
-    h = moving_direction * (d - d0) * GSD / (tan(theta_fore) + tan(theta_aft))
+    h = height_m_per_px * (d - d0)
 
-where ``d0`` is the disparity of the reference surface and ``moving_direction`` is the label's
-``SATELLITE_MOVING_DIRECTION`` (+1: TC1 looks forward, higher ground -> larger ``d``; -1: the
-sign of the height term flips). For real pairs this is a *relative* DEM (absolute heights need
-camera models or LOLA); :func:`remove_plane` takes out the remaining tilt and offset.
+where ``d0`` is the disparity of the reference surface and ``height_m_per_px`` the signed
+metres of height per px of disparity of the pair's geometry
+(:attr:`kaguyadem.dem.geometry.StereoGeometry.height_m_per_px`: along-track metres per line
+over the stereo base, signed by ``SATELLITE_MOVING_DIRECTION``). For real pairs this is a
+*relative* DEM (absolute heights need camera models or LOLA); :func:`remove_plane` takes out
+the remaining tilt and offset.
 
 Image axis 0 = line (y), axis 1 = sample (x). Height arrays are float32, NaN = invalid.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from ..constants import TC_LOOK_ANGLE_DEG
 from ..errors import ImageError, KaguyaDemError
 
-# --------------------------------------------------------------------------- geometry
 
-
-def _stereo_factor(look_angle_deg: float | tuple[float, float]) -> float:
-    if isinstance(look_angle_deg, tuple | list):
-        fore, aft = (float(a) for a in look_angle_deg)
-    else:
-        fore = aft = float(look_angle_deg)
-    factor = math.tan(math.radians(fore)) + math.tan(math.radians(aft))
-    if not factor > 0:
-        raise KaguyaDemError(f"look angles {look_angle_deg} give no stereo parallax")
-    return factor
-
-
-def _check_direction(moving_direction: int) -> int:
-    if moving_direction not in (1, -1):
-        raise KaguyaDemError(f"moving_direction must be +1 or -1, got {moving_direction!r}")
-    return int(moving_direction)
+def _check_scale(height_m_per_px: float) -> float:
+    scale = float(height_m_per_px)
+    if not (np.isfinite(scale) and scale != 0.0):
+        raise KaguyaDemError(f"height_m_per_px must be finite and non-zero, got {scale!r}")
+    return scale
 
 
 def height_from_disparity(
-    disparity_px: np.ndarray | float,
-    *,
-    gsd_m: float,
-    d0_px: np.ndarray | float,
-    moving_direction: int = 1,
-    look_angle_deg: float | tuple[float, float] = TC_LOOK_ANGLE_DEG,
+    disparity_px: np.ndarray | float, *, height_m_per_px: float, d0_px: np.ndarray | float
 ) -> np.ndarray:
-    """Height (m) from TC1-geometry disparity (px): ``dir * (d - d0) * GSD / (tan + tan)``.
+    """Height (m) from TC1-geometry disparity (px): ``height_m_per_px * (d - d0)``.
 
-    ``d0_px`` (scalar or broadcastable array) is the disparity of the zero-height surface;
-    ``look_angle_deg`` is one angle for both telescopes or ``(fore, aft)``. NaN stays NaN.
+    ``d0_px`` (scalar or broadcastable array) is the disparity of the zero-height surface.
+    NaN stays NaN.
     """
-    sign = _check_direction(moving_direction)
+    scale = _check_scale(height_m_per_px)
     d = np.asarray(disparity_px, dtype=np.float64)
-    h = sign * (d - np.asarray(d0_px, dtype=np.float64)) * float(gsd_m)
-    return (h / _stereo_factor(look_angle_deg)).astype(np.float32)
+    return (scale * (d - np.asarray(d0_px, dtype=np.float64))).astype(np.float32)
 
 
 def disparity_from_height(
-    height_m: np.ndarray | float,
-    *,
-    gsd_m: float,
-    d0_px: np.ndarray | float,
-    moving_direction: int = 1,
-    look_angle_deg: float | tuple[float, float] = TC_LOOK_ANGLE_DEG,
+    height_m: np.ndarray | float, *, height_m_per_px: float, d0_px: np.ndarray | float
 ) -> np.ndarray:
-    """Inverse of :func:`height_from_disparity`: ``d0 + dir * h * (tan + tan) / GSD`` (px)."""
-    sign = _check_direction(moving_direction)
+    """Inverse of :func:`height_from_disparity`: ``d0 + h / height_m_per_px`` (px)."""
+    scale = _check_scale(height_m_per_px)
     h = np.asarray(height_m, dtype=np.float64)
-    d = np.asarray(d0_px, dtype=np.float64) + sign * h * _stereo_factor(look_angle_deg) / gsd_m
-    return d.astype(np.float32)
+    return (np.asarray(d0_px, dtype=np.float64) + h / scale).astype(np.float32)
 
 
 def remove_plane(height_m: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float]]:
@@ -109,5 +84,3 @@ def remove_plane(height_m: np.ndarray) -> tuple[np.ndarray, tuple[float, float, 
     out = (z - (a * x[None, :] + b * y[:, None] + c0)).astype(np.float32)
     c = c0 - a * (z.shape[1] - 1) / 2.0 - b * (z.shape[0] - 1) / 2.0
     return out, (float(a), float(b), float(c))
-
-

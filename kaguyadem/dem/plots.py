@@ -28,7 +28,7 @@ def _grid(n: int, rows: int) -> tuple[Any, Any]:
 def plot_hillshades(
     path: str | os.PathLike,
     dems: dict[str, np.ndarray],
-    spacing_m: float,
+    spacing_m: float | tuple[float, float],
     *,
     titles: dict[str, str] | None = None,
     suptitle: str | None = None,

@@ -74,19 +74,21 @@ def slope_deg(
 
 def hillshade(
     height_m: np.ndarray,
-    spacing_m: float,
+    spacing_m: float | tuple[float, float],
     azimuth_deg: float = 315.0,
     altitude_deg: float = 45.0,
 ) -> np.ndarray:
     """Lambertian hillshade in ``[0, 1]`` (float32, NaN where the height is NaN).
 
-    Image up (decreasing line index) is taken as north, azimuth is clockwise from north
+    ``spacing_m``: one grid spacing, or ``(m_per_line, m_per_sample)`` for non-square TC
+    pixels (:mod:`kaguyadem.dem.geometry`). Image up (decreasing line index) is taken as north, azimuth is clockwise from north
     (315 = light from the upper left), altitude above the horizon.
     """
     z = np.asarray(height_m, dtype=np.float64)
     if z.ndim != 2 or min(z.shape) < 2:
         raise ImageError(f"hillshade needs a 2-D array of at least 2x2, got shape {z.shape}")
-    dz_dline, dz_dsample = np.gradient(z, float(spacing_m))
+    spacing = np.broadcast_to(np.asarray(spacing_m, dtype=np.float64), (2,))
+    dz_dline, dz_dsample = np.gradient(z, float(spacing[0]), float(spacing[1]))
     dz_de, dz_dn = dz_dsample, -dz_dline
     az, alt = math.radians(azimuth_deg), math.radians(altitude_deg)
     light = (math.sin(az) * math.cos(alt), math.cos(az) * math.cos(alt), math.sin(alt))
@@ -109,7 +111,7 @@ def hillshade_bytes(shade: np.ndarray) -> np.ndarray:
 def write_hillshade_geotiff(
     path: str | os.PathLike,
     dems: dict[str, np.ndarray],
-    spacing_m: float,
+    spacing_m: float | tuple[float, float],
     *,
     transform: Any | None = None,
     gcps: Sequence[Any] | None = None,
@@ -141,5 +143,3 @@ def write_hillshade_geotiff(
         descriptions=list(dems),
         dtype="uint8",
     )
-
-

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ..constants import TC_LOOK_ANGLE_DEG, dn_band
+from ..constants import dn_band
 from ..errors import KaguyaDemError
 from ..io import atomic
 from ..learn.models import predict_residual_px
@@ -78,9 +78,12 @@ def _non_learned(method: str, arrays: Mapping[str, np.ndarray], k: int) -> np.nd
     return predict_residual_px(method, arrays["disp_c"][k], **extra)
 
 
-def metres_per_px(gsd_m: float) -> float:
-    """Height (m) per px of along-track disparity: ``GSD / (2 tan 15 deg)``."""
-    return float(gsd_m) / (2.0 * math.tan(math.radians(TC_LOOK_ANGLE_DEG)))
+def metres_per_px(label: Any) -> float:
+    """Metres of height per px of disparity of a pair (its TC1 label), unsigned:
+    ``|height_m_per_px|`` of :func:`kaguyadem.dem.geometry.label_geometry`."""
+    from ..dem.geometry import label_geometry
+
+    return abs(label_geometry(label).height_m_per_px)
 
 
 def pixel_sums(
@@ -179,14 +182,16 @@ def metrics_from_sums(s: Mapping[str, float], method: str = "") -> dict[str, flo
     return out
 
 
-def _gsd_lookup(gsd_m: float | Mapping[str, float] | Callable | None) -> Callable[[str], float]:
-    if gsd_m is None:
+def _scale_lookup(
+    m_per_px: float | Mapping[str, float] | Callable | None,
+) -> Callable[[str], float]:
+    if m_per_px is None:
         return lambda pair: float("nan")
-    if callable(gsd_m):
-        return lambda pair: float(gsd_m(pair))
-    if isinstance(gsd_m, Mapping):
-        return lambda pair: float(gsd_m.get(pair, float("nan")))
-    return lambda pair: float(gsd_m)
+    if callable(m_per_px):
+        return lambda pair: float(m_per_px(pair))
+    if isinstance(m_per_px, Mapping):
+        return lambda pair: float(m_per_px.get(pair, float("nan")))
+    return lambda pair: float(m_per_px)
 
 
 def _add(acc: dict[tuple, dict[str, float]], key: tuple, s: Mapping[str, float]) -> None:
@@ -199,7 +204,7 @@ def evaluate(
     predictions: Mapping[str, str | os.PathLike | None],
     index_csv: str | os.PathLike | pd.DataFrame,
     tiles_dir: str | os.PathLike,
-    gsd_m: float | Mapping[str, float] | Callable[[str], float] | None = None,
+    m_per_px: float | Mapping[str, float] | Callable[[str], float] | None = None,
     *,
     split: str = "test",
     histograms: dict | None = None,
@@ -215,8 +220,9 @@ def evaluate(
     predictions : method -> folder written by :func:`kaguyadem.learn.infer.predict_tiles`; for
         ``"none"``/``"lpf"`` the value may be None (computed on the fly from ``disp_c``).
     index_csv, tiles_dir : the tile index and the folder its shard paths are relative to.
-    gsd_m : ground sample distance (m/px): one number, a pair -> GSD mapping or a callable;
-        None leaves the metre columns NaN.
+    m_per_px : metres of height per px of disparity (:func:`metres_per_px` of a pair's TC1
+        label): one number, a pair -> value mapping or a callable; None leaves the metre
+        columns NaN.
     histograms : if a dict is given it is filled with ``method -> (H, edges)``: a
         ``hist_bins``^2 histogram of (actual r, predicted r_hat) over ``+-hist_range_px``
         (None: 4 x the median tile ``residual_sd`` of the index, else 1 px).
@@ -246,7 +252,7 @@ def evaluate(
             f"no tiles in split {split!r}",
             None if isinstance(index_csv, pd.DataFrame) else index_csv,
         )
-    gsd_of = _gsd_lookup(gsd_m)
+    scale_of = _scale_lookup(m_per_px)
     cache = ShardCache(tiles_dir, 1)
     acc: dict[tuple, dict[str, float]] = {}
     if hist_range_px is None:  # 4 x the typical tile residual SD of the split
@@ -296,7 +302,7 @@ def evaluate(
             if not np.isfinite(mean_dn):
                 mean_dn = float(np.nanmean(np.where(valid, arrays["tc1"][k], np.nan)))
             band = dn_band(float(mean_dn))
-            m_px = metres_per_px(gsd_of(str(row.pair))) if gsd_m is not None else float("nan")
+            m_px = scale_of(str(row.pair))
             for m in methods:
                 if m in pred_maps:
                     j = pred_maps[m].get(str(row.tile_id))

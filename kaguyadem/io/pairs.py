@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..errors import KaguyaDemError, PairError
+from ..errors import KaguyaDemError, LabelError, PairError
 from .pds import TCLabel, read_label
 
 log = logging.getLogger(__name__)
@@ -386,8 +386,20 @@ def read_pairs(path: str | os.PathLike) -> pd.DataFrame:
 def check_pair_labels(
     tc1: str | os.PathLike, tc2: str | os.PathLike, l1: TCLabel, l2: TCLabel
 ) -> None:
-    """A TC1 and a TC2 product of the same width and the same ``Q_TABLE_ID``, or a
-    :class:`~kaguyadem.errors.PairError` naming the TC2 product."""
+    """A TC1 and a TC2 product of the same width, the same ``Q_TABLE_ID`` and the same valid
+    ``SATELLITE_MOVING_DIRECTION``, or a :class:`~kaguyadem.errors.PairError` naming the TC2
+    product (a :class:`~kaguyadem.errors.LabelError` naming a product without a direction:
+    the sign of its heights is unknown, ``docs/pds.md``)."""
+    for path, label in ((tc1, l1), (tc2, l2)):
+        if label.satellite_moving_direction not in (1, -1):
+            msg = "no valid SATELLITE_MOVING_DIRECTION (+1 or -1): the sign of heights is unknown"
+            raise LabelError(msg, path)
+    if l1.satellite_moving_direction != l2.satellite_moving_direction:
+        raise PairError(
+            f"mismatched pair: SATELLITE_MOVING_DIRECTION {l1.satellite_moving_direction} vs "
+            f"{l2.satellite_moving_direction} in {tc1}",
+            tc2,
+        )
     if l1.instrument_id != "TC1" or l2.instrument_id != "TC2":
         raise PairError(
             f"expected a TC1 and a TC2 product, got {l1.instrument_id} and {l2.instrument_id}", tc2

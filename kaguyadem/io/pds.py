@@ -51,7 +51,8 @@ _CORNER_KEYS = ("UPPER_LEFT", "UPPER_RIGHT", "LOWER_LEFT", "LOWER_RIGHT")
 _FLOAT_FIELDS = {k.lower(): k for k in (
     "DATA_COMPRESSION_PERCENT_MEAN SCENE_CENTER_LATITUDE SCENE_CENTER_LONGITUDE INCIDENCE_ANGLE "
     "EMISSION_ANGLE PHASE_ANGLE SOLAR_AZIMUTH_ANGLE SCENE_AVERAGE_DN SCENE_STDEV_DN").split()
-} | {"spacecraft_altitude_km": "SPACECRAFT_ALTITUDE"}  # fmt: skip
+} | {"spacecraft_altitude_km": "SPACECRAFT_ALTITUDE", "spacecraft_ground_speed_km_s":
+     "SPACECRAFT_GROUND_SPEED", "corrected_sampling_interval_ms": "CORRECTED_SAMPLING_INTERVAL"}  # fmt: skip
 _INT_FIELDS = {k.lower(): k for k in (
     "REVOLUTION_NUMBER FIRST_PIXEL_NUMBER SCENE_MINIMUM_DN SCENE_MAXIMUM_DN").split()}  # fmt: skip
 _STR_FIELDS = {k.lower(): k for k in "SWATH_MODE_ID Q_TABLE_ID HUFFMAN_TABLE_ID "
@@ -76,8 +77,10 @@ class TCLabel:
     Angles are in degrees, altitude in km, ``corners`` are ``(lat, lon)`` in degrees in the
     order upper-left, upper-right, lower-left, lower-right (image line 0 is "upper").
     ``q_table_id`` is ``None`` for uncompressed products (``Q_TABLE_ID = N/A``).
-    ``satellite_moving_direction`` is the label's +1 / -1, taken as +1 = TC1 looks forward
-    (unconfirmed: ``docs/pds.md``). ``scaling_factor`` / ``offset`` turn stored DN into
+    ``satellite_moving_direction`` is the label's +1 / -1 (+1: TC1 looks forward, -1: TC2
+    does; ``docs/pds.md``), None when missing or neither. ``spacecraft_ground_speed_km_s``
+    (km/s) and ``corrected_sampling_interval_ms`` (ms) give the metres per line
+    (:mod:`kaguyadem.dem.geometry`). ``scaling_factor`` / ``offset`` turn stored DN into
     radiance (:func:`to_radiance`); ``scene_*_dn`` describe the stored DN. Other keywords go to
     ``extra`` (values without units), their units to ``units`` and, for those not at the top
     level, the name of their OBJECT to ``objects``.
@@ -107,13 +110,15 @@ class TCLabel:
     phase_angle: float | None = None
     solar_azimuth_angle: float | None = None
     spacecraft_altitude_km: float | None = None
+    spacecraft_ground_speed_km_s: float | None = None
+    corrected_sampling_interval_ms: float | None = None
     illumination_condition: str | None = None
     corrected_start_time: str | None = None
     scene_average_dn: float | None = None
     scene_stdev_dn: float | None = None
     scene_minimum_dn: int | None = None
     scene_maximum_dn: int | None = None
-    satellite_moving_direction: int = 1
+    satellite_moving_direction: int | None = 1
     path: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     units: dict[str, str] = field(default_factory=dict)
@@ -254,9 +259,7 @@ def _as_str(value: Any) -> str | None:
 
 
 def _label_from_flat(flat: dict[str, Any], where: dict[str, str], path: Path) -> TCLabel:
-    def get(key: str) -> Any:
-        return flat.get(key)
-
+    get = flat.get
     for key in ("LINES", "LINE_SAMPLES"):
         if key not in flat:
             raise LabelError(f"label has no {key}", path)
@@ -313,7 +316,7 @@ def _label_from_flat(flat: dict[str, Any], where: dict[str, str], path: Path) ->
         **{f: _as_float(get(k), k, path) for f, k in _FLOAT_FIELDS.items()},
         **{f: _as_int(get(k), k, path) for f, k in _INT_FIELDS.items()},
         **{f: _as_str(get(k)) for f, k in _STR_FIELDS.items()},
-        satellite_moving_direction=1 if moving is None or moving >= 0 else -1,
+        satellite_moving_direction=moving if moving in (1, -1) else None,
         path=str(path),
         extra=extra,
         units=units,
@@ -377,15 +380,10 @@ def _locate(path: str | os.PathLike) -> _Located:
         image_path = _resolve_image_file(path, str(pointer[0]))
         start = int(_plain(pointer[1])) if len(pointer) > 1 else 1
     elif isinstance(pointer, str):
-        image_path = _resolve_image_file(path, pointer)
-        start = 1
+        image_path, start = _resolve_image_file(path, pointer), 1
     else:  # integer offset into this file
-        image_path = path
-        start = int(pointer)
-    if units_bytes or record_bytes is None:
-        offset = start - 1
-    else:
-        offset = (start - 1) * record_bytes
+        image_path, start = path, int(pointer)
+    offset = start - 1 if units_bytes or record_bytes is None else (start - 1) * record_bytes
     return _Located(label=label, image_path=image_path, byte_offset=offset)
 
 
@@ -503,6 +501,8 @@ def format_label(label: TCLabel, image_name: str) -> str:
         f'{"^IMAGE":<32} = ("{image_name}", 1 <BYTES>)',
         *(line(k, getattr(label, k.lower())) for k in _PLAIN_TOP),
         line("SPACECRAFT_ALTITUDE", label.spacecraft_altitude_km, "km"),
+        line("SPACECRAFT_GROUND_SPEED", label.spacecraft_ground_speed_km_s, "km/s"),
+        line("CORRECTED_SAMPLING_INTERVAL", label.corrected_sampling_interval_ms, "ms"),
     ]
     for corner, (lat, lon) in zip(_CORNER_KEYS, label.corners, strict=False):
         out.append(line(f"{corner}_LATITUDE", lat, "deg"))
@@ -554,11 +554,10 @@ def write_product(
     values ``dn`` came from) holds there. SCALING_FACTOR and OFFSET are written as ``label``
     has them (they only relate DN to radiance: :func:`to_radiance`). SCENE_AVERAGE/STDEV/
     MINIMUM/MAXIMUM_DN (and SCENE_MODE_DN, INVALID_PIXELS, FILE_NAME where ``extra`` has them)
-    describe the
-    written image; a label value equal to its new value at the decimals it was printed with is
-    kept, so writing what :func:`read_image` returned (with ``codes``) reproduces the stored
-    values and the label. Both files
-    are written atomically; GDAL's PDS driver reads them. Returns the label as written.
+    describe the written image; a label value equal to its new value at the decimals it was
+    printed with is kept, so writing what :func:`read_image` returned (with ``codes``)
+    reproduces the stored values and the label. Both files are written atomically; GDAL's
+    PDS driver reads them. Returns the label as written.
     """
     path_lbl = Path(path_lbl)
     dn = np.asarray(dn, dtype=np.float64)

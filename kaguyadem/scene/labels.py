@@ -1,9 +1,11 @@
 """PDS3-like labels of synthetic TC products: ids, footprints, times, geometry keywords.
 
 Real-style L2B0 product ids (``TC1W2B0_01_<rev><N|S><lat*10>E<lon*10>``), footprint
-corners on a spherical Moon (lines run south along the meridian, samples east), start
-times from a nominal 100 km circular orbit (period 7078 s from 2007-10-19) and the TC2
-acquisition delay of the stereo pair, and the :class:`~kaguyadem.io.pds.TCLabel` of each view.
+corners on a spherical Moon (lines run south along the meridian ``m_per_line`` apart,
+samples east ``m_per_sample`` apart), start times from a nominal 100 km circular orbit
+(period 7078 s from 2007-10-19) and the TC2 acquisition delay of the stereo pair, and the
+:class:`~kaguyadem.io.pds.TCLabel` of each view with the scene's geometry (altitude, ground
+speed, line interval, emission angle: :class:`~kaguyadem.dem.geometry.StereoGeometry`).
 """
 
 from __future__ import annotations
@@ -15,12 +17,12 @@ from typing import Any
 
 import numpy as np
 
-from ..constants import MOON_RADIUS_M, TC_FULL_SWATH_SAMPLES, TC_LOOK_ANGLE_DEG
+from ..constants import MOON_RADIUS_M, TC_FULL_SWATH_SAMPLES
+from ..dem.geometry import LOOK_DEG, StereoGeometry
 from ..io.pds import DEFAULT_INVALID_VALUES, TCLabel
 
 _EPOCH = _dt.datetime(2007, 10, 19, 0, 0, 0)  # start of the ~100 km circular orbit
 _ORBIT_PERIOD_S = 7078.0
-_GM_MOON = 4.9028e12
 
 #: SCALING_FACTOR of real TC Level-2B0 products (DN to radiance, W/m^2/um/sr).
 L2B0_SCALING_FACTOR = 0.013
@@ -35,7 +37,11 @@ def product_id(sensor: str, revolution: int, latitude: float, longitude: float) 
 
 
 def footprint_corners(
-    center_lat: float, center_lon: float, shape: tuple[int, int], gsd_m: float
+    center_lat: float,
+    center_lon: float,
+    shape: tuple[int, int],
+    m_per_line: float,
+    m_per_sample: float,
 ) -> list[tuple[float, float]]:
     """(lat, lon) of the pixel corners (0,0), (0,W), (H,0), (H,W) = UL, UR, LL, LR (deg).
 
@@ -44,8 +50,9 @@ def footprint_corners(
     h, w = shape
     out = []
     for row, col in ((0.0, 0.0), (0.0, w), (h, 0.0), (h, w)):
-        lat = center_lat - math.degrees((row - h / 2.0) * gsd_m / MOON_RADIUS_M)
-        dlon = math.degrees((col - w / 2.0) * gsd_m / (MOON_RADIUS_M * math.cos(math.radians(lat))))
+        lat = center_lat - math.degrees((row - h / 2.0) * m_per_line / MOON_RADIUS_M)
+        across = (col - w / 2.0) * m_per_sample
+        dlon = math.degrees(across / (MOON_RADIUS_M * math.cos(math.radians(lat))))
         out.append((round(lat, 6), round((center_lon + dlon) % 360.0, 6)))
     return out
 
@@ -67,7 +74,7 @@ def pair_labels(
     p: Mapping[str, Any],
     images: Mapping[str, np.ndarray],
     phases_deg: Mapping[str, float],
-    gsd_m: float,
+    geometry: StereoGeometry,
     d0_total_px: float,
     offset_samples: float,
 ) -> dict[str, TCLabel]:
@@ -76,23 +83,22 @@ def pair_labels(
     ``p`` holds the scene parameters (latitude, longitude, revolution, altitude_km,
     incidence_deg, sun_azimuth_deg, moving_direction); TC2's footprint centre is
     ``d0_total_px`` lines south and ``offset_samples`` samples east of TC1's, and it is
-    acquired later by the ground travel time of that distance plus the stereo base.
+    acquired later by the ground travel time of that distance plus the stereo base (the
+    ground arcs between each view's footprint and the sub-spacecraft point).
     """
     n_lines, n_samples = images["TC1"].shape
     shape = (n_lines, n_samples)
     md = int(p["moving_direction"])
-    tan_look = math.tan(math.radians(TC_LOOK_ANGLE_DEG))
+    m_line, m_sample = geometry.m_per_line, geometry.m_per_sample
     lat_c, lon_c = p["latitude"], p["longitude"]
-    lat2 = lat_c - math.degrees(d0_total_px * gsd_m / MOON_RADIUS_M)
+    lat2 = lat_c - math.degrees(d0_total_px * m_line / MOON_RADIUS_M)
     lon2 = (
         lon_c
-        + math.degrees(offset_samples * gsd_m / (MOON_RADIUS_M * math.cos(math.radians(lat2))))
+        + math.degrees(offset_samples * m_sample / (MOON_RADIUS_M * math.cos(math.radians(lat2))))
     ) % 360
-    alt_m = p["altitude_km"] * 1000.0
-    v_ground = (
-        math.sqrt(_GM_MOON / (MOON_RADIUS_M + alt_m)) * MOON_RADIUS_M / (MOON_RADIUS_M + alt_m)
-    )
-    dt2 = (d0_total_px * gsd_m + md * 2.0 * alt_m * tan_look) / v_ground
+    emission = geometry.emission_deg
+    base_m = MOON_RADIUS_M * sum(math.radians(emission[c] - LOOK_DEG[c]) for c in LOOK_DEG)
+    dt2 = (d0_total_px * m_line + md * base_m) / geometry.ground_speed_m_s
     first_pixel = 1 + max(0, (TC_FULL_SWATH_SAMPLES - n_samples) // 2)
     labels = {}
     for name, lat, lon, extra_s in (("TC1", lat_c, lon_c, 0.0), ("TC2", lat2, lon2, dt2)):
@@ -114,14 +120,16 @@ def pair_labels(
             huffman_table_id=None,
             compression_type="N/A",
             data_compression_percent_mean=100.0,
-            corners=footprint_corners(lat, lon, shape, gsd_m),
+            corners=footprint_corners(lat, lon, shape, m_line, m_sample),
             scene_center_latitude=round(lat, 6),
             scene_center_longitude=round(lon, 6),
             incidence_angle=round(p["incidence_deg"], 4),
-            emission_angle=float(TC_LOOK_ANGLE_DEG),
+            emission_angle=round(emission[name], 4),
             phase_angle=round(phases_deg[name], 4),
             solar_azimuth_angle=round(p["sun_azimuth_deg"], 4),
-            spacecraft_altitude_km=round(p["altitude_km"], 4),
+            spacecraft_altitude_km=round(p["altitude_km"], 6),
+            spacecraft_ground_speed_km_s=round(geometry.ground_speed_m_s / 1000.0, 6),
+            corrected_sampling_interval_ms=round(geometry.line_interval_s * 1000.0, 6),
             illumination_condition=_illumination_condition(
                 p["incidence_deg"], p["sun_azimuth_deg"]
             ),

@@ -38,11 +38,14 @@ def plot_pair(pair: SyntheticPair, max_px: int = 900) -> Any:
         im = ax.imshow(img[sl], cmap="gray", vmin=lo, vmax=hi, interpolation="nearest", **ext)
         ax.set_title(f"{title}\nmean {np.nanmean(img):.0f} DN", fontsize=9)
         fig.colorbar(im, ax=ax, shrink=0.8, label="DN")
-    shade = hillshade(pair.dem_m, pair.gsd_m)
+    shade = hillshade(pair.dem_m, (pair.m_per_line, pair.m_per_sample))
     axes[1, 0].imshow(shade[sl], cmap="gray", vmin=0, vmax=1, **ext)
     im = axes[1, 0].imshow(pair.dem_m[sl], cmap="terrain", alpha=0.45, **ext)
     fig.colorbar(im, ax=axes[1, 0], shrink=0.8, label="height (m)")
-    axes[1, 0].set_title(f"truth DEM ({p.get('scene_type')}), GSD {pair.gsd_m:.2f} m", fontsize=9)
+    axes[1, 0].set_title(
+        f"truth DEM ({p.get('scene_type')}), {pair.m_per_line:.2f} x {pair.m_per_sample:.2f} m",
+        fontsize=9,
+    )
     im = axes[1, 1].imshow(pair.disparity_px[sl], cmap="viridis", **ext)
     fig.colorbar(im, ax=axes[1, 1], shrink=0.8, label="disparity (px)")
     axes[1, 1].set_title(
@@ -91,7 +94,12 @@ def write_pair(pair: SyntheticPair, out_dir: str | os.PathLike) -> dict[str, Pat
         pds.write_product(lbl, img, label)
         paths[f"{key}_lbl"] = lbl
         paths[f"{key}_img"] = lbl.with_suffix(".img")
-    tags = {"PAIR_ID": pair.pair_id, "GSD_M": pair.gsd_m, "D0_PX": pair.d0_px}
+    tags = {
+        "PAIR_ID": pair.pair_id,
+        "M_PER_LINE": pair.m_per_line,
+        "M_PER_SAMPLE": pair.m_per_sample,
+        "D0_PX": pair.d0_px,
+    }
     paths["truth_dem"] = out / f"{pair.pair_id}_truth_dem_m.tif"
     _write_raster(paths["truth_dem"], pair.dem_m, pair.tc1_label, {**tags, "UNIT": "m"})
     paths["truth_disparity"] = out / f"{pair.pair_id}_truth_disparity_px.tif"
@@ -107,7 +115,9 @@ def write_pair(pair: SyntheticPair, out_dir: str | os.PathLike) -> dict[str, Pat
         "tc1_product_id": pair.tc1_label.product_id,
         "tc2_product_id": pair.tc2_label.product_id,
         "files": {k: v.name for k, v in paths.items() if k != "scene_json"},
-        "gsd_m": pair.gsd_m,
+        "m_per_line": pair.m_per_line,
+        "m_per_sample": pair.m_per_sample,
+        "height_m_per_px": pair.geometry.height_m_per_px,
         "d0_px": pair.d0_px,
         "offset_lines": pair.offset_lines,
         "offset_samples": pair.offset_samples,

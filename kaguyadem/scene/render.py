@@ -18,8 +18,12 @@ The scene is ONE band-limited continuous radiance field per view, sampled by bot
   0.19`` for ``sigma = 0.5`` px, the order of a push-broom imager's design MTF (an assumed
   value; no TC MTF measurement is cited here);
 * **geometry**: the view looking toward ``look_sign * (+line)`` at camera position ``c``
-  sees the first surface point of its ray, ``X + look_sign * k * h(X) = c`` (``k = tan15 /
-  GSD``), found per fine column after a running maximum (occlusion: the first hit wins);
+  sees the first surface point of its ray, ``X + look_sign * k * h(X) = c`` (``k = tan e /
+  m_per_line``, ``e`` the view's emission angle, :mod:`kaguyadem.dem.geometry`), found per
+  fine column after a running maximum (occlusion: the first hit wins). The ground grid is
+  square in metres (``m_per_sample / oversample``); a line spans ``line_aspect`` times more
+  ground than a sample (``m_per_line = line_aspect * m_per_sample``: non-square pixels of a
+  low orbit), so it covers ``oversample * line_aspect`` fine rows;
 * **footprint integration**: every image pixel is the mean of ``oversample x oversample``
   samples of the blurred field at the centres of its sub-cells, along track (camera
   positions, mapped to the ground through the relief) and across track (ground columns).
@@ -74,9 +78,10 @@ def sun_vector(incidence_deg: float, sun_azimuth_deg: float) -> np.ndarray:
     return np.array([-math.sin(i) * math.cos(az), math.sin(i) * math.sin(az), math.cos(i)])
 
 
-def view_vector(look_sign: int, look_angle_deg: float = TC_LOOK_ANGLE_DEG) -> np.ndarray:
-    """Unit vector from the ground toward a camera looking toward ``look_sign * (+line)``."""
-    e = math.radians(look_angle_deg)
+def view_vector(look_sign: int, emission_deg: float = TC_LOOK_ANGLE_DEG) -> np.ndarray:
+    """Unit vector from the ground toward a camera looking toward ``look_sign * (+line)``,
+    at ``emission_deg`` from the local vertical."""
+    e = math.radians(emission_deg)
     return np.array([-look_sign * math.sin(e), 0.0, math.cos(e)])
 
 
@@ -286,6 +291,8 @@ def render_view(
     n_samples: int,
     psf_sigma_px: float = PSF_SIGMA_PX,
     strip_samples: int = 128,
+    line_aspect: int = 1,
+    emission_deg: float = TC_LOOK_ANGLE_DEG,
 ) -> np.ndarray:
     """Noise-free radiance (float32, (n_lines, n_samples)) of one push-broom view.
 
@@ -294,16 +301,19 @@ def render_view(
     s``, so image pixel ``p`` covers fine cells ``s p .. s p + s - 1``. Image line ``y`` is
     the camera position ``y + start_line`` (image rows of the ground grid), image column
     ``x`` the ground column ``x + col0_px`` (may be fractional: a cross-track offset).
-    ``k_px_per_m`` is in image lines per metre of height (``tan15 / GSD``). Each pixel is
-    the mean of its ``s x s`` sub-cell samples of the reflectance blurred by a Gaussian of
-    ``psf_sigma_px`` image px (see the module docstring).
+    ``k_px_per_m`` is in image lines per metre of height (``tan e / m_per_line``). A line
+    spans ``sy = s * line_aspect`` fine rows (``line_aspect`` = metres per line / metres per
+    sample). Each pixel is the mean of its ``sy x s`` sub-cell samples of the reflectance
+    blurred by a Gaussian of ``psf_sigma_px`` samples (see the module docstring); the
+    photometry sees the view at ``emission_deg``.
     """
     s = int(oversample)
+    sy = s * int(line_aspect)
     ny, nx = height_m.shape
     sigma_f = float(psf_sigma_px) * s
     halo = int(math.ceil(4.0 * sigma_f)) + 2
-    view = view_vector(look_sign)
-    queries = s * float(start_line) + np.arange(n_lines * s, dtype=np.float64)
+    view = view_vector(look_sign, emission_deg)
+    queries = sy * float(start_line) + np.arange(n_lines * sy, dtype=np.float64)
     out = np.empty((n_lines, n_samples), np.float32)
     for x0 in range(0, n_samples, strip_samples):
         x1 = min(n_samples, x0 + strip_samples)
@@ -321,9 +331,9 @@ def render_view(
         local = fine_cols - lo
         h_cols = resample_columns(h, local)
         r_cols = resample_columns(refl, local)
-        rows = ground_rows_seen(h_cols, k_px_per_m * s, look_sign, queries)
+        rows = ground_rows_seen(h_cols, k_px_per_m * sy, look_sign, queries)
         val = sample_rows(r_cols, rows, np.arange(r_cols.shape[1]))
-        out[:, x0:x1] = np.maximum(val, 0.0).reshape(n_lines, s, nb, s).mean(axis=(1, 3))
+        out[:, x0:x1] = np.maximum(val, 0.0).reshape(n_lines, sy, nb, s).mean(axis=(1, 3))
     return out
 
 
@@ -337,18 +347,19 @@ def truth_rows(
     n_lines: int,
     col0_px: float,
     n_samples: int,
+    line_aspect: int = 1,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Ground seen at the pixel centres of a view: fine rows and heights.
 
     Same frame as :func:`render_view`. Returns ``(rows_f, height_m)`` (float64, float32;
     (n_lines, n_samples)) with ``rows_f`` the fractional fine row (ground image row
-    ``(rows_f - (s - 1) / 2) / s``) of the first surface hit at the centre of each pixel,
-    and the centre-column height profiles ``(Ny_f, n_samples)`` used.
+    ``(rows_f - (sy - 1) / 2) / sy``, ``sy = s * line_aspect``) of the first surface hit at
+    the centre of each pixel, and the centre-column height profiles ``(Ny_f, n_samples)``.
     """
     s = int(oversample)
-    centre = (s - 1) / 2.0
-    cols = s * (col0_px + np.arange(n_samples, dtype=np.float64)) + centre
+    sy = s * int(line_aspect)
+    cols = s * (col0_px + np.arange(n_samples, dtype=np.float64)) + (s - 1) / 2.0
     h_c = resample_columns(height_m, cols)
-    queries = s * float(start_line) + centre + np.arange(n_lines, dtype=np.float64) * s
-    rows = ground_rows_seen(h_c, k_px_per_m * s, look_sign, queries)
+    queries = sy * float(start_line) + (sy - 1) / 2.0 + np.arange(n_lines, dtype=np.float64) * sy
+    rows = ground_rows_seen(h_c, k_px_per_m * sy, look_sign, queries)
     return rows, h_c

@@ -13,17 +13,22 @@ measured. :func:`make_pair` runs six named steps:
    and bright halos of fresh craters;
 3. **illumination**: the sun vector and cast shadows on the fine grid;
 4. **views** (:mod:`kaguyadem.scene.render`): two push-broom views along the line direction (TC1
-   and TC2 looking 15 deg fore/aft, which one looks forward set by ``moving_direction`` =
-   the labels' SATELLITE_MOVING_DIRECTION), Lunar-Lambert reflectance per view, a
+   and TC2 looking fore/aft at the emission angles of :mod:`kaguyadem.dem.geometry` at the
+   scene's altitude, which one looks forward set by ``moving_direction`` = the labels'
+   SATELLITE_MOVING_DIRECTION), Lunar-Lambert reflectance per view, a
    Gaussian MTF on the fine grid and the box integration of each pixel's footprint in both
    axes, so that both views sample one band-limited continuous scene;
 5. **sensor** (:mod:`kaguyadem.scene.sensor`): exposure to a target mean DN, shot and read
    noise, 10-bit A/D, DN = counts * :data:`DN_PER_COUNT` (``noise=False``: none of these);
 6. **labels** (:mod:`kaguyadem.scene.labels`) and the truth in TC1 geometry.
 
-The truth disparity is in TC1 geometry, ``left[y, x] ~= right[y - d, x - offset_samples]``
-(left = TC1), ``d = d0_px + moving_direction * 2 tan15 / GSD * h`` with ``d0_px`` including
-any ``offset_lines``, evaluated at the centre of each TC1 pixel; NaN where the TC2 line
+The geometry is the labels' (:func:`kaguyadem.dem.geometry.label_geometry`): altitude, the
+ground speed of a circular orbit and a line interval that makes ``m_per_line = line_aspect *
+m_per_sample`` (1: square pixels; 2: the non-square pixels of a ~50 km orbit). The truth
+disparity is in TC1 geometry, ``left[y, x] ~= right[y - d, x - offset_samples]`` (left =
+TC1), ``d = d0_px + h / height_m_per_px`` (the same rays: each view sees height ``h``
+displaced by ``h tan e / m_per_line`` lines) with ``d0_px`` including any ``offset_lines``,
+evaluated at the centre of each TC1 pixel; NaN where the TC2 line
 falls outside the image or the point is hidden from TC2. The truth DEM (m) is the height of
 the ground seen at each TC1 pixel centre.
 
@@ -41,7 +46,13 @@ from typing import Any
 
 import numpy as np
 
-from ..constants import TC_LOOK_ANGLE_DEG, gsd_m
+from ..constants import TC_IFOV_RAD
+from ..dem.geometry import (
+    LOOK_DEG,
+    StereoGeometry,
+    altitude_for_slant_range_m,
+    circular_ground_speed_m_s,
+)
 from ..errors import KaguyaDemError
 from ..io.pds import TCLabel
 from . import albedo as _albedo
@@ -61,8 +72,11 @@ from .render import (
 )
 from .sensor import DN_PER_COUNT, GAIN_E_PER_COUNT, READ_NOISE_E, expose, sensor_dn
 
-#: Default spacecraft altitude (km): the one that makes the nadir GSD exactly 10 m.
-DEFAULT_ALTITUDE_KM: float = 10.0 / 9.66e-5 / 1000.0
+#: Default spacecraft altitude (km, ~100 km): the one that makes TC1's metres per sample 10 m.
+DEFAULT_ALTITUDE_KM: float = altitude_for_slant_range_m(10.0 / TC_IFOV_RAD, LOOK_DEG["TC1"]) / 1e3
+#: Altitude (km) and line aspect of the catalog's low-orbit scenes (the ~50 km orbit of 2009:
+#: ~5 m per sample, ~10 m per line).
+LOW_ORBIT: dict[str, float] = {"altitude_km": 50.0, "line_aspect": 2}
 #: Default constant disparity offset (px).
 DEFAULT_D0_PX: float = 97.0
 #: Images above this many pixels get a 2x (not 3x) fine grid by default (memory, time).
@@ -97,7 +111,7 @@ _TYPE_DEFAULTS: dict[str, dict[str, float | None]] = {
 _PARAM_KEYS: tuple[str, ...] = tuple(
     """scene_type incidence_deg sun_azimuth_deg target_mean_dn relief_m hurst corner_m crater_density
     crater_d_min_px crater_d_max_px albedo_variation albedo_texture fresh_brightening d0_px moving_direction offset_lines
-    offset_samples latitude longitude revolution altitude_km oversample psf_sigma_px noise""".split()
+    offset_samples latitude longitude revolution altitude_km line_aspect oversample psf_sigma_px noise""".split()
 )
 
 
@@ -109,7 +123,9 @@ class SyntheticPair:
     does not see the point) follows ``left[y, x] ~= right[y - d, x - offset_samples]``;
     ``dem_m`` (float32) is the height (m) of the ground seen by TC1 pixel ``(y, x)``.
     ``d0_px`` is the disparity of zero height (the ``d0_px`` parameter plus
-    ``offset_lines``), so ``d = d0_px + moving_direction * 2 tan15 / gsd_m * dem_m``.
+    ``offset_lines``), so ``d = d0_px + dem_m / geometry.height_m_per_px``; ``geometry`` is
+    the labels' (:class:`~kaguyadem.dem.geometry.StereoGeometry`), ``m_per_line`` and
+    ``m_per_sample`` its ground spacings.
     ``params`` holds every scene parameter (given or drawn) and derived quantities (JSON
     friendly, deterministic); ``timings_s`` the wall time of each generation stage.
     """
@@ -120,7 +136,9 @@ class SyntheticPair:
     dem_m: np.ndarray
     tc1_label: TCLabel
     tc2_label: TCLabel
-    gsd_m: float
+    geometry: StereoGeometry
+    m_per_line: float
+    m_per_sample: float
     d0_px: float
     offset_lines: float = 0.0
     offset_samples: float = 0.0
@@ -173,6 +191,7 @@ def _resolve_params(seed: int, shape: tuple[int, int], scene: Mapping[str, Any])
     p["longitude"] = float(scene.get("longitude", draws["longitude"])) % 360.0
     p["revolution"] = int(scene.get("revolution", draws["revolution"]))
     p["altitude_km"] = float(scene.get("altitude_km", DEFAULT_ALTITUDE_KM))
+    p["line_aspect"] = scene.get("line_aspect", 1)
     default_s = SUPERSAMPLE if shape[0] * shape[1] <= LARGE_IMAGE_PX else 2
     p["oversample"] = scene.get("oversample", default_s)
     p["psf_sigma_px"] = float(scene.get("psf_sigma_px", PSF_SIGMA_PX))
@@ -187,6 +206,11 @@ def _resolve_params(seed: int, shape: tuple[int, int], scene: Mapping[str, Any])
         raise KaguyaDemError(f"latitude must be inside (-90, 90), got {p['latitude']}")
     if not 0 <= p["revolution"] <= 99999:
         raise KaguyaDemError(f"revolution must have at most 5 digits, got {p['revolution']}")
+    if isinstance(p["line_aspect"], bool) or p["line_aspect"] not in (1, 2, 3):
+        raise KaguyaDemError(f"line_aspect must be 1, 2 or 3, got {p['line_aspect']!r}")
+    if not 20.0 <= p["altitude_km"] <= 300.0:
+        raise KaguyaDemError(f"altitude_km must be in [20, 300], got {p['altitude_km']}")
+    p["line_aspect"] = int(p["line_aspect"])
     if isinstance(p["oversample"], bool) or p["oversample"] not in (1, 2, 3, 4):
         raise KaguyaDemError(f"oversample must be 1, 2, 3 or 4, got {p['oversample']!r}")
     if not isinstance(p["noise"], bool):
@@ -207,9 +231,11 @@ class _Layout:
 
     n_lines: int
     n_samples: int
-    s: int  # fine samples per image pixel and axis
-    gsd: float
-    k: float  # image lines per metre of height, per view
+    s: int  # fine samples per image sample (across); s * aspect fine rows per line
+    aspect: int  # metres per line / metres per sample
+    gsd: float  # metres per sample
+    k1: float  # image lines per metre of height, TC1 (tan e1 / m_per_line)
+    k2: float
     sign1: int  # look sign of TC1 (+1 = toward +line = forward)
     sign2: int
     d0_total: float
@@ -226,8 +252,16 @@ class _Layout:
         return self.n_samples + 2 * self.mx
 
     @property
+    def sy(self) -> int:
+        return self.s * self.aspect
+
+    @property
+    def k(self) -> float:
+        return max(self.k1, self.k2)
+
+    @property
     def fine_shape(self) -> tuple[int, int]:
-        return (self.ny * self.s, self.nx * self.s)
+        return (self.ny * self.sy, self.nx * self.s)
 
     @property
     def fine_gsd(self) -> float:
@@ -242,13 +276,29 @@ class _Layout:
         return self.start1 + self.d0_total
 
 
+def scene_geometry(p: Mapping[str, Any]) -> StereoGeometry:
+    """The geometry of a scene's labels: altitude, a circular orbit's ground speed and the
+    line interval that makes ``m_per_line = line_aspect * m_per_sample``."""
+    alt_m = p["altitude_km"] * 1000.0
+    speed = circular_ground_speed_m_s(alt_m)
+    square = StereoGeometry(alt_m, speed, None, int(p["moving_direction"]))
+    interval = p["line_aspect"] * square.m_per_sample / speed
+    return StereoGeometry(
+        alt_m, round(speed, 3), round(interval, 9), int(p["moving_direction"]), "TC1"
+    )
+
+
 def _make_layout(p: Mapping[str, Any], shape: tuple[int, int]) -> _Layout:
     """The layout of a scene, its margin sized from the expected relief."""
     n_lines, n_samples = shape
-    gsd = gsd_m(p["altitude_km"])
-    k = math.tan(math.radians(TC_LOOK_ANGLE_DEG)) / gsd
+    geom = scene_geometry(p)
+    gsd, m_line = geom.m_per_sample, geom.m_per_line
+    emission = geom.emission_deg
+    k1 = math.tan(math.radians(emission["TC1"])) / m_line
+    k2 = math.tan(math.radians(emission["TC2"])) / m_line
+    k = max(k1, k2)
     d0_total = p["d0_px"] + p["offset_lines"]
-    scene_m = max(n_lines + abs(d0_total), n_samples) * gsd
+    scene_m = max((n_lines + abs(d0_total)) * m_line, n_samples * gsd)
     baseline = terrain.LOLA_BASELINE_M
     est_h = 3.0 * p["relief_m"] * (min(scene_m, p["corner_m"]) / baseline) ** p["hurst"]
     est_h += 0.3 * p["crater_d_max_px"] * gsd
@@ -257,8 +307,10 @@ def _make_layout(p: Mapping[str, Any], shape: tuple[int, int]) -> _Layout:
         n_lines=n_lines,
         n_samples=n_samples,
         s=p["oversample"],
+        aspect=p["line_aspect"],
         gsd=gsd,
-        k=k,
+        k1=k1,
+        k2=k2,
         sign1=p["moving_direction"],
         sign2=-p["moving_direction"],
         d0_total=d0_total,
@@ -336,11 +388,12 @@ def _views_step(
     lit: np.ndarray,
 ) -> dict[str, dict[str, Any]]:
     """Noise-free radiance (image grid) and phase angle of TC1 and TC2 (:func:`render_view`)."""
-    views = {}
-    for name, look, start, col0 in (
-        ("TC1", lay.sign1, lay.start1, float(lay.mx)),
-        ("TC2", lay.sign2, lay.start2, lay.mx + lay.dx),
+    views, emissions = {}, scene_geometry(p).emission_deg
+    for name, look, k, start, col0 in (
+        ("TC1", lay.sign1, lay.k1, lay.start1, float(lay.mx)),
+        ("TC2", lay.sign2, lay.k2, lay.start2, lay.mx + lay.dx),
     ):
+        emission = emissions[name]
         radiance = render_view(
             height,
             albedo_f,
@@ -350,14 +403,17 @@ def _views_step(
             sun=sun,
             incidence_deg=p["incidence_deg"],
             look_sign=look,
-            k_px_per_m=lay.k,
+            k_px_per_m=k,
             start_line=start,
             n_lines=lay.n_lines,
             col0_px=col0,
             n_samples=lay.n_samples,
             psf_sigma_px=p["psf_sigma_px"],
+            line_aspect=lay.aspect,
+            emission_deg=emission,
         )
-        views[name] = {"radiance": radiance, "phase": phase_angle_deg(sun, view_vector(look))}
+        phase = phase_angle_deg(sun, view_vector(look, emission))
+        views[name] = {"radiance": radiance, "phase": phase}
     return views
 
 
@@ -379,20 +435,21 @@ def _truth_step(lay: _Layout, height: np.ndarray) -> tuple[np.ndarray, np.ndarra
         height,
         oversample=lay.s,
         look_sign=lay.sign1,
-        k_px_per_m=lay.k,
+        k_px_per_m=lay.k1,
         start_line=lay.start1,
         n_lines=lay.n_lines,
         col0_px=float(lay.mx),
         n_samples=lay.n_samples,
+        line_aspect=lay.aspect,
     )
     cols = np.arange(lay.n_samples)
     dem = sample_rows(h_c, rows1, cols)
-    ground = (rows1 - (lay.s - 1) / 2.0) / lay.s  # ground row in image px
-    # camera line of TC2 for the ground point seen by TC1: X + sign2 k h(X) - start2
-    y2 = ground + lay.sign2 * lay.k * dem.astype(np.float64) - lay.start2
+    ground = (rows1 - (lay.sy - 1) / 2.0) / lay.sy  # ground row in image lines
+    # camera line of TC2 for the ground point seen by TC1: X + sign2 k2 h(X) - start2
+    y2 = ground + lay.sign2 * lay.k2 * dem.astype(np.float64) - lay.start2
     y1 = np.arange(lay.n_lines, dtype=np.float64)[:, None]
     disparity = (y1 - y2).astype(np.float32)
-    hidden2 = hidden_from(h_c, lay.k * lay.s, lay.sign2, rows1, cols)
+    hidden2 = hidden_from(h_c, lay.k2 * lay.sy, lay.sign2, rows1, cols)
     valid = ~hidden2 & (y2 >= 0.0) & (y2 <= lay.n_lines - 1)
     disparity[~valid] = np.nan
     return disparity, dem.astype(np.float32), valid
@@ -429,8 +486,10 @@ def make_pair(seed: int, shape: tuple[int, int] = (512, 512), **scene: Any) -> S
     (fresh-crater halos), ``d0_px`` (97.0), ``moving_direction`` (+1: TC1 looks forward),
     ``offset_lines`` and ``offset_samples`` (whole-scene TC2 offsets of an unrectified
     pair, 0), ``latitude``, ``longitude`` (scene centre, deg), ``revolution``,
-    ``altitude_km`` (103.52: GSD 10 m), ``oversample`` (fine ground samples per pixel and
-    axis: 3, or 2 above 4 Mpx), ``psf_sigma_px`` (0.5: the Gaussian MTF, see
+    ``altitude_km`` (:data:`DEFAULT_ALTITUDE_KM`, ~99.9 km: 10 m per sample; 20-300),
+    ``line_aspect`` (1, 2 or 3: metres per line over metres per sample, 1 = square pixels;
+    :data:`LOW_ORBIT` is the catalog's ~50 km scene), ``oversample`` (fine ground samples per
+    sample and axis: 3, or 2 above 4 Mpx), ``psf_sigma_px`` (0.5: the Gaussian MTF, see
     :mod:`kaguyadem.scene.render`) and ``noise`` (True; False: no shot/read noise and no A/D
     rounding, see :func:`kaguyadem.scene.sensor.sensor_dn`).
     """
@@ -440,8 +499,7 @@ def make_pair(seed: int, shape: tuple[int, int] = (512, 512), **scene: Any) -> S
         raise KaguyaDemError(f"synthetic scenes need at least 16 x 16 pixels, got {shape}")
     p = _resolve_params(seed, shape, scene)
     lay = _make_layout(p, shape)
-    gsd, d0_total = lay.gsd, lay.d0_total
-    tan_look = math.tan(math.radians(TC_LOOK_ANGLE_DEG))
+    geom, d0_total = scene_geometry(p), lay.d0_total
     seeds = np.random.SeedSequence([int(seed), 2]).spawn(5)  # fractal, craters, albedo, noise
     timings, stage, bar = _timer(seed, n_lines * n_samples >= 1_000_000)
 
@@ -463,7 +521,7 @@ def make_pair(seed: int, shape: tuple[int, int] = (512, 512), **scene: Any) -> S
         p,
         {"TC1": tc1, "TC2": tc2},
         {name: v["phase"] for name, v in views.items()},
-        gsd,
+        geom,
         d0_total,
         lay.dx,
     )
@@ -476,9 +534,11 @@ def make_pair(seed: int, shape: tuple[int, int] = (512, 512), **scene: Any) -> S
         {
             "seed": int(seed),
             "shape": list(shape),
-            "gsd_m": gsd,
+            "m_per_line": geom.m_per_line,
+            "m_per_sample": geom.m_per_sample,
+            "height_m_per_px": geom.height_m_per_px,
+            "emission_deg": geom.emission_deg,
             "d0_total_px": d0_total,
-            "stereo_px_per_m": 2.0 * tan_look / gsd,
             "dem_grid_shape": [lay.ny, lay.nx],
             "fine_grid_shape": list(lay.fine_shape),
             "n_craters": len(craters),
@@ -504,7 +564,9 @@ def make_pair(seed: int, shape: tuple[int, int] = (512, 512), **scene: Any) -> S
         dem_m=dem,
         tc1_label=labels["TC1"],
         tc2_label=labels["TC2"],
-        gsd_m=gsd,
+        geometry=geom,
+        m_per_line=geom.m_per_line,
+        m_per_sample=geom.m_per_sample,
         d0_px=d0_total,
         offset_lines=p["offset_lines"],
         offset_samples=lay.dx,

@@ -61,7 +61,7 @@ def infer_scene_stage(
     ``disp_dq``) and for learned models with aux planes; ``dequant_gain`` calibrates ``disp_dq``
     (with ``disp_dq_mean`` and ``disp_dq_cross``) as the tile stage does."""
     from ..compression import jpeg
-    from ..dem.label import georef
+    from ..dem.geometry import georef
     from ..io.geotiff import write_geotiff
     from ..learn.infer import predict_scene_residual
 
@@ -119,7 +119,7 @@ def dem_stage(
     match) the uncorrected ``d_c`` is kept, as :func:`apply_stage` does and as the evaluation
     scores it: a method without an answer leaves the pixel as it was instead of a hole.
     """
-    from ..dem.label import disparity_to_height, georef
+    from ..dem.geometry import disparity_to_height, georef
     from ..io import pds
     from ..io.geotiff import write_geotiff
 
@@ -143,7 +143,7 @@ def dem_stage(
             "units": "m",
             "source_disparity": disparity,
             "residual": residual or "",
-            **{k: v for k, v in info.items() if k != "plane_removed"},
+            **{k: v for k, v in info.items() if k not in ("plane_removed", "emission_deg")},
         },
     )
     return info
@@ -167,13 +167,15 @@ def dem_compare_stage(
     (``hillshade_tif``: the hillshades as a georeferenced GeoTIFF, one band per DEM)."""
     import pandas as pd
 
-    from ..dem.label import label_gsd_m
+    from ..dem.geometry import label_geometry
     from ..dem.metrics import dem_metrics_by_band, error_maps
     from ..dem.plots import plot_error_maps, plot_hillshades
     from ..io import pds
 
     dn, label = pds.read_image(tc1)
-    spacing = label_gsd_m(label)
+    geom = label_geometry(label)
+    # slopes on one spacing (square-pixel metrics: m_per_sample); hillshades on both
+    spacing, grid_m = geom.m_per_sample, (geom.m_per_line, geom.m_per_sample)
     ref = read_raster(reference)
     dems = {
         "compressed": read_raster(compressed),
@@ -198,12 +200,12 @@ def dem_compare_stage(
     panels = {**dems, "uncompressed (reference)": ref}
     if truth_dem:
         panels["truth"] = refs["truth"]
-    plot_hillshades(hillshade, panels, spacing, suptitle=f"{pair} — {table}: hillshades")
+    plot_hillshades(hillshade, panels, grid_m, suptitle=f"{pair} — {table}: hillshades")
     if hillshade_tif:
-        from ..dem.label import georef
+        from ..dem.geometry import georef
         from ..dem.shade import write_hillshade_geotiff
 
-        write_hillshade_geotiff(hillshade_tif, panels, spacing, **georef(label, ref.shape))
+        write_hillshade_geotiff(hillshade_tif, panels, grid_m, **georef(label, ref.shape))
     err_h, err_s = error_maps(dems, ref, spacing, baseline_m=30.0)
     plot_error_maps(
         errors,
@@ -317,7 +319,7 @@ def apply_stage(
     import logging
 
     from ..compression import jpeg
-    from ..dem.label import disparity_to_height, georef
+    from ..dem.geometry import disparity_to_height, georef
     from ..dem.plots import plot_hillshades
     from ..io import pds
     from ..io.geotiff import write_geotiff
@@ -405,14 +407,14 @@ def apply_stage(
     plot_hillshades(
         hillshade,
         {"compressed": height_c, "corrected": height},
-        hinfo["gsd_m"],
+        hinfo["spacing_m"],
         suptitle=f"{l1.product_id} ({table}) corrected with {method}",
     )
     if hillshade_tif:
         from ..dem.shade import write_hillshade_geotiff
 
         write_hillshade_geotiff(
-            hillshade_tif, {"compressed": height_c, "corrected": height}, hinfo["gsd_m"], **ref
+            hillshade_tif, {"compressed": height_c, "corrected": height}, hinfo["spacing_m"], **ref
         )
     summary = {
         "tc1": str(tc1),

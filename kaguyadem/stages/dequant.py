@@ -102,7 +102,7 @@ def dequant_stage(
     :func:`dequant_gain_stage`; without ``enabled``, the conditional-mean disparity again).
     """
     from ..compression import jpeg
-    from ..dem.label import georef
+    from ..dem.geometry import georef
     from ..dequant.prior import read_prior
     from ..dequant.rematch import dequant_disparity
     from ..errors import ImageError

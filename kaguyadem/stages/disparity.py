@@ -25,7 +25,7 @@ def disparity_stage(
     """Match a TC1/TC2 pair; write disparity, quality (ZNCC) and ``sigma`` (the predicted
     1-sigma precision, px) GeoTIFFs, info JSON (with the rejected pixels by reason) and a
     preview."""
-    from ..dem.label import georef
+    from ..dem.geometry import georef
     from ..io import pds
     from ..io.geotiff import write_geotiff
     from ..io.pairs import check_pair_labels

@@ -118,19 +118,19 @@ def infer_stage(
     )
 
 
-def _gsd_by_pair(pairs_csv: str) -> dict[str, float]:
-    """Ground sample distance (m) of each pair's TC1 product (100 km altitude when unknown)."""
-    from ..constants import gsd_m
-    from ..dem.label import label_gsd_m
+def _m_per_px_by_pair(pairs_csv: str) -> dict[str, float]:
+    """Metres of height per px of disparity of each pair (its TC1 label's geometry); NaN
+    (no metre columns) for a pair whose label has no usable geometry."""
+    from ..evaluate.residuals import metres_per_px
     from ..io import pds
     from ..io.pairs import read_pairs
 
     out = {}
     for _, row in read_pairs(pairs_csv).iterrows():
         try:
-            out[row["pair_id"]] = label_gsd_m(pds.read_label(row["tc1_path"]))
+            out[row["pair_id"]] = metres_per_px(pds.read_label(row["tc1_path"]))
         except KaguyaDemError:
-            out[row["pair_id"]] = gsd_m(100.0)
+            out[row["pair_id"]] = float("nan")
     return out
 
 
@@ -162,11 +162,11 @@ def evaluate_stage(
     hists: dict = {}
     tiles = evaluation_tiles(read_index(index), max_tiles)
     per_pair_df, overall_df = ev.evaluate(
-        folders, tiles, tiles_dir, _gsd_by_pair(pairs), histograms=hists
+        folders, tiles, tiles_dir, _m_per_px_by_pair(pairs), histograms=hists
     )
     if overall_clean:
         _, clean_df = ev.evaluate(
-            folders, tiles, tiles_dir, _gsd_by_pair(pairs), progress=False, clean=True
+            folders, tiles, tiles_dir, _m_per_px_by_pair(pairs), progress=False, clean=True
         )
         atomic.write_csv(overall_clean, clean_df)
     atomic.write_csv(per_pair, per_pair_df)
