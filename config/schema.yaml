@@ -36,6 +36,11 @@ properties:
         default: [384, 384]
       seed: {type: integer, default: 2025}
       scene: {type: object, default: {}}
+      # catalog indices of the low-orbit scenes (~50 km: 5 m samples, 10 m lines)
+      low_orbit_scenes:
+        type: array
+        items: {type: integer, minimum: 0}
+        default: []
     default: {}
   pairs:
     type: object

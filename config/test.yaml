@@ -7,6 +7,7 @@ synthetic:
   shape: [160, 160]
   seed: 7
   scene: {d0_px: 6.3}
+  low_orbit_scenes: [1]   # scene 1 from ~50 km: 5 m samples, 10 m lines (non-square pixels)
 pairs:
   max_pairs: 3
 compression:

@@ -12,8 +12,10 @@ Two levels:
 Every bound is at most 3x the value measured (for ``r``: 3x the measured ``1 - r``). The
 values in :data:`MEASURED` are what :func:`test_stage_chain_dem_matches_truth` computes on
 the scenes of ``config/test.yaml`` (seed 7, 3 scenes of 160 x 160 px, ``d0_px`` 6.3), with
-the consistent renderer and the slope-following matcher (re-measured on 2026-12-15); the
-end-to-end run draws the same scenes with the catalog's own moving directions. If the
+the consistent renderer, the label geometry of :mod:`kaguyadem.dem.geometry` and the
+slope-following matcher (re-measured on 2026-12-23); the
+end-to-end run draws the same scenes with the catalog's own moving directions (scene 1 from
+the low orbit of ``low_orbit_scenes``: non-square pixels). If the
 synthetic catalog or the matcher changes, these tests fail naming the scene and printing the
 values it has now: check them and update :data:`MEASURED`.
 """
@@ -29,7 +31,7 @@ import pytest
 import yaml
 from conftest import ROOT
 
-from kaguyadem.dem.geometry import disparity_to_height
+from kaguyadem.dem.geometry import disparity_to_height, label_geometry
 from kaguyadem.io import pds
 from kaguyadem.io.geotiff import read_geotiff
 from kaguyadem.stages.dem import dem_stage
@@ -38,44 +40,53 @@ from kaguyadem.stages.synth import synthesize_stage
 
 TEST_CFG = yaml.safe_load((ROOT / "config" / "test.yaml").read_text())
 
-#: (pair_id, moving_direction) -> (r, RMSE m, valid fraction) of the DEM from the
-#: uncompressed pair against the truth DEM, measured on 2026-12-15 (see the module docstring).
-MEASURED: dict[tuple[str, int], tuple[float, float, float]] = {
+#: (pair_id, moving_direction) -> (r, RMSE m, valid fraction, slope) of the DEM from the
+#: uncompressed pair against the truth DEM, measured on 2026-12-23 (see the module docstring).
+#: ``slope``: the least-squares slope of DEM on truth, the height scale (noise dilutes it).
+MEASURED: dict[tuple[str, int], tuple[float, float, float, float]] = {
     # scene 0, dark mare 203 DN
-    ("01863S287E1173", 1): (0.80482, 2.3231, 0.781),
-    ("01863S287E1173", -1): (0.80587, 2.3115, 0.780),
-    # scene 1, bright highland 1925 DN
-    ("02979S125E1273", 1): (0.99353, 4.2171, 0.771),
-    ("02979S125E1273", -1): (0.99366, 4.2583, 0.783),
+    ("01863S287E1173", 1): (0.83552, 2.1622, 0.849, 0.7772),
+    ("01863S287E1173", -1): (0.83815, 2.1800, 0.849, 0.8034),
+    # scene 1, bright highland 1925 DN, from the ~50 km orbit (low_orbit_scenes: 5.0 m
+    # samples, 10.0 m lines); with the along-track scale put back to altitude x IFOV (4.8 m
+    # per line) its heights halve and the slope bound fails
+    ("02979S125E1273", 1): (0.99778, 2.2639, 0.854, 0.9903),
+    ("02979S125E1273", -1): (0.99752, 2.4115, 0.840, 0.9862),
     # scene 2, dark highland 273 DN
-    ("07183N575E1721", 1): (0.98927, 4.2217, 0.766),
-    ("07183N575E1721", -1): (0.99077, 3.9134, 0.789),
+    ("07183N575E1721", 1): (0.99562, 2.5432, 0.829, 0.9779),
+    ("07183N575E1721", -1): (0.99585, 2.5009, 0.855, 0.9748),
 }
 
 
-def _agreement(height_m: np.ndarray, truth_m: np.ndarray) -> tuple[float, float, float]:
-    """(Pearson r, RMSE m, fraction of pixels valid in both) of a DEM against the truth."""
+def _agreement(height_m: np.ndarray, truth_m: np.ndarray) -> tuple[float, float, float, float]:
+    """(Pearson r, RMSE m, fraction of pixels valid in both, slope of DEM on truth)."""
     ok = np.isfinite(height_m) & np.isfinite(truth_m)
     if ok.sum() < 10:
-        return float("nan"), float("nan"), float(ok.mean())
+        return float("nan"), float("nan"), float(ok.mean()), float("nan")
     h, t = height_m[ok].astype(np.float64), truth_m[ok].astype(np.float64)
-    return float(np.corrcoef(h, t)[0, 1]), float(np.sqrt(np.mean((h - t) ** 2))), float(ok.mean())
+    r = float(np.corrcoef(h, t)[0, 1])
+    slope = float(np.polyfit(t, h, 1)[0])
+    return r, float(np.sqrt(np.mean((h - t) ** 2))), float(ok.mean()), slope
 
 
-def _assert_like_measured(key: tuple[str, int], got: tuple[float, float, float]) -> None:
-    assert key in MEASURED, f"scene {key} was never measured: got r, RMSE, valid = {got}"
-    r0, rmse0, valid0 = MEASURED[key]
-    r, rmse, valid = got
-    msg = f"{key}: r {r:.5f} RMSE {rmse:.4f} m valid {valid:.3f}; measured {MEASURED[key]}"
+def _assert_like_measured(key: tuple[str, int], got: tuple[float, ...]) -> None:
+    assert key in MEASURED, f"scene {key} was never measured: got r, RMSE, valid, slope = {got}"
+    r0, rmse0, valid0, slope0 = MEASURED[key]
+    r, rmse, valid, slope = got
+    msg = (
+        f"{key}: r {r:.5f} RMSE {rmse:.4f} m valid {valid:.3f} slope {slope:.4f}; "
+        f"measured {MEASURED[key]}"
+    )
     assert r > 1.0 - 3.0 * (1.0 - r0), msg  # a flipped height sign gives r ~ -r0
     assert rmse < 3.0 * rmse0, msg
     assert valid > valid0 / 3.0, msg
+    # the height scale: within 3x the measured shortfall of 1 (and never above 1 + that)
+    assert abs(slope - 1.0) < 3.0 * abs(1.0 - slope0) + 0.01, msg
 
 
 # ------------------------------------------------------------------ stage chain, both directions
-@pytest.mark.parametrize("moving_direction", [1, -1])
-@pytest.mark.parametrize("index", [0, 1, 2])
-def test_stage_chain_dem_matches_truth(tmp_path, index, moving_direction):
+def _stage_chain(tmp_path: Path, index: int, moving_direction: int, low_orbit_scenes):
+    """synthesize -> disparity -> dem of scene ``index``: (DEM, truth DEM, scene.json, TC1 label)."""
     syn = TEST_CFG["synthetic"]
     meta = synthesize_stage(
         tmp_path / "scene" / "scene.json",
@@ -84,9 +95,11 @@ def test_stage_chain_dem_matches_truth(tmp_path, index, moving_direction):
         n_scenes=syn["n_pairs"],
         shape=syn["shape"],
         scene_kwargs={**syn["scene"], "moving_direction": moving_direction},
+        low_orbit_scenes=low_orbit_scenes,
     )
     paths = meta["paths"]
-    assert pds.read_label(paths["tc1_lbl"]).satellite_moving_direction == moving_direction
+    label = pds.read_label(paths["tc1_lbl"])
+    assert label.satellite_moving_direction == moving_direction
     out = {
         k: str(tmp_path / f"{k}.{ext}")
         for k, ext in (
@@ -106,7 +119,30 @@ def test_stage_chain_dem_matches_truth(tmp_path, index, moving_direction):
     )
     height, _ = read_geotiff(dem)
     truth, _ = read_geotiff(paths["truth_dem"])
+    return height, truth, meta, label
+
+
+@pytest.mark.parametrize("moving_direction", [1, -1])
+@pytest.mark.parametrize("index", [0, 1, 2])
+def test_stage_chain_dem_matches_truth(tmp_path, index, moving_direction):
+    low = TEST_CFG["synthetic"].get("low_orbit_scenes", [])
+    height, truth, meta, _ = _stage_chain(tmp_path, index, moving_direction, low)
     _assert_like_measured((meta["pair_id"], moving_direction), _agreement(height, truth))
+
+
+def test_low_orbit_dem_error_in_px_is_that_of_the_100_km_pair(tmp_path):
+    """The same scene from ~50 km (5 m samples, 10 m lines) and from ~100 km (10 m square
+    pixels): the DEM error against the truth, in px of disparity, no worse from the low orbit
+    (measured 2026-12-23: 0.125 px vs 0.166 px, 18.13 vs 17.59 m per px)."""
+    errors = {}
+    for name, low in (("low", [1]), ("100km", [])):
+        height, truth, _, label = _stage_chain(tmp_path / name, 1, 1, low)
+        geom = label_geometry(label)
+        assert (geom.m_per_line / geom.m_per_sample) == pytest.approx(2.0 if low else 1.0, 1e-4)
+        ok = np.isfinite(height) & np.isfinite(truth)
+        rmse_m = float(np.sqrt(np.mean((height[ok] - truth[ok]) ** 2)))
+        errors[name] = rmse_m / abs(geom.height_m_per_px)
+    assert errors["low"] < 1.10 * errors["100km"], errors
 
 
 # --------------------------------------------------------------------------- end to end (slow)

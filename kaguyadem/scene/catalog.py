@@ -44,7 +44,7 @@ CATALOG_CLASSES: tuple[tuple[str, str, tuple[float, float], tuple[float, float],
 
 
 def catalog_scene_params(
-    seed: int, index: int, n_scenes: int, **scene: Any
+    seed: int, index: int, n_scenes: int, low_orbit: bool = False, **scene: Any
 ) -> tuple[int, dict[str, Any]]:
     """Seed and scene parameters of scene ``index`` of an ``n_scenes`` catalog.
 
@@ -52,7 +52,9 @@ def catalog_scene_params(
     incidence ranges, jittered log-uniformly / uniformly); the pair seed is derived from
     ``(seed, index)``; latitudes are stratified over the catalog (shuffled from
     ``seed``); revolutions are distinct and increase with ``index``. Given ``scene``
-    values win. ``params["catalog_class"]`` names the class.
+    values win. ``low_orbit``: the scene is seen from the ~50 km orbit of 2009
+    (:data:`kaguyadem.scene.synth.LOW_ORBIT`: 5 m samples, 10 m lines). ``params["catalog_class"]``
+    names the class.
     """
     n = max(1, int(n_scenes))
     if not 0 <= index < n:
@@ -73,6 +75,10 @@ def catalog_scene_params(
         ),
         "revolution": int(revs[index]),
     }
+    if low_orbit:
+        from .synth import LOW_ORBIT
+
+        params.update(LOW_ORBIT)
     params.update(scene)
     return pair_seed, params
 
@@ -89,9 +95,11 @@ def synthesize_scene(
     index: int,
     n_scenes: int,
     shape: tuple[int, int] = (512, 512),
+    low_orbit: bool = False,
     **scene: Any,
 ) -> dict[str, Any]:
-    """Generate and write scene ``index`` of an ``n_scenes`` catalog into ``out_dir``.
+    """Generate and write scene ``index`` of an ``n_scenes`` catalog into ``out_dir``
+    (``low_orbit``: :func:`catalog_scene_params`).
 
     Returns the scene.json content (plus ``paths``: the written files); its ``params``
     carry ``catalog_class``.
@@ -99,7 +107,7 @@ def synthesize_scene(
     from .products import write_pair
     from .synth import make_pair
 
-    pair_seed, params = catalog_scene_params(seed, index, n_scenes, **scene)
+    pair_seed, params = catalog_scene_params(seed, index, n_scenes, low_orbit, **scene)
     pair = make_pair(pair_seed, shape, **params)
     pair.params["catalog_class"] = catalog_class(index)
     paths = write_pair(pair, out_dir)

@@ -16,6 +16,7 @@ rule synthesize:
         shape=config["synthetic"]["shape"],
         n_scenes=len(SCENES),
         scene_kwargs=config["synthetic"]["scene"],
+        low_orbit_scenes=config["synthetic"].get("low_orbit_scenes", []),
     log:
         rule_log("synthesize", "scene"),
     benchmark:

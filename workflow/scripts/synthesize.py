@@ -16,4 +16,5 @@ if "snakemake" in globals():
         n_scenes=sm.params.n_scenes,
         shape=sm.params.shape,
         scene_kwargs=sm.params.scene_kwargs,
+        low_orbit_scenes=sm.params.low_orbit_scenes,
     )
