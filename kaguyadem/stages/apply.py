@@ -109,7 +109,7 @@ def apply_stage(
         l1, disp, corrected, corr.method, disparity, dem, hillshade, hillshade_tif
     )
     if sigma:
-        from ..dem.label import georef
+        from ..dem.geometry import georef
         from ..io.geotiff import write_geotiff
 
         ref = georef(l1, disp.shape)
@@ -349,7 +349,7 @@ def _write_apply_products(
     hillshade_tif: str | None,
 ) -> dict[str, Any]:
     """The corrected disparity, its DEM and the hillshades of both DEMs; the height info."""
-    from ..dem.label import disparity_to_height, georef
+    from ..dem.geometry import disparity_to_height, georef
     from ..dem.plots import plot_hillshades
     from ..io.geotiff import write_geotiff
 
@@ -364,13 +364,13 @@ def _write_apply_products(
     plot_hillshades(
         hillshade,
         shades,
-        hinfo["gsd_m"],
+        hinfo["spacing_m"],
         suptitle=f"{l1.product_id} ({l1.q_table_id}) corrected with {method}",
     )
     if hillshade_tif:
         from ..dem.shade import write_hillshade_geotiff
 
-        write_hillshade_geotiff(hillshade_tif, shades, hinfo["gsd_m"], **ref)
+        write_hillshade_geotiff(hillshade_tif, shades, hinfo["spacing_m"], **ref)
     return hinfo
 
 

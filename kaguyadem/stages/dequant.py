@@ -143,7 +143,7 @@ def _write_dequant_outputs(
 ) -> None:
     """The ``dequant`` rule's rasters: the disparities and quality in TC1 geometry, each
     dequantized image in its own."""
-    from ..dem.label import georef
+    from ..dem.geometry import georef
     from ..io.geotiff import write_geotiff
 
     ref = georef(l1, disp.shape)
