@@ -276,7 +276,8 @@ def plot_shift_experiment(df: Any, path: str | os.PathLike) -> None:
 def load_any_image(path: str | os.PathLike) -> np.ndarray:
     """Read an image as float32 DN (NaN invalid).
 
-    PDS3 products (label or image, via :func:`kaguyadem.io.pds.read_image`), GeoTIFF/TIFF
+    PDS3 products (label or image, via :func:`kaguyadem.io.pds.read_image`), ISIS3 cubes
+    (:func:`kaguyadem.io.isis.read_cube`: stored values, special pixels NaN), GeoTIFF/TIFF
     (rasterio, band 1, nodata -> NaN), ``.npy``, and PNG/PGM/JPEG/... (OpenCV, unchanged
     depth; colour images are converted to grey).
     """
@@ -291,6 +292,10 @@ def load_any_image(path: str | os.PathLike) -> np.ndarray:
             if arr.ndim != 2:
                 raise ImageError(f"expected a 2-D array, got shape {arr.shape}", p)
             return np.asarray(arr, dtype=np.float32)
+        from ..io import isis
+
+        if suffixes[-1:] == [".cub"] or isis.is_cube(p):
+            return isis.read_cube(p)
         if any(s in (".lbl", ".img", ".gz") for s in suffixes) or _looks_like_pds(p):
             from ..io import pds
 

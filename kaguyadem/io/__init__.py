@@ -12,6 +12,8 @@ Modules and their public names:
   ``disparity_sheet``).
 - :mod:`.pairs`: scan a catalog folder and pair TC1/TC2 products by footprint overlap
   (``scan_catalog``, ``select_pairs``, ``read_pairs``, ``check_pair_labels``).
+- :mod:`.isis`: ISIS3 cubes, the first band as float32 with special pixels as NaN
+  (``read_cube``, ``is_cube``).
 
 Layer 1. May import: the foundation modules (:mod:`kaguyadem.errors`,
 :mod:`kaguyadem.constants`), numpy, rasterio, pvl, OpenCV, matplotlib. Nothing else of
