@@ -85,6 +85,6 @@ def read_cube(path: str | os.PathLike) -> np.ndarray:
         special = (stored <= -32764) | (stored == 32767)
     else:
         special = (stored <= 2) | (stored >= 65534)
-    out = stored.astype(np.float32) * np.float32(mult) + np.float32(base)
+    out = np.where(special, 0, stored).astype(np.float32) * np.float32(mult) + np.float32(base)
     out[special] = np.nan
     return out

@@ -36,10 +36,15 @@ Pipeline of :func:`match_pair` (the workflow's entry point):
    errors in variables), not fitted to errors. Pixels are rejected for being wrong, not
    for being dark; each rejected pixel counts under the first reason that applies
    (:data:`kaguyadem.stereo.refine.REASONS`, ``MatchResult.rejected``): missing data,
-   singular window system, the coarse left-right check, the refinement cap, gain,
-   convergence (``converge_px + converge_sigma * sigma``), ZNCC, ``max_sigma_px``, the
-   optional refined left-right check (``lr_check="refined"``) and outliers against the
-   5 x 5 median or isolated specks (:func:`kaguyadem.stereo.validity.outlier_mask`).
+   singular window system, too little signal for ``max_signal_sigma_px`` even with no
+   noise but the DN rounding (flat shadow floors, saturation, margins, fill), the coarse
+   left-right check, the refinement cap, gain, convergence (``converge_px +
+   converge_sigma * sigma``), ZNCC, ``max_sigma_px``, the optional refined left-right check
+   (``lr_check="refined"``), ``sigma`` over ``max_sigma_ratio`` x the pair's median (too
+   little signal for the product's precision: shadows of real compressed images) and
+   outliers against the 5 x 5 median or isolated specks
+   (:func:`kaguyadem.stereo.validity.outlier_mask`). No step divides by zero or overflows
+   (the tests run it under ``np.errstate(all="raise")``).
 
 The returned disparity is relative to the original (uncropped) frames: for a valid pixel,
 ``left[Y, X] ~= right[Y - disparity_px[Y, X], X - info["cross_track_px"]]``.

@@ -51,6 +51,21 @@ class MatchParams:
         min_texture_snr: minimum window DN standard deviation over the image noise (0: no
             test; dark or faint windows are kept with their larger sigma_px).
         max_sigma_px: maximum predicted 1-sigma precision of the refined disparity.
+        max_signal_sigma_px: a window is rejected (``low_signal``) when its signal could not
+            give this precision even with no noise but the rounding to integer DN (1/12 DN^2
+            in each image): flat shadow floors, saturated runs, constant margins and fill,
+            where the window's few gradients are not enough for a match. ``sigma_px`` is
+            never below this floor either. Measured on real lunar images (issue 34, known
+            shift, no noise): kept pixels off by up to 0.98 px without it, <= 0.014 px with it;
+            no synthetic DN 200 pixel lost.
+        max_sigma_ratio: a pixel whose ``sigma_px`` exceeds this many times the pair's median
+            ``sigma_px`` is rejected (``imprecise_relative``; 0: no test): too little signal
+            for the precision the product reaches where its signal is typical. On compressed
+            real images the shadows' residual is the blocky compression noise, not white, and
+            ``sigma_px`` under-predicts their error 3-10 x; 4 takes the compressed SD of the
+            known-shift test on a shadowed Apollo 15 crop at scale 1 from 0.032 to 0.016 px
+            (3: 0.016, 6: 0.018; issue 34), with 0.0 % of the synthetic
+            DN 200 scenes' valid pixels lost.
         outlier_px, outlier_sigma: a pixel whose disparity differs from the median of its
             valid 5 x 5 neighbours by more than ``outlier_px + outlier_sigma * sigma_px`` is
             an outlier (invalid); outlier_px <= 0 disables the test.
@@ -96,6 +111,8 @@ class MatchParams:
     max_gain_ratio: float = 10.0
     min_texture_snr: float = 0.0
     max_sigma_px: float = 1.0
+    max_signal_sigma_px: float = 0.2
+    max_sigma_ratio: float = 4.0
     outlier_px: float = 0.5
     outlier_sigma: float = 4.0
     lr_check: str = "coarse"
@@ -132,11 +149,19 @@ class MatchParams:
             raise bad(f"iterations must be >= 1, got {self.iterations}")
         if not 0 <= self.min_zncc_ratio < 1:
             raise bad(f"min_zncc_ratio must be in [0, 1), got {self.min_zncc_ratio}")
+        if self.max_sigma_ratio < 0:
+            raise bad(f"max_sigma_ratio must be >= 0 (0: no test), got {self.max_sigma_ratio}")
         if not self.max_gain_ratio > 1:
             raise bad(f"max_gain_ratio must be > 1, got {self.max_gain_ratio}")
         if self.converge_sigma < 0:
             raise bad(f"converge_sigma must be >= 0, got {self.converge_sigma}")
-        for name in ("max_step_px", "max_refine_px", "converge_px", "max_sigma_px"):
+        for name in (
+            "max_step_px",
+            "max_refine_px",
+            "converge_px",
+            "max_sigma_px",
+            "max_signal_sigma_px",
+        ):
             if not getattr(self, name) > 0:
                 raise bad(f"{name} must be > 0, got {getattr(self, name)}")
         if self.lr_check not in ("coarse", "refined", "none"):

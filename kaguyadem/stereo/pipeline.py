@@ -17,7 +17,7 @@ from .crosstrack import _cross_track_update, shift_columns
 from .offset import crop_to_overlap, estimate_offset
 from .params import MatchParams, MatchResult, Offset, make_params
 from .refine import REASONS, _Refiner, count_reasons
-from .validity import outlier_mask
+from .validity import outlier_mask, relative_precision_mask
 
 
 def _match_core(
@@ -102,6 +102,12 @@ def _match_core(
         back = _sample_rows(e, rel)
         bad = ~(np.abs(d - np.float32(add) + back) <= p.lr_tolerance_px)
         codes[bad & (codes == 0)] = REASONS.index("left_right") + 1
+        d[bad] = np.nan
+        quality[bad] = 0.0
+        sigma[bad] = np.nan
+    bad = relative_precision_mask(sigma, p.max_sigma_ratio)
+    if bad.any():
+        codes[bad] = REASONS.index("imprecise_relative") + 1
         d[bad] = np.nan
         quality[bad] = 0.0
         sigma[bad] = np.nan

@@ -23,6 +23,7 @@ consistent slanted pairs the RMS error (against the truth averaged over the wind
 
 from __future__ import annotations
 
+import contextvars
 import math
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
@@ -47,14 +48,18 @@ from .window import _window_system
 
 #: rejection reasons of the refinement, in the order they are tested (a pixel counts under
 #: the first that applies): window touches missing data or the image border; no texture
-#: (singular window system); rejected by the coarse matcher's left-right / uniqueness
+#: (singular window system); too little signal for ``max_signal_sigma_px`` (the precision
+#: the window's signal allows with no noise but the DN rounding: flat shadow floors,
+#: saturated runs, constant margins and fill); rejected by the coarse matcher's left-right / uniqueness
 #: check; refinement hit +-max_refine_px (wrong start); gain outside max_gain_ratio; last
 #: step over converge_px + converge_sigma * sigma; ZNCC under min_zncc or min_zncc_ratio of
-#: what the noise allows; sigma over max_sigma_px; refined left-right check; outlier
-#: against the neighbourhood median or isolated.
+#: what the noise allows; sigma over max_sigma_px; refined left-right check; sigma over
+#: max_sigma_ratio x the pair's median sigma (:func:`~kaguyadem.stereo.validity.
+#: relative_precision_mask`); outlier against the neighbourhood median or isolated.
 REASONS: tuple[str, ...] = (
     "no_data",
     "no_texture",
+    "low_signal",
     "left_right_coarse",
     "refine_limit",
     "gain",
@@ -62,10 +67,18 @@ REASONS: tuple[str, ...] = (
     "low_zncc",
     "imprecise",
     "left_right",
+    "imprecise_relative",
     "outlier",
 )
 #: cap of the errors-in-variables factors (window variance over its noise-free part)
 _RHO_MAX = 25.0
+#: noise variance (DN^2) of rounding to integer DN: the least noise any product carries
+_ROUNDING_VAR_DN2 = 1.0 / 12.0
+
+
+def _ratio(num: np.ndarray, den: np.ndarray, where: np.ndarray, fill: float) -> np.ndarray:
+    """``num / den`` where ``where``, ``fill`` elsewhere (nothing divided there)."""
+    return np.divide(num, den, out=np.full(num.shape, fill, np.float32), where=where)
 
 
 class _Refiner:
@@ -149,8 +162,7 @@ class _Refiner:
         s2 = self.p.presmooth_sigma * math.sqrt(2.0)
         g_rho = cv2.GaussianBlur(G, (0, 0), s2, borderType=cv2.BORDER_REFLECT_101)
         g_rho *= np.float32(1.0 / self.h_l2)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            factor = f(G * g_rho) / mean_g2
+        factor = _ratio(f(G * g_rho), mean_g2, mean_g2 > 0, 1.0)
         return np.maximum(factor, np.float32(0.0))
 
     def _filt(self, a: np.ndarray) -> np.ndarray:
@@ -168,7 +180,24 @@ class _Refiner:
         d0_full: np.ndarray,
         cvalid_full: np.ndarray | None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Refine the tile [y0:y1, x0:x1], computed with ``self.margin`` px of context."""
+        """Refine the tile [y0:y1, x0:x1], computed with ``self.margin`` px of context.
+
+        Nothing is divided by zero and nothing overflows (flat windows of shadow floors,
+        saturation or fill included); float32 products of the tiny moments of such windows
+        may underflow to 0, which is their value, so underflow alone is not reported.
+        """
+        with np.errstate(under="ignore"):
+            return self._tile(y0, y1, x0, x1, d0_full, cvalid_full)
+
+    def _tile(
+        self,
+        y0: int,
+        y1: int,
+        x0: int,
+        x1: int,
+        d0_full: np.ndarray,
+        cvalid_full: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         p = self.p
         m = self.margin
         ys, ye = max(0, y0 - m), min(self.h, y1 + m)
@@ -193,6 +222,7 @@ class _Refiner:
         nvar_model = mL + l_mean
         nvar_model *= f32(var1)
         nvar_model += f32(var0)  # noise variance of the left DN at each window's mean DN
+        np.maximum(nvar_model, f32(var0), out=nvar_model)  # mean DN < 0 by rounding: var0
         rho_max = f32(_RHO_MAX)
         h_l2, h_g2 = f32(self.h_l2), f32(self.h_g2)
 
@@ -204,11 +234,13 @@ class _Refiner:
         def rhos(nvar: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             # window variances over their noise-free parts, from 3x-window averages (the
             # difference of two noisy variances is too noisy in a single window)
-            v_g, v_l, nv = smooth(vGG), smooth(vLL), smooth(nvar)
-            sig_g = v_g - nv * h_g2
-            with np.errstate(invalid="ignore", divide="ignore"):  # flat windows: 0 / 0, and
-                rho_g = v_g / np.maximum(sig_g, v_g / rho_max)  # rejected as no_texture
-                rho_l = v_l / np.maximum(v_l - nv * h_l2, v_l / rho_max)
+            v_g, v_l, nv = smooth(vGG), smooth(vLL), np.maximum(smooth(nvar), f32(0.0))
+            # flat boxes (v 0: shadow floors, saturation, margins) get 1 and are rejected as
+            # no_texture or low_signal; elsewhere 1 <= rho <= rho_max
+            den_g = np.maximum(v_g - nv * h_g2, v_g / rho_max)
+            den_l = np.maximum(v_l - nv * h_l2, v_l / rho_max)
+            rho_g = _ratio(v_g, den_g, den_g > 0, 1.0)
+            rho_l = _ratio(v_l, den_l, den_l > 0, 1.0)
             return rho_g, rho_l
 
         # --- right: B-spline polynomial planes for the rows the tile can reach
@@ -306,11 +338,14 @@ class _Refiner:
                 np.maximum(res_var, 0.0, out=res_var)
                 # left noise: the noise model, unless the residual (both images' noise) is
                 # smaller (the model also counts fine texture as noise)
-                nvar = np.minimum(nvar_model, res_var / (f32(1.0) + a_new * a_new) / h_l2)
+                # (a gain beyond 1e4 x g0, near-singular windows rejected as gain, is held
+                # there so that its square does not overflow)
+                a_c = np.clip(a_new, f32(-1e4) * g0, f32(1e4) * g0)
+                nvar = np.minimum(nvar_model, res_var / (f32(1.0) + a_c * a_c) / h_l2)
                 rho_g, rho_l = rhos(nvar)
                 # the least-squares residual misses the part of the left noise that the
                 # attenuated gain absorbed: add it back; degrees of freedom of the fit
-                a_f = a_new * rho_l
+                a_f = a_c * rho_l
                 res_var += a_f * a_f * nvar * h_l2 * (1.0 - 1.0 / rho_l)
                 res_var *= f32(self.n_eff / max(self.n_eff - (5 if sysm.affine else 3), 1.0))
                 # ZNCC of the left window with the warp at this window's own disparity:
@@ -319,12 +354,23 @@ class _Refiner:
                 gd = dr * g0
                 cov = c_lq - gd * cLG
                 var_q = v_qq - 2.0 * gd * c_gq + gd * gd * vGG
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    zncc = cov / np.sqrt(np.maximum(vLL * var_q, 1e-20))
-                    sigma = np.sqrt(res_var * np.maximum(sysm.s22, 0) / self.n_eff)
-                    sigma *= np.sqrt(rho_g) / np.abs(a_f)
+                zncc = cov / np.sqrt(np.maximum(vLL * var_q, f32(1e-20)))
+                # precision per unit residual variance: s22 rho_g / (n_eff alpha^2); a gain
+                # near 0 (rejected as gain) is held at 1e-6 g0 so that nothing overflows
+                a_abs = np.maximum(np.abs(a_f), f32(1e-6) * g0)
+                prec = np.maximum(sysm.s22, f32(0.0)) * f32(1.0 / self.n_eff)
+                prec *= rho_g
+                prec /= a_abs * a_abs
                 if p.presmooth_sigma > 0:
-                    sigma *= np.sqrt(self._correlated_noise_factor(G, f, vGG + mG * mG))
+                    prec *= self._correlated_noise_factor(G, f, vGG + mG * mG)
+                np.minimum(prec, f32(1e30), out=prec)
+                sigma = np.sqrt(res_var * prec)
+                # the same with both images' noise at the DN rounding alone: what the
+                # window's signal allows at best (flat windows: huge, rejected as low_signal)
+                res_sig = f32(1.0) + a_f * a_f
+                res_sig *= f32(_ROUNDING_VAR_DN2 * self.h_l2)
+                sigma_sig = np.sqrt(res_sig * prec)
+                np.maximum(sigma, sigma_sig, out=sigma)
                 rok = cv2.remap(
                     self.rvalid_taps[r0 + half : r0 + half + ph, xs:xe], mx, jq, cv2.INTER_NEAREST
                 )
@@ -342,8 +388,8 @@ class _Refiner:
             win_ok, np.ones((k, k), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=1
         )
         core = np.s_[y0 - ys : y1 - ys, x0 - xs : x1 - xs]
-        dr, d0r, step, zncc, sigma, a_f, rho_l = (
-            x[core] for x in (dr, d0r, step, zncc, sigma, a_f, rho_l)
+        dr, d0r, step, zncc, sigma, a_f, rho_l, sigma_sig = (
+            x[core] for x in (dr, d0r, step, zncc, sigma, a_f, rho_l, sigma_sig)
         )
         # rejection reasons, the first that applies (REASONS order)
         code = np.zeros(dr.shape, np.uint8)
@@ -354,6 +400,7 @@ class _Refiner:
         reject("no_data", ~win_ok[core].view(bool))
         reject("no_texture", ~good_det[core])
         reject("no_texture", vLL[core] < f32((p.min_texture_snr * self.noise) ** 2))
+        reject("low_signal", ~(sigma_sig <= p.max_signal_sigma_px))
         if cvalid_full is not None:
             reject("left_right_coarse", ~cvalid_full[y0:y1, x0:x1])
         reject("refine_limit", ~(np.abs(dr - d0r) < p.max_refine_px - 1e-3))
@@ -433,7 +480,9 @@ class _Refiner:
             for t in tiles:
                 work(t)
         else:
-            list(pool.map(work, tiles))
+            # each tile runs in a copy of the caller's context: its np.errstate holds there
+            contexts = [contextvars.copy_context() for _ in tiles]
+            list(pool.map(lambda ct: ct[0].run(work, ct[1]), zip(contexts, tiles, strict=True)))
         return d_out, q_out, s_out
 
 

@@ -1,4 +1,5 @@
-"""Outlier test of a refined disparity field against its neighbourhood median."""
+"""Validity tests after the refinement: outliers against the neighbourhood median
+(:func:`outlier_mask`), precision far below the pair's (:func:`relative_precision_mask`)."""
 
 from __future__ import annotations
 
@@ -44,3 +45,22 @@ def outlier_mask(
         np.subtract(rel, med, out=rel)
         far = np.abs(rel, out=rel) > tol
     return valid & (far | (den < f32(min_support)))
+
+
+def relative_precision_mask(sigma_px: np.ndarray, max_ratio: float) -> np.ndarray:
+    """Pixels whose predicted precision is over ``max_ratio`` x the pair's median ``sigma_px``.
+
+    ``sigma_px`` is float32 (NaN invalid). The median is the precision the pair reaches
+    where its signal is typical; a window far less precise than that has too little signal
+    for the product (measured on real lunar images: shadow floors and their compression
+    blocks, where ``sigma_px`` under-predicts the error because the residual is not white).
+    ``max_ratio`` <= 0 disables the test. Returns a bool mask (False where invalid).
+    """
+    sig = np.asarray(sigma_px, dtype=np.float32)
+    valid = np.isfinite(sig)
+    if max_ratio <= 0 or not valid.any():
+        return np.zeros(sig.shape, bool)
+    vals = sig[valid]
+    med = np.float32(np.median(vals[:: max(1, vals.size // 200_000)]))
+    with np.errstate(invalid="ignore"):
+        return valid & (sig > np.float32(max_ratio) * med)
