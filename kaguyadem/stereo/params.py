@@ -64,7 +64,7 @@ class MatchParams:
             real images the shadows' residual is the blocky compression noise, not white, and
             ``sigma_px`` under-predicts their error 3-10 x; 4 takes the compressed SD of the
             known-shift test on a shadowed Apollo 15 crop at scale 1 from 0.032 to 0.016 px
-            (3: 0.016, 6: 0.018; issue 34), with 0.0 % of the synthetic
+            (3: 0.016, 6: 0.018; docs/results-real.md), with 0.0 % of the synthetic
             DN 200 scenes' valid pixels lost.
         outlier_px, outlier_sigma: a pixel whose disparity differs from the median of its
             valid 5 x 5 neighbours by more than ``outlier_px + outlier_sigma * sigma_px`` is
