@@ -153,3 +153,14 @@ def test_flat_windows_are_rejected_and_counted() -> None:
         assert res.info["rejected"] == res.rejected
         assert sum(res.rejected.values()) + np.isfinite(res.disparity_px).sum() == left.size
     assert set(res.rejected) >= {"low_signal", "imprecise_relative", "no_texture", "no_data"}
+
+
+def test_relative_precision_mask() -> None:
+    from kaguyadem.stereo.validity import relative_precision_mask
+
+    sig = np.array([0.01, 0.01, 0.012, 0.05, np.nan], np.float32)
+    np.testing.assert_array_equal(
+        relative_precision_mask(sig, 4.0), [False, False, False, True, False]
+    )
+    assert not relative_precision_mask(sig, 0.0).any()
+    assert not relative_precision_mask(np.array([0.0, 0.0, 0.3], np.float32), 4.0).any()

@@ -54,7 +54,8 @@ def relative_precision_mask(sigma_px: np.ndarray, max_ratio: float) -> np.ndarra
     where its signal is typical; a window far less precise than that has too little signal
     for the product (measured on real lunar images: shadow floors and their compression
     blocks, where ``sigma_px`` under-predicts the error because the residual is not white).
-    ``max_ratio`` <= 0 disables the test. Returns a bool mask (False where invalid).
+    ``max_ratio`` <= 0 disables the test, and so does a median of 0. Returns a bool mask
+    (False where invalid).
     """
     sig = np.asarray(sigma_px, dtype=np.float32)
     valid = np.isfinite(sig)
@@ -62,5 +63,6 @@ def relative_precision_mask(sigma_px: np.ndarray, max_ratio: float) -> np.ndarra
         return np.zeros(sig.shape, bool)
     vals = sig[valid]
     med = np.float32(np.median(vals[:: max(1, vals.size // 200_000)]))
-    with np.errstate(invalid="ignore"):
-        return valid & (sig > np.float32(max_ratio) * med)
+    if not med > 0:  # no precision scale (sigma 0 at most pixels): nothing to compare with
+        return np.zeros(sig.shape, bool)
+    return valid & (sig > np.float32(max_ratio) * med)
