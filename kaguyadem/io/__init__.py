@@ -16,6 +16,8 @@ Modules and their public names:
 - :mod:`.rewrite`: a product written again with new pixels, its own label text kept and only
   the statistics, the sample type and a processing note changed (``rewrite_product``,
   ``is_rewritten``, ``REWRITTEN_KEYWORDS``, ``NOTE_KEYWORD``).
+- :mod:`.isis`: ISIS3 cubes, the first band as float32 with special pixels as NaN
+  (``read_cube``, ``is_cube``).
 
 Layer 1. May import: the foundation modules (:mod:`kaguyadem.errors`,
 :mod:`kaguyadem.constants`), numpy, rasterio, pvl, OpenCV, matplotlib. Nothing else of
