@@ -20,8 +20,9 @@ Cases:
   (DN 1500), and any ``--images`` (PNG, TIFF, ISIS cube, PDS), each scaled to the two
   brightnesses, compressed with ``SF008S_A``; the error is against the truth.
 
-``--readme`` writes the table into README.md between the ``SGBM`` markers (with the commit
-and the machine). Run: ``.venv/bin/python benchmarks/sgbm_transfer.py --results results
+``--readme`` writes the table between the ``SGBM`` markers of docs/apply.md, and its rows of
+the finest and the coarsest table and the known-shift images into README.md (with the
+commit and the machine). Run: ``.venv/bin/python benchmarks/sgbm_transfer.py --results results
 --readme`` (about 2 min on 2 cores for the demo).
 """
 
@@ -106,11 +107,12 @@ def run_pairs(results: Path) -> list[dict[str, object]]:
 
     pairs = pd.read_csv(results / "pairs.csv").set_index("pair_id")
     per_pair = pd.read_csv(results / "metrics" / "per_pair.csv")
-    dark = sorted({p for p in per_pair["pair_id"] if float(pairs.loc[p, "mean_dn"]) < 388})
+    dark = sorted({p for p in per_pair["pair"] if float(pairs.loc[p, "mean_dn"]) < 388})
     rows = []
     for pair in dark:
-        u1, _ = pds.read_image(pairs.loc[pair, "tc1_path"])
-        u2, _ = pds.read_image(pairs.loc[pair, "tc2_path"])
+        run = results.resolve().parent  # pairs.csv's paths are relative to the run's folder
+        u1, _ = pds.read_image(run / pairs.loc[pair, "tc1_path"])
+        u2, _ = pds.read_image(run / pairs.loc[pair, "tc2_path"])
         tables = sorted(p.name for p in (results / "compressed" / pair).iterdir())
         for table in tables:
             c1, l1 = pds.read_image(results / "compressed" / pair / table / "TC1.lbl")
@@ -153,6 +155,10 @@ def run_shift(paths: list[str]) -> list[dict[str, object]]:
                 print(_line(rows[-1]), flush=True)
     return rows
 
+
+#: The rows README shows (the finest and the coarsest table, and the known-shift images);
+#: docs/apply.md shows every row.
+README_CASES = ("SF008S_A (", "DRV_S100 (", "shift")
 
 COLUMNS = (
     "case",
@@ -205,7 +211,10 @@ def main(argv: list[str] | None = None) -> int:
             ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
         ).stdout.strip()
         where = f"`benchmarks/sgbm_transfer.py` at commit `{commit}` ({platform.machine()}, CPU)."
-        write_block(ROOT / "README.md", "SGBM", where + "\n\n" + markdown(rows))
+        short = [r for r in rows if any(t in str(r["case"]) for t in README_CASES)]
+        more = " Every table: [docs/apply.md](docs/apply.md#does-a-dequantized-product-help-another-matcher)."
+        write_block(ROOT / "README.md", "SGBM", where + more + "\n\n" + markdown(short))
+        write_block(ROOT / "docs" / "apply.md", "SGBM", where + "\n\n" + markdown(rows))
     return 0
 
 
