@@ -237,7 +237,9 @@ def rewrite_product(
     gzipped = image_path.suffix.lower() == ".gz"
     label_path = Path(label.path or src)
     attached = image_path.resolve() == label_path.resolve()
-    raw = gzip.decompress(image_path.read_bytes()) if gzipped else image_path.read_bytes()
+    opener = gzip.open if gzipped else open
+    with opener(image_path, "rb") as fh:  # only what precedes the pixels: the label, or a header
+        raw = fh.read(located.byte_offset)
     prefix = int(label.extra.get("LINE_PREFIX_BYTES", 0) or 0)
     suffix = int(label.extra.get("LINE_SUFFIX_BYTES", 0) or 0)
     if prefix or suffix:
