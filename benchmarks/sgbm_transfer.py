@@ -29,6 +29,7 @@ commit and the machine). Run: ``.venv/bin/python benchmarks/sgbm_transfer.py --r
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib.util
 import platform
 import subprocess
@@ -50,6 +51,7 @@ TABLE = "SF008S_A"
 SCALES_DN = (200.0, 1500.0)
 
 
+@functools.cache
 def _bench_stereo():
     spec = importlib.util.spec_from_file_location("bench_stereo", ROOT / "benchmarks/stereo.py")
     module = importlib.util.module_from_spec(spec)

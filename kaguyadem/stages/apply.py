@@ -84,6 +84,8 @@ def apply_stage(
     weights) and settle the matcher settings; match the compressed pair; predict its
     residual; write the corrected disparity, the DEM and the summary.
     """
+    from ..stereo.provenance import matcher_settings
+
     steps = _Steps(("read", "table", "match", "residual", "products", "write"), progress)
     dn1, l1, dn2, l2 = read_compressed_pair(tc1, tc2, table_file, "apply")
     steps.done("read")
@@ -125,18 +127,12 @@ def apply_stage(
         "valid_fraction": float(np.isfinite(corrected).mean()),
         "residual_sd_px": float(np.nanstd(residual)),
         "relative": hinfo["relative"],
-        "stereo": _settings_record(stereo),
+        "stereo": matcher_settings(stereo),
         "match": {k: v for k, v in result.info.items() if k not in ("params", "overlap")},
         "time_s": steps.close(),
     }
     atomic.write_json(info, summary)
     return summary
-
-
-def _settings_record(stereo: Mapping[str, Any] | None) -> dict[str, Any]:
-    from ..stereo.provenance import matcher_settings
-
-    return matcher_settings(stereo)
 
 
 @dataclass
