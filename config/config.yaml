@@ -46,6 +46,17 @@ compression:
   # tile job per pair); config/paper.yaml takes all 32.
   tables: [SF008S_A, DRV_S020, DRV_S050, DRV_S056, DRV_S100]
   table_file: null       # YAML file of JAXA's tables; overrides the built-ins by name
+  # Where the coder ran (docs/onboard.md). "onboard" (TC's way): on the raw 10-bit counts,
+  # before the ground calibration (per-column dark and flat, a nonlinearity, ~3/6/12 DN per
+  # count by exposure mode); synthetic scenes then carry that calibration, every compressed
+  # image is made from its counts, and dequant works in counts recovered from each image.
+  # "paper": the table on the calibrated DN (Iwashita et al.'s simplification).
+  chain: onboard
+  # a folder of calibration files (the CSVs the labels name; docs/onboard.md for the
+  # format): used to compress real uncompressed products, and by dequant with
+  # dequant.calibration: files. null: synthetic products use their own calibration/ folder,
+  # real ones a calibration estimated from the image.
+  calibration_dir: null
   # null: quantise DN directly; a number: DN per raw 10-bit count (the onboard coder saw counts;
   # 4 is the synthetic sensor's and gives the paper's bright Table II error; the DN-200
   # residual at SF008S_A is then 1.3x the paper's, on DN 0.6x (docs/dequant.md, "Where the
@@ -67,7 +78,8 @@ dequant:
   n_samples: 8
   seed: 0
   # the sensor's noise model for the draws of the zero bins (null: off); the synthetic
-  # sensor's constants (kaguyadem.scene.sensor) - give your camera's for real data
+  # sensor's constants (kaguyadem.scene.sensor) - give your camera's for real data. On the
+  # onboard chain the draws are made in counts and dn_per_count is not used
   noise: {dn_per_count: 4.0, gain_e_per_count: 30.0, read_noise_e: 20.0}
   # cross-view dequantization (kaguyadem.dequant.cross): each image's coefficients moved to
   # their mean given the other view of the ground (transferred by the disparity), inside their
@@ -77,6 +89,10 @@ dequant:
   # rule dequant_gain: each predictor's weight also varies linearly with the compressed TC1's
   # local contrast and brightness (kaguyadem.dequant.covariates; docs/dequant.md)
   modulate: true
+  # onboard chain: each compressed image's calibration, "estimated" from the image itself
+  # (all a real product allows) or "files" (compression.calibration_dir, or a synthetic
+  # product's own calibration/ folder: the oracle)
+  calibration: estimated
 
 # Stage 3: stereo matching (kaguyadem.stereo.params.MatchParams fields; checked at `snakemake -n`).
 # threads: the disparity and dequant rules' threads; every matching job gives the matcher the

@@ -77,6 +77,8 @@ properties:
           - {type: array, items: {type: string, pattern: "^[A-Za-z0-9_]+$"}, minItems: 1}
         default: all
       table_file: {type: [string, "null"], default: null}
+      chain: {type: string, enum: [onboard, paper], default: onboard}
+      calibration_dir: {type: [string, "null"], default: null}
       dn_per_count: {type: [number, "null"], exclusiveMinimum: 0, default: null}
     default: {}
   stereo:
@@ -148,6 +150,7 @@ properties:
       n_samples: {type: integer, minimum: 0, default: 0}
       seed: {type: integer, default: 0}
       modulate: {type: boolean, default: true}
+      calibration: {type: string, enum: [estimated, files], default: estimated}
       cross_view:
         type: object
         additionalProperties: false

@@ -122,6 +122,8 @@ def _cmd_apply(args: argparse.Namespace) -> None:
         force=args.force,
         stereo=_load_yaml(args.params) if args.params else None,
         table_file=args.table_file,
+        chain=args.chain,
+        calibration_dir=args.calibration_dir,
     )
     print(json.dumps(info, indent=2, default=str))
 
@@ -142,6 +144,8 @@ def _cmd_dequantize(args: argparse.Namespace) -> None:
         table_file=args.table_file,
         estimate_table=not args.no_estimate,
         cross_view={} if args.cross_view else None,
+        chain=args.chain or "onboard",
+        calibration_dir=args.calibration_dir,
     )
     print(json.dumps(info, indent=2, default=str))
 
@@ -209,6 +213,23 @@ def _epilog() -> str:
     """The examples of the module docstring, as plain text."""
     lines = __doc__.split("\n\n", 1)[1].rstrip().splitlines()
     return "examples:\n" + "\n".join(lines)
+
+
+def _chain_arguments(p: argparse.ArgumentParser) -> None:
+    """--chain and --calibration-dir (docs/onboard.md)."""
+    p.add_argument(
+        "--chain",
+        default=None,
+        choices=["onboard", "paper"],
+        help="where the coder ran: onboard (default; dequantize in the raw counts recovered "
+        "from each image) or paper (on the DN)",
+    )
+    p.add_argument(
+        "--calibration-dir",
+        default=None,
+        help="onboard: a folder of the calibration files the labels name, instead of a "
+        "calibration estimated from each image",
+    )
 
 
 def _add(sub: Any, name: str, help: str) -> argparse.ArgumentParser:
@@ -316,6 +337,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="accept a model trained for another table, or fitted with other stereo parameters",
     )
     p.add_argument("--table-file", default=None)
+    _chain_arguments(p)
     p.set_defaults(func=_cmd_apply)
 
     p = _add(
@@ -345,6 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="refuse a Q_TABLE_ID the registry lacks instead of estimating it from the images",
     )
     p.add_argument("--table-file", default=None)
+    _chain_arguments(p)
     p.set_defaults(func=_cmd_dequantize)
 
     p = _add(sub, "estimate-table", help="estimate a product's quantization table from its image"

@@ -404,6 +404,7 @@ def compress(
     dn_per_count: float | None = None,
     level_shift: float | None = None,
     dct: str = "float",
+    calibration: Any = None,
 ) -> np.ndarray:
     """Simulate onboard DCT compression of a DN image with a quantization table.
 
@@ -422,6 +423,11 @@ def compress(
             integer DN). ``max_dn`` then only clips the final DN.
         level_shift: override the level shift (default: 512, i.e. half the 10-bit range of
             the TC DN scale, or derived from ``max_dn`` as above).
+        calibration: the onboard chain (``compression.chain: onboard``): a
+            :class:`~kaguyadem.compression.calibration.Calibration` of this image. The DN are
+            turned into raw counts (``to_counts``), the counts compressed (level shift 512,
+            clip 0..1023) and decoded, and the calibration applied again, rounded to integer
+            DN as L2B0 stores them (``to_dn(rounded=True)``). Excludes ``dn_per_count``.
         dct: ``"float"`` (default): exact orthonormal DCT in float32, the idealised coder.
             ``"islow"``: a bit-exact emulation of libjpeg(-turbo)'s integer ISLOW FDCT,
             quantizer and IDCT (verified pixel-identical to Pillow's codec for 8-bit images;
@@ -452,6 +458,15 @@ def compress(
         return np.full(image.shape, np.nan, dtype=np.float32)
 
     hi_dn = DEFAULT_MAX_DN if max_dn is None else float(max_dn)
+    if calibration is not None:
+        if dn_per_count is not None:
+            raise ImageError("give calibration or dn_per_count, not both")
+        counts = calibration.to_counts(np.where(nan_mask, np.nan, image) if nan_mask is not None else image)
+        out = compress(counts, q, max_dn=float(MAX_COUNT), level_shift=level_shift, dct=dct)
+        dn_out = np.minimum(calibration.to_dn(np.nan_to_num(out), rounded=True), np.float32(hi_dn))
+        if nan_mask is not None:
+            dn_out[nan_mask] = np.nan
+        return np.ascontiguousarray(dn_out)
     if dn_per_count is not None:
         if not dn_per_count > 0:
             raise ImageError(f"dn_per_count must be positive, got {dn_per_count}")

@@ -7,7 +7,11 @@ their bins, rematches the pair and predicts the residual ``r_hat = d_c - d_dq``.
 Modules and their public names, in the order of the pipeline:
 
 - :mod:`.blocks`: the 8x8 block grid of an image, its DCT and quantization levels
-  (``block_grid``, ``block_dct``, ``block_idct``, ``quantization_levels``, ``as_dn_image``).
+  (``block_grid``, ``block_dct``, ``block_idct``, ``quantization_levels``, ``as_dn_image``,
+  ``count_calibration``, ``pair_calibrations``).
+- :mod:`.counts`: which compression chain, and each compressed image's ground calibration
+  for working in its raw counts (``product_calibration``, ``pair_count_calibrations``,
+  ``check_chain``, ``CHAINS``).
 - :mod:`.prior`: the Laplacian prior per frequency and activity class (``DequantPrior``,
   ``laplace_prior``, ``read_prior``, ``write_prior``).
 - :mod:`.sample`: posterior draws of both images given their bins and the sensor noise
@@ -23,7 +27,7 @@ Modules and their public names, in the order of the pipeline:
   ``calibrated_dq``).
 - :mod:`.pipeline`: one compressed pair through all of it, from one place: the rematch with
   a run's settings, then the calibrated disparity (``DequantSettings``, ``rematch_pair``,
-  ``corrected_disparity``, ``cross_view_kwargs``). The dequant rule and apply call it.
+  ``corrected_disparity``, ``cross_view_kwargs``, ``count_noise_var``). The dequant rule and apply call it.
 - :mod:`.plots`: the blend weights as a figure.
 
 Layer 4. May import: the foundation modules, :mod:`kaguyadem.io`,

@@ -26,6 +26,8 @@ __all__ = [
     "block_grid",
     "block_idct",
     "check_dn_per_count",
+    "count_calibration",
+    "pair_calibrations",
     "count_level_shift",
     "level_shift_for",
     "quantization_levels",
@@ -213,6 +215,31 @@ def check_dn_per_count(dn_per_count: float) -> float:
     if not float(dn_per_count) > 0:
         raise ImageError(f"dn_per_count must be positive, got {dn_per_count}")
     return float(dn_per_count)
+
+
+def count_calibration(calibration: Any = None, dn_per_count: float | None = None) -> Any:
+    """The :class:`~kaguyadem.compression.calibration.Calibration` the coder's counts are
+    mapped through: ``calibration`` (a Calibration or a DN-per-count number), else the scalar
+    ``dn_per_count``, else None (the coder ran on DN)."""
+    from ..compression.calibration import as_calibration
+
+    if calibration is not None and dn_per_count is not None:
+        raise ImageError("give calibration or dn_per_count, not both")
+    if dn_per_count is not None:
+        check_dn_per_count(dn_per_count)
+    return as_calibration(calibration if calibration is not None else dn_per_count)
+
+
+def pair_calibrations(calibration: Any = None, dn_per_count: float | None = None) -> tuple[Any, Any]:
+    """Each view's calibration: ``calibration`` is one for both or a ``(tc1, tc2)`` pair."""
+    if isinstance(calibration, (tuple, list)):
+        if len(calibration) != 2:
+            raise ImageError("a pair's calibration must be one calibration or (tc1, tc2)")
+        return count_calibration(calibration[0], dn_per_count), count_calibration(
+            calibration[1], dn_per_count
+        )
+    one = count_calibration(calibration, dn_per_count)
+    return one, one
 
 
 def count_level_shift(level_shift: float | None) -> float:

@@ -53,9 +53,9 @@ from .blocks import (
     as_qtable,
     block_dct,
     block_idct,
-    check_dn_per_count,
     count_level_shift,
     level_shift_for,
+    pair_calibrations,
     quantization_levels,
 )
 
@@ -208,6 +208,7 @@ def cross_view_dequantize(
     level_shift: float | None = None,
     dn_per_count: float | None = None,
     gain_window: int = GAIN_WINDOW_PX,
+    calibration: Any = None,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """Both compressed images dequantized against the other view (one round, steps 1-3).
 
@@ -228,18 +229,17 @@ def cross_view_dequantize(
     obs1 = local_gain_match(to_left_geometry(e2, d, cross_track_px), e1, gain_window)
     obs2 = local_gain_match(to_right_geometry(e1, d, c2.shape, cross_track_px), e2, gain_window)
     kw: dict[str, Any] = {"tau_scale": tau_scale, "max_dn": max_dn, "level_shift": level_shift}
-    scale = np.float32(1.0)
-    if dn_per_count is not None:
-        scale = np.float32(check_dn_per_count(dn_per_count))
+    cal1, cal2 = pair_calibrations(calibration, dn_per_count)
+    if cal1 is not None:
         kw.update(max_dn=float(jpeg.MAX_COUNT), level_shift=count_level_shift(level_shift))
-        c1, c2 = np.rint(c1 / scale), np.rint(c2 / scale)
-        obs1, obs2 = obs1 / scale, obs2 / scale
+        c1, c2 = cal1.to_counts(c1), cal2.to_counts(c2)
+        obs1, obs2 = cal1.to_counts(obs1, rounded=False), cal2.to_counts(obs2, rounded=False)
     x1, tau1 = observed_posterior_mean(c1, q, obs1, phase_yx=phase1_yx, **kw)
     x2, tau2 = observed_posterior_mean(c2, q, obs2, phase_yx=phase2_yx, **kw)
-    if dn_per_count is not None:
+    if cal1 is not None:
         hi = jpeg.DEFAULT_MAX_DN if max_dn is None else float(max_dn)
-        x1 = np.clip(x1 * scale, 0.0, hi).astype(np.float32)
-        x2 = np.clip(x2 * scale, 0.0, hi).astype(np.float32)
+        x1 = np.clip(cal1.to_dn(x1), 0.0, hi).astype(np.float32)
+        x2 = np.clip(cal2.to_dn(x2), 0.0, hi).astype(np.float32)
     coarse = q >= MIN_STEP
     info = {
         "tau_over_q": [
@@ -267,6 +267,7 @@ def cross_view_disparity(
     max_dn: float | None = None,
     level_shift: float | None = None,
     dn_per_count: float | None = None,
+    calibration: Any = None,
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """The disparity ``d_x`` of the pair dequantized against each other, rematched in turn.
 
@@ -286,6 +287,7 @@ def cross_view_disparity(
     d, ct = as_dn_image(disparity_px, "disparity_px"), float(cross_track_px)
     coder = {"phase1_yx": phase1_yx, "phase2_yx": phase2_yx, "max_dn": max_dn}
     coder.update(level_shift=level_shift, dn_per_count=dn_per_count, tau_scale=tau_scale)
+    coder["calibration"] = calibration
     taus: list[list[float]] = []
     res = None
     for _ in range(int(iterations)):

@@ -39,6 +39,18 @@ def cross_view_kwargs(cross_view: Mapping[str, Any] | None) -> dict[str, Any]:
 
 
 
+def count_noise_var(calibration: Any, noise: Mapping[str, float]) -> tuple[float, float]:
+    """The sensor's noise ``var = a * counts + b`` in raw counts for the zero-bin draws of the
+    onboard chain: shot noise of the signal above the dark (``a = 1 / gain_e_per_count``,
+    ``b`` less the mean dark over the gain), read noise and the count rounding
+    (``(read_noise_e / gain)^2 + 1/12``). ``calibration``: one or ``(tc1, tc2)`` (their darks
+    averaged); ``noise``: the config's ``dequant.noise`` (its ``dn_per_count`` is not used)."""
+    cals = calibration if isinstance(calibration, (tuple, list)) else (calibration,)
+    dark = float(np.mean([np.mean(c.dark_counts) for c in cals]))
+    g, r = float(noise["gain_e_per_count"]), float(noise["read_noise_e"])
+    return 1.0 / g, max((r / g) ** 2 + 1.0 / 12.0 - dark / g, 1.0 / 12.0)
+
+
 @dataclass(frozen=True)
 class DequantSettings:
     """How ``dequant`` rematches a pair: the config's ``dequant:`` block.
@@ -80,10 +92,17 @@ def rematch_pair(
     stereo: Any,
     prior: Any,
     settings: DequantSettings,
+    calibration: Any = None,
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """The dequantized pair's disparity ``d_dq`` and
-    :func:`~kaguyadem.dequant.rematch.dequant_disparity`'s extras, with ``settings``."""
+    :func:`~kaguyadem.dequant.rematch.dequant_disparity`'s extras, with ``settings``.
+    ``calibration``: the onboard chain, ``(tc1, tc2)`` ground calibrations
+    (:func:`kaguyadem.dequant.counts.pair_count_calibrations`); it replaces the settings'
+    scalar ``dn_per_count``."""
     noise = settings.noise
+    counts_var = None
+    if calibration is not None and noise:
+        counts_var = count_noise_var(calibration, noise)
     return dequant_disparity(
         tc1_c_dn,
         tc2_c_dn,
@@ -93,7 +112,9 @@ def rematch_pair(
         n_samples=int(settings.n_samples),
         seed=int(settings.seed),
         noise_var_dn=sensor_noise_var(**dict(noise)) if noise else None,
-        dn_per_count=settings.dn_per_count,
+        noise_var_counts=counts_var,
+        dn_per_count=None if calibration is not None else settings.dn_per_count,
+        calibration=calibration,
         **cross_view_kwargs(settings.cross_view),
     )
 
@@ -107,9 +128,11 @@ def corrected_disparity(
     stereo: Any,
     prior: Any,
     weights: DequantWeights,
+    calibration: Any = None,
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """The calibrated dequantized disparity of a compressed pair whose own disparity is
-    ``disp_c_px``, rematched with the settings ``weights`` name; and the rematch's extras."""
+    ``disp_c_px``, rematched with the settings ``weights`` name (and the pair's ground
+    ``calibration`` on the onboard chain); and the rematch's extras."""
     d_dq, extra = rematch_pair(
         tc1_c_dn,
         tc2_c_dn,
@@ -117,6 +140,7 @@ def corrected_disparity(
         stereo=stereo,
         prior=prior,
         settings=DequantSettings.of_weights(weights),
+        calibration=calibration,
     )
     calibrated = calibrated_dq(
         disp_c_px,
@@ -146,8 +170,12 @@ def dequantized_images(
     prior: Any,
     stereo: Any = None,
     cross_view: Mapping[str, Any] | None = None,
+    calibration: Any = None,
 ) -> tuple[np.ndarray, np.ndarray | None, dict[str, Any]]:
     """The dequantized images of one compressed product or of a pair.
+
+    ``calibration``: the onboard chain, each image's ground calibration (one, or ``(tc1,
+    tc2)`` for a pair); the images are dequantized in raw counts and returned as DN.
 
     By default each image is its own conditional mean within its quantization bins
     (:func:`kaguyadem.dequant.rematch.dequantize` with ``prior``): no match is needed, and the
@@ -160,8 +188,13 @@ def dequantized_images(
     (``tc2`` None for one image); ``info`` says what was done (``method``, ``n_matches``)."""
     from .rematch import dequantize
 
+    cals = calibration if isinstance(calibration, (tuple, list)) else (calibration, calibration)
     if cross_view is None or tc2_c_dn is None:
-        images = [dequantize(x, table_q, prior=prior) for x in (tc1_c_dn, tc2_c_dn) if x is not None]
+        images = [
+            dequantize(x, table_q, prior=prior, calibration=c)
+            for x, c in zip((tc1_c_dn, tc2_c_dn), cals, strict=True)
+            if x is not None
+        ]
         tc2 = np.asarray(images[1], np.float32) if len(images) > 1 else None
         return np.asarray(images[0], np.float32), tc2, {"method": "conditional mean", "n_matches": 0}
     cross = {**dict(cross_view), "enabled": True}
@@ -172,6 +205,7 @@ def dequantized_images(
         stereo=stereo,
         prior=prior,
         settings=DequantSettings(cross_view=cross),
+        calibration=None if calibration is None else tuple(cals),
     )
     tc1, tc2 = dequantized_of(extra, cross_view=True)
     info = {

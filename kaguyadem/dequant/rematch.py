@@ -52,8 +52,10 @@ from .blocks import (
     block_dct,
     block_idct,
     check_dn_per_count,
+    count_calibration,
     count_level_shift,
     level_shift_for,
+    pair_calibrations,
     quantization_levels,
 )
 from .prior import (
@@ -118,6 +120,7 @@ def dequantize(
     max_dn: float | None = None,
     level_shift: float | None = None,
     dn_per_count: float | None = None,
+    calibration: Any = None,
 ) -> np.ndarray:
     """Dequantize a decompressed DCT image: every AC coefficient to its bin's conditional mean.
 
@@ -134,6 +137,10 @@ def dequantize(
     max_dn, level_shift, dn_per_count : float, optional
         As given to :func:`kaguyadem.compression.jpeg.compress` (clip range, level shift, DN per raw
         count).
+    calibration : Calibration, optional
+        The onboard chain: the image's ground calibration
+        (:class:`~kaguyadem.compression.calibration.Calibration`). The image is dequantized
+        in its raw counts (level shift 512, 0..1023) and mapped back to DN (not rounded).
 
     Returns
     -------
@@ -145,10 +152,10 @@ def dequantize(
     if prior is not None and not isinstance(prior, DequantPrior):
         raise ImageError(f"prior must be a DequantPrior or None, got {type(prior).__name__}")
     q = as_qtable(table)
-    if dn_per_count is not None:
-        dpc = check_dn_per_count(dn_per_count)
+    cal = count_calibration(calibration, dn_per_count)
+    if cal is not None:
         counts = dequantize(
-            np.rint(image / np.float32(dpc)),
+            cal.to_counts(image),
             q,
             phase_yx=phase_yx,
             prior=prior,
@@ -156,7 +163,7 @@ def dequantize(
             level_shift=count_level_shift(level_shift),
         )
         hi_dn = jpeg.DEFAULT_MAX_DN if max_dn is None else float(max_dn)
-        return np.clip(counts * np.float32(dpc), 0.0, hi_dn).astype(np.float32)
+        return np.clip(cal.to_dn(counts), 0.0, hi_dn).astype(np.float32)
     levels, usable, grid = quantization_levels(
         image, q, phase_yx, max_dn=max_dn, level_shift=level_shift
     )
@@ -286,10 +293,12 @@ def dequant_disparity(
     max_dn: float | None = None,
     level_shift: float | None = None,
     dn_per_count: float | None = None,
+    calibration: Any = None,
     n_samples: int = 0,
     seed: int = 0,
     zero_bins: bool = True,
     noise_var_dn: tuple[float, float] | None = None,
+    noise_var_counts: tuple[float, float] | None = None,
     cross_view: bool = False,
     cross_tau_scale: float | None = None,
     cross_iterations: int = 2,
@@ -316,6 +325,10 @@ def dequant_disparity(
         Grid phases of the two images.
     max_dn, level_shift, dn_per_count : float, optional
         As given to :func:`kaguyadem.compression.jpeg.compress`.
+    calibration : Calibration or (Calibration, Calibration), optional
+        The onboard chain: each image's ground calibration (one for both, or TC1's and
+        TC2's); every dequantization and draw is made in raw counts and mapped back to DN,
+        and the pairs are matched in DN.
     n_samples : int
         Antithetic pairs of posterior draws (0: match the conditional means once).
     seed : int
@@ -326,6 +339,9 @@ def dequant_disparity(
         Sensor noise model ``var = a * mean_dn + b`` for the zero-bin draws (see
         ``posterior_pair``; :func:`kaguyadem.dequant.sample.sensor_noise_var`). Measured to
         help the coarse tables (``docs/dequant.md``).
+    noise_var_counts : (float, float), optional
+        With ``calibration``: the same model in raw counts (``var = a * counts + b``),
+        used instead of ``noise_var_dn`` (:func:`kaguyadem.dequant.pipeline.count_noise_var`).
     cross_view : bool
         Also dequantize the pair against each other, starting from the conditional-mean
         pair and its disparity (:func:`kaguyadem.dequant.cross.cross_view_disparity`,
@@ -352,9 +368,12 @@ def dequant_disparity(
     if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 0:
         raise ImageError(f"n_samples must be an integer >= 0, got {n_samples!r}")
     p2 = prior if prior_tc2 is None else prior_tc2
-    kw = {"max_dn": max_dn, "level_shift": level_shift, "dn_per_count": dn_per_count}
+    cal1, cal2 = pair_calibrations(calibration, dn_per_count)
+    kw = {"max_dn": max_dn, "level_shift": level_shift}
+    kw1, kw2 = {**kw, "calibration": cal1}, {**kw, "calibration": cal2}
     cross_kw = {
         **kw,
+        "calibration": (cal1, cal2),
         "match_params": match_params,
         "iterations": cross_iterations,
         "tau_scale": cross_tau_scale,
@@ -362,8 +381,8 @@ def dequant_disparity(
         "phase2_yx": phase2_yx,
     }
     if n_samples == 0:
-        tc1_dq = dequantize(tc1_c_dn, table, phase_yx=phase1_yx, prior=prior, **kw)
-        tc2_dq = dequantize(tc2_c_dn, table, phase_yx=phase2_yx, prior=p2, **kw)
+        tc1_dq = dequantize(tc1_c_dn, table, phase_yx=phase1_yx, prior=prior, **kw1)
+        tc2_dq = dequantize(tc2_c_dn, table, phase_yx=phase2_yx, prior=p2, **kw2)
         res = stereo.match_pair(tc1_dq, tc2_dq, match_params)
         extra = {
             "quality": res.quality,
@@ -389,7 +408,8 @@ def dequant_disparity(
             prior=prior,
             zero_bins=zero_bins,
             noise_var_dn=noise_var_dn,
-            **kw,
+            noise_var_counts=noise_var_counts,
+            **kw1,
         )
         m2, e2 = posterior_pair(
             tc2_c_dn,
@@ -399,7 +419,8 @@ def dequant_disparity(
             prior=p2,
             zero_bins=zero_bins,
             noise_var_dn=noise_var_dn,
-            **kw,
+            noise_var_counts=noise_var_counts,
+            **kw2,
         )
         for sign in (1.0, -1.0):
             res = stereo.match_pair(m1 + sign * e1, m2 + sign * e2, match_params)

@@ -28,6 +28,7 @@ noise-bias term with far less Monte Carlo noise.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from scipy.special import ndtr, ndtri
@@ -39,7 +40,7 @@ from .blocks import (
     as_dn_image,
     as_qtable,
     block_idct,
-    check_dn_per_count,
+    count_calibration,
     count_level_shift,
     level_shift_for,
     quantization_levels,
@@ -138,6 +139,8 @@ def posterior_pair(
     dn_per_count: float | None = None,
     zero_bins: bool = True,
     noise_var_dn: tuple[float, float] | None = None,
+    calibration: Any = None,
+    noise_var_counts: tuple[float, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The posterior mean image and one posterior deviation from it.
 
@@ -149,8 +152,10 @@ def posterior_pair(
         Its quantization table.
     rng : numpy.random.Generator
         Source of the draw.
-    phase_yx, prior, max_dn, level_shift, dn_per_count
-        As for :func:`kaguyadem.dequant.rematch.dequantize`.
+    phase_yx, prior, max_dn, level_shift, dn_per_count, calibration
+        As for :func:`kaguyadem.dequant.rematch.dequantize` (with a calibration the draw is
+        made in raw counts, the noise model taken to counts by the mean gain, or given there
+        as ``noise_var_counts``: ``var = a * mean_counts + b`` in counts^2).
     zero_bins : bool
         Also draw the coefficients whose level is 0 (default); ``False`` keeps them at 0.
     noise_var_dn : (float, float), optional
@@ -175,10 +180,11 @@ def posterior_pair(
     """
     image = as_dn_image(dn, "dn")
     q = as_qtable(table)
-    if dn_per_count is not None:
-        dpc = check_dn_per_count(dn_per_count)
+    cal = count_calibration(calibration, dn_per_count)
+    if cal is not None:
+        dpc = cal.mean_gain_dn_per_count
         mean, dev = posterior_pair(
-            np.rint(image / np.float32(dpc)),
+            cal.to_counts(image),
             q,
             rng,
             phase_yx=phase_yx,
@@ -186,11 +192,14 @@ def posterior_pair(
             max_dn=float(jpeg.MAX_COUNT),
             level_shift=count_level_shift(level_shift),
             zero_bins=zero_bins,
-            noise_var_dn=None
+            noise_var_dn=noise_var_counts
+            if noise_var_counts is not None
+            else None
             if noise_var_dn is None
             else (noise_var_dn[0] / dpc, noise_var_dn[1] / dpc**2),  # on the count scale
         )
-        return mean * np.float32(dpc), dev * np.float32(dpc)
+        mean_dn = cal.to_dn(mean)
+        return mean_dn, (cal.to_dn(mean + dev) - mean_dn).astype(np.float32)
     levels, usable, grid = quantization_levels(
         image, q, phase_yx, max_dn=max_dn, level_shift=level_shift
     )

@@ -11,13 +11,15 @@ Modules and their public names:
 - :mod:`.render`: illumination, cast shadows and the two push-broom views (``render_view``,
   ``sun_vector``, ``lunar_lambert``).
 - :mod:`.sensor`: exposure, shot and read noise and the 10-bit A/D (``expose``,
-  ``sensor_dn``).
+  ``sensor_dn``); with the ground calibration, the onboard and ground chain to L2B0 DN
+  (``sensor_l2b0``, ``draw_ground_calibration``, ``auto_exposure_mode``,
+  ``calibrated_sensor_step``, ``l2b0_dn_per_count``).
 - :mod:`.texture`: texture scenes, whose radiance is a real lunar image (``texture_field``,
   ``load_texture``, ``check_texture``, ``bundled_textures``, ``resolve_texture_path``,
   ``texture_source``).
 - :mod:`.labels`: the PDS3 labels of a synthetic pair (``pair_labels``, ``product_id``).
 - :mod:`.products`: a pair written as PDS3 products with its truth GeoTIFFs and figure
-  (``write_pair``, ``plot_pair``).
+  (``write_pair``, ``plot_pair``, ``write_calibration_files``).
 - :mod:`.catalog`: the stratified catalog of scenes the workflow synthesizes
   (``make_catalog``, ``catalog_scene_params``, ``synthesize_scene``, ``pair_from_params``,
   ``texture_scene_params``, ``synthesize_texture_scene``, ``texture_of_scene``).

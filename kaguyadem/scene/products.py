@@ -72,6 +72,39 @@ def _write_raster(path: Path, array: np.ndarray, label: TCLabel, tags: dict[str,
     )
 
 
+def write_calibration_files(
+    directory: str | os.PathLike,
+    file_names: dict[str, Any],
+    *,
+    dark_counts: np.ndarray,
+    flat: np.ndarray,
+    nonlinearity: float,
+    first_pixel: int = 1,
+) -> list[Path]:
+    """Write a view's ground calibration as the files its label names (``file_names``: the
+    label's ``*_FILE_NAME`` keywords) in the format
+    :func:`kaguyadem.compression.calibration.read_calibration_files` reads: ``pixel,value``
+    rows by detector pixel from ``first_pixel`` (dark in counts, flat, efficiency 1) and the
+    nonlinearity as the row ``0,nu``. Returns the paths (dark first). Written atomically."""
+    from ..compression.calibration import FILE_KEYS
+
+    root = Path(directory)
+    root.mkdir(parents=True, exist_ok=True)
+    pixels = np.arange(int(first_pixel), int(first_pixel) + len(dark_counts))
+    content = {"dark": dark_counts, "flat": flat, "effic": np.ones(len(dark_counts))}
+    out = []
+    for key, what in FILE_KEYS.items():
+        path = root / str(file_names[key])
+        if what == "nonlin":
+            text = f"pixel,value\n0,{float(nonlinearity)!r}\n"
+        else:
+            rows = (f"{p},{float(v)!r}\n" for p, v in zip(pixels, content[what], strict=True))
+            text = "pixel,value\n" + "".join(rows)
+        atomic.write_text(path, text)
+        out.append(path)
+    return out
+
+
 def write_pair(pair: SyntheticPair, out_dir: str | os.PathLike) -> dict[str, Path]:
     """Write a pair: two PDS3 products, truth DEM/disparity GeoTIFFs, scene.json, a figure.
 
@@ -94,6 +127,18 @@ def write_pair(pair: SyntheticPair, out_dir: str | os.PathLike) -> dict[str, Pat
         pds.write_product(lbl, img, label)
         paths[f"{key}_lbl"] = lbl
         paths[f"{key}_img"] = lbl.with_suffix(".img")
+    if pair.calibrations:  # the ground calibration's files, as the labels name them
+        for name, label in (("TC1", pair.tc1_label), ("TC2", pair.tc2_label)):
+            cal = pair.calibrations[name]
+            written = write_calibration_files(
+                out / "calibration",
+                label.extra,
+                dark_counts=cal.dark_counts,
+                flat=pair.flats[name],
+                nonlinearity=cal.nonlinearity,
+                first_pixel=label.first_pixel_number or 1,
+            )
+            paths[f"{name.lower()}_calibration"] = written[0]
     tags = {
         "PAIR_ID": pair.pair_id,
         "M_PER_LINE": pair.m_per_line,
@@ -114,7 +159,9 @@ def write_pair(pair: SyntheticPair, out_dir: str | os.PathLike) -> dict[str, Pat
         "pair_id": pair.pair_id,
         "tc1_product_id": pair.tc1_label.product_id,
         "tc2_product_id": pair.tc2_label.product_id,
-        "files": {k: v.name for k, v in paths.items() if k != "scene_json"},
+        "files": {
+            k: str(v.relative_to(out)) for k, v in paths.items() if k != "scene_json"
+        },
         "m_per_line": pair.m_per_line,
         "m_per_sample": pair.m_per_sample,
         "height_m_per_px": pair.geometry.height_m_per_px,

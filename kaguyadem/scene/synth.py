@@ -34,12 +34,12 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from ..constants import TC_IFOV_RAD
+from ..constants import TC_FULL_SWATH_SAMPLES, TC_IFOV_RAD
 from ..dem.geometry import (
     LOOK_DEG,
     StereoGeometry,
@@ -47,6 +47,7 @@ from ..dem.geometry import (
 )
 from ..errors import KaguyaDemError
 from ..io.pds import TCLabel
+from ..io.radiometry import EXPOSURE_MS, radiometry_keywords
 from . import albedo as _albedo
 from . import terrain
 from . import texture as _texture
@@ -64,7 +65,14 @@ from .render import (
     truth_rows,
     view_vector,
 )
-from .sensor import DN_PER_COUNT, GAIN_E_PER_COUNT, READ_NOISE_E, expose, sensor_dn
+from .sensor import (
+    DN_PER_COUNT,
+    GAIN_E_PER_COUNT,
+    READ_NOISE_E,
+    calibrated_sensor_step,
+    expose,
+    sensor_dn,
+)
 
 #: Default spacecraft altitude (km, ~100 km): the one that makes TC1's metres per sample 10 m.
 DEFAULT_ALTITUDE_KM: float = altitude_for_slant_range_m(10.0 / TC_IFOV_RAD, LOOK_DEG["TC1"]) / 1e3
@@ -107,7 +115,8 @@ _TYPE_DEFAULTS: dict[str, dict[str, float | None]] = {
 _PARAM_KEYS: tuple[str, ...] = tuple(
     """scene_type incidence_deg sun_azimuth_deg target_mean_dn relief_m hurst corner_m crater_density
     crater_d_min_px crater_d_max_px albedo_variation albedo_texture fresh_brightening d0_px moving_direction offset_lines
-    offset_samples latitude longitude revolution altitude_km line_aspect oversample psf_sigma_px noise""".split()
+    offset_samples latitude longitude revolution altitude_km line_aspect oversample psf_sigma_px noise
+    ground_calibration exposure_mode""".split()
 )
 
 
@@ -141,6 +150,10 @@ class SyntheticPair:
     pair_id: str = ""
     params: dict[str, Any] = field(default_factory=dict)
     timings_s: dict[str, float] = field(default_factory=dict, compare=False)
+    #: with ``ground_calibration``: each view's calibration, flat and raw counts (else empty)
+    calibrations: dict[str, Any] = field(default_factory=dict, compare=False)
+    flats: dict[str, np.ndarray] = field(default_factory=dict, compare=False)
+    counts: dict[str, np.ndarray] = field(default_factory=dict, compare=False)
 
 
 # --------------------------------------------------------------------------- parameters
@@ -192,6 +205,12 @@ def _resolve_params(seed: int, shape: tuple[int, int], scene: Mapping[str, Any])
     p["oversample"] = scene.get("oversample", default_s)
     p["psf_sigma_px"] = float(scene.get("psf_sigma_px", PSF_SIGMA_PX))
     p["noise"] = scene.get("noise", True)
+    p["ground_calibration"] = scene.get("ground_calibration", False)
+    p["exposure_mode"] = str(scene.get("exposure_mode", "auto")).upper()
+    if not isinstance(p["ground_calibration"], bool):
+        raise KaguyaDemError(f"ground_calibration must be true or false, got {p['ground_calibration']!r}")
+    if p["exposure_mode"] not in ("AUTO", *EXPOSURE_MS):
+        raise KaguyaDemError(f"exposure_mode must be auto, LONG, MIDDLE or SHORT, got {p['exposure_mode']!r}")
     if p["moving_direction"] not in (1, -1):
         raise KaguyaDemError(f"moving_direction must be +1 or -1, got {p['moving_direction']}")
     if not 0.0 <= p["incidence_deg"] < 89.0:
@@ -444,7 +463,14 @@ def make_pair(
     disparity, dem, valid = _truth_step(lay, height)
     del height
     stage("truth")
-    (tc1, sat1), (tc2, sat2), scale = _sensor_step(p, views, seeds[3:5])
+    chain: dict[str, Any] = {}
+    if p["ground_calibration"]:
+        first_pixel = 1 + max(0, (TC_FULL_SWATH_SAMPLES - n_samples) // 2)
+        (tc1, sat1), (tc2, sat2), scale, chain = calibrated_sensor_step(
+            p, views, seeds[3:5], seed, first_pixel
+        )
+    else:
+        (tc1, sat1), (tc2, sat2), scale = _sensor_step(p, views, seeds[3:5])
     stage("sensor")
     labels = pair_labels(
         p,
@@ -454,6 +480,16 @@ def make_pair(
         d0_total,
         lay.dx,
     )
+    if chain:
+        for name in labels:
+            extra, units, objects = radiometry_keywords(name, p["exposure_mode"], p["revolution"])
+            lbl = labels[name]
+            labels[name] = replace(
+                lbl,
+                extra={**lbl.extra, **extra},
+                units={**lbl.units, **units},
+                objects={**lbl.objects, **objects},
+            )
     stage("labels")
     bar.close()
 
@@ -473,7 +509,7 @@ def make_pair(
             "fine_grid_shape": list(lay.fine_shape),
             "n_craters": len(craters),
             "counts_per_radiance": scale,
-            "dn_per_count": DN_PER_COUNT,
+            "dn_per_count": chain["TC1"][0].mean_gain_dn_per_count if chain else DN_PER_COUNT,
             "gain_e_per_count": GAIN_E_PER_COUNT,
             "read_noise_e": READ_NOISE_E,
             "saturated_fraction": [sat1, sat2],
@@ -503,6 +539,9 @@ def make_pair(
         pair_id=labels["TC1"].product_id.split("_")[-1],
         params=params,
         timings_s=timings,
+        calibrations={name: c[0] for name, c in chain.items()},
+        flats={name: c[1] for name, c in chain.items()},
+        counts={name: c[2] for name, c in chain.items()},
     )
 
 

@@ -1,4 +1,5 @@
-"""What several stages share: reading a raster or a compressed pair, matching a pair."""
+"""What several stages share: reading a raster or a compressed pair, matching a pair, writing
+dequantized products."""
 
 from __future__ import annotations
 
@@ -89,3 +90,48 @@ def read_compressed_product(path: str, stage: str) -> tuple[np.ndarray, Any]:
             path,
         )
     return dn, label
+
+
+def write_dequantized(
+    paths: tuple[str, str],
+    compressed: tuple[np.ndarray, np.ndarray],
+    table_q: np.ndarray,
+    images: tuple[np.ndarray, np.ndarray] | None,
+    prior: Any,
+    calibration: Any,
+    stereo: Any,
+    out_dir: str,
+    float32: bool,
+) -> list[str]:
+    """Both products dequantized into ``out_dir`` (each image's conditional mean: the
+    correction's own when its rematch made them, else computed here); the written labels."""
+    from ..dequant.pipeline import dequantized_images
+
+    if images is None:
+        tc1, tc2, _ = dequantized_images(
+            *compressed,
+            table_q,
+            prior=prior,
+            stereo=stereo,
+            calibration=calibration,
+        )
+        images = (tc1, tc2)  # type: ignore[assignment]
+    return [
+        str(rewrite_dequantized(path, image, table_q, float32, out_dir, "conditional mean"))
+        for path, image in zip(paths, images, strict=True)
+    ]
+
+
+def rewrite_dequantized(
+    path: str, image: np.ndarray, table_q: np.ndarray, float32: bool, out_dir: str, how: str
+) -> Path:
+    from .. import __version__
+    from ..io.pds import read_label
+    from ..io.rewrite import rewrite_product
+
+    label = read_label(path)
+    note = (
+        f"dequantized by kaguyadem {__version__} ({how}, table {label.q_table_id}); "
+        f"{'32-bit reals' if float32 else 'rounded to 16-bit integers'}"
+    )
+    return rewrite_product(path, out_dir, image, note=note, float32=float32)

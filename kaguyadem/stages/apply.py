@@ -27,7 +27,14 @@ import numpy as np
 from ..errors import KaguyaDemError
 from ..io import atomic
 from ..methods import applied_residual
-from ._io import check_matched, match_products, read_compressed_pair, read_compressed_product
+from ._io import (
+    check_matched,
+    match_products,
+    read_compressed_pair,
+    read_compressed_product,
+    rewrite_dequantized,
+    write_dequantized,
+)
 
 
 def apply_stage(
@@ -52,6 +59,8 @@ def apply_stage(
     products_dir: str | None = None,
     float32: bool = False,
     progress: bool = False,
+    chain: str | None = None,
+    calibration_dir: str | None = None,
 ) -> dict[str, Any]:
     """Correct a compressed TC pair and write the corrected disparity (``disparity``), the
     DEM (``dem``), a hillshade figure (``hillshade``; ``hillshade_tif`` the same as a
@@ -80,6 +89,12 @@ def apply_stage(
     defaults when nothing records any); given settings that differ are refused, naming the
     file and each setting, unless ``force``. ``info`` says which settings matched the pair.
 
+    ``chain`` (``compression.chain``; None: the chain the dequant weights were fitted on,
+    else ``onboard``): on the onboard chain every dequantization is made in each image's raw
+    counts, through a calibration estimated from the image (or read from
+    ``calibration_dir``; :mod:`kaguyadem.dequant.counts`); products whose labels lack the
+    radiometry stay on DN. ``info["chain"]`` says what was done.
+
     The steps, in order: read the pair and its table; load the correction (model or dequant
     weights) and settle the matcher settings; match the compressed pair; predict its
     residual; write the corrected disparity, the DEM and the summary.
@@ -92,6 +107,7 @@ def apply_stage(
     table_q, table_info = _apply_table(l1, dn1, dn2, estimate_table)
     corr = _Correction.load(method, model_dir, dequant_gain, prior, l1.q_table_id, force, tc1)
     stereo = corr.matcher_settings(stereo, force)
+    chain_info = corr.count_calibrations(dn1, dn2, (l1, l2), table_q, chain, calibration_dir)
     steps.done("table")
     result = match_products(dn1, dn2, tc1, tc2, stereo)
     disp = result.disparity_px
@@ -103,8 +119,16 @@ def apply_stage(
     corrected = disp - applied_residual(residual)
     steps.done("residual")
     if products_dir:
-        extra_info["products"] = _write_dequantized(
-            (tc1, tc2), (dn1, dn2), table_q, images, corr, stereo, products_dir, float32
+        extra_info["products"] = write_dequantized(
+            (tc1, tc2),
+            (dn1, dn2),
+            table_q,
+            images,
+            _apply_prior(corr.prior, table_q),
+            corr.calibration,
+            stereo,
+            products_dir,
+            float32,
         )
     steps.done("products")
     hinfo = _write_apply_products(
@@ -123,6 +147,7 @@ def apply_stage(
         "q_table_id": l1.q_table_id,
         "table": table_info,
         "method": corr.method,
+        "chain": chain_info,
         **extra_info,
         "valid_fraction": float(np.isfinite(corrected).mean()),
         "residual_sd_px": float(np.nanstd(residual)),
@@ -148,6 +173,26 @@ class _Correction:
     meta: dict[str, Any] | None = None
     model_dir: str | None = None
     fitted: list[tuple[str, Any]] = field(default_factory=list)
+    calibration: Any = None  # (tc1, tc2) ground calibrations on the onboard chain
+
+    def count_calibrations(
+        self,
+        dn1: np.ndarray,
+        dn2: np.ndarray,
+        labels: tuple[Any, Any],
+        table_q: np.ndarray,
+        chain: str | None,
+        calibration_dir: str | None,
+    ) -> dict[str, Any]:
+        """Set :attr:`calibration` for the chain (``None``: the weights' own, else onboard);
+        returns what was done per image."""
+        from ..dequant.counts import pair_count_calibrations
+
+        chain = chain or str(self.weights.settings.get("chain") or "onboard")
+        self.calibration, info = pair_count_calibrations(
+            dn1, dn2, labels, table_q, chain=chain, calibration_dir=calibration_dir
+        )
+        return info
 
     @classmethod
     def load(
@@ -264,7 +309,14 @@ class _Correction:
         from ..dequant.pipeline import corrected_disparity
 
         return corrected_disparity(
-            dn1, dn2, table_q, disp, stereo=stereo, prior=prior, weights=self.weights
+            dn1,
+            dn2,
+            table_q,
+            disp,
+            stereo=stereo,
+            prior=prior,
+            weights=self.weights,
+            calibration=self.calibration,
         )
 
 
@@ -292,46 +344,6 @@ class _Steps:
         if self.bar is not None:
             self.bar.close()
         return {**self.times, "total": round(time.perf_counter() - self.t0, 3)}
-
-
-def _write_dequantized(
-    paths: tuple[str, str],
-    compressed: tuple[np.ndarray, np.ndarray],
-    table_q: np.ndarray,
-    images: tuple[np.ndarray, np.ndarray] | None,
-    corr: _Correction,
-    stereo: Any,
-    out_dir: str,
-    float32: bool,
-) -> list[str]:
-    """Both products dequantized into ``out_dir`` (each image's conditional mean: the
-    correction's own when its rematch made them, else computed here); the written labels."""
-    from ..dequant.pipeline import dequantized_images
-
-    if images is None:
-        tc1, tc2, _ = dequantized_images(
-            *compressed, table_q, prior=_apply_prior(corr.prior, table_q), stereo=stereo
-        )
-        images = (tc1, tc2)  # type: ignore[assignment]
-    return [
-        str(_rewrite(path, image, table_q, float32, out_dir, "conditional mean"))
-        for path, image in zip(paths, images, strict=True)
-    ]
-
-
-def _rewrite(
-    path: str, image: np.ndarray, table_q: np.ndarray, float32: bool, out_dir: str, how: str
-) -> Path:
-    from .. import __version__
-    from ..io.pds import read_label
-    from ..io.rewrite import rewrite_product
-
-    label = read_label(path)
-    note = (
-        f"dequantized by kaguyadem {__version__} ({how}, table {label.q_table_id}); "
-        f"{'32-bit reals' if float32 else 'rounded to 16-bit integers'}"
-    )
-    return rewrite_product(path, out_dir, image, note=note, float32=float32)
 
 
 def _write_apply_products(
@@ -382,8 +394,14 @@ def dequantize_stage(
     table_file: str | None = None,
     estimate_table: bool = True,
     cross_view: Mapping[str, Any] | None = None,
+    chain: str = "onboard",
+    calibration_dir: str | None = None,
 ) -> dict[str, Any]:
     """Dequantized PDS3 products of one compressed product (``tc1``) or of a pair.
+
+    ``chain="onboard"`` (default): each image is dequantized in its raw counts through its
+    calibration (estimated from the image, or from ``calibration_dir``) and written back as
+    L2B0 DN; ``"paper"``: on the DN. The ``KAGUYADEM_PROCESSING`` note says which.
 
     The table is the label's, or estimated from the image(s) when the registry lacks it
     (unless ``estimate_table`` is False). Each image becomes its conditional mean within its
@@ -400,22 +418,40 @@ def dequantize_stage(
 
     steps = _Steps(("read", "table", "dequantize", "write"), progress=False)
     jpeg.set_registry_file(table_file)
+    from ..dequant.counts import product_calibration
+
     if tc2 is None:
         dn1, l1 = read_compressed_product(tc1, "dequantize")
-        dn2 = None
+        dn2, l2 = None, None
     else:
-        dn1, l1, dn2, _ = read_compressed_pair(tc1, tc2, table_file, "dequantize")
+        dn1, l1, dn2, l2 = read_compressed_pair(tc1, tc2, table_file, "dequantize")
     steps.done("read")
     table_q, table_info = _apply_table(l1, dn1, dn2, estimate_table)
     the_prior = _apply_prior(prior, table_q)
+    cals, chains = [], []
+    for dn, lbl in ((dn1, l1), (dn2, l2)):
+        if dn is not None:
+            cal, cinfo = product_calibration(
+                dn, lbl, table_q, chain=chain, calibration_dir=calibration_dir
+            )
+            cals.append(cal)
+            chains.append(cinfo)
+    calibration = None if any(c is None for c in cals) else (cals if len(cals) == 2 else cals[0])
     steps.done("table")
     im1, im2, how = dequantized_images(
-        dn1, dn2, table_q, prior=the_prior, stereo=stereo, cross_view=cross_view
+        dn1,
+        dn2,
+        table_q,
+        prior=the_prior,
+        stereo=stereo,
+        cross_view=cross_view,
+        calibration=calibration,
     )
     steps.done("dequantize")
-    written = [_rewrite(tc1, im1, table_q, float32, out_dir, how["method"])]
+    how_note = f"{how['method']}, {'raw counts' if calibration is not None else 'DN'}"
+    written = [rewrite_dequantized(tc1, im1, table_q, float32, out_dir, how_note)]
     if tc2 is not None and im2 is not None:
-        written.append(_rewrite(tc2, im2, table_q, float32, out_dir, how["method"]))
+        written.append(rewrite_dequantized(tc2, im2, table_q, float32, out_dir, how_note))
     steps.done("write")
     meta = {
         "inputs": [str(p) for p in (tc1, tc2) if p],
@@ -423,6 +459,7 @@ def dequantize_stage(
         "q_table_id": l1.q_table_id,
         "table": table_info,
         "prior": the_prior.kind,
+        "chain": chains,
         "sample_type": "32-bit reals" if float32 else "16-bit integers (rounded)",
         **how,
         "time_s": steps.close(),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 #: Keywords of an uncompressed product that describe its (lack of) compression: a simulated
 #: compressed product must not claim them (real compressed labels carry their own values).
@@ -19,15 +20,25 @@ def compress_product(
     out_lbl: str | os.PathLike,
     *,
     dn_per_count: float | None = None,
-) -> None:
+    chain: str = "paper",
+    calibration_dir: str | os.PathLike | None = None,
+) -> dict:
     """Compress one uncompressed product with ``table`` and write it as a compressed product.
 
     The label says what happened (``Q_TABLE_ID`` = the table, ``COMPRESSION_TYPE =
     DCT_DECOMPRESSED``), so it reads exactly like a real compressed product.
+
+    ``chain="onboard"`` (``compression.chain``): the table runs on the product's raw counts
+    (:func:`kaguyadem.compression.jpeg.compress` with ``calibration``), through the
+    calibration in ``calibration_dir``, else the ``calibration/`` folder beside the product
+    (a synthetic product's own), else one estimated from the image
+    (:func:`kaguyadem.dequant.counts.product_calibration`). ``"paper"``: the table on the DN
+    (``dn_per_count``: on DN / that many DN per count). Returns what was done.
     """
     from dataclasses import replace
 
     from ..compression import jpeg
+    from ..dequant.counts import product_calibration
     from ..errors import ImageError
     from ..io import pds
 
@@ -36,7 +47,18 @@ def compress_product(
     if label.compressed:
         raise ImageError(f"already compressed (Q_TABLE_ID={label.q_table_id})", in_path)
     q = jpeg.table(table)  # unknown name -> TableError listing the known names
-    out = jpeg.compress(dn, q, dn_per_count=dn_per_count)
+    cal_dir = calibration_dir
+    own = Path(in_path).parent / "calibration"
+    if cal_dir is None and own.is_dir():
+        cal_dir = own
+    cal, info = product_calibration(dn, label, None, chain=chain, calibration_dir=cal_dir)
+    if cal is None:
+        out = jpeg.compress(dn, q, dn_per_count=dn_per_count)
+    else:
+        out = jpeg.compress(dn, q, calibration=cal)
+    notes = {"KAGUYADEM_CHAIN": info["chain"]}
+    if cal is not None and info.get("calibration") == "files":
+        notes["KAGUYADEM_CALIBRATION_DIR"] = str(cal_dir)
     new_label = replace(
         label,
         q_table_id=table,
@@ -47,10 +69,12 @@ def compress_product(
             **{k: v for k, v in label.extra.items() if k not in _UNCOMPRESSED_ONLY},
             "KAGUYADEM_SIMULATED_FROM": label.product_id,
             "KAGUYADEM_TABLE_SOURCE": jpeg.table_source(table),
+            **notes,
         },
     )
     # invalid pixels keep their own INVALID_VALUE codes (saturation, minus, defects, ...)
     pds.write_product(out_lbl, out, new_label, codes=codes)
+    return info
 
 
 def compress_stage(
@@ -62,10 +86,16 @@ def compress_stage(
     *,
     table_file: str | None = None,
     dn_per_count: float | None = None,
-) -> None:
-    """Compress both images of a pair, independently, with ``table``."""
+    chain: str = "paper",
+    calibration_dir: str | None = None,
+) -> dict:
+    """Compress both images of a pair, independently, with ``table`` (the chain and the
+    calibration as :func:`compress_product`); returns what was done per image."""
     from ..compression import jpeg
 
     jpeg.set_registry_file(table_file)
-    compress_product(tc1, table, out_tc1, dn_per_count=dn_per_count)
-    compress_product(tc2, table, out_tc2, dn_per_count=dn_per_count)
+    kw = {"dn_per_count": dn_per_count, "chain": chain, "calibration_dir": calibration_dir}
+    return {
+        "TC1": compress_product(tc1, table, out_tc1, **kw),
+        "TC2": compress_product(tc2, table, out_tc2, **kw),
+    }

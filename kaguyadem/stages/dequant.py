@@ -10,6 +10,7 @@ each in its own 8x8 grid, and rematches them with the same matcher parameters as
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -84,8 +85,18 @@ def dequant_stage(
     seed: int = 0,
     disparity_cross: str | None = None,
     cross_view: Mapping[str, Any] | None = None,
+    chain: str = "paper",
+    calibration: str = "estimated",
+    calibration_dir: str | None = None,
 ) -> dict[str, Any]:
     """Dequantize a compressed pair with the table's prior and rematch it.
+
+    ``chain="onboard"``: each image is dequantized in its raw counts, through its ground
+    calibration (:func:`kaguyadem.dequant.counts.pair_count_calibrations`): ``calibration=
+    "estimated"`` from the image itself (what a real product allows), ``"files"`` from
+    ``calibration_dir`` or, when that is None, the ``calibration/`` folder beside the
+    uncompressed products the pair was made from (a synthetic pair's truth: the oracle).
+    ``info`` says which.
 
     Writes the disparity ``d_dq`` and its quality (TC1 geometry), the conditional-mean pair's
     disparity ``disparity_mean`` (the same as ``d_dq`` for ``n_samples = 0``; the second
@@ -101,14 +112,24 @@ def dequant_stage(
     :func:`dequant_gain_stage`; without ``enabled``, the conditional-mean disparity again).
     """
     from ..compression import jpeg
+    from ..dequant.counts import pair_count_calibrations
     from ..dequant.pipeline import DequantSettings, rematch_pair
     from ..dequant.prior import read_prior
 
     dn1, l1, dn2, l2 = read_compressed_pair(tc1, tc2, table_file, "dequant")
     the_prior = read_prior(prior)
     settings = DequantSettings(int(n_samples), int(seed), noise, dn_per_count, cross_view)
+    q = jpeg.table(l1.q_table_id)
+    cal, cal_info = pair_count_calibrations(
+        dn1,
+        dn2,
+        (l1, l2),
+        q,
+        chain=chain,
+        calibration_dir=calibration_source(tc1, l1, calibration, calibration_dir),
+    )
     disp, extra = rematch_pair(
-        dn1, dn2, jpeg.table(l1.q_table_id), stereo=stereo, prior=the_prior, settings=settings
+        dn1, dn2, q, stereo=stereo, prior=the_prior, settings=settings, calibration=cal
     )
     meta = {
         "tc1": str(tc1),
@@ -118,6 +139,7 @@ def dequant_stage(
         "n_samples": int(n_samples),
         "n_matches": int(extra["n_matches"]),
         "cross_view": extra.get("cross_view"),
+        "chain": cal_info,
         "valid_fraction": float(np.isfinite(disp).mean()),
         **{k: v for k, v in extra["info"].items() if k not in ("params",)},
     }
@@ -127,6 +149,31 @@ def dequant_stage(
     )
     atomic.write_json(info, meta)
     return meta
+
+
+def calibration_source(
+    tc1: str | os.PathLike, label: Any, calibration: str, calibration_dir: str | None
+) -> str | None:
+    """The folder of calibration files ``dequant`` reads, or None to estimate them from the
+    image: ``calibration="files"`` takes ``calibration_dir``, else the ``calibration/``
+    folder of the uncompressed products a simulated product was made from
+    (``KAGUYADEM_SIMULATED_FROM``; the synthetic generator's own calibration)."""
+    from ..errors import ConfigError
+
+    if calibration == "estimated":
+        return None
+    if calibration != "files":
+        raise ConfigError(f"dequant.calibration must be estimated or files, got {calibration!r}")
+    if calibration_dir:
+        return str(calibration_dir)
+    origin = label.extra.get("KAGUYADEM_CALIBRATION_DIR")
+    if not origin:
+        raise ConfigError(
+            "dequant.calibration: files needs compression.calibration_dir (the product names "
+            "no calibration folder)",
+            tc1,
+        )
+    return str(origin)
 
 
 def _write_dequant_outputs(

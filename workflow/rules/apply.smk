@@ -29,6 +29,8 @@ rule apply_pair:
         stereo=STEREO,
         table_file=config["compression"]["table_file"],
         infer=infer_options(config["apply"]["model"], scene=True),
+        chain=config["compression"]["chain"],
+        calibration_dir=config["compression"]["calibration_dir"],
     log:
         rule_log("apply_pair", "name"),
     benchmark:
@@ -89,6 +91,8 @@ rule apply_folder_pair:
         stereo=STEREO,
         table_file=config["compression"]["table_file"],
         infer=infer_options(config["apply"]["model"], scene=True),
+        chain=config["compression"]["chain"],
+        calibration_dir=config["compression"]["calibration_dir"],
     log:
         rule_log("apply_folder_pair", "pair"),
     benchmark:

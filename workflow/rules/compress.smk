@@ -12,6 +12,8 @@ rule compress:
     params:
         table_file=config["compression"]["table_file"],
         dn_per_count=config["compression"]["dn_per_count"],
+        chain=config["compression"]["chain"],
+        calibration_dir=config["compression"]["calibration_dir"],
     log:
         rule_log("compress", "pair", "table"),
     benchmark:

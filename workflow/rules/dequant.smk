@@ -46,6 +46,9 @@ rule dequant:
         seed=config["dequant"]["seed"],
         dn_per_count=config["compression"]["dn_per_count"],
         cross_view=config["dequant"]["cross_view"],
+        chain=config["compression"]["chain"],
+        calibration=config["dequant"]["calibration"],
+        calibration_dir=config["compression"]["calibration_dir"],
     log:
         rule_log("dequant", "pair", "table"),
     benchmark:
@@ -79,6 +82,7 @@ rule dequant_gain:
             "seed": config["dequant"]["seed"],
             "dn_per_count": config["compression"]["dn_per_count"],
             "cross_view": config["dequant"]["cross_view"],
+            "chain": config["compression"]["chain"],
         },
         stereo=STEREO,
         modulate=config["dequant"]["modulate"],

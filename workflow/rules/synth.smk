@@ -15,7 +15,11 @@ rule synthesize:
         seed=config["synthetic"]["seed"],
         shape=config["synthetic"]["shape"],
         n_scenes=config["synthetic"]["n_pairs"],
-        scene_kwargs=config["synthetic"]["scene"],
+        # the onboard chain's scenes carry the ground calibration (docs/onboard.md)
+        scene_kwargs={
+            "ground_calibration": config["compression"]["chain"] == "onboard",
+            **config["synthetic"]["scene"],
+        },
         low_orbit_scenes=config["synthetic"].get("low_orbit_scenes", []),
         textures=config["catalog"].get("textures", []),
         texture_pairs=config["synthetic"].get("texture_pairs", 1),

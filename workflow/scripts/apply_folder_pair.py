@@ -28,5 +28,7 @@ if "snakemake" in globals():
         stereo={**sm.params.stereo, "threads": sm.threads},
         table_file=sm.params.table_file,
         infer_config=sm.params.infer,
+        chain=sm.params.chain,
+        calibration_dir=sm.params.calibration_dir,
         progress=True,
     )

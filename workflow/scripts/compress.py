@@ -15,4 +15,6 @@ if "snakemake" in globals():
         out_tc2=sm.output.tc2,
         table_file=sm.params.table_file,
         dn_per_count=sm.params.dn_per_count,
+        chain=sm.params.chain,
+        calibration_dir=sm.params.calibration_dir,
     )

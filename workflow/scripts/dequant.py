@@ -25,4 +25,7 @@ if "snakemake" in globals():
         seed=sm.params.seed,
         dn_per_count=sm.params.dn_per_count,
         cross_view=sm.params.cross_view,
+        chain=sm.params.chain,
+        calibration=sm.params.calibration,
+        calibration_dir=sm.params.calibration_dir,
     )

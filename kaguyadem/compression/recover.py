@@ -1,0 +1,257 @@
+"""The ground calibration of a TC image from the image alone: its raw counts recovered.
+
+An L2B0 image is ``DN = round(g[x] (NL(c) - D[x]))`` of integer raw counts ``c``
+(:mod:`kaguyadem.compression.calibration`). With ``g`` above 1 DN per count, each column's DN
+take only the values of a lattice: one per count, ``g[x] NL'(c)`` DN apart. The lattice gives
+the column's gain and the fractional part of its dark; the shared nonlinearity bends it.
+:func:`estimate_calibration` reads them back (no calibration file is public beside the
+products):
+
+1. **Nominal counts.** ``u = NL^-1(DN / k + D0)`` with the label's DN per count ``k``
+   (:class:`kaguyadem.io.radiometry.Radiometry`), the nominal dark ``D0`` and a trial
+   nonlinearity ``nu``.
+2. **Per column, the lattice** ``c = f u + phi`` (``f`` near 1: the flat): a grid search of
+   ``f`` within ``1 +- search_fraction`` on the values near the column's median (the
+   circular resultant ``|mean exp(2 pi i f u)|``), then least-squares refits of ``f`` and
+   ``phi`` to the assigned integers on windows that widen to the whole column.
+3. **The nonlinearity** is the trial ``nu`` whose lattices are the sharpest, pooled over the
+   columns (the columns share it; a bright image, whose counts span hundreds of steps, pins
+   it; over a dark image's few dozen counts it does not matter).
+4. **Gain and dark** of each column: least squares of ``DN = g NL(c) - g D`` on its assigned
+   counts. The integer part of the dark is not in the DN (``c`` and ``D`` may both move by
+   one count and give the same DN): it is taken nearest ``D0``.
+5. **Compressed images** (``table`` given): the DCT lattice fixes what the DN cannot. A
+   per-column count offset adds a pattern to the top row ``F(0, v)`` of every block of that
+   block column; the offsets within each block column (and their sum, modulo the DC step
+   over 8) are chosen to put those coefficients back on the table's lattice
+   (:func:`column_offsets`).
+
+The result is a :class:`~kaguyadem.compression.calibration.Calibration` (``source =
+"estimated"``) and a report: the lattice strength, the fraction of columns whose lattice was
+found, the chosen ``nu``. Measured recovery per exposure mode: ``docs/onboard.md``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ..errors import ImageError
+from .calibration import MAX_COUNT, Calibration
+
+#: Nominal dark of a TC pixel in counts (an assumption: the synthetic sensor's mean dark).
+NOMINAL_DARK_COUNTS: float = 8.0
+#: Trial nonlinearities (the quadratic term at full scale).
+NU_GRID: tuple[float, ...] = tuple(np.round(np.linspace(-0.02, 0.02, 9), 4))
+#: A column's lattice counts as found at this circular resultant or above.
+MIN_STRENGTH: float = 0.6
+
+
+def _nominal_counts(dn: np.ndarray, k: float, dark: float, nu: float) -> np.ndarray:
+    a = nu / MAX_COUNT
+    y = dn / k + dark
+    if a == 0.0:
+        return y
+    return 2.0 * y / (1.0 + np.sqrt(np.maximum(1.0 + 4.0 * a * y, 0.0)))
+
+
+def _masked_fit(u: np.ndarray, n: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row, least squares ``n = f u + phi`` with weights ``w`` (0/1)."""
+    sw = np.maximum(w.sum(axis=1), 1.0)
+    mu = (w * u).sum(axis=1) / sw
+    mn = (w * n).sum(axis=1) / sw
+    du = np.where(w > 0, u - mu[:, None], 0.0)
+    dnn = np.where(w > 0, n - mn[:, None], 0.0)
+    var = (du * du).sum(axis=1)
+    f = np.where(var > 0, (du * dnn).sum(axis=1) / np.maximum(var, 1e-12), 1.0)
+    return f, mn - f * mu
+
+
+def column_lattice(
+    u: np.ndarray,
+    ok: np.ndarray,
+    *,
+    search_fraction: float = 0.1,
+    grid_step: float = 0.002,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per column of nominal counts ``u`` (H, W; ``ok`` marks usable pixels), the lattice
+    ``c = f u + phi`` with integer ``c``: returns ``f``, ``phi`` and the circular resultant
+    (1: every pixel on the lattice). Columns are handled together (rows of ``u.T``)."""
+    ut = np.where(ok, u, np.nan).T.astype(np.float64)  # (W, H)
+    w = np.isfinite(ut).astype(np.float64)
+    ut0 = np.where(w > 0, ut, 0.0)
+    nvalid = w.sum(axis=1)
+    med = np.nanmedian(np.where(w > 0, ut, np.nan), axis=1) if ut.size else np.zeros(0)
+    med = np.where(np.isfinite(med), med, 0.0)
+    # 1. grid search on values near the median (a few dozen counts: the slope is not yet known)
+    near = (w > 0) & (np.abs(ut0 - med[:, None]) <= 24.0)
+    rel = np.where(near, ut0 - med[:, None], 0.0)
+    grid = np.arange(1.0 - search_fraction, 1.0 + search_fraction + 1e-12, grid_step)
+    rows = slice(None, None, max(1, ut.shape[1] // 512))  # <= ~512 lines are plenty here
+    rel_s, near_s = rel[:, rows], near[:, rows]
+    cnt = np.maximum(near_s.sum(axis=1), 1)
+    best_r = np.full(ut.shape[0], -1.0)
+    best_f = np.ones(ut.shape[0])
+    for c0 in range(0, ut.shape[0], 64):
+        cs = slice(c0, c0 + 64)
+        for chunk in np.array_split(grid, max(1, len(grid) // 16)):
+            ph = np.exp(2j * np.pi * chunk[None, :, None] * rel_s[cs, None, :])  # (w, g, h)
+            r = np.abs((ph * near_s[cs, None, :]).sum(axis=2)) / cnt[cs, None]
+            i = np.argmax(r, axis=1)
+            ri = r[np.arange(len(i)), i]
+            better = ri > best_r[cs]
+            best_r[cs] = np.where(better, ri, best_r[cs])
+            best_f[cs] = np.where(better, chunk[i], best_f[cs])
+    f = best_f
+    z = (np.exp(2j * np.pi * f[:, None] * rel) * near).sum(axis=1)
+    phi = -np.angle(z) / (2 * np.pi) - f * med  # c = f u + phi near the median
+    # 2. least-squares refits on widening windows
+    for half in (24.0, 64.0, 160.0, 400.0, np.inf):
+        win = (w > 0) & (np.abs(ut0 - med[:, None]) <= half)
+        n = np.round(f[:, None] * ut0 + phi[:, None])
+        f_new, phi_new = _masked_fit(ut0, n, win.astype(np.float64))
+        enough = win.sum(axis=1) >= 8
+        f, phi = np.where(enough, f_new, f), np.where(enough, phi_new, phi)
+    resid = f[:, None] * ut0 + phi[:, None]
+    strength = np.abs((np.exp(2j * np.pi * resid) * w).sum(axis=1)) / np.maximum(nvalid, 1)
+    strength = np.where(nvalid >= 8, strength, 0.0)
+    return f, phi, strength
+
+
+def _gain_dark(
+    dn_t: np.ndarray, counts_t: np.ndarray, w: np.ndarray, nu: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per row, least squares ``dn = g NL(c) - g D``: returns ``g`` and ``D``."""
+    lin = counts_t * (1.0 + nu * counts_t / MAX_COUNT)
+    g, icpt = _masked_fit(lin, dn_t, w)
+    g = np.where(g > 0, g, np.nan)
+    return g, -icpt / g
+
+
+def estimate_calibration(
+    dn: np.ndarray,
+    dn_per_count: float,
+    *,
+    table: np.ndarray | str | None = None,
+    phase_yx: Sequence[int] = (0, 0),
+    nominal_dark_counts: float = NOMINAL_DARK_COUNTS,
+    nonlinearity: float | None = None,
+    search_fraction: float = 0.1,
+) -> tuple[Calibration, dict[str, Any]]:
+    """The calibration of a L2B0 DN image from the image alone (see the module docstring).
+
+    Args:
+        dn: 2-D stored DN (NaN invalid), integers as L2B0 stores them.
+        dn_per_count: the label's nominal DN per count (exposure and ``RAD_CNV_COEF``).
+        table: the image's quantization table when it was compressed (refines the per-column
+            count offsets on the DCT lattice), None for an uncompressed image.
+        phase_yx: its 8x8 grid phase.
+        nominal_dark_counts: the dark the integer part of each column's dark is taken near.
+        nonlinearity: a known ``nu`` (None: chosen from :data:`NU_GRID`).
+        search_fraction: how far a column's gain may lie from the nominal one (the flat).
+
+    Returns:
+        The calibration and a report (``lattice_strength`` median, ``columns_found``
+        fraction at :data:`MIN_STRENGTH`, ``nonlinearity``, ``column_offsets_moved``).
+    """
+    img = np.asarray(dn, dtype=np.float64)
+    if img.ndim != 2 or min(img.shape) < 8:
+        raise ImageError(f"calibration estimate needs a 2-D image of >= 8x8, got {img.shape}")
+    k = float(dn_per_count)
+    if not k > 1.0:
+        raise ImageError(f"the calibration is not recoverable at {k:g} DN per count (<= 1)")
+    ok = np.isfinite(img) & (img > 0)
+    if ok.any():
+        ok &= img < np.nanmax(np.where(ok, img, -np.inf))  # the top value: saturation
+    if ok.sum() < 64:
+        raise ImageError("too few valid pixels to estimate the calibration")
+    cols = np.arange(img.shape[1])
+    sub = cols[:: max(1, img.shape[1] // 48)]  # columns that choose the nonlinearity
+    nus = (float(nonlinearity),) if nonlinearity is not None else NU_GRID
+    scores = []
+    for nu in nus:
+        u = _nominal_counts(img[:, sub], k, nominal_dark_counts, nu)
+        scores.append(float(np.mean(column_lattice(u, ok[:, sub], search_fraction=search_fraction)[2])))
+    nu = float(nus[int(np.argmax(scores))])
+    u = _nominal_counts(img, k, nominal_dark_counts, nu)
+    f, phi, strength = column_lattice(u, ok, search_fraction=search_fraction)
+    ut = np.where(ok, u, 0.0).T
+    w = ok.T.astype(np.float64)
+    counts_t = np.round(f[:, None] * ut + phi[:, None])
+    g, dark = _gain_dark(np.where(ok, img, 0.0).T, counts_t, w, nu)
+    # the integer part of the dark: nearest the nominal dark; then refit with the moved counts
+    shift = np.round(nominal_dark_counts - np.nan_to_num(dark, nan=nominal_dark_counts))
+    g, dark = _gain_dark(np.where(ok, img, 0.0).T, counts_t + shift[:, None], w, nu)
+    found = (strength >= MIN_STRENGTH) & np.isfinite(g) & np.isfinite(dark)
+    g_fill = float(np.nanmedian(g[found])) if found.any() else k
+    g = np.where(found, g, g_fill)
+    dark = np.where(found, dark, nominal_dark_counts)
+    cal = Calibration(g, dark, nu, "estimated")
+    moved = 0
+    if table is not None:
+        offsets = column_offsets(cal.to_counts(np.where(np.isfinite(img), img, np.nan)), table, phase_yx)
+        moved = int(np.count_nonzero(offsets))
+        cal = Calibration(g, dark + offsets, nu, "estimated")
+    report = {
+        "nonlinearity": nu,
+        "nonlinearity_scores": dict(zip([float(x) for x in nus], scores, strict=True)),
+        "lattice_strength": round(float(np.median(strength)), 4),
+        "columns_found": round(float(np.mean(found)), 4),
+        "column_offsets_moved": moved,
+        **cal.summary(),
+    }
+    return cal, report
+
+
+def column_offsets(
+    counts: np.ndarray, table: np.ndarray | str, phase_yx: Sequence[int] = (0, 0)
+) -> np.ndarray:
+    """Integer count offsets per column that put a compressed count image back on its DCT
+    lattice (0 where the lattice says nothing).
+
+    A column offset pattern ``delta`` (constant down the lines) adds
+    ``sqrt(8) (C delta)[v]`` to coefficient ``F(0, v)`` of every block of its block column.
+    Per block column, the phasors ``Z_v = sum_blocks exp(2 pi i F(0, v) / q(0, v))`` score
+    any ``delta`` in O(8); ``delta`` in ``{-1, 0, 1}^8`` is searched exhaustively around the
+    current one until it no longer moves (at most 3 rounds), ties to the smallest change.
+    Returns the offsets to *add* to the dark of each column (its counts move by as much).
+    """
+    from .jpeg import _as_qtable, dct_matrix
+
+    c = np.asarray(counts, dtype=np.float64)
+    q = np.asarray(table, dtype=np.float64) if not isinstance(table, str) else _as_qtable(table)
+    q = np.where(np.isfinite(q) & (q > 0), q, 1.0)  # unknown entries: no evidence (step 1)
+    h, w = c.shape
+    py, px = int(phase_yx[0]) % 8, int(phase_yx[1]) % 8
+    nby, nbx = (h - py) // 8, (w - px) // 8
+    out = np.zeros(w)
+    if nby < 1 or nbx < 1:
+        return out
+    blocks = c[py : py + 8 * nby, px : px + 8 * nbx].reshape(nby, 8, nbx, 8).transpose(2, 0, 1, 3)
+    usable = np.all(np.isfinite(blocks) & (blocks > 0) & (blocks < MAX_COUNT), axis=(2, 3))
+    cm = dct_matrix()
+    coeff = np.einsum("ui,bnij,vj->bnuv", cm, np.nan_to_num(blocks) - 512.0, cm)
+    top = coeff[:, :, 0, :]  # (nbx, nby, 8): F(0, v)
+    qv = q[0, :]
+    inform = qv >= 2
+    z = (np.exp(2j * np.pi * top / qv) * usable[..., None]).sum(axis=1)  # (nbx, 8)
+    cands = np.array(np.meshgrid(*([[-1, 0, 1]] * 8), indexing="ij")).reshape(8, -1).T
+    pattern = np.sqrt(8.0) * cands @ cm.T  # (n_cand, 8): added to F(0, v)
+    for b in range(nbx):
+        if usable[b].sum() < 4:
+            continue
+        delta = np.zeros(8)
+        base = np.sqrt(8.0) * cm @ delta
+        for _ in range(3):
+            base = np.sqrt(8.0) * cm @ delta
+            shift = base[None, :] + pattern
+            score = (np.real(z[b][None, :] * np.exp(2j * np.pi * shift / qv)) * inform).sum(axis=1)
+            score -= 1e-6 * np.abs(cands + delta).sum(axis=1)  # ties: the smallest change
+            step = cands[int(np.argmax(score))]
+            if not step.any():
+                break
+            delta = delta + step
+        out[px + 8 * b : px + 8 * b + 8] = delta
+    return out
