@@ -13,8 +13,9 @@ DN of the same scene). Printed, one row per mode x band x table:
   (:func:`kaguyadem.compression.recover.estimate_calibration` with the table), exactly and
   up to one integer per column (the dark's integer part, which the DN do not hold);
 - ``tab``: of the 15 lowest-frequency entries, confident (>= 0.9) and right, and confident
-  and wrong over all 64, estimated from the DN (today) / from counts recovered without the
-  table / with the registered table;
+  and wrong over all 64, estimated from the DN (the paper's assumption) / from counts
+  recovered without the table (top row capped, as ``apply`` does for an unregistered table:
+  :func:`kaguyadem.compression.estimate.cap_column_row`) / with the registered table;
 - ``cut_*``: the cut of the residual SD by ``dequant`` (conditional mean, rematched): the
   table applied to the DN (today), in counts with the estimated calibration, in counts with
   the true calibration (the oracle); and on the paper chain;
@@ -35,7 +36,7 @@ import numpy as np
 
 from kaguyadem import stereo
 from kaguyadem.compression import jpeg
-from kaguyadem.compression.estimate import ZIGZAG, estimate_table
+from kaguyadem.compression.estimate import ZIGZAG, cap_column_row, estimate_table
 from kaguyadem.compression.recover import estimate_calibration
 from kaguyadem.dequant.rematch import dequantize
 from kaguyadem.io.radiometry import radiometry_of
@@ -85,7 +86,8 @@ def row(seed: int, size: int, mode: str, band: str, table: str, params: object) 
         col.append(float(np.mean(diff - np.median(diff, axis=0)[None, :] == 0)))
     k1 = radiometry_of(labels["TC1"]).dn_per_count
     t_dn = estimate_table(onboard["TC1"])
-    t_free = estimate_table(estimate_calibration(onboard["TC1"], k1)[0].to_counts(onboard["TC1"]), max_dn=1023)
+    free = estimate_calibration(onboard["TC1"], k1)[0].to_counts(onboard["TC1"])
+    t_free = cap_column_row(estimate_table(free, max_dn=1023))
     t_reg = estimate_table(est_cal["TC1"].to_counts(onboard["TC1"]), max_dn=1023)
 
     def cut(images: dict, d_c: np.ndarray, mask: np.ndarray, cal: dict | None) -> float:

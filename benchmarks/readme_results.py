@@ -181,9 +181,15 @@ def demo_table(summary: str, commit: str, cores: int | str, timing: str, machine
         by_method = {r[0]: dict(zip(t_cols, r, strict=True)) for r in t_rows}
     extra = dict(TEXTURE_COLUMNS) if by_method else {}
     names = [*DEMO_COLUMNS, *extra]
+    chain = next(
+        (line.split(":", 1)[1].split("(")[0].strip(" .") for line in summary.splitlines()
+         if line.startswith("Compression chain:")),
+        None,
+    )  # fmt: skip
+    on_chain = f" On the {chain} compression chain ([docs/onboard.md](docs/onboard.md))." if chain else ""
     out = [
         f"`make demo` at commit `{commit}` on {cores} CPU cores ({machine}, no GPU). "
-        f"{demo_timing(timing)} Remaining disparity error SD of `d_c - r_hat` against `d_u` "
+        f"{demo_timing(timing)}{on_chain} Remaining disparity error SD of `d_c - r_hat` against `d_u` "
         f"on the {heading[0].lower() + heading[1:]}, every method on the same pixels; "
         "`sd_cut_pct`: its cut against no correction (`none`); `r`: predicted against "
         "actual residual."

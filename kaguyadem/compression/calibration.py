@@ -176,8 +176,8 @@ FILE_KEYS: dict[str, str] = {
 }
 
 
-def _read_column_csv(path: Path) -> np.ndarray:
-    """Values of a ``pixel,value`` CSV (1-based detector pixel, header optional), by pixel."""
+def _read_rows(path: Path) -> dict[int, float]:
+    """The ``pixel,value`` rows of a calibration CSV (header and ``#`` comments skipped)."""
     values: dict[int, float] = {}
     try:
         with path.open(newline="", encoding="utf-8") as fh:
@@ -195,7 +195,12 @@ def _read_column_csv(path: Path) -> np.ndarray:
         raise ImageError(f"cannot read calibration file ({exc.strerror})", path) from exc
     if not values:
         raise ImageError("calibration file holds no 'pixel,value' rows", path)
-    n = max(values)
+    return values
+
+
+def _by_pixel(values: dict[int, float]) -> np.ndarray:
+    """Values by 1-based detector pixel (NaN where a pixel has none)."""
+    n = max(max(values), 0)
     out = np.full(n, np.nan)
     for pixel, value in values.items():
         if pixel >= 1:
@@ -222,6 +227,7 @@ def read_calibration_files(
     """
     root = Path(directory)
     terms: dict[str, np.ndarray] = {}
+    nu = 0.0
     for key, name in FILE_KEYS.items():
         fname = file_names.get(key)
         if not fname:
@@ -229,8 +235,13 @@ def read_calibration_files(
         path = root / Path(str(fname)).name
         if not path.is_file():
             raise ImageError(f"calibration file {path.name} ({key}) is missing", root)
-        terms[name] = _read_column_csv(path)
-    nu = float(terms["nonlin"][0]) if terms["nonlin"].size else 0.0
+        rows = _read_rows(path)
+        if name == "nonlin":
+            if 0 not in rows:
+                raise ImageError("the nonlinearity file needs the row '0,nu'", path)
+            nu = float(rows[0])
+        else:
+            terms[name] = _by_pixel(rows)
     lo, hi = int(first_pixel) - 1, int(first_pixel) - 1 + int(width)
     cols = {}
     for name in ("dark", "flat", "effic"):

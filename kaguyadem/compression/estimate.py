@@ -428,6 +428,22 @@ def estimate_yaml(est: TableEstimate, name: str, description: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
+def cap_column_row(estimate: TableEstimate, cap: float = WEAK_CAP) -> TableEstimate:
+    """``estimate`` (of raw counts recovered *without* the table,
+    :func:`kaguyadem.compression.recover.estimate_calibration`) with its top row ``(0, v)``
+    capped at ``cap`` confidence.
+
+    Those coefficients carry the per-column count offsets that only the table resolves
+    (:func:`kaguyadem.compression.recover.column_offsets`): on synthetic onboard products
+    two of them (DC and ``(0, 4)``) came out confident and wrong (``docs/onboard.md``). The
+    other rows are untouched."""
+    from dataclasses import replace
+
+    conf = np.array(estimate.confidence, dtype=np.float64, copy=True)
+    conf[0, :] = np.minimum(conf[0, :], float(cap))
+    return replace(estimate, confidence=conf)
+
+
 def resolve_table(
     label: Any,
     dn_tc1: np.ndarray,
@@ -435,6 +451,7 @@ def resolve_table(
     *,
     allow_estimate: bool = True,
     max_dn: float | None = None,
+    column_row_unresolved: bool = False,
 ) -> tuple[str | np.ndarray, dict[str, Any]]:
     """The quantization table for ``apply``: registered if known, else estimated.
 
@@ -444,6 +461,8 @@ def resolve_table(
             one product alone).
         allow_estimate: if False, an unregistered table raises :class:`TableError`.
         max_dn: the decoder's upper clip (see :func:`estimate_table`).
+        column_row_unresolved: the images are raw counts recovered without the table (the
+            onboard chain): the top row's confidence is capped (:func:`cap_column_row`).
 
     Returns:
         ``(table, info)``: the registry name and ``{"table", "source": "registry", ...}``,
@@ -469,6 +488,8 @@ def resolve_table(
     est = combine_estimates(
         [estimate_table(dn, max_dn=max_dn, source=name) for name, dn in images.items()]
     )
+    if column_row_unresolved:
+        est = cap_column_row(est)
     filled = est.filled_table()
     n_conf = int(est.identified().sum())
     info = {

@@ -255,3 +255,4 @@ def column_offsets(
             delta = delta + step
         out[px + 8 * b : px + 8 * b + 8] = delta
     return out
+

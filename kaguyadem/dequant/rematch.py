@@ -189,6 +189,7 @@ def fit_prior(
     dn_per_count: float | None = None,
     shrink_count: float = 20.0,
     table_name: str | None = None,
+    calibrations: Sequence[Any] | None = None,
 ) -> DequantPrior:
     """Fit a ``"fitted"`` prior from TRUE (uncompressed) training images for one table.
 
@@ -198,7 +199,8 @@ def fit_prior(
     non-zero AC level the sign-relative position of the true coefficient in its bin,
     ``(F / q - k) sign(k)``, is averaged per activity class (quantile edges of the training
     blocks' non-zero AC count), frequency and ``|k|`` (``1 .. max_level``, the last bin
-    pooling larger levels). Sparse cells are shrunk toward their class-and-frequency mean
+    pooling larger levels). ``calibrations`` (the onboard chain): each image's ground
+    calibration, in the images' order; each is then compressed and read in its raw counts. Sparse cells are shrunk toward their class-and-frequency mean
     (which is shrunk toward 0) with weight ``shrink_count`` samples.
 
     Parameters
@@ -216,21 +218,24 @@ def fit_prior(
     q = as_qtable(table)
     if int(n_activity_classes) < 1 or int(max_level) < 1:
         raise ImageError("n_activity_classes and max_level must be >= 1")
-    if dn_per_count is None:
+    cals = list(calibrations) if calibrations is not None else None
+    if dn_per_count is not None and cals is not None:
+        raise ImageError("give calibrations or dn_per_count, not both")
+    if dn_per_count is None and cals is None:
         shift, work_max = level_shift_for(max_dn, level_shift), max_dn
     else:
-        dpc = check_dn_per_count(dn_per_count)
+        if dn_per_count is not None:
+            check_dn_per_count(dn_per_count)
         shift, work_max = count_level_shift(level_shift), float(jpeg.MAX_COUNT)
     acts, samples = [], []
     n_images = 0
-    for img in images:
+    for i, img in enumerate(images):
         truth = as_dn_image(img, "training image")
-        comp = jpeg.compress(
-            truth, q, max_dn=max_dn, level_shift=level_shift, dn_per_count=dn_per_count
-        )
-        if dn_per_count is not None:  # the coder's domain: raw counts
-            truth = np.clip(np.rint(truth / np.float32(dpc)), 0, jpeg.MAX_COUNT)
-            comp = np.rint(comp / np.float32(dpc))
+        cal = count_calibration(None if cals is None else cals[i], dn_per_count)
+        comp = jpeg.compress(truth, q, max_dn=max_dn, level_shift=level_shift, calibration=cal)
+        if cal is not None:  # the coder's domain: raw counts
+            truth = cal.to_counts(truth)
+            comp = cal.to_counts(comp)
         levels, usable, _ = quantization_levels(comp, q, max_dn=work_max, level_shift=shift)
         f_true = block_dct(truth, level_shift=shift)
         ok = usable & np.isfinite(f_true).all(axis=(2, 3))

@@ -35,6 +35,7 @@ from ._io import (
     rewrite_dequantized,
     write_dequantized,
 )
+from ._table import apply_table
 
 
 def apply_stage(
@@ -104,10 +105,12 @@ def apply_stage(
     steps = _Steps(("read", "table", "match", "residual", "products", "write"), progress)
     dn1, l1, dn2, l2 = read_compressed_pair(tc1, tc2, table_file, "apply")
     steps.done("read")
-    table_q, table_info = _apply_table(l1, dn1, dn2, estimate_table)
     corr = _Correction.load(method, model_dir, dequant_gain, prior, l1.q_table_id, force, tc1)
+    chain = chain or str(corr.weights.settings.get("chain") or "onboard")
+    table_q, table_info = apply_table(l1, dn1, dn2, estimate_table, chain, l2)
     stereo = corr.matcher_settings(stereo, force)
-    chain_info = corr.count_calibrations(dn1, dn2, (l1, l2), table_q, chain, calibration_dir)
+    registered = table_q if table_info.get("source") == "registry" else None
+    chain_info = corr.count_calibrations(dn1, dn2, (l1, l2), registered, chain, calibration_dir)
     steps.done("table")
     result = match_products(dn1, dn2, tc1, tc2, stereo)
     disp = result.disparity_px
@@ -181,14 +184,13 @@ class _Correction:
         dn2: np.ndarray,
         labels: tuple[Any, Any],
         table_q: np.ndarray,
-        chain: str | None,
+        chain: str,
         calibration_dir: str | None,
     ) -> dict[str, Any]:
-        """Set :attr:`calibration` for the chain (``None``: the weights' own, else onboard);
-        returns what was done per image."""
+        """Set :attr:`calibration` for the chain (``table_q``: the registered table, which
+        resolves the per-column count offsets, or None); returns what was done per image."""
         from ..dequant.counts import pair_count_calibrations
 
-        chain = chain or str(self.weights.settings.get("chain") or "onboard")
         self.calibration, info = pair_count_calibrations(
             dn1, dn2, labels, table_q, chain=chain, calibration_dir=calibration_dir
         )
@@ -426,13 +428,14 @@ def dequantize_stage(
     else:
         dn1, l1, dn2, l2 = read_compressed_pair(tc1, tc2, table_file, "dequantize")
     steps.done("read")
-    table_q, table_info = _apply_table(l1, dn1, dn2, estimate_table)
+    table_q, table_info = apply_table(l1, dn1, dn2, estimate_table, chain, l2)
+    registered = table_q if table_info.get("source") == "registry" else None
     the_prior = _apply_prior(prior, table_q)
     cals, chains = [], []
     for dn, lbl in ((dn1, l1), (dn2, l2)):
         if dn is not None:
             cal, cinfo = product_calibration(
-                dn, lbl, table_q, chain=chain, calibration_dir=calibration_dir
+                dn, lbl, registered, chain=chain, calibration_dir=calibration_dir
             )
             cals.append(cal)
             chains.append(cinfo)
@@ -554,24 +557,6 @@ def apply_summary_stage(
     ]
     atomic.write_text(markdown, "\n".join(text))
     return summary
-
-
-def _apply_table(
-    label: Any, dn1: np.ndarray, dn2: np.ndarray | None, estimate: bool
-) -> tuple[np.ndarray, dict[str, Any]]:
-    """The pair's 8x8 table: the registered one of its ``Q_TABLE_ID``, else estimated."""
-    import logging
-
-    from ..compression import jpeg
-    from ..compression.estimate import resolve_table
-
-    table, info = resolve_table(label, dn1, dn2, allow_estimate=estimate)
-    if isinstance(table, str):
-        return jpeg.table(table), info
-    logging.getLogger(__name__).warning("%s: %s", label.path, info.get("message", "estimated"))
-    return np.asarray(table, np.float64), {
-        k: v for k, v in info.items() if isinstance(v, (str, int, float, bool, list, dict))
-    }
 
 
 def _apply_model(model_dir: str, table: str, force: bool) -> tuple[Any, dict[str, Any]]:

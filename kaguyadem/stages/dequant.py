@@ -31,11 +31,15 @@ def dequant_prior_stage(
     n_activity_classes: int = 4,
     table_file: str | None = None,
     dn_per_count: float | None = None,
+    chain: str = "paper",
+    calibration_dir: str | None = None,
 ) -> dict[str, Any]:
     """Write the dequantization prior of ``table`` (JSON) from uncompressed ``images``.
 
-    ``kind="fitted"``: offsets measured on the images (compressed here with the table);
-    ``kind="laplace"``: the per-image Laplacian prior, which needs no training image.
+    ``kind="fitted"``: offsets measured on the images (compressed here with the table; on
+    the onboard ``chain`` in their raw counts, through each product's calibration as the
+    ``compress`` rule finds it); ``kind="laplace"``: the per-image Laplacian prior, which
+    needs no training image.
     """
     from ..compression import jpeg
     from ..dequant.prior import laplace_prior, write_prior
@@ -52,13 +56,25 @@ def dequant_prior_stage(
             raise ConfigError(
                 "a fitted dequant prior needs training images (no training pair)", prior
             )
+        from ..dequant.counts import product_calibration
+
+        read = [pds.read_image(p) for p in images]
+        cals = [
+            product_calibration(
+                dn, lbl, None, chain=chain, calibration_dir=_own_calibration(p, calibration_dir)
+            )[0]
+            for p, (dn, lbl) in zip(images, read, strict=True)
+        ]
+        onboard = all(c is not None for c in cals)
         fitted = fit_prior(
-            (pds.read_image(p)[0] for p in images),
+            (dn for dn, _ in read),
             q,
             n_activity_classes=n_activity_classes,
             table_name=table,
-            dn_per_count=dn_per_count,
+            dn_per_count=None if onboard else dn_per_count,
+            calibrations=cals if onboard else None,
         )
+        fitted.meta["chain"] = "onboard" if onboard else "paper"
         fitted.meta["images"] = [str(p) for p in images]
     else:
         raise ConfigError(f"unknown dequant prior kind {kind!r} (fitted or laplace)", prior)
@@ -149,6 +165,17 @@ def dequant_stage(
     )
     atomic.write_json(info, meta)
     return meta
+
+
+def _own_calibration(product: str | os.PathLike, calibration_dir: str | None) -> str | None:
+    """``calibration_dir``, else the ``calibration/`` folder beside an uncompressed product
+    (a synthetic product's own), else None (estimate from the image)."""
+    from pathlib import Path
+
+    if calibration_dir:
+        return calibration_dir
+    own = Path(product).parent / "calibration"
+    return str(own) if own.is_dir() else None
 
 
 def calibration_source(

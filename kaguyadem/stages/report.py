@@ -25,7 +25,7 @@ def report_stage(*, results_dir: str, summary: str) -> str:
     import pandas as pd
 
     res = Path(results_dir)
-    parts = ["# kaguya-dem run summary\n"]
+    parts = ["# kaguya-dem run summary\n", chain_line(res)]
     overall = pd.read_csv(res / "metrics" / "overall.csv")
     per_pair = pd.read_csv(res / "metrics" / "per_pair.csv")
     pairs = pd.read_csv(res / "pairs.csv")
@@ -208,7 +208,10 @@ def dequant_weights_table(res: Path) -> pd.DataFrame:
                 "modulated": "yes" if modulated else "no",
             }
         )
-    return pd.DataFrame(rows)
+    frame = pd.DataFrame(rows)
+    if "exposure" in frame and not frame["exposure"].astype(str).str.len().any():
+        frame = frame.drop(columns="exposure")  # the paper chain's scenes have no exposure mode
+    return frame
 
 
 def _cut_table(overall: pd.DataFrame, band: str) -> pd.DataFrame:
@@ -273,6 +276,25 @@ def _headline(overall: pd.DataFrame, per_pair: pd.DataFrame, pairs: pd.DataFrame
     return "\n".join(text)
 
 
+def chain_line(res: Path) -> str:
+    """``Compression chain: <chain>.`` from the run's compressed labels (``KAGUYADEM_CHAIN``,
+    written by the ``compress`` rule; ``paper`` for runs made before it existed)."""
+    from ..io.pds import read_label
+
+    chains = sorted(
+        {
+            str(read_label(lbl).extra.get("KAGUYADEM_CHAIN", "paper"))
+            for lbl in sorted((res / "compressed").glob("*/*/TC1.lbl"))[:50]
+        }
+    )
+    what = {
+        "onboard": "onboard (the table on the raw 10-bit counts, then the ground calibration; "
+        "docs/onboard.md)",
+        "paper": "paper (the table on the calibrated DN, as Iwashita et al.)",
+    }
+    return "Compression chain: " + ", ".join(what.get(c, c) for c in chains or ["none"]) + ".\n"
+
+
 def _catalog(res: Path) -> pd.DataFrame:
     """The synthetic scenes of the run: terrain type, mean DN, incidence, moving direction."""
     import pandas as pd
@@ -289,6 +311,7 @@ def _catalog(res: Path) -> pd.DataFrame:
                 "terrain": p.get("scene_type", ""),
                 "mean_dn": p.get("target_mean_dn", float("nan")),
                 "incidence_deg": p.get("incidence_deg", float("nan")),
+                "exposure": p.get("exposure_mode", "") if p.get("ground_calibration") else "",
                 "moving_direction": scene.get("moving_direction", p.get("moving_direction")),
             }
         )

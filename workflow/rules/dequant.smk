@@ -12,6 +12,8 @@ rule dequant_prior:
         n_activity_classes=config["dequant"]["n_activity_classes"],
         table_file=config["compression"]["table_file"],
         dn_per_count=config["compression"]["dn_per_count"],
+        chain=config["compression"]["chain"],
+        calibration_dir=config["compression"]["calibration_dir"],
     log:
         rule_log("dequant_prior", "table"),
     benchmark:

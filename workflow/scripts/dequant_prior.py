@@ -15,4 +15,6 @@ if "snakemake" in globals():
         n_activity_classes=sm.params.n_activity_classes,
         table_file=sm.params.table_file,
         dn_per_count=sm.params.dn_per_count,
+        chain=sm.params.chain,
+        calibration_dir=sm.params.calibration_dir,
     )

@@ -1,0 +1,212 @@
+"""The onboard compression chain: calibration, its recovery from the image, counts downstream."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kaguyadem import stereo
+from kaguyadem.compression import jpeg
+from kaguyadem.compression.calibration import (
+    Calibration,
+    as_calibration,
+    read_calibration_files,
+)
+from kaguyadem.compression.estimate import ZIGZAG, cap_column_row, estimate_table
+from kaguyadem.compression.recover import column_offsets, estimate_calibration
+from kaguyadem.dequant.counts import pair_count_calibrations, product_calibration
+from kaguyadem.dequant.rematch import dequantize
+from kaguyadem.errors import ConfigError, ImageError
+from kaguyadem.io import pds
+from kaguyadem.io.radiometry import EXPOSURE_MS, radiometry_of
+from kaguyadem.scene.products import write_pair
+from kaguyadem.scene.synth import make_pair
+
+DATA = Path(__file__).parent / "data"
+
+
+@pytest.fixture(scope="module")
+def pairs() -> dict[tuple[str, str], object]:
+    """Calibrated 160^2 pairs at each exposure mode, dark and bright."""
+    out = {}
+    for mode in EXPOSURE_MS:
+        for band, dn in (("dark", 200.0), ("bright", 1500.0)):
+            out[mode, band] = make_pair(
+                4,
+                (160, 160),
+                ground_calibration=True,
+                exposure_mode=mode,
+                target_mean_dn=dn,
+                incidence_deg=55.0,
+                scene_type="highland",
+            )
+    return out
+
+
+def test_calibration_inverts_rounded_dn_exactly():
+    rng = np.random.default_rng(0)
+    w = 64
+    cal = Calibration(3.1 / (1 + 0.04 * rng.standard_normal(w)), 8 + rng.standard_normal(w), 0.008)
+    counts = rng.integers(10, 1000, size=(40, w)).astype(np.float32)
+    dn = cal.to_dn(counts, rounded=True)
+    assert np.array_equal(dn, np.round(dn))
+    assert np.array_equal(cal.to_counts(dn), counts)
+    # a gain below 1 DN per count cannot be inverted exactly: some counts share a DN
+    low = Calibration(np.full(w, 0.7), np.zeros(w))
+    assert not np.array_equal(low.to_counts(low.to_dn(counts, rounded=True)), counts)
+
+
+def test_calibration_checks_its_terms():
+    with pytest.raises(ImageError, match="positive"):
+        Calibration(np.array([1.0, -1.0]), np.array([0.0, 0.0]))
+    with pytest.raises(ImageError, match="columns"):
+        Calibration(np.ones(4), np.zeros(4)).to_dn(np.zeros((2, 5)))
+    assert as_calibration(None) is None
+    assert as_calibration(4.0).mean_gain_dn_per_count == 4.0
+    with pytest.raises(ImageError):
+        as_calibration("4")
+
+
+@pytest.mark.parametrize(
+    ("dialect", "mode", "coef"), [("jaxa", "MIDDLE", 3.790009), ("archive", "LONG", 3.817412)]
+)
+def test_radiometry_of_real_label_templates(tmp_path, dialect, mode, coef):
+    """Both dialects of the real labels' keywords: the exposure, RAD_CNV_COEF (a number with
+    a unit) and the calibration files, and the DN per raw count they give."""
+    from test_pds import write_l2b0
+
+    path, _ = write_l2b0(tmp_path, dialect)
+    rad = radiometry_of(pds.read_label(path))
+    assert rad.exposure_mode == mode and rad.exposure_ms == EXPOSURE_MS[mode]
+    assert rad.rad_cnv_coef == pytest.approx(coef) and rad.scaling_factor == 0.013
+    # MIDDLE: 1 / (0.013 x 3.790009 x 3.25) = 6.245 DN per raw count; LONG (TC2): 3.100
+    assert rad.dn_per_count == pytest.approx(1 / (0.013 * coef * EXPOSURE_MS[mode]))
+    assert set(rad.files) == {"DARK_FILE_NAME", "FLAT_FILE_NAME", "EFFIC_FILE_NAME", "NONLIN_FILE_NAME"}
+    assert rad.l2a_saturation_threshold == 1023
+
+
+def test_generator_chain_labels_and_counts(pairs):
+    pair = pairs["LONG", "dark"]
+    for name, img, label in (("TC1", pair.tc1_dn, pair.tc1_label), ("TC2", pair.tc2_dn, pair.tc2_label)):
+        rad = radiometry_of(label)
+        assert rad.exposure_mode == "LONG" and rad.known
+        assert np.array_equal(img, np.round(img))
+        cal = pair.calibrations[name]
+        # the true calibration gives back the generator's own counts, every pixel
+        assert np.array_equal(cal.to_counts(img), pair.counts[name])
+        assert cal.mean_gain_dn_per_count == pytest.approx(rad.dn_per_count, rel=0.05)
+    assert not np.array_equal(pair.calibrations["TC1"].dark_counts, pair.calibrations["TC2"].dark_counts)
+    # the paper's sensor is unchanged: DN = 4 x integer counts, no radiometry keywords
+    plain = make_pair(4, (64, 64), target_mean_dn=200.0)
+    assert np.all(plain.tc1_dn % 4 == 0) and not radiometry_of(plain.tc1_label).known
+    assert make_pair(4, (64, 64), exposure_mode="SHORT", ground_calibration=True).params[
+        "exposure_mode"
+    ] == "SHORT"
+
+
+def test_auto_exposure_follows_brightness():
+    dark = make_pair(5, (48, 48), ground_calibration=True, target_mean_dn=200.0)
+    bright = make_pair(5, (48, 48), ground_calibration=True, target_mean_dn=3000.0)
+    assert dark.params["exposure_mode"] == "LONG" and bright.params["exposure_mode"] == "SHORT"
+
+
+@pytest.mark.parametrize("mode", list(EXPOSURE_MS))
+@pytest.mark.parametrize("band", ["dark", "bright"])
+def test_counts_recovered_from_the_image(pairs, mode, band):
+    """Up to one integer per column (the dark's integer part, which DN cannot show), every
+    count comes back from the compressed image alone; with the table, the top-row DCT
+    lattice pins the offsets within each block column (but not those it cannot see)."""
+    pair = pairs[mode, band]
+    cal = pair.calibrations["TC1"]
+    comp = jpeg.compress(pair.tc1_dn, "SF008S_A", calibration=cal)
+    k = radiometry_of(pair.tc1_label).dn_per_count
+    est, report = estimate_calibration(comp, k, table="SF008S_A")
+    diff = est.to_counts(comp) - cal.to_counts(comp)
+    per_column = diff - np.median(diff, axis=0)[None, :]
+    assert np.mean(per_column == 0) >= 0.999
+    assert report["columns_found"] >= 0.99
+    # the per-column gains are the flat field's, to 0.5 %
+    assert np.max(np.abs(est.gain_dn_per_count / cal.gain_dn_per_count - 1)) < 0.005
+    # table estimation in the recovered counts: the 15 lowest entries confident and right
+    te = estimate_table(est.to_counts(comp), max_dn=1023)
+    q = jpeg.table("SF008S_A")
+    conf = te.confidence >= 0.9
+    assert int((conf & (te.table == q)).reshape(64)[ZIGZAG[:15]].sum()) >= 12
+    assert not np.any(conf & (te.table != q))
+    # on the DN, as the paper's chain assumes, the estimator finds no lattice
+    assert not np.any(estimate_table(comp).confidence >= 0.9)
+
+
+def test_column_offsets_find_a_planted_pattern(pairs):
+    pair = pairs["LONG", "dark"]
+    cal = pair.calibrations["TC1"]
+    counts = cal.to_counts(jpeg.compress(pair.tc1_dn, "SF008S_A", calibration=cal))
+    assert not column_offsets(counts, "SF008S_A").any()
+    pattern = np.zeros(counts.shape[1], np.float32)
+    pattern[8:16] = [1, 0, 0, 0, 0, 0, 0, 0]  # visible: not a lattice vector
+    found = column_offsets(counts + pattern[None, :], "SF008S_A")
+    assert np.array_equal(found, -pattern)
+
+
+def test_no_table_top_row_capped(pairs):
+    pair = pairs["MIDDLE", "bright"]
+    cal = pair.calibrations["TC1"]
+    comp = jpeg.compress(pair.tc1_dn, "SF008S_A", calibration=cal)
+    est, _ = estimate_calibration(comp, radiometry_of(pair.tc1_label).dn_per_count)
+    te = cap_column_row(estimate_table(est.to_counts(comp), max_dn=1023))
+    q = jpeg.table("SF008S_A")
+    conf = te.confidence >= 0.9
+    assert not np.any(conf & (te.table != q))
+    assert int((conf & (te.table == q)).reshape(64)[ZIGZAG[:15]].sum()) >= 8
+
+
+def test_dequant_in_counts_beats_dequant_on_dn(pairs):
+    """On an onboard pair, dequantizing in the recovered counts cuts the compression residual
+    of the disparity; on the DN (the paper's assumption) it cuts far less."""
+    pair = pairs["LONG", "bright"]
+    views = {"TC1": pair.tc1_dn, "TC2": pair.tc2_dn}
+    params = stereo.MatchParams(threads=1)
+    comp = {n: jpeg.compress(v, "SF008S_A", calibration=pair.calibrations[n]) for n, v in views.items()}
+    d_u = stereo.match_pair(views["TC1"], views["TC2"], params).disparity_px
+    d_c = stereo.match_pair(comp["TC1"], comp["TC2"], params).disparity_px
+    labels = (pair.tc1_label, pair.tc2_label)
+    cals, info = pair_count_calibrations(comp["TC1"], comp["TC2"], labels, jpeg.table("SF008S_A"))
+    assert info["tc1"]["calibration"] == "estimated"
+
+    def sd(cal):
+        dq = [dequantize(comp[n], "SF008S_A", calibration=c) for n, c in zip(views, cal, strict=True)]
+        d = stereo.match_pair(dq[0], dq[1], params).disparity_px
+        m = np.isfinite(d) & np.isfinite(d_c) & np.isfinite(d_u)
+        return np.std((d - d_u)[m]) / np.std((d_c - d_u)[m])
+
+    est, oracle = sd(cals), sd((pair.calibrations["TC1"], pair.calibrations["TC2"]))
+    on_dn = sd((None, None))
+    assert est < 0.96 and est < on_dn - 0.02
+    assert (1 - est) >= 0.8 * (1 - oracle)
+    dq1 = dequantize(comp["TC1"], "SF008S_A", calibration=cals[0])
+    rms = lambda a: float(np.sqrt(np.mean((a - views["TC1"]) ** 2)))  # noqa: E731
+    assert rms(dq1) <= 0.97 * rms(comp["TC1"])
+
+
+def test_calibration_files_round_trip_and_errors(pairs, tmp_path):
+    pair = pairs["SHORT", "dark"]
+    paths = write_pair(pair, tmp_path)
+    folder = paths["tc1_calibration"].parent
+    label = pds.read_label(paths["tc1_lbl"])
+    dn, _ = pds.read_image(paths["tc1_lbl"])
+    cal, info = product_calibration(dn, label, None, calibration_dir=folder)
+    assert info["calibration"] == "files"
+    assert np.array_equal(cal.to_counts(dn), pair.counts["TC1"])
+    # the paper chain ignores the calibration; a label without radiometry stays on DN
+    assert product_calibration(dn, label, None, chain="paper")[0] is None
+    with pytest.raises(ConfigError, match="chain"):
+        product_calibration(dn, label, None, chain="raw")
+    (folder / label.extra["FLAT_FILE_NAME"]).unlink()
+    rad = radiometry_of(label)
+    with pytest.raises(ImageError, match="FLAT_FILE_NAME") as err:
+        read_calibration_files(
+            folder, rad.files, dn_per_count=rad.dn_per_count, first_pixel=1, width=dn.shape[1]
+        )
+    assert str(folder) in str(err.value)
