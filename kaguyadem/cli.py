@@ -156,7 +156,7 @@ def _cmd_estimate_table(args: argparse.Namespace) -> None:
     from .io.atomic import write_text
     from .io.pds import read_image
 
-    ests, ids = [], []
+    ests, ids, unresolved = [], [], False
     for path in args.products:
         dn, label = read_image(path)
         if not label.compressed and args.name is None:
@@ -168,8 +168,19 @@ def _cmd_estimate_table(args: argparse.Namespace) -> None:
                 path,
             )
         ids.append(label.q_table_id)
-        ests.append(qe.estimate_table(dn, max_dn=args.max_dn, source=str(path)))
+        cal = None
+        if (args.chain or "onboard") == "onboard":
+            from .dequant.counts import product_calibration
+
+            cal, _ = product_calibration(dn, label, None, calibration_dir=args.calibration_dir)
+        if cal is None:
+            ests.append(qe.estimate_table(dn, max_dn=args.max_dn, source=str(path)))
+        else:  # the coder saw the raw counts: the lattice is theirs (docs/onboard.md)
+            ests.append(qe.estimate_table(cal.to_counts(dn), max_dn=1023.0, source=str(path)))
+            unresolved = unresolved or not args.calibration_dir
     est = qe.combine_estimates(ests)
+    if unresolved:  # counts recovered without the table: the top row cannot be trusted
+        est = qe.cap_column_row(est)
     name = args.name or ids[0]
     text = qe.estimate_yaml(est, name)
     n_conf = est.identified()
@@ -376,6 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="registry YAML to write (default: stdout)")
     p.add_argument("--name", default=None, help="table name (default: the Q_TABLE_ID)")
     p.add_argument("--max-dn", type=float, default=None, help="decoder's upper clip")
+    _chain_arguments(p)
     p.set_defaults(func=_cmd_estimate_table)
     return parser
 
