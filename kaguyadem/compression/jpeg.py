@@ -461,7 +461,7 @@ def compress(
     if calibration is not None:
         if dn_per_count is not None:
             raise ImageError("give calibration or dn_per_count, not both")
-        counts = calibration.to_counts(np.where(nan_mask, np.nan, image) if nan_mask is not None else image)
+        counts = calibration.to_counts(image)  # NaN stays NaN
         out = compress(counts, q, max_dn=float(MAX_COUNT), level_shift=level_shift, dct=dct)
         dn_out = np.minimum(calibration.to_dn(np.nan_to_num(out), rounded=True), np.float32(hi_dn))
         if nan_mask is not None:

@@ -74,7 +74,7 @@ def column_lattice(
     ok: np.ndarray,
     *,
     search_fraction: float = 0.1,
-    grid_step: float = 0.002,
+    grid_step: float = 0.005,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per column of nominal counts ``u`` (H, W; ``ok`` marks usable pixels), the lattice
     ``c = f u + phi`` with integer ``c``: returns ``f``, ``phi`` and the circular resultant
@@ -89,21 +89,20 @@ def column_lattice(
     near = (w > 0) & (np.abs(ut0 - med[:, None]) <= 24.0)
     rel = np.where(near, ut0 - med[:, None], 0.0)
     grid = np.arange(1.0 - search_fraction, 1.0 + search_fraction + 1e-12, grid_step)
-    rows = slice(None, None, max(1, ut.shape[1] // 512))  # <= ~512 lines are plenty here
-    rel_s, near_s = rel[:, rows], near[:, rows]
-    cnt = np.maximum(near_s.sum(axis=1), 1)
+    rows = slice(None, None, max(1, ut.shape[1] // 256))  # <= ~256 lines are plenty here
+    rel_s, near_s = rel[:, rows], near[:, rows].astype(np.float64)
+    cnt = np.maximum(near_s.sum(axis=1), 1.0)
+    # the grid's phasors by recurrence: exp(2 pi i (f0 + j df) x) = exp(2 pi i f0 x) step^j
+    phasor = np.exp(2j * np.pi * grid[0] * rel_s) * near_s
+    step = np.exp(2j * np.pi * grid_step * rel_s)
     best_r = np.full(ut.shape[0], -1.0)
     best_f = np.ones(ut.shape[0])
-    for c0 in range(0, ut.shape[0], 64):
-        cs = slice(c0, c0 + 64)
-        for chunk in np.array_split(grid, max(1, len(grid) // 16)):
-            ph = np.exp(2j * np.pi * chunk[None, :, None] * rel_s[cs, None, :])  # (w, g, h)
-            r = np.abs((ph * near_s[cs, None, :]).sum(axis=2)) / cnt[cs, None]
-            i = np.argmax(r, axis=1)
-            ri = r[np.arange(len(i)), i]
-            better = ri > best_r[cs]
-            best_r[cs] = np.where(better, ri, best_r[cs])
-            best_f[cs] = np.where(better, chunk[i], best_f[cs])
+    for f_j in grid:
+        r = np.abs(phasor.sum(axis=1)) / cnt
+        better = r > best_r
+        best_r = np.where(better, r, best_r)
+        best_f = np.where(better, f_j, best_f)
+        phasor *= step
     f = best_f
     z = (np.exp(2j * np.pi * f[:, None] * rel) * near).sum(axis=1)
     phi = -np.angle(z) / (2 * np.pi) - f * med  # c = f u + phi near the median
@@ -232,27 +231,24 @@ def column_offsets(
     blocks = c[py : py + 8 * nby, px : px + 8 * nbx].reshape(nby, 8, nbx, 8).transpose(2, 0, 1, 3)
     usable = np.all(np.isfinite(blocks) & (blocks > 0) & (blocks < MAX_COUNT), axis=(2, 3))
     cm = dct_matrix()
-    coeff = np.einsum("ui,bnij,vj->bnuv", cm, np.nan_to_num(blocks) - 512.0, cm)
-    top = coeff[:, :, 0, :]  # (nbx, nby, 8): F(0, v)
+    # F(0, v) = (1 / sqrt 8) sum over the block's lines, then the 1-D DCT along the samples
+    top = (np.nan_to_num(blocks) - 512.0).sum(axis=2) / np.sqrt(8.0) @ cm.T  # (nbx, nby, 8)
     qv = q[0, :]
     inform = qv >= 2
     z = (np.exp(2j * np.pi * top / qv) * usable[..., None]).sum(axis=1)  # (nbx, 8)
     cands = np.array(np.meshgrid(*([[-1, 0, 1]] * 8), indexing="ij")).reshape(8, -1).T
-    pattern = np.sqrt(8.0) * cands @ cm.T  # (n_cand, 8): added to F(0, v)
-    for b in range(nbx):
-        if usable[b].sum() < 4:
-            continue
-        delta = np.zeros(8)
-        base = np.sqrt(8.0) * cm @ delta
-        for _ in range(3):
-            base = np.sqrt(8.0) * cm @ delta
-            shift = base[None, :] + pattern
-            score = (np.real(z[b][None, :] * np.exp(2j * np.pi * shift / qv)) * inform).sum(axis=1)
-            score -= 1e-6 * np.abs(cands + delta).sum(axis=1)  # ties: the smallest change
-            step = cands[int(np.argmax(score))]
-            if not step.any():
-                break
-            delta = delta + step
-        out[px + 8 * b : px + 8 * b + 8] = delta
+    # exp(2 pi i (pattern of a candidate) / q) per candidate and frequency; 0 where q says nothing
+    cand_phase = np.exp(2j * np.pi * (np.sqrt(8.0) * cands @ cm.T) / qv) * inform
+    active = usable.sum(axis=1) >= 4
+    delta = np.zeros((nbx, 8))
+    for _ in range(3):  # the exhaustive step around the current offsets, all block columns at once
+        base = np.exp(2j * np.pi * (np.sqrt(8.0) * delta @ cm.T) / qv)  # (nbx, 8)
+        score = np.real((z * base) @ cand_phase.T)  # (nbx, n_cand)
+        score -= 1e-6 * np.abs(cands).sum(axis=1)[None, :]  # ties: the smallest step
+        step = cands[np.argmax(score, axis=1)] * active[:, None]
+        if not step.any():
+            break
+        delta += step
+    out[px : px + 8 * nbx] = delta.reshape(-1)
     return out
 

@@ -199,9 +199,10 @@ def fit_prior(
     non-zero AC level the sign-relative position of the true coefficient in its bin,
     ``(F / q - k) sign(k)``, is averaged per activity class (quantile edges of the training
     blocks' non-zero AC count), frequency and ``|k|`` (``1 .. max_level``, the last bin
-    pooling larger levels). ``calibrations`` (the onboard chain): each image's ground
-    calibration, in the images' order; each is then compressed and read in its raw counts. Sparse cells are shrunk toward their class-and-frequency mean
-    (which is shrunk toward 0) with weight ``shrink_count`` samples.
+    pooling larger levels). Sparse cells are shrunk toward their class-and-frequency mean
+    (which is shrunk toward 0) with weight ``shrink_count`` samples. ``calibrations`` (the
+    onboard chain): each image's ground calibration, in the images' order; each image is then
+    compressed and read in its raw counts.
 
     Parameters
     ----------

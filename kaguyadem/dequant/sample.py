@@ -183,6 +183,9 @@ def posterior_pair(
     cal = count_calibration(calibration, dn_per_count)
     if cal is not None:
         dpc = cal.mean_gain_dn_per_count
+        noise = noise_var_counts
+        if noise is None and noise_var_dn is not None:  # the DN model on the count scale
+            noise = (noise_var_dn[0] / dpc, noise_var_dn[1] / dpc**2)
         mean, dev = posterior_pair(
             cal.to_counts(image),
             q,
@@ -192,11 +195,7 @@ def posterior_pair(
             max_dn=float(jpeg.MAX_COUNT),
             level_shift=count_level_shift(level_shift),
             zero_bins=zero_bins,
-            noise_var_dn=noise_var_counts
-            if noise_var_counts is not None
-            else None
-            if noise_var_dn is None
-            else (noise_var_dn[0] / dpc, noise_var_dn[1] / dpc**2),  # on the count scale
+            noise_var_dn=noise,
         )
         mean_dn = cal.to_dn(mean)
         return mean_dn, (cal.to_dn(mean + dev) - mean_dn).astype(np.float32)
