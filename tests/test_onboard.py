@@ -210,3 +210,51 @@ def test_calibration_files_round_trip_and_errors(pairs, tmp_path):
             folder, rad.files, dn_per_count=rad.dn_per_count, first_pixel=1, width=dn.shape[1]
         )
     assert str(folder) in str(err.value)
+
+
+def test_compress_stage_onboard_and_paper(pairs, tmp_path, capsys):
+    """The compress rule's stage on a synthetic product: the onboard chain through the
+    product's own calibration files (labelled so), the paper chain as before; then the CLI's
+    estimate-table reads the onboard product's lattice in its counts."""
+    from kaguyadem.cli import main as cli_main
+    from kaguyadem.stages.compress import compress_product
+
+    pair = pairs["LONG", "bright"]
+    paths = write_pair(pair, tmp_path / "scene")
+    out = tmp_path / "onboard" / "TC1.lbl"
+    info = compress_product(paths["tc1_lbl"], "SF008S_A", out, chain="onboard")
+    assert info["chain"] == "onboard" and info["calibration"] == "files"
+    dn, label = pds.read_image(out)
+    assert label.extra["KAGUYADEM_CHAIN"] == "onboard"
+    assert Path(label.extra["KAGUYADEM_CALIBRATION_DIR"]) == paths["tc1_calibration"].parent
+    np.testing.assert_array_equal(
+        dn, jpeg.compress(pair.tc1_dn, "SF008S_A", calibration=pair.calibrations["TC1"])
+    )
+    paper = tmp_path / "paper" / "TC1.lbl"
+    assert compress_product(paths["tc1_lbl"], "SF008S_A", paper, chain="paper")["chain"] == "paper"
+    np.testing.assert_array_equal(
+        pds.read_image(paper)[0], np.round(jpeg.compress(pair.tc1_dn, "SF008S_A"))
+    )
+    assert cli_main(["estimate-table", str(out), "--name", "X"]) == 0
+    err = capsys.readouterr().err
+    assert "X:" in err and "/64 entries" in err
+    n_conf = int(err.split("X: ")[1].split("/64")[0])
+    assert 8 <= n_conf  # the lattice of the counts, top row capped (on the DN: none)
+    assert cli_main(["estimate-table", str(out), "--name", "X", "--chain", "paper"]) == 0
+    assert "X: 0/64" in capsys.readouterr().err
+
+
+def test_dequant_calibration_source(tmp_path):
+    """dequant.calibration: estimated -> None (from the image); files -> calibration_dir, else
+    the folder the simulated product names; refused (naming the product) when it names none."""
+    from kaguyadem.stages.dequant import calibration_source
+
+    label = pds.TCLabel("X", "TC1", 8, 8, extra={"KAGUYADEM_CALIBRATION_DIR": "a/calibration"})
+    assert calibration_source("p.lbl", label, "estimated", "d") is None
+    assert calibration_source("p.lbl", label, "files", "d") == "d"
+    assert calibration_source("p.lbl", label, "files", None) == "a/calibration"
+    with pytest.raises(ConfigError, match="calibration_dir") as err:
+        calibration_source("p.lbl", pds.TCLabel("X", "TC1", 8, 8), "files", None)
+    assert "p.lbl" in str(err.value)
+    with pytest.raises(ConfigError):
+        calibration_source("p.lbl", label, "guess", None)

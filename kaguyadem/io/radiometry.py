@@ -21,7 +21,9 @@ from ..errors import LabelError
 
 #: LINE_EXPOSURE_DURATION (ms) of each EXPOSURE_MODE_ID.
 EXPOSURE_MS: dict[str, float] = {"LONG": 6.5, "MIDDLE": 3.25, "SHORT": 1.625}
-#: RAD_CNV_COEF of the real labels (TC1: TC1S2B0_01_06691S820E0465; TC2: docs/onboard.md).
+#: RAD_CNV_COEF the synthetic labels carry: TC1 as the real label TC1S2B0_01_06691S820E0465; TC2
+#: as issue 40 reports for a real TC2 label (not in the repository to check). Products are always
+#: read with their own label's value.
 RAD_CNV_COEF: dict[str, float] = {"TC1": 3.790009, "TC2": 3.723389}
 #: The L2A (raw count) saturation threshold of the real labels.
 L2A_SATURATION_THRESHOLD: int = 1023

@@ -6,6 +6,20 @@ raw counts with an exposure chosen to hit a target mean DN (:func:`expose`), the
 Gaussian read noise (:data:`READ_NOISE_E`), rounding and clipping to 10-bit counts
 (:data:`~kaguyadem.constants.TC_ADC_BITS`) and scaling by :data:`DN_PER_COUNT`.
 
+With ``ground_calibration`` (:func:`calibrated_sensor_step`, the onboard chain of
+``docs/onboard.md``) the counts are those of TC's A/D before the ground calibration: the
+signal through the column's flat field, the dark added, the sensor's nonlinearity, then the
+per-column calibration (:class:`kaguyadem.compression.calibration.Calibration`) to L2B0 DN,
+at the exposure mode's DN per count (``1 / (0.013 RAD_CNV_COEF t)``, from the real labels'
+RAD_CNV_COEF and LINE_EXPOSURE_DURATION).
+
+Where the numbers come from: the 10-bit A/D and the saturation at 1023 counts are TC's (the
+labels' ``L2A_SATURATION_THRESHOLD``); the exposure durations and RAD_CNV_COEF are the real
+labels'. **Assumptions** (no public source gives them): the gain of 30 e-/count and the read
+noise of 20 e-, the dark (8 +- 1 counts per pixel), the flat field (4 % vignetting at the
+swath edge, 1 % pixel to pixel), the nonlinearity (up to +-1 % at full scale) and the rule
+that picks the exposure mode (:data:`AUTO_MAX_MEAN_COUNTS`).
+
 ``noise=False`` gives the ideal sensor: no shot or read noise and no A/D rounding (float
 DN, only clipped at the 10-bit full scale), so that a noise-free pair differs from the
 continuous scene only by where it samples it. Written as a PDS3 product it is rounded to
