@@ -14,6 +14,13 @@ Modules and their public names:
 - :mod:`.metrics`: DEM errors against a reference, overall and by DN band
   (``nmad``, ``dem_metrics``, ``dem_metrics_by_band``, ``error_maps``, ``local_mean_dn``).
 - :mod:`.plots`: hillshade panels and error maps (``plot_hillshades``, ``plot_error_maps``).
+- :mod:`.mapproj`: map projection of a TC1-geometry DEM, as ASP point2dem (``projection_crs``,
+  ``image_to_lonlat``, ``lonlat_to_image``, ``terrain_rows``, ``lonlat_to_map``,
+  ``map_to_lonlat``, ``pixel_centres_on_map``, ``map_project``, ``MapGrid``).
+- :mod:`.align`: co-registration to a reference DEM and its statistics, as ASP pc_align and
+  geodiff (``fit_alignment``, ``Alignment``, ``difference_stats``).
+- :mod:`.reference`: an SLDEM2015-like reference from a truth (``sldem_like_reference``).
 
-Layer 2. May import: the foundation modules, :mod:`kaguyadem.io`; numpy, scipy, matplotlib.
+Layer 2. May import: the foundation modules, :mod:`kaguyadem.io`; numpy, scipy, matplotlib,
+pyproj, affine.
 """

@@ -2,7 +2,8 @@
 
 Modules and their public names:
 
-- :mod:`.synth`: one pair, step by step (``make_pair``, ``make_terrain``, ``SyntheticPair``).
+- :mod:`.synth`: one pair, step by step (``make_pair``, ``make_terrain``, ``SyntheticPair``,
+  ``terrain_latlon``: where the generator put the terrain seen at each TC1 pixel).
 - :mod:`.layout`: where a scene lies on its fine ground grid (``make_layout``, ``Layout``,
   ``scene_geometry``).
 - :mod:`.terrain`: fractal relief and crater populations (``fractal_relief``, ``crater_population``,
@@ -15,7 +16,8 @@ Modules and their public names:
 - :mod:`.texture`: texture scenes, whose radiance is a real lunar image (``texture_field``,
   ``load_texture``, ``check_texture``, ``bundled_textures``, ``resolve_texture_path``,
   ``texture_source``).
-- :mod:`.labels`: the PDS3 labels of a synthetic pair (``pair_labels``, ``product_id``).
+- :mod:`.labels`: the PDS3 labels of a synthetic pair (``pair_labels``, ``product_id``,
+  ``footprint_corners``, ``ground_latlon``: the generator's ground frame).
 - :mod:`.products`: a pair written as PDS3 products with its truth GeoTIFFs and figure
   (``write_pair``, ``plot_pair``).
 - :mod:`.catalog`: the stratified catalog of scenes the workflow synthesizes

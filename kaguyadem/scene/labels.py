@@ -1,7 +1,8 @@
 """PDS3-like labels of synthetic TC products: ids, footprints, times, geometry keywords.
 
 Real-style L2B0 product ids (``TC1W2B0_01_<rev><N|S><lat*10>E<lon*10>``), footprint
-corners on a spherical Moon (lines run south along the meridian ``m_per_line`` apart,
+corners on a spherical Moon (the generator's ground frame, :func:`ground_latlon`: the track
+runs south along the meridian ``m_per_line`` apart, each line a great circle across it with
 samples east ``m_per_sample`` apart), start times from a nominal 100 km circular orbit
 (period 7078 s from 2007-10-19) and the TC2 acquisition delay of the stereo pair, and the
 :class:`~kaguyadem.io.pds.TCLabel` of each view with the scene's geometry (altitude, ground
@@ -36,6 +37,33 @@ def product_id(sensor: str, revolution: int, latitude: float, longitude: float) 
     return f"{sensor}W2B0_01_{int(revolution):05d}{ns}{lat10:03d}E{lon10:04d}"
 
 
+def ground_latlon(
+    center_lat: float,
+    center_lon: float,
+    shape: tuple[int, int],
+    m_per_line: float,
+    m_per_sample: float,
+    rows: np.ndarray,
+    cols: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(lat, lon) in degrees (lon 0..360 east) of the generator's ground frame.
+
+    ``(rows, cols)`` in the pixel-corner units of a view's footprint at height 0 (the centre
+    of pixel ``(i, j)`` is ``(i + 0.5, j + 0.5)``, the footprint's centre ``(H/2, W/2)`` is
+    at ``(center_lat, center_lon)``). The track runs south along the meridian
+    ``m_per_line`` metres per line; a line is the great circle across the track (the
+    detector's fan of rays on a polar orbit) with samples ``m_per_sample`` metres apart
+    along it, east positive. Spherical Moon of radius ``MOON_RADIUS_M``.
+    """
+    h, w = shape
+    rows, cols = np.broadcast_arrays(np.asarray(rows, float), np.asarray(cols, float))
+    phi0 = np.radians(center_lat) - (rows - h / 2.0) * m_per_line / MOON_RADIUS_M
+    delta = (cols - w / 2.0) * m_per_sample / MOON_RADIUS_M
+    lat = np.arcsin(np.sin(phi0) * np.cos(delta))
+    dlon = np.arctan2(np.sin(delta) * np.cos(phi0), np.cos(delta) - np.sin(phi0) * np.sin(lat))
+    return np.degrees(lat), (center_lon + np.degrees(dlon)) % 360.0
+
+
 def footprint_corners(
     center_lat: float,
     center_lon: float,
@@ -45,16 +73,14 @@ def footprint_corners(
 ) -> list[tuple[float, float]]:
     """(lat, lon) of the pixel corners (0,0), (0,W), (H,0), (H,W) = UL, UR, LL, LR (deg).
 
-    Spherical Moon; lines run south along the meridian, samples east.
+    Spherical Moon; the generator's ground frame (:func:`ground_latlon`): lines are great
+    circles across a track that runs south along the meridian, samples east.
     """
     h, w = shape
-    out = []
-    for row, col in ((0.0, 0.0), (0.0, w), (h, 0.0), (h, w)):
-        lat = center_lat - math.degrees((row - h / 2.0) * m_per_line / MOON_RADIUS_M)
-        across = (col - w / 2.0) * m_per_sample
-        dlon = math.degrees(across / (MOON_RADIUS_M * math.cos(math.radians(lat))))
-        out.append((round(lat, 6), round((center_lon + dlon) % 360.0, 6)))
-    return out
+    rows = np.array([0.0, 0.0, h, h])
+    cols = np.array([0.0, w, 0.0, w])
+    lat, lon = ground_latlon(center_lat, center_lon, shape, m_per_line, m_per_sample, rows, cols)
+    return [(round(float(a), 6), round(float(b), 6)) for a, b in zip(lat, lon, strict=True)]
 
 
 def _illumination_condition(incidence_deg: float, sun_azimuth_deg: float) -> str:

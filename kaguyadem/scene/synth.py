@@ -519,3 +519,32 @@ def make_terrain(
     seeds = np.random.SeedSequence([int(seed), 2]).spawn(5)
     height, _ = _terrain_step(p, lay, seeds)
     return height, lay.fine_gsd
+
+
+def terrain_latlon(pair: SyntheticPair) -> tuple[np.ndarray, np.ndarray]:
+    """Where the generator put the terrain seen at each TC1 pixel centre: (lat, lon) deg.
+
+    The generator's own ground coordinates (for checking a map projection against them):
+    TC1 pixel ``(y, x)`` sees the ground row ``X`` of its first surface hit, ``X + sign1 k1
+    h(X) = start1 + y`` (:func:`~kaguyadem.scene.render.truth_rows`, ``h = dem_m[y, x]``),
+    and column ``mx + x``; :func:`~kaguyadem.scene.labels.ground_latlon` gives that ground
+    point's latitude and longitude (0..360 east) in the TC1 footprint's frame.
+    """
+    from .labels import ground_latlon
+
+    shape = pair.dem_m.shape
+    lay = make_layout(pair.params, shape)
+    y = np.arange(shape[0], dtype=np.float64)[:, None]
+    x = np.arange(shape[1], dtype=np.float64)[None, :]
+    ground = lay.start1 + y - lay.sign1 * lay.k1 * pair.dem_m.astype(np.float64)
+    rows = ground - lay.start1 + 0.5  # the footprint's pixel-corner frame at height 0
+    cols = np.broadcast_to(x + 0.5, shape)
+    return ground_latlon(
+        pair.params["latitude"],
+        pair.params["longitude"],
+        shape,
+        pair.m_per_line,
+        pair.m_per_sample,
+        rows,
+        cols,
+    )
