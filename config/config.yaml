@@ -181,6 +181,10 @@ infer:
 dem:
   tables: [SF008S_A]     # tables whose compressed test pairs get full-scene DEMs
   methods: [lpf, dequant, unet, unet_tablecond]
+  # map-projected DEMs (results/dem_map, results/apply/*/dem_map.tif; docs/maps.md)
+  projection: auto       # auto (polar stereographic poleward of 60 deg, else equirectangular) or a lunar CRS
+  posting_m: 10.0        # grid posting of the map-projected DEMs (m)
+  reference: null        # a reference DEM GeoTIFF (SLDEM2015, LOLA, a USGS TC DTM): apply aligns to it
 
 apply:
   model: dequant         # dequant (no model needed) or a learned method (of this run, or model_dir)

@@ -172,6 +172,9 @@ properties:
     properties:
       tables: {type: array, items: {type: string}, default: [SF008S_A]}
       methods: {type: array, items: {type: string, enum: [none, lpf, dequant, unet, unet_tablecond, diffusion, stereonet]}, default: [lpf, unet]}
+      projection: {type: string, default: auto}
+      posting_m: {type: number, exclusiveMinimum: 0, default: 10.0}
+      reference: {type: ["string", "null"], default: null}
     default: {}
   apply:
     type: object

@@ -10,6 +10,7 @@ terrain; the corner affine of the image-geometry DEMs is measured beside them.
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -227,3 +228,70 @@ def test_difference_stats_are_numpy_on_the_cells():
     assert s["abs_mean_smallest_75"] == pytest.approx(a[: math.ceil(0.75 * a.size)].mean())
     with pytest.raises(KaguyaDemError):
         difference_stats(np.full((3, 3), np.nan))
+
+
+def test_apply_map_stage_aligns_to_a_reference(tmp_path):
+    """The stage end to end: a relative DEM of a pair at 85 S, map-projected and aligned to an
+    SLDEM-like reference made from the truth; align.json's statistics are numpy's on the
+    cells of diff.tif."""
+    from kaguyadem.scene.products import write_pair
+    from kaguyadem.stages.maps import apply_map_stage
+
+    pair = synth.make_pair(3, SHAPE, latitude=-85.0, longitude=40.0)
+    files = write_pair(pair, tmp_path / "pair")
+    label, geom = pair.tc1_label, label_geometry(pair.tc1_label)
+    crs = mapproj.projection_crs(label.scene_center_latitude, label.scene_center_longitude)
+    truth = mapproj.map_project(pair.dem_m, label.corners, geom, crs=crs, posting_m=POSTING_M)
+    t = truth.transform
+    centre = (
+        t.c + truth.bands.shape[2] * POSTING_M / 2,
+        t.f - truth.bands.shape[1] * POSTING_M / 2,
+    )
+    ref, ref_t = sldem_like_reference(
+        truth.bands[0],
+        t,
+        shift_m=(30.0, -20.0, 100.0),
+        tilt=(0.0, 0.0),
+        tilt_centre_m=centre,
+        noise_m=1.0,
+        rng=np.random.default_rng(0),
+    )
+    write_geotiff(tmp_path / "ref.tif", ref, transform=ref_t, crs=truth.rasterio_crs, units="m")
+    image_dem = tmp_path / "dem.tif"
+    mean = float(np.nanmean(pair.dem_m))
+    write_geotiff(image_dem, pair.dem_m - mean, tags={"relative": "True"}, units="m")
+    out = {k: str(tmp_path / f"{k}.tif") for k in ("dem_map", "aligned", "diff")}
+    apply_map_stage(
+        image_dem=str(image_dem),
+        tc1=str(files["tc1_lbl"]),
+        dem=out["dem_map"],
+        reference=str(tmp_path / "ref.tif"),
+        aligned=out["aligned"],
+        diff=out["diff"],
+        align=str(tmp_path / "align.json"),
+    )
+    info = json.loads((tmp_path / "align.json").read_text())
+    d, _ = read_geotiff(out["diff"])
+    v = d[np.isfinite(d)].astype(np.float64)
+    after = info["after"]
+    assert after["count"] == v.size
+    for key, want in (
+        ("mean", v.mean()),
+        ("median", np.median(v)),
+        ("std", v.std()),
+        ("min", v.min()),
+        ("max", v.max()),
+        ("abs_p16", np.percentile(np.abs(v), 16)),
+        ("abs_p50", np.percentile(np.abs(v), 50)),
+        ("abs_p84", np.percentile(np.abs(v), 84)),
+        ("abs_mean_smallest_75", np.sort(np.abs(v))[: math.ceil(0.75 * v.size)].mean()),
+    ):
+        assert after[key] == pytest.approx(want, rel=1e-6, abs=1e-6), key
+    shift = info["shift_m"]
+    assert math.hypot(shift["x"] - 30.0, shift["y"] + 20.0) <= 3.0
+    assert abs(shift["z"] - (100.0 + mean)) <= 0.5
+    assert abs(after["median"]) < 0.5 and after["nmad"] < info["before"]["nmad"]
+    aligned, profile = read_geotiff(out["aligned"])
+    assert profile["tags"]["heights"].startswith("absolute")
+    _, mp = read_geotiff(out["dem_map"])
+    assert mp["tags"]["heights"] == "relative" and mp["layout"] == "COG"

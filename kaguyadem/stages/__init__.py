@@ -19,6 +19,8 @@ rule file              module                      stage functions
 ``learn.smk``          :mod:`.learn`               ``train_stage``, ``infer_stage``, ``evaluate_stage``
 ``dem.smk``            :mod:`.dem`                 ``infer_scene_stage``, ``dem_stage``,
                                                    ``dem_compare_stage``, ``dem_summary_stage``
+``maps.smk``           :mod:`.maps`                ``dem_map_stage``, ``apply_map_stage``
+                                                   (``map_dem``, ``align_stage``)
 ``apply.smk``          :mod:`.apply`               ``apply_stage``, ``pair_products_stage``,
                                                    ``apply_summary_stage``, ``dequantize_stage``
 ``report.smk``         :mod:`.report`              ``report_stage``, ``disparity_sheet_stage``

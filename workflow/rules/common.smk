@@ -271,6 +271,27 @@ def all_dem_metrics(wildcards):
     ]
 
 
+#: (variant, source) of every TC1-geometry DEM of a test pair that rule dem_map projects
+DEM_MAP_NAMES = [("uncompressed", "raw")] + [
+    (table, source) for table in DEM_TABLES for source in ["raw", *DEM_METHODS]
+]
+
+
+def dem_map_inputs(wildcards):
+    inputs = {"tc1": uncompressed_products(wildcards)["tc1"]}
+    for variant, source in DEM_MAP_NAMES:
+        inputs[f"{variant}__{source}"] = f"results/dem/{wildcards.pair}/{variant}/{source}.tif"
+    return inputs
+
+
+def apply_map_inputs(wildcards):
+    spec = apply_specs()[wildcards.name]
+    inputs = {"dem": f"results/apply/{wildcards.name}/dem.tif", "tc1": spec["tc1"]}
+    if config["dem"]["reference"]:
+        inputs["reference"] = config["dem"]["reference"]
+    return inputs
+
+
 def apply_specs(wildcards=None):
     """The pairs the `apply` target corrects: config apply.pairs, or the demo's own."""
     if config["apply"]["pairs"]:
@@ -394,11 +415,17 @@ def stage_dem(wildcards=None):
             files += job_outputs("dem_compare", pair=pair, table=table)
             files += [f for k, f in dem_compare_inputs(wc).items() if k not in ("tc1", "truth_dem")]
             files += [scene_residual(m, pair, table) for m in DEM_METHODS]
+        files += job_outputs("dem_map", pair=pair)
     return list(dict.fromkeys(files)) + job_outputs("dem_summary")
 
 
 def stage_apply(wildcards=None):
-    return [f for name in apply_specs() for f in job_outputs("apply_pair", name=name)]
+    return [
+        f
+        for name in apply_specs()
+        for rule in ("apply_pair", "apply_map")
+        for f in job_outputs(rule, name=name)
+    ]
 
 
 # --- apply_all: the compressed pairs of a folder (checkpoint pair_products) --------------

@@ -1,0 +1,214 @@
+"""Stages of ``maps.smk``: map-projected DEMs (``point2dem``) and their alignment to a
+reference DEM (``pc_align`` + ``geodiff``)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from ..errors import KaguyaDemError
+from ..io import atomic
+
+
+def map_dem(
+    image_dem: str, tc1: str, out: str, *, projection: str = "auto", posting_m: float = 10.0
+) -> dict[str, Any]:
+    """One TC1-geometry DEM GeoTIFF as a map-projected COG (``out``); returns its info."""
+    from ..dem.geometry import label_geometry
+    from ..dem.mapproj import map_project, projection_crs
+    from ..io import pds
+    from ..io.geotiff import read_geotiff, write_geotiff
+
+    label = pds.read_label(tc1)
+    if not getattr(label, "corners", None):
+        raise KaguyaDemError("the label has no corner coordinates: cannot map-project", tc1)
+    height, profile = read_geotiff(image_dem)
+    if height.ndim != 2 or height.shape != (label.lines, label.line_samples):
+        raise KaguyaDemError(
+            f"DEM {height.shape} is not in the TC1 image geometry "
+            f"({label.lines} x {label.line_samples})",
+            image_dem,
+        )
+    lat = float(np.mean([c[0] for c in label.corners]))
+    lon = float(label.scene_center_longitude or label.corners[0][1])
+    crs = projection_crs(lat, lon, projection)
+    grid = map_project(height, label.corners, label_geometry(label), crs=crs, posting_m=posting_m)
+    relative = str(profile["tags"].get("relative", "")).lower() == "true"
+    info = {
+        "crs": crs.name,
+        "posting_m": grid.posting_m,
+        "shape": list(grid.bands.shape[1:]),
+        "valid_fraction": float(np.isfinite(grid.bands[0]).mean()),
+        "heights": "relative" if relative else "absolute (m above the 1737.4 km sphere)",
+    }
+    write_geotiff(
+        out,
+        grid.bands[0],
+        transform=grid.transform,
+        crs=grid.rasterio_crs,
+        units="m",
+        tags={
+            "source_dem": image_dem,
+            "placement": "great circles between the label corners + the height's shift",
+            "heights": info["heights"],
+            "relative": str(relative),
+        },
+    )
+    return info
+
+
+def dem_map_stage(
+    *,
+    dems: Mapping[str, str],
+    tc1: str,
+    out: Mapping[str, str],
+    projection: str = "auto",
+    posting_m: float = 10.0,
+) -> dict[str, Any]:
+    """Map-project several TC1-geometry DEMs of one pair (``dems`` and ``out`` by name)."""
+    missing = sorted(set(dems) ^ set(out))
+    if missing:
+        raise KaguyaDemError(f"DEMs and outputs do not match: {', '.join(missing)}", tc1)
+    return {
+        name: map_dem(dems[name], tc1, out[name], projection=projection, posting_m=posting_m)
+        for name in dems
+    }
+
+
+def _reference_on(reference: str, transform: Any, crs: Any, shape: tuple[int, int]) -> Any:
+    """The reference DEM resampled (bilinear) onto a grid; and its own posting (m)."""
+    import rasterio
+    from rasterio.errors import RasterioError
+    from rasterio.warp import Resampling, reproject
+
+    try:
+        with rasterio.open(reference) as src:
+            if src.crs is None:
+                raise KaguyaDemError("the reference DEM has no CRS", reference)
+            data = src.read(1, masked=True).astype(np.float32).filled(np.nan)
+            src_t, src_crs = src.transform, src.crs
+            native = float(abs(src.res[0])) if src.crs.is_projected else None
+    except RasterioError as exc:
+        raise KaguyaDemError(f"cannot read the reference DEM ({exc})", reference) from exc
+    out = np.full(shape, np.nan, np.float32)
+    reproject(
+        data,
+        out,
+        src_transform=src_t,
+        src_crs=src_crs,
+        dst_transform=transform,
+        dst_crs=crs,
+        resampling=Resampling.bilinear,
+        src_nodata=np.nan,
+        dst_nodata=np.nan,
+    )
+    return out, native
+
+
+def align_stage(
+    *,
+    dem: str,
+    reference: str,
+    aligned: str,
+    diff: str,
+    info: str,
+    max_shift_m: float = 300.0,
+    tilt: bool = True,
+) -> dict[str, Any]:
+    """Align a map-projected DEM to a reference DEM (any lunar CRS GDAL reads).
+
+    Writes ``aligned`` (the DEM's cells moved by the horizontal shift, heights corrected by
+    the vertical shift and tilt: absolute heights in the reference's datum), ``diff``
+    (aligned - reference, the reference resampled onto the aligned grid) and ``info`` (JSON:
+    the alignment and the ``geodiff``/``pc_align`` statistics before and after).
+    """
+    from affine import Affine
+
+    from ..dem.align import difference_stats, fit_alignment
+    from ..io.geotiff import read_geotiff, write_geotiff
+
+    height, profile = read_geotiff(dem)
+    t, crs = profile["transform"], profile["crs"]
+    if crs is None or not crs.is_projected or t.b != 0 or t.d != 0 or t.a != -t.e:
+        raise KaguyaDemError("not a north-up map-projected DEM (run the map stage first)", dem)
+    posting = float(t.a)
+    pad = int(np.ceil(max_shift_m / posting)) + 2
+    shape = (height.shape[0] + 2 * pad, height.shape[1] + 2 * pad)
+    ref_pad, ref_posting = _reference_on(reference, t * Affine.translation(-pad, -pad), crs, shape)
+    ref_here = ref_pad[pad:-pad, pad:-pad]
+    before = difference_stats(height - ref_here)
+    fit = fit_alignment(
+        height,
+        ref_pad,
+        posting_m=posting,
+        pad_cells=pad,
+        x0_m=t.c,
+        y0_m=t.f,
+        reference_posting_m=ref_posting,
+        tilt=tilt,
+    )
+    cols, rows = np.meshgrid(np.arange(height.shape[1]) + 0.5, np.arange(height.shape[0]) + 0.5)
+    x, y = t @ (cols, rows)
+    out = (height + fit.height_correction(x, y)).astype(np.float32)
+    t_aligned = Affine.translation(fit.dx_m, fit.dy_m) * t
+    ref_aligned, _ = _reference_on(reference, t_aligned, crs, height.shape)
+    difference = out - ref_aligned
+    after = difference_stats(difference)
+    tags = {
+        "heights": "absolute (aligned to the reference)",
+        "reference": reference,
+        "relative": "False",
+    }
+    write_geotiff(
+        aligned, out, transform=t_aligned, crs=crs, units="m", tags={**tags, "source_dem": dem}
+    )
+    write_geotiff(
+        diff,
+        difference,
+        transform=t_aligned,
+        crs=crs,
+        units="m",
+        tags={**tags, "what": "aligned DEM - reference"},
+    )
+    result = {
+        "dem": dem,
+        "reference": reference,
+        "reference_posting_m": ref_posting,
+        **fit.to_dict(),
+        "before": before,
+        "after": after,
+    }
+    atomic.write_text(info, json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def apply_map_stage(
+    *,
+    image_dem: str,
+    tc1: str,
+    dem: str,
+    reference: str | None = None,
+    aligned: str | None = None,
+    diff: str | None = None,
+    align: str | None = None,
+    projection: str = "auto",
+    posting_m: float = 10.0,
+) -> dict[str, Any]:
+    """The apply DEM map-projected; with ``reference`` also aligned (``aligned``, ``diff``,
+    ``align``: all three or none). Without a reference the heights stay relative."""
+    out: dict[str, Any] = {
+        "map": map_dem(image_dem, tc1, dem, projection=projection, posting_m=posting_m)
+    }
+    paths = (aligned, diff, align)
+    if reference:
+        if not all(paths):
+            raise KaguyaDemError("a reference needs the aligned, diff and align outputs", dem)
+        out["align"] = align_stage(
+            dem=dem, reference=reference, aligned=aligned, diff=diff, info=align
+        )
+    elif any(paths):
+        raise KaguyaDemError("aligned, diff and align outputs need a reference DEM", dem)
+    return out

@@ -1,0 +1,55 @@
+# Stage 6b: map-projected DEMs (as the Ames Stereo Pipeline's point2dem) and, with
+# dem.reference, their alignment to a reference DEM (pc_align + geodiff). docs/maps.md.
+
+
+rule dem_map:
+    input:
+        unpack(dem_map_inputs),
+    output:
+        **{f"{v}__{s}": f"results/dem_map/{{pair}}/{v}/{s}.tif" for v, s in DEM_MAP_NAMES},
+    params:
+        projection=config["dem"]["projection"],
+        posting_m=config["dem"]["posting_m"],
+    log:
+        rule_log("dem_map", "pair"),
+    benchmark:
+        rule_benchmark("dem_map", "pair")
+    threads: 1
+    resources:
+        mem_mb=3000,
+        runtime=10,
+    conda:
+        "../../envs/kaguyadem.yaml"
+    script:
+        "../scripts/dem_map.py"
+
+
+rule apply_map:
+    input:
+        unpack(apply_map_inputs),
+    output:
+        dem="results/apply/{name}/dem_map.tif",
+        **(
+            {
+                "aligned": "results/apply/{name}/aligned.tif",
+                "diff": "results/apply/{name}/diff.tif",
+                "align": "results/apply/{name}/align.json",
+            }
+            if config["dem"]["reference"]
+            else {}
+        ),
+    params:
+        projection=config["dem"]["projection"],
+        posting_m=config["dem"]["posting_m"],
+    log:
+        rule_log("apply_map", "name"),
+    benchmark:
+        rule_benchmark("apply_map", "name")
+    threads: 1
+    resources:
+        mem_mb=3000,
+        runtime=10,
+    conda:
+        "../../envs/kaguyadem.yaml"
+    script:
+        "../scripts/apply_map.py"
