@@ -18,6 +18,7 @@ dependencies:
       - torch==2.13.0
       - rasterio>=1.3
       - affine>=2.3
+      - pyproj==3.7.2
       - pandas>=2.0
       - pvl>=1.3
       - matplotlib>=3.8

@@ -176,7 +176,7 @@ def _reference_on_grid(ref, ref_t, dem_t, shape, pad):
         dst,
         src_transform=ref_t,
         src_crs=crs,
-        dst_transform=dem_t * Affine.translation(-pad, -pad),
+        dst_transform=dem_t @ Affine.translation(-pad, -pad),
         dst_crs=crs,
         resampling=Resampling.bilinear,
         src_nodata=np.nan,

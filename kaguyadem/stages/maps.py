@@ -137,7 +137,7 @@ def align_stage(
     posting = float(t.a)
     pad = int(np.ceil(max_shift_m / posting)) + 2
     shape = (height.shape[0] + 2 * pad, height.shape[1] + 2 * pad)
-    ref_pad, ref_posting = _reference_on(reference, t * Affine.translation(-pad, -pad), crs, shape)
+    ref_pad, ref_posting = _reference_on(reference, t @ Affine.translation(-pad, -pad), crs, shape)
     ref_here = ref_pad[pad:-pad, pad:-pad]
     before = difference_stats(height - ref_here)
     fit = fit_alignment(
@@ -153,7 +153,7 @@ def align_stage(
     cols, rows = np.meshgrid(np.arange(height.shape[1]) + 0.5, np.arange(height.shape[0]) + 0.5)
     x, y = t @ (cols, rows)
     out = (height + fit.height_correction(x, y)).astype(np.float32)
-    t_aligned = Affine.translation(fit.dx_m, fit.dy_m) * t
+    t_aligned = Affine.translation(fit.dx_m, fit.dy_m) @ t
     ref_aligned, _ = _reference_on(reference, t_aligned, crs, height.shape)
     difference = out - ref_aligned
     after = difference_stats(difference)
