@@ -22,6 +22,7 @@ include: "workflow/rules/tiles.smk"
 include: "workflow/rules/learn.smk"
 include: "workflow/rules/dem.smk"
 include: "workflow/rules/maps.smk"
+include: "workflow/rules/uncertainty.smk"
 include: "workflow/rules/apply.smk"
 include: "workflow/rules/report.smk"
 

@@ -20,6 +20,10 @@ Modules and their public names:
 - :mod:`.align`: co-registration to a reference DEM and its statistics, as ASP pc_align and
   geodiff (``fit_alignment``, ``Alignment``, ``difference_stats``).
 - :mod:`.reference`: an SLDEM2015-like reference from a truth (``sldem_like_reference``).
+- :mod:`.uncertainty`: the calibrated 1-sigma height uncertainty from the matcher's sigma
+  and the compression residual of the table and local DN, its fit and coverage
+  (``KindParams``, ``UncertaintyModel``, ``Sample``, ``table_step_dn``, ``height_sigma_m``,
+  ``fit_kind``, ``coverage_by_band``, ``band_index``, ``KINDS``).
 
 Layer 2. May import: the foundation modules, :mod:`kaguyadem.io`; numpy, scipy, matplotlib,
 pyproj, affine.

@@ -21,6 +21,9 @@ rule file              module                      stage functions
                                                    ``dem_compare_stage``, ``dem_summary_stage``
 ``maps.smk``           :mod:`.maps`                ``dem_map_stage``, ``apply_map_stage``
                                                    (``map_dem``, ``align_stage``)
+``uncertainty.smk``    :mod:`.uncertainty`         ``uncertainty_fit_stage``,
+                                                   ``dem_uncertainty_stage``,
+                                                   ``uncertainty_summary_stage``
 ``apply.smk``          :mod:`.apply`               ``apply_stage``, ``pair_products_stage``,
                                                    ``apply_summary_stage``, ``dequantize_stage``
 ``report.smk``         :mod:`.report`              ``report_stage``, ``disparity_sheet_stage``

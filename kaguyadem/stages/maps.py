@@ -14,9 +14,21 @@ from ..io import atomic
 
 
 def map_dem(
-    image_dem: str, tc1: str, out: str, *, projection: str = "auto", posting_m: float = 10.0
+    image_dem: str,
+    tc1: str,
+    out: str,
+    *,
+    projection: str = "auto",
+    posting_m: float = 10.0,
+    sigma: str | None = None,
+    sigma_out: str | None = None,
 ) -> dict[str, Any]:
-    """One TC1-geometry DEM GeoTIFF as a map-projected COG (``out``); returns its info."""
+    """One TC1-geometry DEM GeoTIFF as a map-projected COG (``out``); returns its info.
+
+    ``sigma``: the DEM's 1-sigma height raster (m, TC1 geometry; rule ``dem_uncertainty``),
+    projected onto the same grid as ``sigma_out``."""
+    if bool(sigma) != bool(sigma_out):
+        raise KaguyaDemError("a sigma raster and its map output go together", image_dem)
     from ..dem.geometry import label_geometry
     from ..dem.mapproj import map_project, projection_crs
     from ..io import pds
@@ -35,7 +47,20 @@ def map_dem(
     lat = float(np.mean([c[0] for c in label.corners]))
     lon = float(label.scene_center_longitude or label.corners[0][1])
     crs = projection_crs(lat, lon, projection)
-    grid = map_project(height, label.corners, label_geometry(label), crs=crs, posting_m=posting_m)
+    extra = []
+    if sigma:
+        sig, _ = read_geotiff(sigma)
+        if sig.shape != height.shape:
+            raise KaguyaDemError(f"sigma {sig.shape} does not match the DEM {height.shape}", sigma)
+        extra.append(sig)
+    grid = map_project(
+        height,
+        label.corners,
+        label_geometry(label),
+        crs=crs,
+        posting_m=posting_m,
+        extra_bands=extra,
+    )
     relative = str(profile["tags"].get("relative", "")).lower() == "true"
     info = {
         "crs": crs.name,
@@ -57,6 +82,15 @@ def map_dem(
             "relative": str(relative),
         },
     )
+    if sigma_out:
+        write_geotiff(
+            sigma_out,
+            np.where(np.isfinite(grid.bands[0]), grid.bands[1], np.nan).astype(np.float32),
+            transform=grid.transform,
+            crs=grid.rasterio_crs,
+            units="m",
+            tags={"what": "1-sigma height uncertainty", "source": sigma, "dem": out},
+        )
     return info
 
 
@@ -67,13 +101,25 @@ def dem_map_stage(
     out: Mapping[str, str],
     projection: str = "auto",
     posting_m: float = 10.0,
+    sigma: Mapping[str, str] | None = None,
+    sigma_out: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:
-    """Map-project several TC1-geometry DEMs of one pair (``dems`` and ``out`` by name)."""
-    missing = sorted(set(dems) ^ set(out))
+    """Map-project several TC1-geometry DEMs of one pair (``dems`` and ``out`` by name),
+    and their 1-sigma rasters (``sigma`` and ``sigma_out``, by the same names) when given."""
+    sigma, sigma_out = dict(sigma or {}), dict(sigma_out or {})
+    missing = sorted((set(dems) ^ set(out)) | (set(sigma) ^ set(sigma_out)))
     if missing:
         raise KaguyaDemError(f"DEMs and outputs do not match: {', '.join(missing)}", tc1)
     return {
-        name: map_dem(dems[name], tc1, out[name], projection=projection, posting_m=posting_m)
+        name: map_dem(
+            dems[name],
+            tc1,
+            out[name],
+            projection=projection,
+            posting_m=posting_m,
+            sigma=sigma.get(name),
+            sigma_out=sigma_out.get(name),
+        )
         for name in dems
     }
 

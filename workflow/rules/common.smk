@@ -281,6 +281,76 @@ def dem_map_inputs(wildcards):
     inputs = {"tc1": uncompressed_products(wildcards)["tc1"]}
     for variant, source in DEM_MAP_NAMES:
         inputs[f"{variant}__{source}"] = f"results/dem/{wildcards.pair}/{variant}/{source}.tif"
+        inputs[f"sigma__{variant}__{source}"] = (
+            f"results/dem/{wildcards.pair}/{variant}/{source}_sigma.tif"
+        )
+    return inputs
+
+
+def _d0(row):
+    d0 = row["d0_px"]
+    return None if d0 in (None, "") or (isinstance(d0, float) and d0 != d0) else float(d0)
+
+
+def uncertainty_training(wildcards=None):
+    """What rule uncertainty_fit reads, per training pair with a truth: its uncompressed
+    match and every table's compressed match and dequant rematch."""
+    entries = []
+    for pair in train_pair_ids():
+        row = pair_row(pair)
+        if not row["truth_dem_path"]:
+            continue
+        tables = {}
+        for table in TABLES:
+            files = {
+                **compressed_products(pair, table),
+                "disparity": disparity_file(pair, table),
+                "sigma": f"results/disparity/{pair}/{table}/sigma.tif",
+            }
+            if DEQUANT:
+                files.update(
+                    disp_dq=dequant_file(pair, table),
+                    disp_dq_mean=dequant_file(pair, table, "disparity_mean"),
+                    disp_dq_cross=dequant_file(pair, table, "disparity_cross"),
+                    dequant_gain=f"results/dequant/gains/{table}.json",
+                )
+            tables[table] = files
+        entries.append(
+            {
+                "pair": pair,
+                "d0_px": _d0(row),
+                "truth_dem": row["truth_dem_path"],
+                "tc1": row["tc1_path"],
+                "disparity": disparity_file(pair, "uncompressed"),
+                "sigma": f"results/disparity/{pair}/uncompressed/sigma.tif",
+                "tables": tables,
+            }
+        )
+    return entries
+
+
+def uncertainty_fit_inputs(wildcards):
+    files = []
+    for e in uncertainty_training():
+        files += [e["truth_dem"], e["tc1"], e["disparity"], e["sigma"]]
+        files += [f for t in e["tables"].values() for f in t.values()]
+    return {"files": list(dict.fromkeys(files))}
+
+
+def dem_uncertainty_inputs(wildcards):
+    pair = wildcards.pair
+    inputs = {
+        "model": "results/dem/uncertainty/model.json",
+        "tc1": uncompressed_products(wildcards)["tc1"],
+        "sigma__uncompressed": f"results/disparity/{pair}/uncompressed/sigma.tif",
+        **{f"dem__{v}__{s}": f"results/dem/{pair}/{v}/{s}.tif" for v, s in DEM_MAP_NAMES},
+    }
+    for table in DEM_TABLES:
+        inputs[f"sigma__{table}"] = f"results/disparity/{pair}/{table}/sigma.tif"
+        inputs[f"tc1c__{table}"] = compressed_products(pair, table)["tc1"]
+    truth = truth_inputs(wildcards)
+    if "truth_dem" in truth:
+        inputs["truth_dem"] = truth["truth_dem"]
     return inputs
 
 
@@ -416,6 +486,8 @@ def stage_dem(wildcards=None):
             files += [f for k, f in dem_compare_inputs(wc).items() if k not in ("tc1", "truth_dem")]
             files += [scene_residual(m, pair, table) for m in DEM_METHODS]
         files += job_outputs("dem_map", pair=pair)
+        files += job_outputs("dem_uncertainty", pair=pair)
+    files += job_outputs("uncertainty_fit") + job_outputs("uncertainty_summary")
     return list(dict.fromkeys(files)) + job_outputs("dem_summary")
 
 

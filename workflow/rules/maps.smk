@@ -7,6 +7,10 @@ rule dem_map:
         unpack(dem_map_inputs),
     output:
         **{f"{v}__{s}": f"results/dem_map/{{pair}}/{v}/{s}.tif" for v, s in DEM_MAP_NAMES},
+        **{
+            f"sigma__{v}__{s}": f"results/dem_map/{{pair}}/{v}/{s}_sigma.tif"
+            for v, s in DEM_MAP_NAMES
+        },
     params:
         projection=config["dem"]["projection"],
         posting_m=config["dem"]["posting_m"],
