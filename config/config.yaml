@@ -185,6 +185,11 @@ dem:
   projection: auto       # auto (polar stereographic poleward of 60 deg, else equirectangular) or a lunar CRS
   posting_m: 10.0        # grid posting of the map-projected DEMs (m)
   reference: null        # a reference DEM GeoTIFF (SLDEM2015, LOLA, a USGS TC DTM): apply aligns to it
+  # the demo's check of the alignment (rule dem_reference, docs/maps.md): each test pair with
+  # a truth gets an SLDEM2015-like reference made from it (block-averaged to posting_m, noise_m
+  # of Gaussian noise, a known shift (m east, north, up) and tilt (m/m east, north)), and its
+  # map DEMs are aligned to it; null: no such check
+  demo_reference: {posting_m: 59.0, noise_m: 3.0, shift_m: [30.0, -20.0, 100.0], tilt: [2.0e-5, -1.0e-5], seed: 0}
 
 apply:
   model: dequant         # dequant (no model needed) or a learned method (of this run, or model_dir)

@@ -175,6 +175,18 @@ properties:
       projection: {type: string, default: auto}
       posting_m: {type: number, exclusiveMinimum: 0, default: 10.0}
       reference: {type: ["string", "null"], default: null}
+      # the demo's check of the alignment (rule dem_reference): an SLDEM2015-like reference
+      # from each test pair's truth; null: none
+      demo_reference:
+        type: ["object", "null"]
+        additionalProperties: false
+        properties:
+          posting_m: {type: number, exclusiveMinimum: 0, default: 59.0}
+          noise_m: {type: number, minimum: 0, default: 3.0}
+          shift_m: {type: array, items: {type: number}, minItems: 3, maxItems: 3, default: [30.0, -20.0, 100.0]}
+          tilt: {type: array, items: {type: number}, minItems: 2, maxItems: 2, default: [2.0e-5, -1.0e-5]}
+          seed: {type: integer, default: 0}
+        default: {}
     default: {}
   apply:
     type: object

@@ -19,6 +19,7 @@ dependencies:
       - rasterio>=1.3
       - affine>=2.3
       - pyproj==3.7.2
+      - shapely==2.2.0
       - pandas>=2.0
       - pvl>=1.3
       - matplotlib>=3.8

@@ -19,30 +19,38 @@ TRUE = unc.KindParams(
 )
 
 
-def _samples(rng, n_groups=6, n=6000, params=TRUE, tail=0.0):
-    """Training groups (tables x DN levels) whose errors are drawn from ``params`` (and a
-    fraction ``tail`` of wide outliers)."""
+def _samples(rng, n_groups=6, n=6000, params=TRUE):
+    """Training groups (tables x DN levels) whose errors are drawn from ``params``: the
+    matcher's part is the uncompressed DEM's error (the baseline), the compression term is
+    added to it."""
     out = []
     steps = [unc.table_step_dn(jpeg.table(t)) for t in ("SF008S_A", "DRV_S050", "DRV_S100")]
+    matcher = unc.KindParams(params.scale, params.floor_px, 0.0, 0.0, 0.0)
     for i in range(n_groups):
         step = steps[i % len(steps)]
         dn = rng.uniform(100, 1200, n).astype(np.float32)
         sig_px = rng.gamma(4.0, 0.02, n).astype(np.float32)
+        sd_u = matcher.sigma_disparity_px(sig_px, dn, None).astype(np.float64)
         sd = params.sigma_disparity_px(sig_px, dn, step).astype(np.float64)
-        err_px = rng.normal(0.0, sd)
-        wild = rng.random(n) < tail
-        err_px[wild] = rng.normal(0.0, 6 * sd[wild])
+        err_u = rng.normal(0.0, sd_u)
+        err_c = err_u + rng.normal(0.0, np.sqrt(sd**2 - sd_u**2))
         m_per_px = -3.0
-        out.append(unc.Sample(err_px * m_per_px, sig_px, dn, m_per_px, step))
+        out.append(unc.Sample(err_c * m_per_px, sig_px, dn, m_per_px, step, err_u * m_per_px))
     return out
 
 
 def test_fit_recovers_the_parameters_and_calibrates_new_pixels():
     rng = np.random.default_rng(1)
     params, report = unc.fit_kind(_samples(rng), compressed=True, rng=rng)
-    assert params.scale == pytest.approx(TRUE.scale, rel=0.1)
+    # the matcher's scale and the floor trade off; the total sigma is what is identified
+    s = _samples(np.random.default_rng(5), n_groups=3)[2]
+    ratio = params.sigma_disparity_px(s.sigma_px, s.local_dn, s.table_step) / (
+        TRUE.sigma_disparity_px(s.sigma_px, s.local_dn, s.table_step)
+    )
+    assert np.median(ratio) == pytest.approx(1.0, abs=0.05)
     assert params.compression_px == pytest.approx(TRUE.compression_px, rel=0.2)
-    assert params.dn_exponent == pytest.approx(TRUE.dn_exponent, abs=0.2)
+    assert params.q_exponent == pytest.approx(TRUE.q_exponent, abs=0.15)
+    assert params.dn_exponent == pytest.approx(TRUE.dn_exponent, abs=0.15)
     assert report["train_within_1sigma"] == pytest.approx(unc.COVERAGE_1, abs=0.01)
     # fresh pixels: per DN band the coverage is the Gaussian one
     for s in _samples(np.random.default_rng(2), n_groups=3):

@@ -112,3 +112,42 @@ def plot_error_maps(
     if suptitle:
         fig.suptitle(suptitle)
     atomic.save_figure(path, fig)
+
+
+def plot_map_hillshade(
+    path: str | os.PathLike,
+    height_m: np.ndarray,
+    transform: Any,
+    *,
+    footprint_xy: tuple[np.ndarray, np.ndarray] | None = None,
+    crs_name: str = "",
+    title: str | None = None,
+) -> None:
+    """The hillshade of a map-projected (north-up) DEM in map metres, with a footprint
+    outline (``footprint_xy``: map x, y of a ring, m) drawn over it."""
+    shade = hillshade(height_m, float(transform.a))
+    ny, nx = shade.shape
+    extent = (
+        transform.c,
+        transform.c + nx * transform.a,
+        transform.f + ny * transform.e,
+        transform.f,
+    )
+    ok = shade[np.isfinite(shade)]
+    lo, hi = np.percentile(ok, [2, 98]) if ok.size else (0.0, 1.0)
+    fig, axes = _grid(1, 1)
+    ax = axes[0][0]
+    ax.imshow(
+        shade, cmap="gray", vmin=lo, vmax=max(hi, lo + 1e-3), extent=extent, interpolation="nearest"
+    )
+    if footprint_xy is not None:
+        x, y = (np.append(v, v[0]) for v in footprint_xy)
+        ax.plot(x, y, color="tab:orange", lw=1.2, label="footprint (label corners)")
+        ax.legend(loc="lower right", fontsize=7)
+    ax.set_xlabel(f"x (m) {crs_name}".strip(), fontsize=8)
+    ax.set_ylabel("y (m)")
+    ax.ticklabel_format(style="plain", useOffset=False)
+    ax.tick_params(labelsize=7)
+    if title:
+        ax.set_title(title, fontsize=9)
+    atomic.save_figure(path, fig)

@@ -70,3 +70,36 @@ def sldem_like_reference(
     block = block + dz + a * (px - dx - xc) + b * (py - dy - yc)
     block = block + rng.normal(0.0, noise_m, block.shape)
     return block.astype(np.float32), Affine(posting_m, 0.0, x0, 0.0, -posting_m, y1)
+
+
+def truth_in_reference_frame(
+    truth_m: np.ndarray,
+    transform: Any,
+    x_m: np.ndarray,
+    y_m: np.ndarray,
+    *,
+    shift_m: tuple[float, float, float],
+    tilt: tuple[float, float],
+    tilt_centre_m: tuple[float, float],
+) -> np.ndarray:
+    """The truth where :func:`sldem_like_reference`'s frame puts it, at map points
+    ``(x_m, y_m)``: ``truth(x - dx, y - dy) + dz + a (x - dx - xc) + b (y - dy - yc)``, the
+    truth bilinear between its cells (NaN outside them), without the reference's block
+    averaging and noise: what a DEM aligned to that reference should read there."""
+    from scipy import ndimage
+
+    truth = np.asarray(truth_m, dtype=np.float64)
+    step = float(transform.a)
+    if not (step > 0 and math.isclose(-transform.e, step) and transform.b == transform.d == 0):
+        raise KaguyaDemError("the truth grid must be north-up with square cells")
+    dx, dy, dz = (float(v) for v in shift_m)
+    a, b = (float(v) for v in tilt)
+    xc, yc = (float(v) for v in tilt_centre_m)
+    gx, gy = np.asarray(x_m, np.float64) - dx, np.asarray(y_m, np.float64) - dy
+    cols = (gx - transform.c) / step - 0.5
+    rows = (transform.f - gy) / step - 0.5
+    ok = np.isfinite(truth)
+    vals = ndimage.map_coordinates(np.where(ok, truth, 0.0), [rows, cols], order=1, cval=np.nan)
+    inside = ndimage.map_coordinates(ok.astype(float), [rows, cols], order=1, cval=0.0) > 0.999
+    out = np.where(inside, vals, np.nan) + dz + a * (gx - xc) + b * (gy - yc)
+    return out.astype(np.float32)

@@ -170,6 +170,9 @@ class Sample:
     local_dn: np.ndarray
     height_m_per_px: float
     table_step: float | None
+    #: the uncompressed DEM's h - truth on the same pixels (compressed kinds): what the
+    #: compression adds is measured against it
+    baseline_error_m: np.ndarray | None = None
 
 
 def _groups(samples: Sequence[Sample], min_pixels: int) -> list[tuple[int, np.ndarray]]:
@@ -184,16 +187,55 @@ def _groups(samples: Sequence[Sample], min_pixels: int) -> list[tuple[int, np.nd
     return out
 
 
-def _unpack(theta: np.ndarray, compressed: bool) -> KindParams:
-    if compressed:
-        return KindParams(
-            float(np.exp(theta[0])),
-            float(np.exp(theta[1])),
-            float(np.exp(theta[2])),
-            float(theta[3]),
-            float(theta[4]),
-        )
-    return KindParams(float(np.exp(theta[0])), float(np.exp(theta[1])), 0.0, 0.0, 0.0)
+def _robust_var(values: np.ndarray) -> float:
+    from .metrics import nmad
+
+    return float(nmad(values)) ** 2
+
+
+def compression_excess(samples: Sequence[Sample], min_pixels: int = 200) -> list[tuple]:
+    """Per (sample, DN band) with a baseline: the robust variance (px^2, NMAD^2) that the
+    compression adds to the uncompressed DEM's error on the same pixels, the table's step,
+    the band's median local DN and its pixel count."""
+    out = []
+    for s in samples:
+        if s.baseline_error_m is None or s.table_step is None:
+            continue
+        ok = np.isfinite(s.error_m) & np.isfinite(s.baseline_error_m) & np.isfinite(s.local_dn)
+        bands = band_index(np.where(ok, s.local_dn, np.nan))
+        scale = abs(s.height_m_per_px)
+        for b in range(len(BAND_NAMES)):
+            sel = bands == b
+            n = int(sel.sum())
+            if n < min_pixels:
+                continue
+            excess = _robust_var(s.error_m[sel] / scale) - _robust_var(
+                s.baseline_error_m[sel] / scale
+            )
+            out.append((excess, float(s.table_step), float(np.median(s.local_dn[sel])), n))
+    return out
+
+
+def fit_compression_term(excess: Sequence[tuple]) -> tuple[float, float, float]:
+    """``(c, alpha, beta)`` of ``c^2 (q / Q_REF_DN)^(2 alpha) (dn / DN_REF)^(2 beta)`` fitted
+    to :func:`compression_excess` groups by least squares in variance (a group whose excess
+    is negative, the compressed DEM no worse, pulls the term down), weighted by
+    ``sqrt(pixels)``. No group, or none with a positive excess: ``(0, 0, 0)``."""
+    from scipy.optimize import least_squares
+
+    if not excess or max(e[0] for e in excess) <= 0:
+        return 0.0, 0.0, 0.0
+    ex, q, dn, n = (np.asarray(v, np.float64) for v in zip(*excess, strict=True))
+    lq, ld, w = np.log(q / Q_REF_DN), np.log(dn / DN_REF), np.sqrt(n / n.mean())
+    scale = float(np.max(np.abs(ex)))
+
+    def resid(theta: np.ndarray) -> np.ndarray:
+        model = np.exp(2 * theta[0] + 2 * theta[1] * lq + 2 * theta[2] * ld)
+        return w * (model - ex) / scale
+
+    start = np.array([0.5 * math.log(max(float(np.median(ex[ex > 0])), 1e-8)), 0.5, -0.5])
+    fit = least_squares(resid, start, bounds=([-20, -3, -3], [5, 3, 3]))
+    return float(np.exp(fit.x[0])), float(fit.x[1]), float(fit.x[2])
 
 
 def fit_kind(
@@ -211,12 +253,21 @@ def fit_kind(
     95.45 %, summed over every (sample, DN band) group of at least ``min_pixels`` valid
     pixels (each group counts the same, subsampled to ``max_pixels_per_group``), the
     indicator smoothed by a logistic in ``log(|e| / sigma)`` of width ``softness``, minimised
-    by Nelder-Mead over ``log s, log f`` (and ``log c, alpha, beta`` when ``compressed``).
-    Returns the parameters and the fit's report (groups, loss, the training coverage).
+    by Nelder-Mead over ``log s, log f``. With ``compressed`` the compression term is fitted
+    first and then held (:func:`fit_compression_term` on :func:`compression_excess`: what
+    the compression adds to the uncompressed DEM's error, per table and DN band), so that the
+    coverage fit sets only the matcher's part. Returns the parameters and the fit's report
+    (groups, loss, the training coverage, the compression groups).
     """
     from scipy.optimize import minimize
 
     rng = rng if rng is not None else np.random.default_rng(0)
+    excess = compression_excess(samples, min_pixels) if compressed else []
+    comp = fit_compression_term(excess) if compressed else (0.0, 0.0, 0.0)
+
+    def unpack(theta: np.ndarray) -> KindParams:
+        return KindParams(float(np.exp(theta[0])), float(np.exp(theta[1])), *comp)
+
     prepared = []
     for s in samples:
         ok = np.isfinite(s.error_m) & np.isfinite(s.sigma_px) & np.isfinite(s.local_dn)
@@ -248,13 +299,11 @@ def fit_kind(
         return np.asarray(rows)
 
     def loss(theta: np.ndarray) -> float:
-        cov = coverage(_unpack(theta, compressed), soft=True)
+        cov = coverage(unpack(theta), soft=True)
         return float(np.mean((cov[:, 0] - COVERAGE_1) ** 2 + (cov[:, 1] - COVERAGE_2) ** 2))
 
     med_err = float(np.exp(np.median(np.concatenate([d[0] for d in data]))))
     start = [math.log(1.5), math.log(max(0.5 * med_err, 1e-3))]
-    if compressed:
-        start += [math.log(max(med_err, 1e-3)), 0.5, -0.5]
     best = None
     for attempt in range(2):
         res = minimize(
@@ -265,7 +314,7 @@ def fit_kind(
         )
         if best is None or res.fun <= best.fun:
             best = res
-    params = _unpack(best.x, compressed)
+    params = unpack(best.x)
     cov = coverage(params, soft=False)
     report = {
         "groups": len(groups),
@@ -273,6 +322,8 @@ def fit_kind(
         "loss": float(best.fun),
         "train_within_1sigma": float(np.mean(cov[:, 0])),
         "train_within_2sigma": float(np.mean(cov[:, 1])),
+        "compression_groups": len(excess),
+        "compression_excess_px2": [round(float(e[0]), 6) for e in excess],
     }
     return params, report
 

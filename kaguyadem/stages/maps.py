@@ -4,7 +4,7 @@ reference DEM (``pc_align`` + ``geodiff``)."""
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -258,3 +258,175 @@ def apply_map_stage(
     elif any(paths):
         raise KaguyaDemError("aligned, diff and align outputs need a reference DEM", dem)
     return out
+
+
+def _truth_on_map(truth_dem: str, tc1: str, projection: str, posting_m: float) -> Any:
+    """The truth DEM (TC1 geometry) map-projected as the DEMs are: (grid, crs)."""
+    from ..dem.geometry import label_geometry
+    from ..dem.mapproj import map_project, projection_crs
+    from ..io import pds
+    from ..io.geotiff import read_geotiff
+
+    label = pds.read_label(tc1)
+    truth, _ = read_geotiff(truth_dem)
+    lat = float(np.mean([c[0] for c in label.corners]))
+    lon = float(label.scene_center_longitude or label.corners[0][1])
+    crs = projection_crs(lat, lon, projection)
+    grid = map_project(truth, label.corners, label_geometry(label), crs=crs, posting_m=posting_m)
+    return grid, crs
+
+
+def demo_align_stage(
+    *,
+    truth_dem: str,
+    tc1: str,
+    dems: Mapping[str, str],
+    reference: str,
+    aligned: Mapping[str, str],
+    diff: Mapping[str, str],
+    align: Mapping[str, str],
+    table: str,
+    pair: str,
+    hillshade: str | None = None,
+    shift_m: tuple[float, float, float] = (30.0, -20.0, 100.0),
+    tilt: tuple[float, float] = (2e-5, -1e-5),
+    reference_posting_m: float = 59.0,
+    noise_m: float = 3.0,
+    seed: int = 0,
+    projection: str = "auto",
+    posting_m: float = 10.0,
+) -> Any:
+    """The demo's check of the alignment: an SLDEM2015-like ``reference`` made from the
+    pair's truth (map-projected as the DEMs are; block-averaged to ``reference_posting_m``,
+    ``noise_m`` of noise, the known ``shift_m`` and ``tilt`` about the truth grid's centre:
+    :func:`kaguyadem.dem.reference.sldem_like_reference`), every map DEM of ``dems`` aligned
+    to it (:func:`align_stage`: ``aligned``, ``diff``, ``align`` by the same names), and
+    ``table`` (CSV): per DEM the recovered shift and tilt against the known ones and the
+    aligned DEM's error against the truth where the reference's frame puts it
+    (:func:`kaguyadem.dem.reference.truth_in_reference_frame`; RMSE, NMAD, bias).
+    ``hillshade``: a figure of the (first) ``dequant`` DEM, map-projected, with the
+    footprint of the label's corners."""
+    import pandas as pd
+
+    from ..dem.metrics import nmad
+    from ..dem.reference import sldem_like_reference, truth_in_reference_frame
+    from ..io.geotiff import read_geotiff, write_geotiff
+
+    names = set(dems)
+    if names != set(aligned) or names != set(diff) or names != set(align):
+        raise KaguyaDemError("DEMs and aligned/diff/align outputs do not match", tc1)
+    grid, _ = _truth_on_map(truth_dem, tc1, projection, posting_m)
+    t = grid.transform
+    ny, nx = grid.bands.shape[1:]
+    centre = (t.c + 0.5 * nx * t.a, t.f + 0.5 * ny * t.e)
+    ref, ref_t = sldem_like_reference(
+        grid.bands[0],
+        t,
+        shift_m=shift_m,
+        tilt=tilt,
+        tilt_centre_m=centre,
+        posting_m=reference_posting_m,
+        noise_m=noise_m,
+        rng=np.random.default_rng(seed),
+    )
+    write_geotiff(
+        reference,
+        ref,
+        transform=ref_t,
+        crs=grid.rasterio_crs,
+        units="m",
+        tags={
+            "what": "SLDEM2015-like reference made from the truth",
+            "shift_m": json.dumps(list(shift_m)),
+            "tilt_m_per_m": json.dumps(list(tilt)),
+            "tilt_centre_m": json.dumps(list(centre)),
+            "noise_m": str(noise_m),
+            "seed": str(seed),
+        },
+    )
+    rows = []
+    for name in dems:
+        fit = align_stage(
+            dem=dems[name],
+            reference=reference,
+            aligned=aligned[name],
+            diff=diff[name],
+            info=align[name],
+        )
+        height, profile = read_geotiff(aligned[name])
+        ta = profile["transform"]
+        cols, rws = np.meshgrid(np.arange(height.shape[1]) + 0.5, np.arange(height.shape[0]) + 0.5)
+        x, y = ta @ (cols, rws)
+        truth = truth_in_reference_frame(
+            grid.bands[0], t, x, y, shift_m=shift_m, tilt=tilt, tilt_centre_m=centre
+        )
+        err = (height - truth)[np.isfinite(height) & np.isfinite(truth)].astype(np.float64)
+        dx, dy, dz = (fit["shift_m"][k] for k in "xyz")
+        a, b = fit["tilt_m_per_m"]["x"], fit["tilt_m_per_m"]["y"]
+        cx, cy = fit["tilt_centre_m"]["x"], fit["tilt_centre_m"]["y"]
+        dz_known = shift_m[2] + tilt[0] * (cx - centre[0]) + tilt[1] * (cy - centre[1])
+        variant, _, source = name.partition("__")
+        rows.append(
+            {
+                "pair": pair,
+                "variant": variant,
+                "source": source,
+                "cells": int(err.size),
+                "rmse_m": float(np.sqrt(np.mean(err**2))) if err.size else np.nan,
+                "nmad_m": nmad(err) if err.size else np.nan,
+                "bias_m": float(np.mean(err)) if err.size else np.nan,
+                "dx_m": dx,
+                "dy_m": dy,
+                "dz_m": dz,
+                "dx_err_m": dx - shift_m[0],
+                "dy_err_m": dy - shift_m[1],
+                "horizontal_err_m": float(np.hypot(dx - shift_m[0], dy - shift_m[1])),
+                "dz_err_m": dz - dz_known,
+                "tilt_x_err": a - tilt[0],
+                "tilt_y_err": b - tilt[1],
+                "after_nmad_m": fit["after"]["nmad"],
+            }
+        )
+    frame = pd.DataFrame(rows)
+    atomic.write_csv(table, frame)
+    if hillshade:
+        shown = next((n for n in dems if n.endswith("__dequant")), next(iter(dems)))
+        _map_figure(hillshade, dems[shown], tc1, f"{pair} {shown.replace('__', ' ')}")
+    return frame
+
+
+def _map_figure(path: str, dem: str, tc1: str, title: str) -> None:
+    """:func:`kaguyadem.dem.plots.plot_map_hillshade` of a map DEM with its TC1 footprint."""
+    from pyproj import CRS
+
+    from ..dem.footprint import footprint_lonlat
+    from ..dem.mapproj import lonlat_to_map
+    from ..dem.plots import plot_map_hillshade
+    from ..io import pds
+    from ..io.geotiff import read_geotiff
+
+    height, profile = read_geotiff(dem)
+    label = pds.read_label(tc1)
+    lon, lat = footprint_lonlat(label.corners, (label.lines, label.line_samples))
+    crs = CRS.from_wkt(profile["crs"].to_wkt())
+    x, y = lonlat_to_map(crs, lon, lat)
+    name = crs.name
+    plot_map_hillshade(
+        path,
+        height,
+        profile["transform"],
+        footprint_xy=(x, y),
+        crs_name=f"({name})",
+        title=f"{title}: map-projected DEM and TC1 footprint",
+    )
+
+
+def table_concat_stage(*, tables: Sequence[str], out: str) -> Any:
+    """The CSV tables of several jobs (rule ``dem_reference``'s) in one."""
+    import pandas as pd
+
+    if not tables:
+        raise KaguyaDemError("no table to gather (no test pair with a truth?)", out)
+    frame = pd.concat([pd.read_csv(p) for p in tables], ignore_index=True)
+    atomic.write_csv(out, frame)
+    return frame

@@ -95,6 +95,7 @@ def _sample(
     m_per_px: float,
     step: float | None,
     path: str,
+    baseline: np.ndarray | None = None,
 ) -> Any:
     from ..dem.metrics import local_mean_dn
     from ..dem.uncertainty import Sample
@@ -105,7 +106,8 @@ def _sample(
             f"sigma {sigma_px.shape}, DN {dn.shape}",
             path,
         )
-    return Sample(height - truth, sigma_px, local_mean_dn(dn), m_per_px, step)
+    base = None if baseline is None else baseline - truth
+    return Sample(height - truth, sigma_px, local_mean_dn(dn), m_per_px, step, base)
 
 
 def uncertainty_fit_stage(
@@ -140,7 +142,7 @@ def uncertainty_fit_stage(
             sig_c = read_raster(files["sigma"])
             h_c, _ = _heights(read_raster(files["disparity"]), label, d0)
             samples["compressed"].append(
-                _sample(h_c, truth, sig_c, dn_c, m_per_px, step, files["disparity"])
+                _sample(h_c, truth, sig_c, dn_c, m_per_px, step, files["disparity"], h)
             )
             if files.get("disp_dq"):
                 d_dq = dequant_disparity(
@@ -154,7 +156,7 @@ def uncertainty_fit_stage(
                 )
                 h_dq, _ = _heights(d_dq, label, d0)
                 samples["dequant"].append(
-                    _sample(h_dq, truth, sig_c, dn_c, m_per_px, step, files["disp_dq"])
+                    _sample(h_dq, truth, sig_c, dn_c, m_per_px, step, files["disp_dq"], h)
                 )
     kinds, reports = {}, {}
     rng = np.random.default_rng(0)

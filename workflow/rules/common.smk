@@ -354,6 +354,25 @@ def dem_uncertainty_inputs(wildcards):
     return inputs
 
 
+def demo_reference_pairs(wildcards=None):
+    """The test pairs that rule dem_reference checks: those with a truth DEM, when
+    dem.demo_reference is set."""
+    if not config["dem"]["demo_reference"]:
+        return []
+    return [p for p in test_pair_ids() if pair_row(p)["truth_dem_path"]]
+
+
+def dem_reference_inputs(wildcards):
+    return {
+        "truth_dem": pair_row(wildcards.pair)["truth_dem_path"],
+        "tc1": uncompressed_products(wildcards)["tc1"],
+        **{
+            f"dem__{v}__{s}": f"results/dem_map/{wildcards.pair}/{v}/{s}.tif"
+            for v, s in DEM_MAP_NAMES
+        },
+    }
+
+
 def apply_map_inputs(wildcards):
     spec = apply_specs()[wildcards.name]
     inputs = {"dem": f"results/apply/{wildcards.name}/dem.tif", "tc1": spec["tc1"]}
@@ -488,6 +507,9 @@ def stage_dem(wildcards=None):
         files += job_outputs("dem_map", pair=pair)
         files += job_outputs("dem_uncertainty", pair=pair)
     files += job_outputs("uncertainty_fit") + job_outputs("uncertainty_summary")
+    if demo_reference_pairs():
+        files += [f for p in demo_reference_pairs() for f in job_outputs("dem_reference", pair=p)]
+        files += job_outputs("dem_alignment_summary")
     return list(dict.fromkeys(files)) + job_outputs("dem_summary")
 
 

@@ -57,3 +57,61 @@ rule apply_map:
         "../../envs/kaguyadem.yaml"
     script:
         "../scripts/apply_map.py"
+
+
+rule dem_reference:
+    input:
+        unpack(dem_reference_inputs),
+    output:
+        reference="results/dem_map/{pair}/reference.tif",
+        **{
+            f"{kind}__{v}__{s}": f"results/dem_map/{{pair}}/{v}/{s}_{kind}.{ext}"
+            for v, s in DEM_MAP_NAMES
+            for kind, ext in (("aligned", "tif"), ("diff", "tif"), ("align", "json"))
+        },
+        table="results/dem_map/{pair}/alignment.csv",
+        hillshade=report(
+            "results/dem_map/{pair}/hillshade_map.png",
+            caption="../report/dem_map_hillshade.rst",
+            category="7. DEMs",
+            labels={"pair": "{pair}", "figure": "map-projected hillshade"},
+        ),
+    params:
+        demo=config["dem"]["demo_reference"],
+        projection=config["dem"]["projection"],
+        posting_m=config["dem"]["posting_m"],
+    log:
+        rule_log("dem_reference", "pair"),
+    benchmark:
+        rule_benchmark("dem_reference", "pair")
+    threads: 1
+    resources:
+        mem_mb=3000,
+        runtime=10,
+    conda:
+        "../../envs/kaguyadem.yaml"
+    script:
+        "../scripts/dem_reference.py"
+
+
+rule dem_alignment_summary:
+    input:
+        tables=lambda wc: [f"results/dem_map/{p}/alignment.csv" for p in demo_reference_pairs()],
+    output:
+        table=report(
+            "results/dem_map/alignment.csv",
+            caption="../report/dem_alignment.rst",
+            category="7. DEMs",
+        ),
+    log:
+        rule_log("dem_alignment_summary"),
+    benchmark:
+        rule_benchmark("dem_alignment_summary")
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    conda:
+        "../../envs/kaguyadem.yaml"
+    script:
+        "../scripts/dem_alignment_summary.py"
