@@ -199,3 +199,47 @@ def fit_alignment(
         iterations=it,
         cells=int(use.sum()),
     )
+
+
+#: The columns of :func:`alignment_columns` (``apply_all``'s summary with a reference).
+ALIGNMENT_COLUMNS: tuple[str, ...] = (
+    "align_dx_m",
+    "align_dy_m",
+    "align_dz_m",
+    "align_tilt_x",
+    "align_tilt_y",
+    "align_cells",
+    "before_nmad_m",
+    "after_mean_m",
+    "after_median_m",
+    "after_std_m",
+    "after_nmad_m",
+    "after_rmse_m",
+    "after_abs_p84_m",
+)
+
+
+def alignment_columns(align: dict[str, Any]) -> dict[str, float]:
+    """One table row of an ``align.json`` (``kaguyadem.stages.maps.align_stage``'s): the
+    shift, the tilt, and the geodiff/pc_align statistics before and after."""
+    try:
+        shift, tilt = align["shift_m"], align["tilt_m_per_m"]
+        before, after = align["before"], align["after"]
+        values = (
+            shift["x"],
+            shift["y"],
+            shift["z"],
+            tilt["x"],
+            tilt["y"],
+            align["cells"],
+            before["nmad"],
+            after["mean"],
+            after["median"],
+            after["std"],
+            after["nmad"],
+            after["rmse"],
+            after["abs_p84"],
+        )
+    except (KeyError, TypeError) as exc:
+        raise KaguyaDemError(f"not an alignment record (missing {exc})") from exc
+    return {k: float(v) for k, v in zip(ALIGNMENT_COLUMNS, values, strict=True)}

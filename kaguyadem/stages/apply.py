@@ -469,17 +469,27 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
 
 
 def apply_summary_stage(
-    *, infos: Sequence[str], pairs: str, rejected: str, out: str, markdown: str
+    *,
+    infos: Sequence[str],
+    pairs: str,
+    rejected: str,
+    out: str,
+    markdown: str,
+    aligns: Sequence[str] = (),
 ) -> Any:
     """``apply_all``'s one table: a row per corrected pair (its table, registered or
     estimated, valid fraction, predicted residual SD, seconds), and the rejected products
-    with their reasons; as CSV (``out``) and Markdown (``markdown``)."""
+    with their reasons; as CSV (``out``) and Markdown (``markdown``). ``aligns``: each
+    pair's ``align.json`` (with a reference DEM): its alignment columns
+    (:func:`kaguyadem.dem.align.alignment_columns`) join the row."""
     import pandas as pd
 
+    from ..dem.align import ALIGNMENT_COLUMNS, alignment_columns
     from ..evaluate.residuals import markdown_table
 
     frame = pd.read_csv(pairs)
     by_pair = {Path(p).parent.name: json.loads(Path(p).read_text()) for p in infos}
+    aligned = {Path(p).parent.name: json.loads(Path(p).read_text()) for p in aligns}
     rows = []
     for _, row in frame.iterrows():
         info = by_pair.get(str(row["pair_id"]))
@@ -498,7 +508,12 @@ def apply_summary_stage(
                 "time_s": round(float((info.get("time_s") or {}).get("total", float("nan"))), 1),
             }
         )
-    summary = pd.DataFrame(rows, columns=list(SUMMARY_COLUMNS))
+        if aligns:
+            if str(row["pair_id"]) not in aligned:
+                raise KaguyaDemError(f"no align.json for pair {row['pair_id']}", pairs)
+            rows[-1].update(alignment_columns(aligned[str(row["pair_id"])]))
+    columns = list(SUMMARY_COLUMNS) + (list(ALIGNMENT_COLUMNS) if aligns else [])
+    summary = pd.DataFrame(rows, columns=columns)
     bad = pd.read_csv(rejected)
     atomic.write_csv(out, summary)
     text = [

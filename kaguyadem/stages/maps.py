@@ -4,6 +4,7 @@ reference DEM (``pc_align`` + ``geodiff``)."""
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -430,3 +431,62 @@ def table_concat_stage(*, tables: Sequence[str], out: str) -> Any:
     frame = pd.concat([pd.read_csv(p) for p in tables], ignore_index=True)
     atomic.write_csv(out, frame)
     return frame
+
+
+def _json_value(value: Any) -> Any:
+    """A GeoJSON property value: numpy scalars as Python ones, NaN as null."""
+    if isinstance(value, (np.generic,)):
+        value = value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
+def footprints_stage(
+    *,
+    summary: str,
+    pairs: str,
+    infos: Sequence[str],
+    out: str,
+    aligns: Sequence[str] = (),
+) -> dict[str, Any]:
+    """``apply_all``'s ``footprints.geojson``: each corrected pair's TC1 footprint as a lon/lat
+    polygon (:mod:`kaguyadem.dem.footprint`: the label's corners joined by great circles, cut
+    at the antimeridian, closed through a pole) carrying the row of ``summary`` (its table,
+    registered or estimated, method, valid fraction, the predicted residual SD in px and,
+    as ``predicted_noise_m``, in metres of height; the alignment columns with a reference)
+    and the product paths. ``aligns`` is only checked to be there (its columns are in
+    ``summary``)."""
+    import pandas as pd
+
+    from ..dem.footprint import feature_collection, footprint_geometry, footprint_lonlat
+    from ..dem.geometry import label_geometry
+    from ..io import pds
+
+    table = pd.read_csv(summary)
+    paths = pd.read_csv(pairs).set_index("pair_id")
+    info_dirs = {os.path.basename(os.path.dirname(p)): os.path.dirname(p) for p in infos}
+    if aligns and "align_dx_m" not in table.columns:
+        raise KaguyaDemError("the summary has no alignment columns", summary)
+    features = []
+    for _, row in table.iterrows():
+        pair = str(row["pair_id"])
+        if pair not in paths.index:
+            raise KaguyaDemError(f"pair {pair} is not in the pair table", pairs)
+        tc1 = str(paths.loc[pair, "tc1_path"])
+        label = pds.read_label(tc1)
+        if not getattr(label, "corners", None):
+            raise KaguyaDemError("the label has no corner coordinates: no footprint", tc1)
+        lon, lat = footprint_lonlat(label.corners, (label.lines, label.line_samples))
+        m_per_px = abs(float(label_geometry(label).height_m_per_px))
+        props = {k: _json_value(v) for k, v in row.items()}
+        noise = props.get("residual_sd_px")
+        props["height_m_per_px"] = m_per_px
+        props["predicted_noise_m"] = None if noise is None else float(noise) * m_per_px
+        props["tc1"] = tc1
+        if pair in info_dirs:
+            props["products"] = info_dirs[pair]
+        features.append((footprint_geometry(lon, lat), props))
+    collection = feature_collection(features)
+    atomic.write_text(out, json.dumps(collection, indent=1) + "\n")
+    return collection

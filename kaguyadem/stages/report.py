@@ -144,6 +144,7 @@ def report_stage(*, results_dir: str, summary: str) -> str:
             "### Dark terrain (local mean DN < 388)\n\n"
             + _table(dark, dcols[:4] + ["band", "n_pixels", "rmse_m", "slope_rmse_deg_30m"], 3)
         )
+    parts += _maps_sections(res)
     applied = sorted((res / "apply").glob("*/info.json")) if (res / "apply").exists() else []
     if applied:
         parts.append(
@@ -293,3 +294,52 @@ def _catalog(res: Path) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows)
+
+
+#: The calibration target of the height uncertainty (issue 41): 68 +- 7 % of cells within
+#: 1 sigma, 95 +- 4 % within 2 sigma.
+CALIBRATION_TARGET = ((0.68, 0.07), (0.95, 0.04))
+
+
+def _maps_sections(res: Path) -> list[str]:
+    """summary.md's sections of the map DEMs: their alignment to the demo's SLDEM-like
+    reference and the calibration of their height uncertainty (when the run made them)."""
+    import pandas as pd
+
+    parts = []
+    align = res / "dem_map" / "alignment.csv"
+    if align.exists():
+        frame = pd.read_csv(align)
+        cols = ["pair", "variant", "source", "rmse_m", "nmad_m", "bias_m", "horizontal_err_m"]
+        cols += ["dz_err_m", "tilt_x_err", "tilt_y_err"]
+        parts.append(
+            "## Map DEMs aligned to an SLDEM2015-like reference (test pairs)\n\n"
+            "Each test pair's reference is made from its truth (rule `dem_reference`: 59 m, "
+            "3 m noise, a known shift and tilt, config `dem.demo_reference`); each map DEM is "
+            "aligned to it. `rmse_m`/`nmad_m`: the aligned DEM against the truth in the "
+            "reference's frame; `*_err`: the recovered shift (m) and tilt (m/m) minus the known "
+            "ones. The figure `results/dem_map/<pair>/hillshade_map.png` (report, 7. DEMs) "
+            "shows a map-projected DEM with its footprint.\n\n" + _table(frame, cols, 4)
+        )
+    unc = res / "dem" / "uncertainty.csv"
+    if unc.exists():
+        frame = pd.read_csv(unc)
+        pooled = frame[(frame["pair"] == "all") & frame["fitted"].astype(bool)]
+        pooled = pooled[pooled["n_pixels"] > 0].copy()
+        (c1, t1), (c2, t2) = CALIBRATION_TARGET
+        pooled["calibrated"] = [
+            "yes" if abs(a - c1) <= t1 and abs(b - c2) <= t2 else "no"
+            for a, b in zip(pooled["within_1sigma"], pooled["within_2sigma"], strict=True)
+        ]
+        cols = ["variant", "source", "kind", "band", "n_pixels", "within_1sigma"]
+        cols += ["within_2sigma", "calibrated"]
+        parts.append(
+            "## DEM height uncertainty (test pairs)\n\n"
+            "The 1-sigma height rasters (`results/dem/<pair>/<variant>/<source>_sigma.tif`, "
+            "map-projected beside each map DEM) are calibrated on the training pairs' truth "
+            "(rule `uncertainty_fit`); here the fraction of the test pairs' cells with "
+            "|h - truth| <= sigma (target 68 +- 7 %) and <= 2 sigma (95 +- 4 %), per DN band, "
+            "pooled over the test pairs (`results/dem/uncertainty.csv` has them per pair).\n\n"
+            + _table(pooled, cols, 3)
+        )
+    return parts

@@ -106,6 +106,7 @@ rule apply_folder_pair:
 rule apply_summary:
     input:
         infos=all_apply_folder_infos,
+        aligns=all_apply_folder_aligns,
         pairs="results/apply_all/pairs.csv",
         rejected="results/apply_all/rejected.csv",
     output:

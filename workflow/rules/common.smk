@@ -568,11 +568,32 @@ def all_apply_folder_infos(wildcards):
     return [f"results/apply_all/{pair}/info.json" for pair in apply_folder_frame()["pair_id"]]
 
 
+def apply_folder_map_inputs(wildcards):
+    inputs = {
+        "dem": f"results/apply_all/{wildcards.pair}/dem.tif",
+        "tc1": apply_folder_row(wildcards.pair)["tc1_path"],
+    }
+    if config["dem"]["reference"]:
+        inputs["reference"] = config["dem"]["reference"]
+    return inputs
+
+
+def all_apply_folder_aligns(wildcards):
+    """Every folder pair's align.json (rule apply_folder_map), with dem.reference; else none."""
+    if not config["dem"]["reference"]:
+        return []
+    return [f"results/apply_all/{pair}/align.json" for pair in apply_folder_frame()["pair_id"]]
+
+
 def stage_apply_all(wildcards=None):
     files = [
-        f for pair in apply_folder_frame()["pair_id"] for f in job_outputs("apply_folder_pair", pair=pair)
+        f
+        for pair in apply_folder_frame()["pair_id"]
+        for rule in ("apply_folder_pair", "apply_folder_map")
+        for f in job_outputs(rule, pair=pair)
     ]
-    return files + job_outputs("pair_products") + job_outputs("apply_summary")
+    files += job_outputs("pair_products") + job_outputs("apply_summary")
+    return files + job_outputs("apply_footprints")
 
 
 def stage_dequantize_all(wildcards=None):

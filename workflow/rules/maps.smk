@@ -115,3 +115,56 @@ rule dem_alignment_summary:
         "../../envs/kaguyadem.yaml"
     script:
         "../scripts/dem_alignment_summary.py"
+
+
+rule apply_folder_map:
+    input:
+        unpack(apply_folder_map_inputs),
+    output:
+        dem="results/apply_all/{pair}/dem_map.tif",
+        **(
+            {
+                "aligned": "results/apply_all/{pair}/aligned.tif",
+                "diff": "results/apply_all/{pair}/diff.tif",
+                "align": "results/apply_all/{pair}/align.json",
+            }
+            if config["dem"]["reference"]
+            else {}
+        ),
+    params:
+        projection=config["dem"]["projection"],
+        posting_m=config["dem"]["posting_m"],
+    log:
+        rule_log("apply_folder_map", "pair"),
+    benchmark:
+        rule_benchmark("apply_folder_map", "pair")
+    threads: 1
+    resources:
+        mem_mb=3000,
+        runtime=10,
+    conda:
+        "../../envs/kaguyadem.yaml"
+    script:
+        "../scripts/apply_map.py"
+
+
+rule apply_footprints:
+    input:
+        summary="results/apply_all/summary.csv",
+        pairs="results/apply_all/pairs.csv",
+        infos=all_apply_folder_infos,
+        aligns=all_apply_folder_aligns,
+    output:
+        footprints="results/apply_all/footprints.geojson",
+    log:
+        rule_log("apply_footprints"),
+    benchmark:
+        rule_benchmark("apply_footprints")
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    conda:
+        "../../envs/kaguyadem.yaml"
+    script:
+        "../scripts/apply_footprints.py"

@@ -43,6 +43,10 @@ rule report:
         overall="results/metrics/overall.csv",
         per_pair="results/metrics/per_pair.csv",
         dem="results/dem/metrics.csv",
+        uncertainty="results/dem/uncertainty.csv",
+        alignment=lambda wc: (
+            ["results/dem_map/alignment.csv"] if demo_reference_pairs() else []
+        ),
         apply=all_apply,
         models=all_models,
         gains=all_dequant_gains,

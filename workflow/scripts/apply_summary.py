@@ -9,6 +9,7 @@ if "snakemake" in globals():
         main,
         sm,
         infos=list(sm.input.infos),
+        aligns=list(sm.input.aligns),
         pairs=sm.input.pairs,
         rejected=sm.input.rejected,
         out=sm.output.summary,
