@@ -293,7 +293,7 @@ def _d0(row):
 
 
 def uncertainty_training(wildcards=None):
-    """What rule uncertainty_fit reads, per training pair with a truth: its uncompressed
+    """What uncertainty_fit reads, per training pair with a truth: its uncompressed
     match and every table's compressed match and dequant rematch."""
     entries = []
     for pair in train_pair_ids():
@@ -355,7 +355,7 @@ def dem_uncertainty_inputs(wildcards):
 
 
 def demo_reference_pairs(wildcards=None):
-    """The test pairs that rule dem_reference checks: those with a truth DEM, when
+    """The test pairs that dem_reference checks: those with a truth DEM, when
     dem.demo_reference is set."""
     if not config["dem"]["demo_reference"]:
         return []
@@ -579,7 +579,7 @@ def apply_folder_map_inputs(wildcards):
 
 
 def all_apply_folder_aligns(wildcards):
-    """Every folder pair's align.json (rule apply_folder_map), with dem.reference; else none."""
+    """Every folder pair's align.json (of apply_folder_map), with dem.reference; else none."""
     if not config["dem"]["reference"]:
         return []
     return [f"results/apply_all/{pair}/align.json" for pair in apply_folder_frame()["pair_id"]]
