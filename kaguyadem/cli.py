@@ -9,6 +9,7 @@
     kaguyadem train --method unet --index results/tiles/index.csv --out DIR [--config F]
     kaguyadem apply TC1.lbl TC2.lbl --model results/models/unet_tablecond --out DIR
     kaguyadem apply TC1.lbl TC2.lbl --method dequant --out DIR   # no model needed
+    kaguyadem apply TC1.lbl TC2.lbl --method dequant --reference SLDEM.tif --out DIR
     kaguyadem dequantize TC1.lbl [TC2.lbl] --out DIR [--float]    # products for ISIS / ASP
     kaguyadem estimate-table PRODUCT.lbl [PRODUCT2.lbl ...] [--out tables.yaml] [--name NAME]
 
@@ -123,6 +124,23 @@ def _cmd_apply(args: argparse.Namespace) -> None:
         stereo=_load_yaml(args.params) if args.params else None,
         table_file=args.table_file,
     )
+    if not args.no_map:
+        from .stages.maps import apply_map_stage
+
+        ref = args.reference
+        info["map"] = apply_map_stage(
+            image_dem=str(out / "dem.tif"),
+            tc1=args.tc1,
+            dem=str(out / "dem_map.tif"),
+            reference=ref,
+            aligned=str(out / "aligned.tif") if ref else None,
+            diff=str(out / "diff.tif") if ref else None,
+            align=str(out / "align.json") if ref else None,
+            projection=args.projection,
+            posting_m=args.posting_m,
+        )
+    elif args.reference:
+        raise KaguyaDemError("--reference aligns the map-projected DEM: drop --no-map")
     print(json.dumps(info, indent=2, default=str))
 
 
@@ -316,6 +334,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="accept a model trained for another table, or fitted with other stereo parameters",
     )
     p.add_argument("--table-file", default=None)
+    p.add_argument(
+        "--reference",
+        default=None,
+        help="a reference DEM GeoTIFF in any lunar CRS (SLDEM2015, a LOLA grid, a USGS TC DTM): "
+        "the map-projected DEM is aligned to it (aligned.tif, diff.tif, align.json; "
+        "docs/maps.md)",
+    )
+    p.add_argument(
+        "--projection",
+        default="auto",
+        help="CRS of dem_map.tif: auto (polar stereographic poleward of 60 deg, else "
+        "equirectangular) or a projected lunar CRS pyproj reads",
+    )
+    p.add_argument("--posting-m", type=float, default=10.0, help="posting of dem_map.tif (m)")
+    p.add_argument("--no-map", action="store_true", help="write no map-projected DEM")
     p.set_defaults(func=_cmd_apply)
 
     p = _add(
