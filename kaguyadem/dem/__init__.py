@@ -13,18 +13,25 @@ Modules and their public names:
   ``write_hillshade_geotiff``).
 - :mod:`.metrics`: DEM errors against a reference, overall and by DN band
   (``nmad``, ``dem_metrics``, ``dem_metrics_by_band``, ``error_maps``, ``local_mean_dn``).
-- :mod:`.plots`: hillshade panels and error maps (``plot_hillshades``, ``plot_error_maps``).
+- :mod:`.plots`: hillshade panels and error maps (``plot_hillshades``, ``plot_error_maps``,
+  ``plot_map_hillshade``).
 - :mod:`.mapproj`: map projection of a TC1-geometry DEM, as ASP point2dem (``projection_crs``,
   ``image_to_lonlat``, ``lonlat_to_image``, ``terrain_rows``, ``lonlat_to_map``,
   ``map_to_lonlat``, ``pixel_centres_on_map``, ``map_project``, ``MapGrid``).
 - :mod:`.align`: co-registration to a reference DEM and its statistics, as ASP pc_align and
-  geodiff (``fit_alignment``, ``Alignment``, ``difference_stats``).
-- :mod:`.reference`: an SLDEM2015-like reference from a truth (``sldem_like_reference``).
+  geodiff (``fit_alignment``, ``Alignment``, ``difference_stats``, ``alignment_columns``,
+  ``ALIGNMENT_COLUMNS``).
+- :mod:`.reference`: an SLDEM2015-like reference from a truth, and the truth in its frame
+  (``sldem_like_reference``, ``truth_in_reference_frame``).
 - :mod:`.uncertainty`: the calibrated 1-sigma height uncertainty from the matcher's sigma
   and the compression residual of the table and local DN, its fit and coverage
   (``KindParams``, ``UncertaintyModel``, ``Sample``, ``table_step_dn``, ``height_sigma_m``,
-  ``fit_kind``, ``coverage_by_band``, ``band_index``, ``KINDS``).
+  ``fit_kind``, ``compression_excess``, ``fit_compression_term``, ``coverage_by_band``,
+  ``band_index``, ``KINDS``).
+- :mod:`.footprint`: a product's footprint as a valid lon/lat GeoJSON polygon, cut at the
+  antimeridian, closed through a pole (``footprint_lonlat``, ``footprint_geometry``,
+  ``feature_collection``).
 
 Layer 2. May import: the foundation modules, :mod:`kaguyadem.io`; numpy, scipy, matplotlib,
-pyproj, affine.
+pyproj, affine, shapely.
 """

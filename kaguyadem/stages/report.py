@@ -310,15 +310,17 @@ def _maps_sections(res: Path) -> list[str]:
     align = res / "dem_map" / "alignment.csv"
     if align.exists():
         frame = pd.read_csv(align)
+        for axis in "xy":
+            frame[f"tilt_{axis}_err_urad"] = frame[f"tilt_{axis}_err"] * 1e6
         cols = ["pair", "variant", "source", "rmse_m", "nmad_m", "bias_m", "horizontal_err_m"]
-        cols += ["dz_err_m", "tilt_x_err", "tilt_y_err"]
+        cols += ["dz_err_m", "tilt_x_err_urad", "tilt_y_err_urad"]
         parts.append(
             "## Map DEMs aligned to an SLDEM2015-like reference (test pairs)\n\n"
             "Each test pair's reference is made from its truth (rule `dem_reference`: 59 m, "
             "3 m noise, a known shift and tilt, config `dem.demo_reference`); each map DEM is "
             "aligned to it. `rmse_m`/`nmad_m`: the aligned DEM against the truth in the "
-            "reference's frame; `*_err`: the recovered shift (m) and tilt (m/m) minus the known "
-            "ones. The figure `results/dem_map/<pair>/hillshade_map.png` (report, 7. DEMs) "
+            "reference's frame; `*_err`: the recovered shift (m) and tilt minus the known "
+            "ones (tilt in microradians, 1e-6 m/m). The figure `results/dem_map/<pair>/hillshade_map.png` (report, 7. DEMs) "
             "shows a map-projected DEM with its footprint.\n\n" + _table(frame, cols, 4)
         )
     unc = res / "dem" / "uncertainty.csv"
