@@ -185,6 +185,9 @@ dem:
   projection: auto       # auto (polar stereographic poleward of 60 deg, else equirectangular) or a lunar CRS
   posting_m: 10.0        # grid posting of the map-projected DEMs (m)
   reference: null        # a reference DEM GeoTIFF (SLDEM2015, LOLA, a USGS TC DTM): apply aligns to it
+  # a height-uncertainty calibration (a run's results/dem/uncertainty/model.json) for the
+  # apply and apply_all DEMs; null: apply takes this run's own, apply_all none
+  uncertainty_model: null
   # the demo's check of the alignment (rule dem_reference, docs/maps.md): each test pair with
   # a truth gets an SLDEM2015-like reference made from it (block-averaged to posting_m, noise_m
   # of Gaussian noise, a known shift (m east, north, up) and tilt (m/m east, north)), and its

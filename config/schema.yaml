@@ -175,6 +175,7 @@ properties:
       projection: {type: string, default: auto}
       posting_m: {type: number, exclusiveMinimum: 0, default: 10.0}
       reference: {type: ["string", "null"], default: null}
+      uncertainty_model: {type: ["string", "null"], default: null}
       # the demo's check of the alignment (rule dem_reference): an SLDEM2015-like reference
       # from each test pair's truth; null: none
       demo_reference:

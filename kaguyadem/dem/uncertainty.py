@@ -355,3 +355,23 @@ def coverage_by_band(
             }
         )
     return rows
+
+
+def dem_height_sigma_m(
+    params: KindParams,
+    *,
+    sigma_px: np.ndarray,
+    dn: np.ndarray,
+    height_m_per_px: float,
+    table_q: np.ndarray | None,
+    valid: np.ndarray,
+) -> np.ndarray:
+    """:func:`height_sigma_m` of a whole DEM: ``dn`` the TC1 image (its local mean, the DN
+    bands' box, is taken here), ``table_q`` the 8 x 8 table of a compressed pair (None for
+    an uncompressed one), NaN outside ``valid``."""
+    from .metrics import local_mean_dn
+
+    step = table_step_dn(table_q) if table_q is not None else None
+    return height_sigma_m(
+        params, sigma_px, local_mean_dn(np.asarray(dn, np.float32)), height_m_per_px, step, valid
+    )

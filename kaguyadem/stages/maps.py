@@ -243,11 +243,37 @@ def apply_map_stage(
     align: str | None = None,
     projection: str = "auto",
     posting_m: float = 10.0,
+    sigma_px: str | None = None,
+    info: str | None = None,
+    uncertainty_model: str | None = None,
+    sigma: str | None = None,
+    sigma_map: str | None = None,
 ) -> dict[str, Any]:
     """The apply DEM map-projected; with ``reference`` also aligned (``aligned``, ``diff``,
-    ``align``: all three or none). Without a reference the heights stay relative."""
+    ``align``: all three or none). Without a reference the heights stay relative.
+
+    With ``uncertainty_model`` (a ``results/dem/uncertainty/model.json``), the match's
+    ``sigma_px`` (``sigma.tif``) and the apply ``info`` JSON (its table and method): the DEM's
+    1-sigma height raster (m) in image geometry (``sigma``) and on the map grid
+    (``sigma_map``), the calibration of the ``dequant`` kind for ``dequant``, else the
+    ``compressed`` one (not fitted for a learned correction)."""
+    want = (sigma_px, info, uncertainty_model, sigma, sigma_map)
+    if any(want) and not all(want):
+        raise KaguyaDemError(
+            "a height uncertainty needs sigma_px, info, the model and both outputs", dem
+        )
+    if all(want):
+        _apply_sigma(image_dem, tc1, sigma_px, info, uncertainty_model, sigma)
     out: dict[str, Any] = {
-        "map": map_dem(image_dem, tc1, dem, projection=projection, posting_m=posting_m)
+        "map": map_dem(
+            image_dem,
+            tc1,
+            dem,
+            projection=projection,
+            posting_m=posting_m,
+            sigma=sigma,
+            sigma_out=sigma_map,
+        )
     }
     paths = (aligned, diff, align)
     if reference:
@@ -490,3 +516,53 @@ def footprints_stage(
     collection = feature_collection(features)
     atomic.write_text(out, json.dumps(collection, indent=1) + "\n")
     return collection
+
+
+def _apply_sigma(image_dem: str, tc1: str, sigma_px: str, info: str, model: str, out: str) -> None:
+    """The 1-sigma height raster (m, TC1 geometry) of an ``apply`` DEM (see
+    :func:`apply_map_stage`)."""
+    from ..compression import jpeg
+    from ..dem.geometry import georef, label_geometry
+    from ..dem.uncertainty import UncertaintyModel, dem_height_sigma_m
+    from ..io import pds
+    from ..io.geotiff import read_geotiff, write_geotiff
+
+    try:
+        the_model = UncertaintyModel.from_dict(json.loads(open(model, encoding="utf-8").read()))
+        meta = json.loads(open(info, encoding="utf-8").read())
+    except (OSError, ValueError) as exc:
+        raise KaguyaDemError(f"cannot read ({exc})", model) from exc
+    table = meta.get("table") or {}
+    if table.get("source") == "estimated":
+        table_q = np.asarray(table["values"], np.float64)
+    else:
+        table_q = jpeg.table(str(table.get("table") or meta["q_table_id"]))
+    kind = "dequant" if meta.get("method") == "dequant" else "compressed"
+    note = kind if kind == "dequant" else f"{kind} (not fitted for {meta.get('method')})"
+    height, _ = read_geotiff(image_dem)
+    sig_px, _ = read_geotiff(sigma_px)
+    dn, label = pds.read_image(tc1)
+    if not (height.shape == sig_px.shape == np.shape(dn)):
+        raise KaguyaDemError(
+            f"sigma {sig_px.shape} does not match the DEM {height.shape}", sigma_px
+        )
+    result = dem_height_sigma_m(
+        the_model.params(kind),
+        sigma_px=sig_px,
+        dn=dn,
+        height_m_per_px=float(label_geometry(label).height_m_per_px),
+        table_q=table_q,
+        valid=np.isfinite(height),
+    )
+    write_geotiff(
+        out,
+        result,
+        **georef(label, result.shape),
+        tags={
+            "units": "m",
+            "what": "1-sigma height uncertainty",
+            "source_dem": image_dem,
+            "calibration": note,
+            "model": model,
+        },
+    )

@@ -201,13 +201,19 @@ def height_sigma_of(
     m_per_px: float,
     table: str | None,
 ) -> np.ndarray:
-    """The 1-sigma height raster (m) of one DEM (NaN where the DEM is)."""
-    from ..dem.metrics import local_mean_dn
-    from ..dem.uncertainty import height_sigma_m
+    """The 1-sigma height raster (m) of one DEM (NaN where the DEM is); ``table`` a
+    registered table's name (None for an uncompressed DEM)."""
+    from ..compression import jpeg
+    from ..dem.uncertainty import dem_height_sigma_m
 
-    step = _table_step(table) if kind != "uncompressed" and table else None
-    return height_sigma_m(
-        model.params(kind), sigma_px, local_mean_dn(dn), m_per_px, step, np.isfinite(dem)
+    table_q = jpeg.table(table) if kind != "uncompressed" and table else None
+    return dem_height_sigma_m(
+        model.params(kind),
+        sigma_px=sigma_px,
+        dn=dn,
+        height_m_per_px=m_per_px,
+        table_q=table_q,
+        valid=np.isfinite(dem),
     )
 
 

@@ -17,6 +17,7 @@ rule apply_pair:
         ),
         hillshade_tif="results/apply/{name}/hillshade.tif",
         info="results/apply/{name}/info.json",
+        sigma="results/apply/{name}/sigma.tif",
     params:
         method=config["apply"]["model"],
         model_dir=(

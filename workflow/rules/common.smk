@@ -373,11 +373,26 @@ def dem_reference_inputs(wildcards):
     }
 
 
+def apply_uncertainty_model():
+    """The height-uncertainty calibration `apply` uses: dem.uncertainty_model, else this
+    run's own (of uncertainty_fit) when its catalog is synthetic (its pairs have a truth);
+    else none. Decided from the config alone: rule outputs depend on it."""
+    if config["dem"]["uncertainty_model"]:
+        return config["dem"]["uncertainty_model"]
+    if config["catalog"]["source"] == "synthetic":
+        return "results/dem/uncertainty/model.json"
+    return None
+
+
 def apply_map_inputs(wildcards):
     spec = apply_specs()[wildcards.name]
     inputs = {"dem": f"results/apply/{wildcards.name}/dem.tif", "tc1": spec["tc1"]}
     if config["dem"]["reference"]:
         inputs["reference"] = config["dem"]["reference"]
+    if apply_uncertainty_model():
+        inputs["uncertainty_model"] = apply_uncertainty_model()
+        inputs["sigma_px"] = f"results/apply/{wildcards.name}/sigma.tif"
+        inputs["info"] = f"results/apply/{wildcards.name}/info.json"
     return inputs
 
 
@@ -575,6 +590,10 @@ def apply_folder_map_inputs(wildcards):
     }
     if config["dem"]["reference"]:
         inputs["reference"] = config["dem"]["reference"]
+    if config["dem"]["uncertainty_model"]:
+        inputs["uncertainty_model"] = config["dem"]["uncertainty_model"]
+        inputs["sigma_px"] = f"results/apply_all/{wildcards.pair}/sigma.tif"
+        inputs["info"] = f"results/apply_all/{wildcards.pair}/info.json"
     return inputs
 
 

@@ -35,6 +35,14 @@ rule apply_map:
         dem="results/apply/{name}/dem_map.tif",
         **(
             {
+                "sigma": "results/apply/{name}/dem_sigma.tif",
+                "sigma_map": "results/apply/{name}/dem_map_sigma.tif",
+            }
+            if apply_uncertainty_model()
+            else {}
+        ),
+        **(
+            {
                 "aligned": "results/apply/{name}/aligned.tif",
                 "diff": "results/apply/{name}/diff.tif",
                 "align": "results/apply/{name}/align.json",
@@ -122,6 +130,14 @@ rule apply_folder_map:
         unpack(apply_folder_map_inputs),
     output:
         dem="results/apply_all/{pair}/dem_map.tif",
+        **(
+            {
+                "sigma": "results/apply_all/{pair}/dem_sigma.tif",
+                "sigma_map": "results/apply_all/{pair}/dem_map_sigma.tif",
+            }
+            if config["dem"]["uncertainty_model"]
+            else {}
+        ),
         **(
             {
                 "aligned": "results/apply_all/{pair}/aligned.tif",

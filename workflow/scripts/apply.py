@@ -20,6 +20,7 @@ if "snakemake" in globals():
         hillshade=sm.output.hillshade,
         hillshade_tif=sm.output.hillshade_tif,
         info=sm.output.info,
+        sigma=sm.output.sigma,
         force=sm.params.force,
         estimate_table=sm.params.estimate_table,
         stereo={**sm.params.stereo, "threads": sm.threads},

@@ -16,6 +16,11 @@ if "snakemake" in globals():
         aligned=sm.output.get("aligned"),
         diff=sm.output.get("diff"),
         align=sm.output.get("align"),
+        sigma_px=sm.input.get("sigma_px"),
+        info=sm.input.get("info"),
+        uncertainty_model=sm.input.get("uncertainty_model"),
+        sigma=sm.output.get("sigma"),
+        sigma_map=sm.output.get("sigma_map"),
         projection=sm.params.projection,
         posting_m=sm.params.posting_m,
     )
