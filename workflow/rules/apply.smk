@@ -17,6 +17,7 @@ rule apply_pair:
         ),
         hillshade_tif="results/apply/{name}/hillshade.tif",
         info="results/apply/{name}/info.json",
+        sigma="results/apply/{name}/sigma.tif",
     params:
         method=config["apply"]["model"],
         model_dir=(
@@ -110,6 +111,7 @@ rule apply_folder_pair:
 rule apply_summary:
     input:
         infos=all_apply_folder_infos,
+        aligns=all_apply_folder_aligns,
         pairs="results/apply_all/pairs.csv",
         rejected="results/apply_all/rejected.csv",
     output:

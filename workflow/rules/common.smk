@@ -271,6 +271,131 @@ def all_dem_metrics(wildcards):
     ]
 
 
+#: (variant, source) of every TC1-geometry DEM of a test pair that rule dem_map projects
+DEM_MAP_NAMES = [("uncompressed", "raw")] + [
+    (table, source) for table in DEM_TABLES for source in ["raw", *DEM_METHODS]
+]
+
+
+def dem_map_inputs(wildcards):
+    inputs = {"tc1": uncompressed_products(wildcards)["tc1"]}
+    for variant, source in DEM_MAP_NAMES:
+        inputs[f"{variant}__{source}"] = f"results/dem/{wildcards.pair}/{variant}/{source}.tif"
+        inputs[f"sigma__{variant}__{source}"] = (
+            f"results/dem/{wildcards.pair}/{variant}/{source}_sigma.tif"
+        )
+    return inputs
+
+
+def _d0(row):
+    d0 = row["d0_px"]
+    return None if d0 in (None, "") or (isinstance(d0, float) and d0 != d0) else float(d0)
+
+
+def uncertainty_training(wildcards=None):
+    """What uncertainty_fit reads, per training pair with a truth: its uncompressed
+    match and every table's compressed match and dequant rematch."""
+    entries = []
+    for pair in train_pair_ids():
+        row = pair_row(pair)
+        if not row["truth_dem_path"]:
+            continue
+        tables = {}
+        for table in TABLES:
+            files = {
+                **compressed_products(pair, table),
+                "disparity": disparity_file(pair, table),
+                "sigma": f"results/disparity/{pair}/{table}/sigma.tif",
+            }
+            if DEQUANT:
+                files.update(
+                    disp_dq=dequant_file(pair, table),
+                    disp_dq_mean=dequant_file(pair, table, "disparity_mean"),
+                    disp_dq_cross=dequant_file(pair, table, "disparity_cross"),
+                    dequant_gain=f"results/dequant/gains/{table}.json",
+                )
+            tables[table] = files
+        entries.append(
+            {
+                "pair": pair,
+                "d0_px": _d0(row),
+                "truth_dem": row["truth_dem_path"],
+                "tc1": row["tc1_path"],
+                "disparity": disparity_file(pair, "uncompressed"),
+                "sigma": f"results/disparity/{pair}/uncompressed/sigma.tif",
+                "tables": tables,
+            }
+        )
+    return entries
+
+
+def uncertainty_fit_inputs(wildcards):
+    files = []
+    for e in uncertainty_training():
+        files += [e["truth_dem"], e["tc1"], e["disparity"], e["sigma"]]
+        files += [f for t in e["tables"].values() for f in t.values()]
+    return {"files": list(dict.fromkeys(files))}
+
+
+def dem_uncertainty_inputs(wildcards):
+    pair = wildcards.pair
+    inputs = {
+        "model": "results/dem/uncertainty/model.json",
+        "tc1": uncompressed_products(wildcards)["tc1"],
+        "sigma__uncompressed": f"results/disparity/{pair}/uncompressed/sigma.tif",
+        **{f"dem__{v}__{s}": f"results/dem/{pair}/{v}/{s}.tif" for v, s in DEM_MAP_NAMES},
+    }
+    for table in DEM_TABLES:
+        inputs[f"sigma__{table}"] = f"results/disparity/{pair}/{table}/sigma.tif"
+        inputs[f"tc1c__{table}"] = compressed_products(pair, table)["tc1"]
+    truth = truth_inputs(wildcards)
+    if "truth_dem" in truth:
+        inputs["truth_dem"] = truth["truth_dem"]
+    return inputs
+
+
+def demo_reference_pairs(wildcards=None):
+    """The test pairs that dem_reference checks: those with a truth DEM, when
+    dem.demo_reference is set."""
+    if not config["dem"]["demo_reference"]:
+        return []
+    return [p for p in test_pair_ids() if pair_row(p)["truth_dem_path"]]
+
+
+def dem_reference_inputs(wildcards):
+    return {
+        "truth_dem": pair_row(wildcards.pair)["truth_dem_path"],
+        "tc1": uncompressed_products(wildcards)["tc1"],
+        **{
+            f"dem__{v}__{s}": f"results/dem_map/{wildcards.pair}/{v}/{s}.tif"
+            for v, s in DEM_MAP_NAMES
+        },
+    }
+
+
+def apply_uncertainty_model():
+    """The height-uncertainty calibration `apply` uses: dem.uncertainty_model, else this
+    run's own (of uncertainty_fit) when its catalog is synthetic (its pairs have a truth);
+    else none. Decided from the config alone: rule outputs depend on it."""
+    if config["dem"]["uncertainty_model"]:
+        return config["dem"]["uncertainty_model"]
+    if config["catalog"]["source"] == "synthetic":
+        return "results/dem/uncertainty/model.json"
+    return None
+
+
+def apply_map_inputs(wildcards):
+    spec = apply_specs()[wildcards.name]
+    inputs = {"dem": f"results/apply/{wildcards.name}/dem.tif", "tc1": spec["tc1"]}
+    if config["dem"]["reference"]:
+        inputs["reference"] = config["dem"]["reference"]
+    if apply_uncertainty_model():
+        inputs["uncertainty_model"] = apply_uncertainty_model()
+        inputs["sigma_px"] = f"results/apply/{wildcards.name}/sigma.tif"
+        inputs["info"] = f"results/apply/{wildcards.name}/info.json"
+    return inputs
+
+
 def apply_specs(wildcards=None):
     """The pairs the `apply` target corrects: config apply.pairs, or the demo's own."""
     if config["apply"]["pairs"]:
@@ -394,11 +519,22 @@ def stage_dem(wildcards=None):
             files += job_outputs("dem_compare", pair=pair, table=table)
             files += [f for k, f in dem_compare_inputs(wc).items() if k not in ("tc1", "truth_dem")]
             files += [scene_residual(m, pair, table) for m in DEM_METHODS]
+        files += job_outputs("dem_map", pair=pair)
+        files += job_outputs("dem_uncertainty", pair=pair)
+    files += job_outputs("uncertainty_fit") + job_outputs("uncertainty_summary")
+    if demo_reference_pairs():
+        files += [f for p in demo_reference_pairs() for f in job_outputs("dem_reference", pair=p)]
+        files += job_outputs("dem_alignment_summary")
     return list(dict.fromkeys(files)) + job_outputs("dem_summary")
 
 
 def stage_apply(wildcards=None):
-    return [f for name in apply_specs() for f in job_outputs("apply_pair", name=name)]
+    return [
+        f
+        for name in apply_specs()
+        for rule in ("apply_pair", "apply_map")
+        for f in job_outputs(rule, name=name)
+    ]
 
 
 # --- apply_all: the compressed pairs of a folder (checkpoint pair_products) --------------
@@ -447,11 +583,36 @@ def all_apply_folder_infos(wildcards):
     return [f"results/apply_all/{pair}/info.json" for pair in apply_folder_frame()["pair_id"]]
 
 
+def apply_folder_map_inputs(wildcards):
+    inputs = {
+        "dem": f"results/apply_all/{wildcards.pair}/dem.tif",
+        "tc1": apply_folder_row(wildcards.pair)["tc1_path"],
+    }
+    if config["dem"]["reference"]:
+        inputs["reference"] = config["dem"]["reference"]
+    if config["dem"]["uncertainty_model"]:
+        inputs["uncertainty_model"] = config["dem"]["uncertainty_model"]
+        inputs["sigma_px"] = f"results/apply_all/{wildcards.pair}/sigma.tif"
+        inputs["info"] = f"results/apply_all/{wildcards.pair}/info.json"
+    return inputs
+
+
+def all_apply_folder_aligns(wildcards):
+    """Every folder pair's align.json (of apply_folder_map), with dem.reference; else none."""
+    if not config["dem"]["reference"]:
+        return []
+    return [f"results/apply_all/{pair}/align.json" for pair in apply_folder_frame()["pair_id"]]
+
+
 def stage_apply_all(wildcards=None):
     files = [
-        f for pair in apply_folder_frame()["pair_id"] for f in job_outputs("apply_folder_pair", pair=pair)
+        f
+        for pair in apply_folder_frame()["pair_id"]
+        for rule in ("apply_folder_pair", "apply_folder_map")
+        for f in job_outputs(rule, pair=pair)
     ]
-    return files + job_outputs("pair_products") + job_outputs("apply_summary")
+    files += job_outputs("pair_products") + job_outputs("apply_summary")
+    return files + job_outputs("apply_footprints")
 
 
 def stage_dequantize_all(wildcards=None):
