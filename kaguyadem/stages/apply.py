@@ -28,6 +28,7 @@ from ..errors import KaguyaDemError
 from ..io import atomic
 from ..methods import applied_residual
 from ._io import (
+    apply_table,
     check_matched,
     match_products,
     read_compressed_pair,
@@ -35,7 +36,6 @@ from ._io import (
     rewrite_dequantized,
     write_dequantized,
 )
-from ._table import apply_table
 
 
 def apply_stage(
