@@ -111,6 +111,33 @@ set-resources:
   disparity_sheet:   # the report's disparity figure of one pair (all tables)
     mem_mb: 2000
     runtime: 10
+  dem_map:           # every DEM of one test pair map-projected (point2dem-style gridding)
+    mem_mb: 8000
+    runtime: 30
+  dem_reference:     # the SLDEM-like reference of one test pair and the alignments to it
+    mem_mb: 4000
+    runtime: 15
+  dem_alignment_summary: # one alignment table over the test pairs
+    mem_mb: 2000
+    runtime: 10
+  uncertainty_fit:   # the height-uncertainty calibration on the training pairs
+    mem_mb: 8000
+    runtime: 30
+  dem_uncertainty:   # the 1-sigma height rasters of one test pair
+    mem_mb: 8000
+    runtime: 30
+  uncertainty_summary: # one coverage table over the test pairs
+    mem_mb: 2000
+    runtime: 10
+  apply_map:         # the apply DEM map-projected, aligned to dem.reference
+    mem_mb: 8000
+    runtime: 30
+  apply_folder_map:  # one folder pair's DEM map-projected and aligned (full frame)
+    mem_mb: 8000
+    runtime: 30
+  apply_footprints:  # footprints.geojson of the folder's pairs
+    mem_mb: 2000
+    runtime: 10
   report:            # summary tables and figures over all pairs
     mem_mb: 8000
     runtime: 30
