@@ -105,9 +105,12 @@ def apply_stage(
     steps = _Steps(("read", "table", "match", "residual", "products", "write"), progress)
     dn1, l1, dn2, l2 = read_compressed_pair(tc1, tc2, table_file, "apply")
     steps.done("read")
+    table_q, table_info = apply_table(l1, dn1, dn2, estimate_table, chain or "onboard", l2)
     corr = _Correction.load(method, model_dir, dequant_gain, prior, l1.q_table_id, force, tc1)
-    chain = chain or str(corr.weights.settings.get("chain") or "onboard")
-    table_q, table_info = apply_table(l1, dn1, dn2, estimate_table, chain, l2)
+    fitted_chain = str(corr.weights.settings.get("chain") or "onboard")
+    if chain is None and fitted_chain != "onboard" and table_info.get("source") != "registry":
+        table_q, table_info = apply_table(l1, dn1, dn2, estimate_table, fitted_chain, l2)
+    chain = chain or fitted_chain
     stereo = corr.matcher_settings(stereo, force)
     registered = table_q if table_info.get("source") == "registry" else None
     chain_info = corr.count_calibrations(dn1, dn2, (l1, l2), registered, chain, calibration_dir)
