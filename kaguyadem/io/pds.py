@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ImageError, LabelError
-from . import atomic
+from . import atomic, safety
 
 #: Invalid-value codes written by default (L2B0 convention).
 DEFAULT_INVALID_VALUES: tuple[float, ...] = (-20000.0, -21000.0, -22000.0, -23000.0)
@@ -339,6 +339,7 @@ def _find_detached_label(image_path: Path) -> Path | None:
 
 
 def _resolve_image_file(label_path: Path, name: str) -> Path:
+    name = safety.image_file_name(name, label_path)  # a file of the label's own folder
     folder = label_path.parent
     candidates = [folder / name, folder / name.lower(), folder / name.upper()]
     candidates += [Path(f"{c}{gz}") for gz in (".gz", ".GZ") for c in candidates[:3]]
@@ -365,9 +366,12 @@ def locate(path: str | os.PathLike) -> ProductLocation:
     if _END_RE.search(raw) is None:  # a long attached label: read more
         raw = _open_bytes(path, 1 << 22)
     text = _label_text_from_bytes(raw, path)
+    safety.check_label_size(len(text), path)
+    safety.check_label_syntax(text, path)  # what pvl could loop on (kaguyadem.io.safety)
     module = _parse_pvl(text, path)
     flat, where = _flatten(module)
     label = _label_from_flat(flat, where, path)
+    safety.check_image_size(label.lines, label.line_samples, path)
 
     raw_pointer = module.get("^IMAGE") if "^IMAGE" in module else flat.get("^IMAGE")
     pointer = _plain(raw_pointer)
@@ -410,13 +414,14 @@ def read_stored(path: str | os.PathLike) -> tuple[np.ndarray, TCLabel]:
     samples_bytes = label.line_samples * dtype.itemsize
     line_bytes = prefix + samples_bytes + suffix
     need = located.byte_offset + label.lines * line_bytes
-    raw = _open_bytes(located.image_path)
+    raw = safety.read_bounded(located.image_path, need + 1)  # stops one byte past the image
     what = f"({label.lines} x {label.line_samples} {label.sample_type} {label.sample_bits}-bit)"
     if len(raw) < need:
         msg = f"image is truncated: {len(raw)} bytes, label needs {need} {what}"
         raise ImageError(msg, located.image_path)
     if located.image_path != Path(label.path or "") and len(raw) != need:  # detached
-        msg = f"image size does not match its label: {len(raw)} bytes, label says {need} {what}"
+        size = f"{len(raw)} bytes" if len(raw) < need else f"more than {need} bytes"
+        msg = f"image size does not match its label: {size}, label says {need} {what}"
         raise ImageError(msg, located.image_path)
     block = np.frombuffer(raw, np.uint8, label.lines * line_bytes, located.byte_offset)
     block = block.reshape(label.lines, line_bytes)[:, prefix : prefix + samples_bytes]

@@ -1,0 +1,261 @@
+"""Bounds on what a product may make the reader do: label size, label syntax, pointers, reads.
+
+A product is data from outside; its label decides what the reader opens, how much it reads
+and how much memory it takes. These checks run before each of those steps
+(:func:`kaguyadem.io.pds.locate` and :func:`kaguyadem.io.pds.read_stored` call them), so a
+hostile or broken product is refused with one line ``<path>: <problem>``:
+
+* **Label size.** A label longer than :data:`MAX_LABEL_BYTES` is refused unparsed (the ``pvl``
+  parser takes about 1.6 s for 64 KiB and grows faster than linearly; real TC labels are
+  about 8 KiB).
+* **Label syntax** (:func:`check_label_syntax`). One pass over the label that consumes at
+  least one character per step, so it ends on any input. It refuses what ``pvl`` could loop
+  on: a statement that does not start with a keyword (``END_OBJECT = A = B`` hangs
+  ``pvl.load`` forever), unbalanced quotes, comments, units, parentheses or braces,
+  ``END_OBJECT`` names that do not close the open OBJECT, and a missing END. Refused as
+  ``label could not be parsed (<what>, line N)``.
+* **Pointers** (:func:`image_file_name`). ``^IMAGE`` must name a file in the label's own folder:
+  a plain file name, no folder part, not ``..``. Anything else is ``^IMAGE points outside the
+  product's folder``. No setting relaxes this: TC archives keep each label beside its image.
+* **Image size** (:func:`check_image_size`). LINES x LINE_SAMPLES above
+  :data:`MAX_IMAGE_PIXELS` is refused before anything is allocated.
+* **Bounded reads** (:func:`read_bounded`). An image is read (a ``.gz`` inflated as a stream)
+  into a buffer of the size the label gives plus one byte, and reading stops there; so a gzip
+  bomb costs the image's own size in memory and the time to inflate that much.
+
+Layer 1 (part of :mod:`kaguyadem.io`): imports the standard library and
+:mod:`kaguyadem.errors` only.
+"""
+
+from __future__ import annotations
+
+import gzip
+import os
+import re
+import zlib
+from pathlib import Path
+
+from ..errors import ImageError, LabelError
+
+#: Longest label text parsed, in bytes (64 KiB; the real labels in tests/data are 7.5-7.8 KiB).
+MAX_LABEL_BYTES: int = 64 * 1024
+
+#: Most pixels (LINES x LINE_SAMPLES) of an image read: 2**28, a 4096-sample strip of 65,536
+#: lines, 512 MiB of 16-bit samples (about 14x the 4096 x 4656 full product
+#: TC1S2B0_01_06691S820E0465 of tests/data/spice).
+MAX_IMAGE_PIXELS: int = 1 << 28
+
+#: Deepest nesting of OBJECT/GROUP blocks and of sequences/sets the syntax check accepts.
+MAX_NESTING: int = 32
+
+_AGGREGATION_BEGIN = {"OBJECT": "OBJECT", "BEGIN_OBJECT": "OBJECT", "GROUP": "GROUP",
+                      "BEGIN_GROUP": "GROUP"}  # fmt: skip
+_AGGREGATION_END = {"END_OBJECT": "OBJECT", "END_GROUP": "GROUP"}
+
+# one token per match; every alternative consumes at least one character
+_TOKEN_RE = re.compile(
+    r"""(?P<space>\s+)
+      | (?P<comment>/\*.*?\*/|\#[^\n]*)
+      | (?P<string>"[^"]*"|'[^']*')
+      | (?P<unit><[^<>]*>)
+      | (?P<punct>[=(){},;])
+      | (?P<word>(?:[^\s=(){},;"'<>#/]|/(?!\*))+)
+    """,
+    re.VERBOSE | re.DOTALL,
+)
+_OPENERS = {'"': "quoted string", "'": "quoted string", "<": "unit", "/": "comment"}
+_DASH_WRAP_RE = re.compile(r"-[\n\r\f]\s*")  # pvl joins words wrapped with a trailing dash
+
+
+def check_label_size(n_bytes: int, path: str | os.PathLike) -> None:
+    """Refuse a label text of more than :data:`MAX_LABEL_BYTES` bytes."""
+    if n_bytes > MAX_LABEL_BYTES:
+        raise LabelError(
+            f"label could not be parsed (label is {n_bytes} bytes, more than the "
+            f"{MAX_LABEL_BYTES} read)",
+            path,
+        )
+
+
+def _tokens(text: str, path: str | os.PathLike) -> list[tuple[str, str, int]]:
+    """``(kind, text, line)`` of every token that is not space or a comment."""
+    out: list[tuple[str, str, int]] = []
+    pos, line, n = 0, 1, len(text)
+    while pos < n:
+        match = _TOKEN_RE.match(text, pos)
+        if match is None:
+            what = _OPENERS.get(text[pos], f"character {text[pos]!r}")
+            if text[pos] == "/" and not text.startswith("/*", pos):
+                what = "character '/'"
+            problem = f"unterminated {what}" if text[pos] in _OPENERS else f"unexpected {what}"
+            raise LabelError(f"label could not be parsed ({problem}, line {line})", path)
+        kind = match.lastgroup or ""
+        if kind not in ("space", "comment"):
+            out.append((kind, match.group(), line))
+        line += match.group().count("\n")
+        pos = match.end()
+    return out
+
+
+def check_label_syntax(text: str, path: str | os.PathLike) -> None:
+    """Check that ``text`` is a well-formed PVL label, in one pass that always ends.
+
+    Statements are ``NAME = value``, ``OBJECT = NAME`` / ``GROUP = NAME`` (``BEGIN_`` forms
+    too), ``END_OBJECT`` / ``END_GROUP`` (``= NAME`` optional, and then it must be the open
+    block's name) and a final ``END``; a value is a word or quoted string, or a sequence
+    ``( )`` / set ``{ }`` of values separated by commas, each optionally with a ``<unit>``.
+    Raises :class:`~kaguyadem.errors.LabelError`, ``label could not be parsed (<what>, line
+    N)``, at the first departure.
+    """
+    tokens = _tokens(_DASH_WRAP_RE.sub("", text), path)
+    n = len(tokens)
+    pos = 0
+    stack: list[tuple[str, str]] = []  # (OBJECT|GROUP, name)
+
+    def fail(problem: str, at: int) -> LabelError:
+        line = tokens[min(at, n - 1)][2] if n else 1
+        return LabelError(f"label could not be parsed ({problem}, line {line})", path)
+
+    def peek(at: int) -> tuple[str, str, int] | None:
+        return tokens[at] if at < n else None
+
+    def expect_equals(at: int, after: str) -> int:
+        token = peek(at)
+        if token is None or token[1] != "=":
+            raise fail(f"no '=' after {after}", at)
+        return at + 1
+
+    def word(at: int, after: str) -> int:
+        token = peek(at)
+        if token is None or token[0] not in ("word", "string"):
+            raise fail(f"no name after {after}", at)
+        return at + 1
+
+    def value(at: int, depth: int) -> int:
+        token = peek(at)
+        if token is None:
+            raise fail("a value is missing at the end", at)
+        kind, lexeme, _ = token
+        if kind in ("word", "string"):
+            at += 1
+        elif lexeme in ("(", "{"):
+            if depth >= MAX_NESTING:
+                raise fail(f"values nested deeper than {MAX_NESTING}", at)
+            close = ")" if lexeme == "(" else "}"
+            at += 1
+            if peek(at) is not None and peek(at)[1] == close:  # type: ignore[index]
+                at += 1
+            else:
+                while True:
+                    at = value(at, depth + 1)
+                    token = peek(at)
+                    if token is not None and token[1] == ",":
+                        at += 1
+                        continue
+                    if token is not None and token[1] == close:
+                        at += 1
+                        break
+                    raise fail(f"{lexeme} is not closed by {close}", at)
+        else:
+            raise fail(f"expected a value, found {lexeme!r}", at)
+        token = peek(at)
+        if token is not None and token[0] == "unit":
+            at += 1
+        return at
+
+    while True:
+        token = peek(pos)
+        if token is None:
+            raise fail("no END statement", pos)
+        kind, lexeme, _ = token
+        if kind != "word":
+            raise fail(f"a statement starts with {lexeme!r}, not a keyword", pos)
+        key = lexeme.upper()
+        if key == "END":
+            if stack:
+                raise fail(f"END inside {stack[-1][0]} = {stack[-1][1]}", pos)
+            return
+        if key in _AGGREGATION_BEGIN:
+            if len(stack) >= MAX_NESTING:
+                raise fail(f"blocks nested deeper than {MAX_NESTING}", pos)
+            pos = expect_equals(pos + 1, lexeme)
+            name = tokens[word(pos, f"{lexeme} =") - 1][1]
+            stack.append((_AGGREGATION_BEGIN[key], name.strip("\"'").upper()))
+            pos += 1
+        elif key in _AGGREGATION_END:
+            if not stack or stack[-1][0] != _AGGREGATION_END[key]:
+                raise fail(f"{lexeme} without an open {_AGGREGATION_END[key]}", pos)
+            pos += 1
+            token = peek(pos)
+            if token is not None and token[1] == "=":
+                pos = word(pos + 1, f"{lexeme} =")
+                name = tokens[pos - 1][1].strip("\"'").upper()
+                if name != stack[-1][1]:
+                    raise fail(f"{lexeme} = {name} closes {stack[-1][0]} = {stack[-1][1]}", pos - 1)
+            stack.pop()
+        else:
+            pos = value(expect_equals(pos + 1, lexeme), 0)
+        token = peek(pos)
+        if token is not None and token[1] == ";":
+            pos += 1
+
+
+def image_file_name(name: str, label_path: str | os.PathLike) -> str:
+    """``name`` (the file named by ``^IMAGE``) if it is a plain file name, else refused.
+
+    A plain file name has no folder part (no ``/``, no ``\\``), is not ``.`` or ``..`` and
+    holds no NUL or line break: it names a file in the label's own folder.
+    """
+    plain = (
+        name
+        and name not in (".", "..")
+        and not any(c in name for c in "/\\\0\n\r")
+        and not Path(name).is_absolute()
+    )
+    if not plain:
+        raise LabelError("^IMAGE points outside the product's folder", label_path)
+    return name
+
+
+def check_image_size(lines: int, samples: int, path: str | os.PathLike) -> None:
+    """Refuse LINES x LINE_SAMPLES above :data:`MAX_IMAGE_PIXELS` (before any allocation)."""
+    if lines * samples > MAX_IMAGE_PIXELS:
+        raise LabelError(
+            f"image too large: LINES={lines} x LINE_SAMPLES={samples} is more than "
+            f"{MAX_IMAGE_PIXELS} pixels",
+            path,
+        )
+
+
+def read_bounded(path: str | os.PathLike, limit: int) -> bytearray:
+    """At most ``limit`` bytes from the start of ``path`` (a ``.gz`` inflated as a stream).
+
+    The buffer is allocated once, ``limit`` bytes (or the file's size, if smaller, for a plain
+    file), and reading stops when it is full; a shorter result means the file (or the
+    inflated stream) ended. Raises :class:`~kaguyadem.errors.ImageError` for a file that
+    cannot be read or a corrupt gzip stream.
+    """
+    path = Path(path)
+    try:
+        if path.suffix.lower() == ".gz":
+            fh = gzip.open(path, "rb")
+            size = limit
+        else:
+            fh = open(path, "rb")  # noqa: SIM115 - closed below
+            size = min(limit, os.fstat(fh.fileno()).st_size)
+        with fh:
+            buf = bytearray(size)
+            view = memoryview(buf)
+            got = 0
+            while got < size:
+                n = fh.readinto(view[got : got + (1 << 20)])
+                if not n:
+                    break
+                got += n
+            view.release()
+    except FileNotFoundError as exc:
+        raise ImageError("file not found", path) from exc
+    except (OSError, EOFError, zlib.error) as exc:
+        raise ImageError(f"cannot read file ({type(exc).__name__}: {exc})", path) from exc
+    del buf[got:]
+    return buf
