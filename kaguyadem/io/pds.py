@@ -246,6 +246,8 @@ def _as_float(value: Any, key: str, path: Path) -> float | None:
 
 def _as_int(value: Any, key: str, path: Path) -> int | None:
     number = _as_float(value, key, path)
+    if number is not None and not np.isfinite(number):
+        raise LabelError(f"{key} is not a finite number: {value!r}", path)
     return None if number is None else int(round(number))
 
 
@@ -278,7 +280,10 @@ def _label_from_flat(flat: dict[str, Any], where: dict[str, str], path: Path) ->
         invalid_values: tuple[float, ...] = ()
     else:
         invalid_list = invalid if isinstance(invalid, list) else [invalid]
-        invalid_values = tuple(float(_plain(v)) for v in invalid_list if not _na(_plain(v)))
+        numbers = (_as_float(v, "INVALID_VALUE", path) for v in invalid_list)
+        invalid_values = tuple(v for v in numbers if v is not None)
+        if not all(np.isfinite(invalid_values)):
+            raise LabelError(f"INVALID_VALUE is not a finite number: {invalid!r}", path)
 
     compression = _as_str(get("COMPRESSION_TYPE")) or _as_str(get("ENCODING_TYPE")) or "N/A"
 
@@ -376,18 +381,21 @@ def locate(path: str | os.PathLike) -> ProductLocation:
     raw_pointer = module.get("^IMAGE") if "^IMAGE" in module else flat.get("^IMAGE")
     pointer = _plain(raw_pointer)
     record_bytes = _as_int(flat.get("RECORD_BYTES"), "RECORD_BYTES", path)
-    last = raw_pointer[-1] if isinstance(raw_pointer, (list, tuple)) else raw_pointer
+    last = raw_pointer[-1] if isinstance(raw_pointer, (list, tuple)) and raw_pointer else raw_pointer
     units_bytes = str(_unit(last) or "").upper() == "BYTES"
     if pointer is None:
         raise LabelError("label has no ^IMAGE pointer", path)
     if isinstance(pointer, list):  # (FILE, offset)
+        if not pointer or not isinstance(pointer[0], str):
+            raise LabelError(f"^IMAGE is not (FILE, start): {pointer!r}", path)
         image_path = _resolve_image_file(path, str(pointer[0]))
-        start = int(_plain(pointer[1])) if len(pointer) > 1 else 1
+        start = safety.pointer_start(_plain(pointer[1]), path) if len(pointer) > 1 else 1
     elif isinstance(pointer, str):
         image_path, start = _resolve_image_file(path, pointer), 1
     else:  # integer offset into this file
-        image_path, start = path, int(pointer)
+        image_path, start = path, safety.pointer_start(pointer, path)
     offset = start - 1 if units_bytes or record_bytes is None else (start - 1) * record_bytes
+    safety.check_byte_offset(offset, path)
     return ProductLocation(label=label, image_path=image_path, byte_offset=offset)
 
 
@@ -409,8 +417,9 @@ def read_stored(path: str | os.PathLike) -> tuple[np.ndarray, TCLabel]:
     located = locate(path)
     label = located.label
     dtype = np.dtype(_SAMPLE_DTYPES[(label.sample_type, label.sample_bits)])
-    prefix = int(label.extra.get("LINE_PREFIX_BYTES", 0) or 0)
-    suffix = int(label.extra.get("LINE_SUFFIX_BYTES", 0) or 0)
+    where = label.path or path
+    prefix = safety.line_padding(label.extra.get("LINE_PREFIX_BYTES"), "LINE_PREFIX_BYTES", where)
+    suffix = safety.line_padding(label.extra.get("LINE_SUFFIX_BYTES"), "LINE_SUFFIX_BYTES", where)
     samples_bytes = label.line_samples * dtype.itemsize
     line_bytes = prefix + samples_bytes + suffix
     need = located.byte_offset + label.lines * line_bytes
@@ -600,6 +609,11 @@ def write_product(
     if "FILE_NAME" in written.extra:
         written.extra["FILE_NAME"] = img_path.name
     written.path = str(path_lbl)
+    text = format_label(written, img_path.name)  # before anything is written
     atomic.write_bytes(img_path, counts.tobytes())
-    atomic.write_text(path_lbl, format_label(written, img_path.name))
+    try:
+        atomic.write_text(path_lbl, text)
+    except BaseException:  # no image without its label
+        img_path.unlink(missing_ok=True)
+        raise
     return written

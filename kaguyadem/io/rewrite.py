@@ -266,5 +266,9 @@ def rewrite_product(
     out_lbl = out_dir / label_path.name
     head = raw[: located.byte_offset]  # a detached image may start at a byte offset too
     _write_image_bytes(out_img, head + pixels, gzipped)
-    atomic.write_bytes(out_lbl, text.encode("latin-1"))
+    try:
+        atomic.write_bytes(out_lbl, text.encode("latin-1"))
+    except BaseException:  # no image without its label
+        out_img.unlink(missing_ok=True)
+        raise
     return out_lbl

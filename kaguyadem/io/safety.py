@@ -17,13 +17,15 @@ hostile or broken product is refused with one line ``<path>: <problem>``:
 * **Pointers** (:func:`image_file_name`). ``^IMAGE`` must name a file in the label's own folder:
   a plain file name, no folder part, not ``..``. Anything else is ``^IMAGE points outside the
   product's folder``. No setting relaxes this: TC archives keep each label beside its image.
-* **Image size** (:func:`check_image_size`). LINES x LINE_SAMPLES above
-  :data:`MAX_IMAGE_PIXELS` is refused before anything is allocated.
+* **Image size** (:func:`check_image_size`, :func:`check_image_bytes`). LINES x
+  LINE_SAMPLES above :data:`MAX_IMAGE_PIXELS`, or a read of more than
+  :data:`MAX_IMAGE_BYTES`, is refused before anything is allocated.
 * **Bounded reads** (:func:`read_bounded`). An image is read (a ``.gz`` inflated as a stream)
-  into a buffer of the size the label gives plus one byte, and reading stops there; so a gzip
-  bomb costs the image's own size in memory and the time to inflate that much.
+  into an uninitialised buffer of the size the label gives plus one byte, and reading stops
+  there; so a gzip bomb costs at most the image's own size in memory, and the time to
+  inflate that much.
 
-Layer 1 (part of :mod:`kaguyadem.io`): imports the standard library and
+Layer 1 (part of :mod:`kaguyadem.io`): imports the standard library, numpy and
 :mod:`kaguyadem.errors` only.
 """
 
@@ -35,6 +37,8 @@ import re
 import zlib
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import ImageError, LabelError
 
 #: Longest label text parsed, in bytes (64 KiB; the real labels in tests/data are 7.5-7.8 KiB).
@@ -44,6 +48,10 @@ MAX_LABEL_BYTES: int = 64 * 1024
 #: lines, 512 MiB of 16-bit samples (about 14x the 4096 x 4656 full product
 #: TC1S2B0_01_06691S820E0465 of tests/data/spice).
 MAX_IMAGE_PIXELS: int = 1 << 28
+
+#: Most bytes read for one image: the label's offset, line prefixes and suffixes included
+#: (2 GiB: :data:`MAX_IMAGE_PIXELS` 32-bit samples are 1 GiB).
+MAX_IMAGE_BYTES: int = 1 << 31
 
 #: Deepest nesting of OBJECT/GROUP blocks and of sequences/sets the syntax check accepts.
 MAX_NESTING: int = 32
@@ -103,7 +111,9 @@ def check_label_syntax(text: str, path: str | os.PathLike) -> None:
     Statements are ``NAME = value``, ``OBJECT = NAME`` / ``GROUP = NAME`` (``BEGIN_`` forms
     too), ``END_OBJECT`` / ``END_GROUP`` (``= NAME`` optional, and then it must be the open
     block's name) and a final ``END``; a value is a word or quoted string, or a sequence
-    ``( )`` / set ``{ }`` of values separated by commas, each optionally with a ``<unit>``.
+    ``( )`` / set ``{ }`` of values separated by commas, each optionally with a ``<unit>``,
+    or nothing when the next line starts a statement (an empty value, which ``pvl`` reads as
+    empty and the label reader then refuses where it needs the keyword).
     Raises :class:`~kaguyadem.errors.LabelError`, ``label could not be parsed (<what>, line
     N)``, at the first departure.
     """
@@ -131,11 +141,22 @@ def check_label_syntax(text: str, path: str | os.PathLike) -> None:
             raise fail(f"no name after {after}", at)
         return at + 1
 
+    def empty(at: int) -> bool:
+        """An empty value (pvl reads it as one): ``KEY =`` at the end of its line, the next
+        line a statement (``NAME =``, END_OBJECT/END_GROUP or END)."""
+        token, after = peek(at), peek(at + 1)
+        if token is None or token[0] != "word" or token[2] == tokens[at - 1][2]:
+            return False
+        upper = token[1].upper()
+        return upper in _AGGREGATION_END or upper == "END" or (after is not None and after[1] == "=")
+
     def value(at: int, depth: int) -> int:
         token = peek(at)
         if token is None:
             raise fail("a value is missing at the end", at)
         kind, lexeme, _ = token
+        if depth == 0 and empty(at):
+            return at
         if kind in ("word", "string"):
             at += 1
         elif lexeme in ("(", "{"):
@@ -227,15 +248,30 @@ def check_image_size(lines: int, samples: int, path: str | os.PathLike) -> None:
         )
 
 
-def read_bounded(path: str | os.PathLike, limit: int) -> bytearray:
-    """At most ``limit`` bytes from the start of ``path`` (a ``.gz`` inflated as a stream).
+def check_image_bytes(n_bytes: int, path: str | os.PathLike) -> None:
+    """Refuse a read of more than :data:`MAX_IMAGE_BYTES` bytes (offset, prefixes and
+    suffixes included) before anything is allocated."""
+    if n_bytes > MAX_IMAGE_BYTES:
+        raise LabelError(
+            f"image too large: the label asks for {n_bytes} bytes, more than {MAX_IMAGE_BYTES}",
+            path,
+        )
+
+
+def read_bounded(path: str | os.PathLike, limit: int) -> np.ndarray:
+    """At most ``limit`` bytes from the start of ``path`` (a ``.gz`` inflated as a stream), as
+    a uint8 array.
 
     The buffer is allocated once, ``limit`` bytes (or the file's size, if smaller, for a plain
-    file), and reading stops when it is full; a shorter result means the file (or the
-    inflated stream) ended. Raises :class:`~kaguyadem.errors.ImageError` for a file that
-    cannot be read or a corrupt gzip stream.
+    file), uninitialised, so the memory used is what was read; reading stops when the buffer
+    is full. A shorter result means the file (or the inflated stream) ended. Raises
+    :class:`~kaguyadem.errors.ImageError` for a file that cannot be read or a corrupt gzip
+    stream, and :class:`~kaguyadem.errors.LabelError` for ``limit`` above
+    :data:`MAX_IMAGE_BYTES` + 1.
     """
     path = Path(path)
+    check_image_bytes(limit - 1, path)
+    got = 0
     try:
         if path.suffix.lower() == ".gz":
             fh = gzip.open(path, "rb")
@@ -244,9 +280,8 @@ def read_bounded(path: str | os.PathLike, limit: int) -> bytearray:
             fh = open(path, "rb")  # noqa: SIM115 - closed below
             size = min(limit, os.fstat(fh.fileno()).st_size)
         with fh:
-            buf = bytearray(size)
+            buf = np.empty(size, np.uint8)
             view = memoryview(buf)
-            got = 0
             while got < size:
                 n = fh.readinto(view[got : got + (1 << 20)])
                 if not n:
@@ -257,5 +292,33 @@ def read_bounded(path: str | os.PathLike, limit: int) -> bytearray:
         raise ImageError("file not found", path) from exc
     except (OSError, EOFError, zlib.error) as exc:
         raise ImageError(f"cannot read file ({type(exc).__name__}: {exc})", path) from exc
-    del buf[got:]
-    return buf
+    return buf[:got]
+
+
+def pointer_start(value: object, label_path: str | os.PathLike) -> int:
+    """The 1-based start of ``^IMAGE`` (bytes or records): a whole number >= 1, else refused."""
+    number = value if isinstance(value, (int, float)) and not isinstance(value, bool) else None
+    if number is None or number != number or number in (float("inf"), float("-inf")):
+        raise LabelError(f"^IMAGE start is not a number: {value!r}", label_path)
+    if number < 1 or number != int(number) or number > MAX_IMAGE_BYTES:
+        raise LabelError(f"^IMAGE start {value!r} is not a byte or record from 1 to "
+                         f"{MAX_IMAGE_BYTES}", label_path)  # fmt: skip
+    return int(number)
+
+
+def check_byte_offset(offset: int, label_path: str | os.PathLike) -> None:
+    """Refuse a first image byte before the file's start or past :data:`MAX_IMAGE_BYTES`."""
+    if not 0 <= offset <= MAX_IMAGE_BYTES:
+        raise LabelError(f"^IMAGE points at byte {offset + 1}, outside 1 to {MAX_IMAGE_BYTES}",
+                         label_path)  # fmt: skip
+
+
+def line_padding(value: object, key: str, label_path: str | os.PathLike) -> int:
+    """``LINE_PREFIX_BYTES`` / ``LINE_SUFFIX_BYTES``: a whole number from 0 to 2**20, else
+    refused (missing: 0)."""
+    if value is None or value == "":
+        return 0
+    number = value if isinstance(value, (int, float)) and not isinstance(value, bool) else None
+    if number is None or number != number or not 0 <= number <= 1 << 20 or number != int(number):
+        raise LabelError(f"{key} is not a byte count from 0 to {1 << 20}: {value!r}", label_path)
+    return int(number)
