@@ -440,8 +440,11 @@ def _cli_apply(tc1: Path, tc2: Path, out: Path) -> None:
         raise KaguyaDemError(problem, path)
 
 
-def run_input(case: int, p: Product, kind: str, mutation: str, work: Path, apply: bool) -> list[Result]:
-    """Write the mutated product into its own folder and run it through the stages."""
+def run_input(
+    case: int, p: Product, kind: str, mutation: str, work: Path, apply: bool, full: bool = True
+) -> list[Result]:
+    """Write the mutated product into its own folder and run it through the stages (not
+    ``full``: through ``read_image`` only, the reader every stage starts with)."""
     from kaguyadem.io import pairs, pds
     from kaguyadem.stages.apply import dequantize_stage, pair_products_stage
     from kaguyadem.stages.compress import compress_product
@@ -461,8 +464,12 @@ def run_input(case: int, p: Product, kind: str, mutation: str, work: Path, apply
         results.append(Result(kind, p.name, mutation, stage, outcome, message, seconds))
         return outcome
 
-    rec("read_label", lambda: pds.read_label(target), None)
+    if full:
+        rec("read_label", lambda: pds.read_label(target), None)
     read_ok = rec("read_image", lambda: pds.read_image(target), None) == "ok"
+    if not full:
+        shutil.rmtree(folder, ignore_errors=True)
+        return results
     if p.compressed:
         rec("select_pairs", lambda: pair_products_stage(
             folder=str(folder), pairs=str(out / "pairs" / "pairs.csv"),
@@ -479,9 +486,13 @@ def run_input(case: int, p: Product, kind: str, mutation: str, work: Path, apply
     return results
 
 
-def campaign(n_inputs: int, seed: int, work: Path, apply_every: int = 10) -> list[Result]:
+def campaign(
+    n_inputs: int, seed: int, work: Path, apply_every: int = 10, full_every: int = 1
+) -> list[Result]:
     """``n_inputs`` fuzzed inputs (kinds in turn, seeds and mutations drawn with ``seed``);
-    every ``apply_every``-th input of the compressed pair also runs ``apply``."""
+    every ``full_every``-th input goes through every stage, the others through ``read_image``
+    only; of the full ones of the compressed pair, every ``apply_every``-th also runs
+    ``apply``."""
     import copy
     import logging
 
@@ -494,11 +505,11 @@ def campaign(n_inputs: int, seed: int, work: Path, apply_every: int = 10) -> lis
         kind = KINDS[case % len(KINDS)]
         p = copy.deepcopy(rng.choice(seeds))
         mutation = MUTATIONS[kind](rng, p)
-        apply = False
-        if p.compressed:
+        full, apply = case % full_every == 0, False
+        if p.compressed and full:
             n_compressed += 1
             apply = n_compressed % apply_every == 0
-        results += run_input(case, p, kind, mutation, work / "cases", apply)
+        results += run_input(case, p, kind, mutation, work / "cases", apply, full)
         if (case + 1) % 500 == 0:  # progress, for a run that is stopped
             counts = Counter(r.outcome for r in results)
             print(f"{case + 1} inputs: {dict(counts)}", file=sys.stderr, flush=True)
@@ -511,7 +522,7 @@ def table(results: list[Result], n_inputs: int) -> str:
     inputs: Counter = Counter()
     for r in results:
         by_kind[r.kind][r.outcome] += 1
-        if r.stage == "read_label":
+        if r.stage == "read_image":
             inputs[r.kind] += 1
     rows = ["| kind | inputs | stage calls | " + " | ".join(OUTCOMES) + " |",
             "|---|---:|---:|" + "---:|" * len(OUTCOMES)]  # fmt: skip

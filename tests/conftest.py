@@ -24,6 +24,7 @@ def load_benchmark(name: str):
         f"bench_{name}", ROOT / "benchmarks" / f"{name}.py"
     )
     mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # dataclasses look their module up there
     spec.loader.exec_module(mod)
     return mod
 

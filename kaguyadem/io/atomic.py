@@ -10,6 +10,7 @@ place once it is complete, and the workflow's targets ask for every output of ev
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import tempfile
@@ -35,7 +36,10 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
 
     The temporary file keeps the destination's suffix (or ``suffix``) so that writers that
     pick a format from the extension (GDAL, numpy, matplotlib) behave. If the body raises,
-    the temporary file is removed and ``path`` is left untouched. Once ``path`` is in place,
+    the temporary file is removed and ``path`` is left untouched; a write that failed for
+    want of space (``ENOSPC``, ``EFBIG`` under ``ulimit -f``, ``EDQUOT``) is raised as a
+    :class:`~kaguyadem.errors.KaguyaDemError` naming ``path``: ``cannot write (<reason>)``.
+    Once ``path`` is in place,
     temporary files of the same destination that were made before this one (left behind
     by a writer that was killed: SIGKILL runs no cleanup) are removed.
     """
@@ -53,14 +57,20 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
             os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, target)
         _remove_stale(folder, target, started)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
         # sidecar files some writers create next to the temp file (e.g. GDAL .aux.xml)
         for side in folder.glob(tmp.name + "*"):
             with contextlib.suppress(OSError):
                 side.unlink()
+        if isinstance(exc, OSError) and exc.errno in _FULL:  # a full disk, a file size limit
+            raise KaguyaDemError(f"cannot write ({exc.strerror})", target) from exc
         raise
+
+
+#: errno of a write that failed for want of space: full disk, file size limit, quota.
+_FULL = frozenset({errno.ENOSPC, errno.EFBIG, errno.EDQUOT})
 
 
 def _remove_stale(folder: Path, target: Path, before: float) -> None:
