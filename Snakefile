@@ -4,12 +4,15 @@
 #   snakemake --cores all           # the whole workflow (default: synthetic scenes)
 #   snakemake tile_all --cores all  # up to a stage (see README, "Stage targets")
 
+import os
+
 from snakemake.utils import min_version
 
 min_version("9.0")
 
 
-configfile: "config/config.yaml"
+# the defaults, from the workflow's own folder: also read under --directory (issue 42)
+configfile: os.path.join(workflow.basedir, "config", "config.yaml")
 
 
 include: "workflow/rules/common.smk"

@@ -23,8 +23,9 @@ ends as ``ok``, ``refused`` (a :class:`~kaguyadem.errors.KaguyaDemError` of one 
 ``TIME_BOUND_S``) or ``partial`` (refused, but something left in its output folder). A campaign
 passes with no crash, hang or partial.
 
-Run: ``nice .venv/bin/python benchmarks/fuzz_inputs.py --inputs 5000 --seed 42`` prints the
-counts by kind and outcome as the Markdown table of ``docs/robustness.md`` (``--docs``
+Run: ``nice .venv/bin/python benchmarks/fuzz_inputs.py --inputs 5000 --seed 42 --full-every 4``
+(every input through ``read_image``, every 4th through every stage) prints the counts by kind
+and outcome as the Markdown table of ``docs/robustness.md`` (``--docs``
 writes it there between the ``FUZZ`` markers). ``tests/test_fuzz.py`` runs 500 inputs.
 """
 
@@ -547,18 +548,21 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--inputs", type=int, default=5000)
     parser.add_argument("--seed", type=int, default=42)
+    parser.add_argument("--full-every", type=int, default=1,
+                        help="every Nth input through every stage, the others read_image only")
     parser.add_argument("--docs", action="store_true", help="write the table into docs/robustness.md")
     args = parser.parse_args(argv)
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        results = campaign(args.inputs, args.seed, Path(tmp))
+        results = campaign(args.inputs, args.seed, Path(tmp), full_every=args.full_every)
     seconds = time.perf_counter() - start
     text = table(results, args.inputs)
     bad = [r for r in results if r.outcome in ("crash", "hang", "partial")]
     for r in bad:
         print(f"{r.outcome}: {r.kind} {r.seed} [{r.mutation}] {r.stage}: {r.message}")
-    head = (f"{args.inputs} inputs, seed {args.seed}, {seconds:.0f} s "
-            f"(`benchmarks/fuzz_inputs.py --inputs {args.inputs} --seed {args.seed}`)")  # fmt: skip
+    head = (f"{args.inputs} inputs (every {args.full_every}. through every stage, the others "
+            f"through read_image), seed {args.seed}, {seconds:.0f} s: `benchmarks/fuzz_inputs.py "
+            f"--inputs {args.inputs} --seed {args.seed} --full-every {args.full_every}`")  # fmt: skip
     print(head + "\n\n" + text)
     if args.docs:
         doc = ROOT / "docs" / "robustness.md"

@@ -45,6 +45,61 @@ def schema_error_line(config_path: str, exc: BaseException) -> str:
     return f"{config_path}: invalid config: {text[:300]}"
 
 
+def _holds(data: Any, keys: list[str]) -> bool:
+    for key in keys:
+        if not isinstance(data, Mapping) or key not in data:
+            return False
+        data = data[key]
+    return True
+
+
+def config_file_holding(files: list[str], keys: list[str]) -> str:
+    """The config file whose value of the key path ``keys`` the run uses.
+
+    ``files`` are in the order Snakemake merges them (later ones win); the last one that
+    sets the key is returned, or the last file when none does (the key is missing, or the
+    file cannot be read). So an error about a key names the file that holds it, the user's
+    overlay or ``config/config.yaml``.
+    """
+    import yaml
+
+    for path in reversed(files):
+        try:
+            with open(path) as fh:
+                data = yaml.safe_load(fh)
+        except (OSError, yaml.YAMLError):
+            continue
+        if keys and _holds(data, keys):
+            return path
+    return files[-1]
+
+
+def schema_error_keys(exc: BaseException) -> list[str]:
+    """The key path of a schema violation (the unexpected key of an ``additionalProperties``
+    error included), ``[]`` when the exception does not say."""
+    import re
+
+    cause: Any = exc.__cause__ or exc.__context__
+    while cause is not None and not hasattr(cause, "absolute_path"):
+        cause = cause.__cause__ or cause.__context__
+    if cause is None:
+        return []
+    keys = [str(p) for p in cause.absolute_path]
+    extra = re.search(r"'([^']+)' (?:was|were) unexpected", str(cause.message))
+    return keys + [extra.group(1)] if extra else keys
+
+
+def config_error_keys(problem: str) -> list[str]:
+    """The first dotted key (``compression.tables``) or block (``stereo:``) a
+    :func:`check_config` message names, as a key path."""
+    import re
+
+    match = re.search(r"\b([a-z_]+(?:\.[a-z_]+)+)\b|^([a-z_]+):", problem)
+    if match is None:
+        return []
+    return (match.group(1) or match.group(2)).split(".")
+
+
 def _names(value: Any) -> list[str]:
     return list(value) if isinstance(value, (list, tuple)) else [value]
 

@@ -15,19 +15,33 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from kaguyadem.errors import KaguyaDemError  # noqa: E402
-from kaguyadem.workflow import check_config, schema_error_line  # noqa: E402
+from kaguyadem.workflow import (  # noqa: E402
+    check_config,
+    config_error_keys,
+    config_file_holding,
+    schema_error_keys,
+    schema_error_line,
+)
 
-CONFIG_FILES = [str(p) for p in workflow.configfiles] or ["config/config.yaml"]
+# the config files in the order they were merged: the Snakefile's config/config.yaml (read
+# from the workflow's folder whatever --directory says), then each --configfile (Snakemake
+# lists the command line's first)
+DEFAULT_CONFIG = str(REPO / "config" / "config.yaml")
+CONFIG_FILES = [DEFAULT_CONFIG] + [
+    str(p) for p in workflow.configfiles if str(p) != DEFAULT_CONFIG
+]
 
 try:
     validate(config, schema=str(REPO / "config" / "schema.yaml"))
 except WorkflowError as exc:
-    raise WorkflowError(schema_error_line(CONFIG_FILES[-1], exc)) from None
+    holder = config_file_holding(CONFIG_FILES, schema_error_keys(exc))
+    raise WorkflowError(schema_error_line(holder, exc)) from None
 
 try:
     SETTINGS = check_config(config, CONFIG_FILES[-1])
 except KaguyaDemError as exc:
-    raise WorkflowError(str(exc)) from None
+    holder = config_file_holding(CONFIG_FILES, config_error_keys(exc.problem))
+    raise WorkflowError(f"{holder}: {exc.problem}") from None
 
 TABLES = SETTINGS.tables
 METHODS = SETTINGS.methods
