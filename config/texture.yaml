@@ -3,9 +3,10 @@
 # frames, validated on a third, tested on the LROC NAC crop and the Kaguya TC thumbnail
 # (other cameras, never seen), at config/reproduce.yaml's tile scale (512 x 512 scenes,
 # 256 px tiles), each U-Net trained for 2,016 optimizer steps (63 an epoch, 32 epochs).
-# Run as below, config/config.yaml is not read (Snakemake looks for the Snakefile's
-# `configfile:` in the --directory and skips it): the schema's defaults fill in what this
-# file does not set. That is how docs/texture.md's tables were made:
+# docs/texture.md's tables were made with the command below before issue 42, when
+# config/config.yaml was not read under --directory (Snakemake looked for the Snakefile's
+# `configfile:` in the --directory and skipped it): the schema's defaults filled in what this
+# file does not set. Since issue 42 the same command merges this file over config/config.yaml:
 #
 #   snakemake --configfile config/texture.yaml --cores all --directory runs/texture
 #   .venv/bin/python benchmarks/texture_learning.py --results runs/texture/results --write-docs

@@ -50,7 +50,7 @@ def test_every_good_pair_is_corrected_and_the_broken_products_are_listed(archive
     rejected = pd.read_csv(res / "rejected.csv")
     names = rejected["product"].map(lambda p: p.rsplit("/", 1)[-1])
     reasons = dict(zip(names, rejected["reason"], strict=True))
-    assert reasons["TC1_BROKEN.lbl"] == "label has no LINES"
+    assert reasons["TC1_BROKEN.lbl"] == "label could not be parsed (END inside OBJECT = IMAGE, line 4)"
     assert any("uncompressed" in r for r in reasons.values())
     md = (res / "summary.md").read_text()
     assert "3 pairs corrected, 2 products rejected" in md and "TC1_BROKEN.lbl" in md

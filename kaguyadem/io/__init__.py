@@ -6,6 +6,9 @@ Modules and their public names:
   ``write_text``, ``write_json``, ``write_csv``, ``save_figure``, ``save_npz``).
 - :mod:`.pds`: TC Level-2B0 labels and images in stored DN (``read_label``, ``read_image``,
   ``write_product``, ``TCLabel``, ``to_radiance``).
+- :mod:`.safety`: bounds on what a product may make the reader do, checked before parsing,
+  opening and reading (``check_label_syntax``, ``image_file_name``, ``read_bounded``,
+  ``MAX_LABEL_BYTES``, ``MAX_IMAGE_PIXELS``, ``MAX_IMAGE_BYTES``).
 - :mod:`.geotiff`: COG GeoTIFFs in a lunar CRS (``write_geotiff``, ``read_geotiff``,
   ``lunar_crs``, ``geotransform_from_corners``).
 - :mod:`.preview`: disparity thumbnails and per-pair sheets (``disparity_preview``,
