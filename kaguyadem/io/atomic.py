@@ -98,6 +98,21 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> None:
         tmp.write_bytes(data)
 
 
+def write_together(files: list[tuple[str | os.PathLike, bytes]]) -> None:
+    """Write each ``(path, data)`` atomically, in order; if one fails, remove those of this
+    call already in place (a product's image is not left without its label), then raise."""
+    done: list[Path] = []
+    try:
+        for path, data in files:
+            write_bytes(path, data)
+            done.append(Path(path))
+    except BaseException:
+        for path in done:
+            with contextlib.suppress(OSError):
+                path.unlink()
+        raise
+
+
 def write_text(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     write_bytes(path, text.encode("utf-8"))

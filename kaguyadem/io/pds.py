@@ -246,9 +246,7 @@ def _as_float(value: Any, key: str, path: Path) -> float | None:
 
 def _as_int(value: Any, key: str, path: Path) -> int | None:
     number = _as_float(value, key, path)
-    if number is not None and not np.isfinite(number):
-        raise LabelError(f"{key} is not a finite number: {value!r}", path)
-    return None if number is None else int(round(number))
+    return None if number is None else safety.whole_number(number, key, value, path)
 
 
 def _as_str(value: Any) -> str | None:
@@ -280,10 +278,7 @@ def _label_from_flat(flat: dict[str, Any], where: dict[str, str], path: Path) ->
         invalid_values: tuple[float, ...] = ()
     else:
         invalid_list = invalid if isinstance(invalid, list) else [invalid]
-        numbers = (_as_float(v, "INVALID_VALUE", path) for v in invalid_list)
-        invalid_values = tuple(v for v in numbers if v is not None)
-        if not all(np.isfinite(invalid_values)):
-            raise LabelError(f"INVALID_VALUE is not a finite number: {invalid!r}", path)
+        invalid_values = safety.invalid_codes([v for v in invalid_list if not _na(v)], path)
 
     compression = _as_str(get("COMPRESSION_TYPE")) or _as_str(get("ENCODING_TYPE")) or "N/A"
 
@@ -371,8 +366,7 @@ def locate(path: str | os.PathLike) -> ProductLocation:
     if _END_RE.search(raw) is None:  # a long attached label: read more
         raw = _open_bytes(path, 1 << 22)
     text = _label_text_from_bytes(raw, path)
-    safety.check_label_size(len(text), path)
-    safety.check_label_syntax(text, path)  # what pvl could loop on (kaguyadem.io.safety)
+    safety.check_label(text, path)  # its size, and what pvl could loop on
     module = _parse_pvl(text, path)
     flat, where = _flatten(module)
     label = _label_from_flat(flat, where, path)
@@ -385,15 +379,8 @@ def locate(path: str | os.PathLike) -> ProductLocation:
     units_bytes = str(_unit(last) or "").upper() == "BYTES"
     if pointer is None:
         raise LabelError("label has no ^IMAGE pointer", path)
-    if isinstance(pointer, list):  # (FILE, offset)
-        if not pointer or not isinstance(pointer[0], str):
-            raise LabelError(f"^IMAGE is not (FILE, start): {pointer!r}", path)
-        image_path = _resolve_image_file(path, str(pointer[0]))
-        start = safety.pointer_start(_plain(pointer[1]), path) if len(pointer) > 1 else 1
-    elif isinstance(pointer, str):
-        image_path, start = _resolve_image_file(path, pointer), 1
-    else:  # integer offset into this file
-        image_path, start = path, safety.pointer_start(pointer, path)
+    name, start = safety.image_pointer(pointer, path)  # (FILE, start), FILE or start
+    image_path = path if name is None else _resolve_image_file(path, name)
     offset = start - 1 if units_bytes or record_bytes is None else (start - 1) * record_bytes
     safety.check_byte_offset(offset, path)
     return ProductLocation(label=label, image_path=image_path, byte_offset=offset)
@@ -417,9 +404,7 @@ def read_stored(path: str | os.PathLike) -> tuple[np.ndarray, TCLabel]:
     located = locate(path)
     label = located.label
     dtype = np.dtype(_SAMPLE_DTYPES[(label.sample_type, label.sample_bits)])
-    where = label.path or path
-    prefix = safety.line_padding(label.extra.get("LINE_PREFIX_BYTES"), "LINE_PREFIX_BYTES", where)
-    suffix = safety.line_padding(label.extra.get("LINE_SUFFIX_BYTES"), "LINE_SUFFIX_BYTES", where)
+    prefix, suffix = safety.line_paddings(label.extra, label.path or path)
     samples_bytes = label.line_samples * dtype.itemsize
     line_bytes = prefix + samples_bytes + suffix
     need = located.byte_offset + label.lines * line_bytes
@@ -609,11 +594,6 @@ def write_product(
     if "FILE_NAME" in written.extra:
         written.extra["FILE_NAME"] = img_path.name
     written.path = str(path_lbl)
-    text = format_label(written, img_path.name)  # before anything is written
-    atomic.write_bytes(img_path, counts.tobytes())
-    try:
-        atomic.write_text(path_lbl, text)
-    except BaseException:  # no image without its label
-        img_path.unlink(missing_ok=True)
-        raise
+    label_bytes = format_label(written, img_path.name).encode("utf-8")  # before any write
+    atomic.write_together([(img_path, counts.tobytes()), (path_lbl, label_bytes)])
     return written

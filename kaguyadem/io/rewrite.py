@@ -265,10 +265,6 @@ def rewrite_product(
     out_img = out_dir / image_path.name
     out_lbl = out_dir / label_path.name
     head = raw[: located.byte_offset]  # a detached image may start at a byte offset too
-    _write_image_bytes(out_img, head + pixels, gzipped)
-    try:
-        atomic.write_bytes(out_lbl, text.encode("latin-1"))
-    except BaseException:  # no image without its label
-        out_img.unlink(missing_ok=True)
-        raise
+    image = gzip.compress(head + pixels, mtime=0) if gzipped else head + pixels
+    atomic.write_together([(out_img, image), (out_lbl, text.encode("latin-1"))])
     return out_lbl

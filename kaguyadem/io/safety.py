@@ -32,9 +32,11 @@ Layer 1 (part of :mod:`kaguyadem.io`): imports the standard library, numpy and
 from __future__ import annotations
 
 import gzip
+import math
 import os
 import re
 import zlib
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -73,6 +75,34 @@ _TOKEN_RE = re.compile(
 )
 _OPENERS = {'"': "quoted string", "'": "quoted string", "<": "unit", "/": "comment"}
 _DASH_WRAP_RE = re.compile(r"-[\n\r\f]\s*")  # pvl joins words wrapped with a trailing dash
+
+
+def check_label(text: str, path: str | os.PathLike) -> None:
+    """:func:`check_label_size` of ``text`` (the label up to END), then
+    :func:`check_label_syntax`."""
+    check_label_size(len(text), path)
+    check_label_syntax(text, path)
+
+
+def whole_number(number: float, key: str, value: object, path: str | os.PathLike) -> int:
+    """``number`` (read from ``key = value``) rounded to an int; NaN or infinity refused."""
+    if not math.isfinite(number):
+        raise LabelError(f"{key} is not a finite number: {value!r}", path)
+    return int(round(number))
+
+
+def invalid_codes(values: list[object], path: str | os.PathLike) -> tuple[float, ...]:
+    """The ``INVALID_VALUE`` codes (``N/A`` entries already dropped), each a finite number."""
+    codes = []
+    for value in values:
+        try:
+            code = float(value)  # type: ignore[arg-type]
+        except (TypeError, ValueError) as exc:
+            raise LabelError(f"INVALID_VALUE is not a number: {value!r}", path) from exc
+        if not math.isfinite(code):
+            raise LabelError(f"INVALID_VALUE is not a finite number: {value!r}", path)
+        codes.append(code)
+    return tuple(codes)
 
 
 def check_label_size(n_bytes: int, path: str | os.PathLike) -> None:
@@ -295,6 +325,20 @@ def read_bounded(path: str | os.PathLike, limit: int) -> np.ndarray:
     return buf[:got]
 
 
+def image_pointer(pointer: object, label_path: str | os.PathLike) -> tuple[str | None, int]:
+    """``(file name, start)`` of a ``^IMAGE`` value (units stripped): ``(FILE, start)``,
+    ``FILE`` (start 1) or ``start`` (file name None: this file). The name is checked by
+    :func:`image_file_name` and the start by :func:`pointer_start`."""
+    if isinstance(pointer, list):
+        if not pointer or not isinstance(pointer[0], str):
+            raise LabelError(f"^IMAGE is not (FILE, start): {pointer!r}", label_path)
+        start = pointer_start(pointer[1], label_path) if len(pointer) > 1 else 1
+        return image_file_name(pointer[0], label_path), start
+    if isinstance(pointer, str):
+        return image_file_name(pointer, label_path), 1
+    return None, pointer_start(pointer, label_path)
+
+
 def pointer_start(value: object, label_path: str | os.PathLike) -> int:
     """The 1-based start of ``^IMAGE`` (bytes or records): a whole number >= 1, else refused."""
     number = value if isinstance(value, (int, float)) and not isinstance(value, bool) else None
@@ -311,6 +355,15 @@ def check_byte_offset(offset: int, label_path: str | os.PathLike) -> None:
     if not 0 <= offset <= MAX_IMAGE_BYTES:
         raise LabelError(f"^IMAGE points at byte {offset + 1}, outside 1 to {MAX_IMAGE_BYTES}",
                          label_path)  # fmt: skip
+
+
+def line_paddings(extra: Mapping[str, object], label_path: str | os.PathLike) -> tuple[int, int]:
+    """``LINE_PREFIX_BYTES`` and ``LINE_SUFFIX_BYTES`` of a label's ``extra`` keywords, each
+    checked by :func:`line_padding`."""
+    return tuple(  # type: ignore[return-value]
+        line_padding(extra.get(key), key, label_path)
+        for key in ("LINE_PREFIX_BYTES", "LINE_SUFFIX_BYTES")
+    )
 
 
 def line_padding(value: object, key: str, label_path: str | os.PathLike) -> int:
