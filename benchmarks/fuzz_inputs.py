@@ -24,7 +24,7 @@ ends as ``ok``, ``refused`` (a :class:`~kaguyadem.errors.KaguyaDemError` of one 
 passes with no crash, hang or partial.
 
 Run: ``nice .venv/bin/python benchmarks/fuzz_inputs.py --inputs 5000 --seed 42 --full-every 4``
-(every input through ``read_image``, every 4th through every stage) prints the counts by kind
+(every input through ``read_image``, every 4th round of the kinds through every stage) prints the counts by kind
 and outcome as the Markdown table of ``docs/robustness.md`` (``--docs``
 writes it there between the ``FUZZ`` markers). ``tests/test_fuzz.py`` runs 500 inputs.
 """
@@ -491,8 +491,8 @@ def campaign(
     n_inputs: int, seed: int, work: Path, apply_every: int = 10, full_every: int = 1
 ) -> list[Result]:
     """``n_inputs`` fuzzed inputs (kinds in turn, seeds and mutations drawn with ``seed``);
-    every ``full_every``-th input goes through every stage, the others through ``read_image``
-    only; of the full ones of the compressed pair, every ``apply_every``-th also runs
+    the inputs of every ``full_every``-th round of the kinds go through every stage, the
+    others through ``read_image`` only; of the full ones of the compressed pair, every ``apply_every``-th also runs
     ``apply``."""
     import copy
     import logging
@@ -506,7 +506,8 @@ def campaign(
         kind = KINDS[case % len(KINDS)]
         p = copy.deepcopy(rng.choice(seeds))
         mutation = MUTATIONS[kind](rng, p)
-        full, apply = case % full_every == 0, False
+        # whole rounds of the kinds go through every stage, so that every kind does
+        full, apply = (case // len(KINDS)) % full_every == 0, False
         if p.compressed and full:
             n_compressed += 1
             apply = n_compressed % apply_every == 0
@@ -560,8 +561,8 @@ def main(argv: list[str] | None = None) -> int:
     bad = [r for r in results if r.outcome in ("crash", "hang", "partial")]
     for r in bad:
         print(f"{r.outcome}: {r.kind} {r.seed} [{r.mutation}] {r.stage}: {r.message}")
-    head = (f"{args.inputs} inputs (every {args.full_every}. through every stage, the others "
-            f"through read_image), seed {args.seed}, {seconds:.0f} s: `benchmarks/fuzz_inputs.py "
+    head = (f"{args.inputs} inputs (every {args.full_every}. round of the {len(KINDS)} kinds "
+            f"through every stage, the others through read_image), seed {args.seed}, {seconds:.0f} s: `benchmarks/fuzz_inputs.py "
             f"--inputs {args.inputs} --seed {args.seed} --full-every {args.full_every}`")  # fmt: skip
     print(head + "\n\n" + text)
     if args.docs:

@@ -1,6 +1,6 @@
 """The fuzzing campaign of ``benchmarks/fuzz_inputs.py``, seeded and short: 500 broken or
 hostile products, every one through ``read_image`` (the reader every stage starts with) and
-every 25th through every stage (``read_label``, ``select_pairs`` / ``pair_products``,
+those of every 25th round of the eight kinds through every stage (``read_label``, ``select_pairs`` / ``pair_products``,
 ``compress``, ``dequantize``, and the ``apply`` CLI for the compressed pair). Every call
 ends well or as a one-line ``KaguyaDemError`` naming a file, within the time bound, with
 nothing left in its output folder. The long run and its counts: ``docs/robustness.md``."""
@@ -24,4 +24,5 @@ def test_500_fuzzed_inputs_end_in_one_line_errors_within_the_bound(tmp_path):
     assert outcomes["refused"] > 250 and outcomes["ok"] > 20  # mutations that break, some not
     stages = {r.stage for r in results}
     assert stages == set(fuzz.STAGES), stages  # apply included
+    assert {r.kind for r in results if r.stage == "compress"} == set(fuzz.KINDS)
     assert max(r.seconds for r in results) < fuzz.TIME_BOUND_S
