@@ -15,9 +15,10 @@ one seed product with one mutation of one of the ``KINDS``:
 * ``image``: the image truncated, padded, replaced by random bytes, or its sample type changed;
 * ``gzip``: a gzipped image cut, corrupted, with trailing garbage, or inflating past its label.
 
-Each input goes through ``read_label``, ``read_image``, ``select_pairs`` (the compressed
-pairing of ``pair_products`` for compressed seeds), ``compress``, ``dequantize`` and, for the
-inputs of the compressed pair that read, the ``apply --method dequant`` CLI. Every call
+Each input goes through ``read_image``; with ``--full-every N`` (default 1) the inputs of
+every Nth round of the kinds also go through ``read_label``, ``select_pairs`` (the compressed
+pairing of ``pair_products`` for compressed seeds), ``compress`` and ``dequantize``, and every
+10th input of the compressed pair that reads through the ``apply --method dequant`` CLI. Every call
 ends as ``ok``, ``refused`` (a :class:`~kaguyadem.errors.KaguyaDemError` of one line
 ``<path>: <problem>``), ``crash`` (any other exception: a traceback), ``hang`` (past
 ``TIME_BOUND_S``) or ``partial`` (refused, but something left in its output folder). A campaign
@@ -468,8 +469,12 @@ def run_input(
     if full:
         rec("read_label", lambda: pds.read_label(target), None)
     read_ok = rec("read_image", lambda: pds.read_image(target), None) == "ok"
+    do_apply = apply and read_ok and partner is not None and p.compressed
     if not full:
+        if do_apply:
+            rec("apply", lambda: _cli_apply(target, partner, out / "ap"), out / "ap")
         shutil.rmtree(folder, ignore_errors=True)
+        shutil.rmtree(out, ignore_errors=True)
         return results
     if p.compressed:
         rec("select_pairs", lambda: pair_products_stage(
@@ -480,7 +485,7 @@ def run_input(
     rec("compress", lambda: compress_product(target, "SF008S_A", out / "c" / "c.lbl"), out / "c")
     rec("dequantize", lambda: dequantize_stage(
         tc1=str(target), out_dir=str(out / "dq"), info=str(out / "dq" / "info.json")), out / "dq")
-    if apply and read_ok and partner is not None and p.compressed:
+    if do_apply:
         rec("apply", lambda: _cli_apply(target, partner, out / "ap"), out / "ap")
     shutil.rmtree(folder, ignore_errors=True)
     shutil.rmtree(out, ignore_errors=True)
@@ -492,8 +497,8 @@ def campaign(
 ) -> list[Result]:
     """``n_inputs`` fuzzed inputs (kinds in turn, seeds and mutations drawn with ``seed``);
     the inputs of every ``full_every``-th round of the kinds go through every stage, the
-    others through ``read_image`` only; of the full ones of the compressed pair, every ``apply_every``-th also runs
-    ``apply``."""
+    others through ``read_image`` only; every ``apply_every``-th input of the compressed pair
+    also runs ``apply`` when it reads."""
     import copy
     import logging
 
@@ -508,7 +513,7 @@ def campaign(
         mutation = MUTATIONS[kind](rng, p)
         # whole rounds of the kinds go through every stage, so that every kind does
         full, apply = (case // len(KINDS)) % full_every == 0, False
-        if p.compressed and full:
+        if p.compressed:
             n_compressed += 1
             apply = n_compressed % apply_every == 0
         results += run_input(case, p, kind, mutation, work / "cases", apply, full)
