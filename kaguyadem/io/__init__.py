@@ -9,6 +9,9 @@ Modules and their public names:
 - :mod:`.radiometry`: the radiometric chain a label describes: exposure, calibration files,
   nominal DN per raw count (``Radiometry``, ``radiometry_of``, ``radiometry_keywords``,
   ``calibration_file_names``, ``EXPOSURE_MS``, ``RAD_CNV_COEF``).
+- :mod:`.safety`: bounds on what a product may make the reader do, checked before parsing,
+  opening and reading (``check_label_syntax``, ``image_file_name``, ``read_bounded``,
+  ``MAX_LABEL_BYTES``, ``MAX_IMAGE_PIXELS``, ``MAX_IMAGE_BYTES``).
 - :mod:`.geotiff`: COG GeoTIFFs in a lunar CRS (``write_geotiff``, ``read_geotiff``,
   ``lunar_crs``, ``geotransform_from_corners``).
 - :mod:`.preview`: disparity thumbnails and per-pair sheets (``disparity_preview``,

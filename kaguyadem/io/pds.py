@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ImageError, LabelError
-from . import atomic
+from . import atomic, safety
 
 #: Invalid-value codes written by default (L2B0 convention).
 DEFAULT_INVALID_VALUES: tuple[float, ...] = (-20000.0, -21000.0, -22000.0, -23000.0)
@@ -246,7 +246,7 @@ def _as_float(value: Any, key: str, path: Path) -> float | None:
 
 def _as_int(value: Any, key: str, path: Path) -> int | None:
     number = _as_float(value, key, path)
-    return None if number is None else int(round(number))
+    return None if number is None else safety.whole_number(number, key, value, path)
 
 
 def _as_str(value: Any) -> str | None:
@@ -278,7 +278,7 @@ def _label_from_flat(flat: dict[str, Any], where: dict[str, str], path: Path) ->
         invalid_values: tuple[float, ...] = ()
     else:
         invalid_list = invalid if isinstance(invalid, list) else [invalid]
-        invalid_values = tuple(float(_plain(v)) for v in invalid_list if not _na(_plain(v)))
+        invalid_values = safety.invalid_codes([v for v in invalid_list if not _na(v)], path)
 
     compression = _as_str(get("COMPRESSION_TYPE")) or _as_str(get("ENCODING_TYPE")) or "N/A"
 
@@ -339,6 +339,7 @@ def _find_detached_label(image_path: Path) -> Path | None:
 
 
 def _resolve_image_file(label_path: Path, name: str) -> Path:
+    name = safety.image_file_name(name, label_path)  # a file of the label's own folder
     folder = label_path.parent
     candidates = [folder / name, folder / name.lower(), folder / name.upper()]
     candidates += [Path(f"{c}{gz}") for gz in (".gz", ".GZ") for c in candidates[:3]]
@@ -365,25 +366,23 @@ def locate(path: str | os.PathLike) -> ProductLocation:
     if _END_RE.search(raw) is None:  # a long attached label: read more
         raw = _open_bytes(path, 1 << 22)
     text = _label_text_from_bytes(raw, path)
+    safety.check_label(text, path)  # its size, and what pvl could loop on
     module = _parse_pvl(text, path)
     flat, where = _flatten(module)
     label = _label_from_flat(flat, where, path)
+    safety.check_image_size(label.lines, label.line_samples, path)
 
     raw_pointer = module.get("^IMAGE") if "^IMAGE" in module else flat.get("^IMAGE")
     pointer = _plain(raw_pointer)
     record_bytes = _as_int(flat.get("RECORD_BYTES"), "RECORD_BYTES", path)
-    last = raw_pointer[-1] if isinstance(raw_pointer, (list, tuple)) else raw_pointer
+    last = raw_pointer[-1] if isinstance(raw_pointer, (list, tuple)) and raw_pointer else raw_pointer
     units_bytes = str(_unit(last) or "").upper() == "BYTES"
     if pointer is None:
         raise LabelError("label has no ^IMAGE pointer", path)
-    if isinstance(pointer, list):  # (FILE, offset)
-        image_path = _resolve_image_file(path, str(pointer[0]))
-        start = int(_plain(pointer[1])) if len(pointer) > 1 else 1
-    elif isinstance(pointer, str):
-        image_path, start = _resolve_image_file(path, pointer), 1
-    else:  # integer offset into this file
-        image_path, start = path, int(pointer)
+    name, start = safety.image_pointer(pointer, path)  # (FILE, start), FILE or start
+    image_path = path if name is None else _resolve_image_file(path, name)
     offset = start - 1 if units_bytes or record_bytes is None else (start - 1) * record_bytes
+    safety.check_byte_offset(offset, path)
     return ProductLocation(label=label, image_path=image_path, byte_offset=offset)
 
 
@@ -405,18 +404,18 @@ def read_stored(path: str | os.PathLike) -> tuple[np.ndarray, TCLabel]:
     located = locate(path)
     label = located.label
     dtype = np.dtype(_SAMPLE_DTYPES[(label.sample_type, label.sample_bits)])
-    prefix = int(label.extra.get("LINE_PREFIX_BYTES", 0) or 0)
-    suffix = int(label.extra.get("LINE_SUFFIX_BYTES", 0) or 0)
+    prefix, suffix = safety.line_paddings(label.extra, label.path or path)
     samples_bytes = label.line_samples * dtype.itemsize
     line_bytes = prefix + samples_bytes + suffix
     need = located.byte_offset + label.lines * line_bytes
-    raw = _open_bytes(located.image_path)
+    raw = safety.read_bounded(located.image_path, need + 1)  # stops one byte past the image
     what = f"({label.lines} x {label.line_samples} {label.sample_type} {label.sample_bits}-bit)"
     if len(raw) < need:
         msg = f"image is truncated: {len(raw)} bytes, label needs {need} {what}"
         raise ImageError(msg, located.image_path)
     if located.image_path != Path(label.path or "") and len(raw) != need:  # detached
-        msg = f"image size does not match its label: {len(raw)} bytes, label says {need} {what}"
+        size = f"{len(raw)} bytes" if len(raw) < need else f"more than {need} bytes"
+        msg = f"image size does not match its label: {size}, label says {need} {what}"
         raise ImageError(msg, located.image_path)
     block = np.frombuffer(raw, np.uint8, label.lines * line_bytes, located.byte_offset)
     block = block.reshape(label.lines, line_bytes)[:, prefix : prefix + samples_bytes]
@@ -595,6 +594,6 @@ def write_product(
     if "FILE_NAME" in written.extra:
         written.extra["FILE_NAME"] = img_path.name
     written.path = str(path_lbl)
-    atomic.write_bytes(img_path, counts.tobytes())
-    atomic.write_text(path_lbl, format_label(written, img_path.name))
+    label_bytes = format_label(written, img_path.name).encode("utf-8")  # before any write
+    atomic.write_together([(img_path, counts.tobytes()), (path_lbl, label_bytes)])
     return written
