@@ -107,6 +107,10 @@ def _cmd_apply(args: argparse.Namespace) -> None:
     out = Path(args.out)
     if not args.model and args.method != "dequant":
         raise KaguyaDemError("apply needs --model DIR (a trained model) or --method dequant")
+    if not args.no_map:  # a label that cannot be mapped is refused before anything is written
+        from .stages.maps import check_mappable
+
+        check_mappable(args.tc1, args.projection, args.posting_m)
     info = apply_stage(
         tc1=args.tc1,
         tc2=args.tc2,

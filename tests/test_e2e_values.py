@@ -293,7 +293,13 @@ def test_e2e_corrected_dem_no_worse_where_a_method_claims_a_gain(e2e_run):
     uncompressed DEM 1.097 vs 0.131 m; unet 0.01326 vs 0.01326 (no claim). The tiles are
     masked interiors and the DEM the whole scene, so a few percent is not a claim the DEM
     must confirm: after issue 35's albedo tuning dequant's tile gain here is 1.5 % and one
-    pair's DEM RMSE 1.3 % higher (0.394 against 0.389 m; measured once)."""
+    pair's DEM RMSE 1.3 % higher (0.394 against 0.389 m; measured once).
+
+    A loss is judged against the uncompressed DEM only, the reference the tile error is
+    measured against: on the onboard chain (issue 40) dequant's tile error against ``d_u``
+    here is 7 % higher while its error against the truth is 4.5 % lower (err_true_sd 0.156
+    against 0.163 px) and so is its DEM's (2.55 against 2.63 m; measured once): a loss
+    against ``d_u`` does not imply one against the truth."""
     overall = pd.read_csv(e2e_run / "results" / "metrics" / "overall.csv")
     total = overall[(overall["pair"] == "all") & (overall["dn_band"] == "all")]
     total = total[total["table"] == "all"].set_index("method")["err_sd_px"]
@@ -312,7 +318,9 @@ def test_e2e_corrected_dem_no_worse_where_a_method_claims_a_gain(e2e_run):
                 where = (method, gain, reference, pair, table, corrected, compressed)
                 if gain > 0:
                     assert corrected <= compressed * 1.001, where
-                else:
+                elif reference == "uncompressed":
                     assert corrected >= compressed * 0.999, where
+                else:
+                    continue
                 judged += 1
     assert judged > 0  # lpf, a clear loss on the test config, is always judged

@@ -219,3 +219,23 @@ def test_a_full_disk_leaves_nothing_at_the_final_path_and_the_rerun_completes(tc
     assert cli(["compress", str(lbl), "--table", "SF008S_A", "--out", str(out)]) == 0
     assert pds.read_image(out)[0].shape == (128, 128)
     assert np.isfinite(pds.read_image(out)[0]).all()
+
+
+def test_corners_far_from_the_image_size_are_refused_before_apply_writes(tc_products, tmp_path, capsys):
+    """Found by the fuzzing campaign after the map projection came (issue 41): one corner
+    moved to another latitude made ``apply``'s map grid span tens of km at 10 m, which ran
+    past the time bound and left the DEM already written. The map extent is now checked
+    from the label first: one line naming it, nothing written."""
+    from kaguyadem.stages.compress import compress_product
+
+    tc1, tc2 = tc_products["a"]
+    c1, c2 = tmp_path / "c" / "TC1.lbl", tmp_path / "c" / "TC2.lbl"
+    compress_product(tc1, "SF008S_A", c1)
+    compress_product(tc2, "SF008S_A", c2)
+    _edit(c1, r"^(\s*)UPPER_LEFT_LATITUDE(\s*)=.*$", r"\1UPPER_LEFT_LATITUDE\2= -1")
+    out = tmp_path / "ap"
+    start = time.perf_counter()
+    line = _cli_error(capsys, ["apply", str(c1), str(c2), "--method", "dequant", "--out", str(out)])
+    assert time.perf_counter() - start < 5
+    assert line.startswith(f"{c1}: the label's corners span"), line
+    assert not out.exists() or not any(out.iterdir())

@@ -293,6 +293,50 @@ def pixel_centres_on_map(
     return np.where(bad, np.nan, x), np.where(bad, np.nan, y)
 
 
+#: A map grid may hold at most this many times the cells of the image's own footprint (its
+#: lines x samples in metres at the posting) plus :data:`GRID_SLACK_CELLS`: corners that
+#: disagree with the image size (a broken label) would otherwise allocate without bound.
+MAX_GRID_FACTOR: float = 8.0
+GRID_SLACK_CELLS: int = 1_000_000
+
+
+def check_grid_size(
+    nx: int, ny: int, shape: Sequence[int], geometry: Any, posting_m: float
+) -> None:
+    """Refuse a map grid far larger than the image's own footprint (KaguyaDemError)."""
+    own = float(shape[0]) * float(shape[1]) * geometry.m_per_line * geometry.m_per_sample
+    limit = MAX_GRID_FACTOR * own / float(posting_m) ** 2 + GRID_SLACK_CELLS
+    if float(nx) * float(ny) > limit:
+        raise KaguyaDemError(
+            f"the label's corners span a {nx} x {ny} map grid at {posting_m:g} m, over "
+            f"{MAX_GRID_FACTOR:g}x the {shape[0]} x {shape[1]} image's own footprint: corners "
+            "inconsistent with LINES x LINE_SAMPLES"
+        )
+
+
+def check_map_extent(
+    corners: Sequence[tuple[float, float]],
+    shape: Sequence[int],
+    geometry: Any,
+    crs: Any,
+    posting_m: float = 10.0,
+) -> None:
+    """:func:`check_grid_size` from the image's outline at height 0 (64 points an edge), before
+    any DEM exists: ``apply`` calls it before it writes anything."""
+    h, w = float(shape[0]), float(shape[1])
+    t = np.linspace(0.0, 1.0, 64)
+    rows = np.concatenate([t * h, t * h, np.zeros(64), np.full(64, h)])
+    cols = np.concatenate([np.zeros(64), np.full(64, w), t * w, t * w])
+    lon, lat = image_to_lonlat(corners, shape, rows, cols)
+    x, y = lonlat_to_map(crs, lon, lat)
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        raise KaguyaDemError("the label's corners do not map to the projection")
+    p = float(posting_m)
+    nx = math.ceil((np.max(x) - np.min(x)) / p) + 1
+    ny = math.ceil((np.max(y) - np.min(y)) / p) + 1
+    check_grid_size(nx, ny, shape, geometry, p)
+
+
 def map_project(
     height_m: np.ndarray,
     corners: Sequence[tuple[float, float]],
@@ -327,6 +371,7 @@ def map_project(
     y0 = math.floor(np.nanmin(y) / posting) * posting
     y1 = math.ceil(np.nanmax(y) / posting) * posting
     nx, ny = max(1, round((x1 - x0) / posting)), max(1, round((y1 - y0) / posting))
+    check_grid_size(nx, ny, (h, w), geometry, posting)
     transform = Affine(posting, 0.0, x0, 0.0, -posting, y1)
     cx = x0 + (np.arange(nx) + 0.5) * posting
     cy = y1 - (np.arange(ny) + 0.5) * posting

@@ -14,6 +14,32 @@ from ..errors import KaguyaDemError
 from ..io import atomic
 
 
+def check_mappable(tc1: str, projection: str = "auto", posting_m: float = 10.0) -> None:
+    """Refuse, naming ``tc1``, a product whose corners cannot give a bounded map grid
+    (:func:`kaguyadem.dem.mapproj.check_map_extent`); nothing is read but the label."""
+    from ..dem.geometry import label_geometry
+    from ..dem.mapproj import check_map_extent, projection_crs
+    from ..io import pds
+
+    label = pds.read_label(tc1)
+    if not getattr(label, "corners", None):
+        raise KaguyaDemError("the label has no corner coordinates: cannot map-project", tc1)
+    lat = float(np.mean([c[0] for c in label.corners]))
+    lon = float(label.scene_center_longitude or label.corners[0][1])
+    try:
+        check_map_extent(
+            label.corners,
+            (label.lines, label.line_samples),
+            label_geometry(label),
+            projection_crs(lat, lon, projection),
+            posting_m,
+        )
+    except KaguyaDemError as exc:
+        if exc.path is not None:
+            raise
+        raise type(exc)(exc.problem, tc1) from exc
+
+
 def map_dem(
     image_dem: str,
     tc1: str,
@@ -54,14 +80,19 @@ def map_dem(
         if sig.shape != height.shape:
             raise KaguyaDemError(f"sigma {sig.shape} does not match the DEM {height.shape}", sigma)
         extra.append(sig)
-    grid = map_project(
-        height,
-        label.corners,
-        label_geometry(label),
-        crs=crs,
-        posting_m=posting_m,
-        extra_bands=extra,
-    )
+    try:
+        grid = map_project(
+            height,
+            label.corners,
+            label_geometry(label),
+            crs=crs,
+            posting_m=posting_m,
+            extra_bands=extra,
+        )
+    except KaguyaDemError as exc:
+        if exc.path is not None:
+            raise
+        raise type(exc)(exc.problem, tc1) from exc
     relative = str(profile["tags"].get("relative", "")).lower() == "true"
     info = {
         "crs": crs.name,
