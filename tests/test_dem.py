@@ -337,6 +337,46 @@ def test_hillshade_geotiff_beside_the_png(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["hillshade.tif"]
 
 
+def test_hillshades_made_once_for_the_png_and_the_geotiff(tmp_path, monkeypatch):
+    """Shades handed in are what both files show (not made again); the figure draws a large
+    DEM from every n-th pixel, n the least that fits FIGURE_PX."""
+    ref = _terrain((300, 270), seed=4)
+    dems = {"compressed": ref + 1.0, "reference": ref}
+    shades = dem_shade.hillshades(dems, 10.0)
+    np.testing.assert_array_equal(shades["reference"], dem_shade.hillshade(ref, 10.0))
+    made = tmp_path / "made.tif"
+    dem_shade.write_hillshade_geotiff(made, dems, 10.0)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("hillshade made again")
+
+    monkeypatch.setattr(dem_shade, "hillshades", refuse)
+    monkeypatch.setattr(plots, "hillshades", refuse)
+    given = tmp_path / "given.tif"
+    dem_shade.write_hillshade_geotiff(given, dems, 10.0, shades=shades)
+    with rasterio.open(made) as a, rasterio.open(given) as b:
+        np.testing.assert_array_equal(a.read(), b.read())
+    drawn, decimate = [], plots._decimated
+
+    def record(image, max_px):
+        drawn.append(decimate(image, max_px).shape)
+        return decimate(image, max_px)
+
+    monkeypatch.setattr(plots, "_decimated", record)
+    plots.plot_hillshades(tmp_path / "hs.png", dems, 10.0, shades=shades, max_px=100)
+    assert drawn == [(100, 90), (100, 90)]  # 300 x 270 at every 3rd pixel
+    assert _png_size(tmp_path / "hs.png")[0] > 0
+
+
+def test_figure_decimation():
+    image = np.arange(4656 * 3208, dtype=np.float32).reshape(4656, 3208)
+    small = plots._decimated(image, plots.FIGURE_PX)
+    np.testing.assert_array_equal(small, image[::5, ::5])  # 4656 / 1024 -> every 5th
+    assert max(small.shape) <= plots.FIGURE_PX
+    assert plots._decimated(image[:1024, :900], plots.FIGURE_PX).shape == (1024, 900)
+    assert plots._decimated(image, None) is image
+
+
 def test_synthetic_truth_dem_is_a_cog_in_metres(tmp_path):
     from kaguyadem.scene import synth
 

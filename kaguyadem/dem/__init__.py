@@ -9,12 +9,12 @@ Modules and their public names:
   Moon, the signed metres of height per px of disparity, the georeference
   (``label_geometry``, ``StereoGeometry``, ``emission_deg``, ``slant_range_m``,
   ``stereo_height_m_per_px``, ``disparity_to_height``, ``georef``).
-- :mod:`.shade`: slope and hillshade (``slope_deg``, ``hillshade``, ``hillshade_bytes``,
-  ``write_hillshade_geotiff``).
+- :mod:`.shade`: slope and hillshade (``slope_deg``, ``hillshade``, ``hillshades``,
+  ``hillshade_bytes``, ``write_hillshade_geotiff``).
 - :mod:`.metrics`: DEM errors against a reference, overall and by DN band
   (``nmad``, ``dem_metrics``, ``dem_metrics_by_band``, ``error_maps``, ``local_mean_dn``).
 - :mod:`.plots`: hillshade panels and error maps (``plot_hillshades``, ``plot_error_maps``,
-  ``plot_map_hillshade``).
+  ``plot_map_hillshade``, ``FIGURE_PX``).
 - :mod:`.mapproj`: map projection of a TC1-geometry DEM, as ASP point2dem (``projection_crs``,
   ``image_to_lonlat``, ``lonlat_to_image``, ``terrain_rows``, ``lonlat_to_map``,
   ``map_to_lonlat``, ``pixel_centres_on_map``, ``map_project``, ``MapGrid``).

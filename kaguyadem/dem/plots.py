@@ -10,7 +10,11 @@ import numpy as np
 
 from ..errors import KaguyaDemError
 from ..io import atomic
-from .shade import hillshade
+from .shade import hillshade, hillshades
+
+#: The longest side (px) a hillshade panel is drawn from: a panel is ~440 px wide on the
+#: page (4 in at 110 dpi), so a full TC frame (4656 lines) is decimated by 5 before drawing.
+FIGURE_PX: int = 1024
 
 # --------------------------------------------------------------------------- plots
 
@@ -34,16 +38,23 @@ def plot_hillshades(
     suptitle: str | None = None,
     azimuth_deg: float = 315.0,
     altitude_deg: float = 45.0,
+    shades: dict[str, np.ndarray] | None = None,
+    max_px: int | None = FIGURE_PX,
 ) -> None:
     """Side-by-side hillshades (e.g. compressed | corrected | reference) as a PNG.
 
     All panels share one grey stretch (2nd-98th percentile of all hillshades together), so
     brighter or noisier panels are comparable. ``titles`` maps a key of ``dems`` to its
-    panel title (default: the key).
+    panel title (default: the key). ``shades``: :func:`kaguyadem.dem.shade.hillshades` of
+    ``dems`` at this light, already made (not made again). Each hillshade is drawn (and
+    stretched) from every ``n``-th line and sample, ``n`` the smallest that brings its longer
+    side within ``max_px`` (None: every pixel): the page shows no more, and drawing a full
+    frame's pixels took seconds.
     """
     if not dems:
         raise KaguyaDemError("plot_hillshades needs at least one DEM", path)
-    shades = {k: hillshade(v, spacing_m, azimuth_deg, altitude_deg) for k, v in dems.items()}
+    made = shades if shades is not None else hillshades(dems, spacing_m, azimuth_deg, altitude_deg)
+    shades = {k: _decimated(made[k], max_px) for k in dems}
     pooled = np.concatenate([s[np.isfinite(s)].ravel() for s in shades.values()])
     lo, hi = np.percentile(pooled, [2, 98]) if pooled.size else (0.0, 1.0)
     hi = hi if hi > lo else lo + 1e-3
@@ -56,6 +67,15 @@ def plot_hillshades(
     if suptitle:
         fig.suptitle(suptitle)
     atomic.save_figure(path, fig)
+
+
+def _decimated(image: np.ndarray, max_px: int | None) -> np.ndarray:
+    """Every ``n``-th line and sample of ``image``, ``n`` the smallest that brings its longer
+    side within ``max_px`` (the image itself for None or when it already fits)."""
+    if max_px is None or max(image.shape) <= max_px:
+        return image
+    n = -(-max(image.shape) // int(max_px))
+    return image[::n, ::n]
 
 
 def _symmetric_limit(maps: Sequence[np.ndarray], pct: float = 99.0) -> float:
@@ -124,15 +144,17 @@ def plot_map_hillshade(
     title: str | None = None,
 ) -> None:
     """The hillshade of a map-projected (north-up) DEM in map metres, with a footprint
-    outline (``footprint_xy``: map x, y of a ring, m) drawn over it."""
-    shade = hillshade(height_m, float(transform.a))
-    ny, nx = shade.shape
+    outline (``footprint_xy``: map x, y of a ring, m) drawn over it; drawn from every
+    ``n``-th pixel as :func:`plot_hillshades` is (within :data:`FIGURE_PX`)."""
+    full = hillshade(height_m, float(transform.a))
+    ny, nx = full.shape
     extent = (
         transform.c,
         transform.c + nx * transform.a,
         transform.f + ny * transform.e,
         transform.f,
     )
+    shade = _decimated(full, FIGURE_PX)
     ok = shade[np.isfinite(shade)]
     lo, hi = np.percentile(ok, [2, 98]) if ok.size else (0.0, 1.0)
     fig, axes = _grid(1, 1)

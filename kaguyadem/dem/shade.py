@@ -96,6 +96,18 @@ def hillshade(
     return np.clip(shade, 0.0, 1.0).astype(np.float32)
 
 
+def hillshades(
+    dems: dict[str, np.ndarray],
+    spacing_m: float | tuple[float, float],
+    azimuth_deg: float = 315.0,
+    altitude_deg: float = 45.0,
+) -> dict[str, np.ndarray]:
+    """:func:`hillshade` of each DEM of ``dems`` (same keys): made once, then handed to both
+    :func:`write_hillshade_geotiff` and :func:`kaguyadem.dem.plots.plot_hillshades`
+    (``shades``) where a stage writes both."""
+    return {k: hillshade(v, spacing_m, azimuth_deg, altitude_deg) for k, v in dems.items()}
+
+
 def hillshade_bytes(shade: np.ndarray) -> np.ndarray:
     """A hillshade in ``[0, 1]`` (NaN = no data) as uint8 ``1..255``, 0 for no data.
 
@@ -118,6 +130,7 @@ def write_hillshade_geotiff(
     crs: Any | None = None,
     azimuth_deg: float = 315.0,
     altitude_deg: float = 45.0,
+    shades: dict[str, np.ndarray] | None = None,
 ) -> None:
     """Hillshades of one or more DEMs of one grid as a Byte COG, one band per DEM.
 
@@ -125,16 +138,19 @@ def write_hillshade_geotiff(
     is :func:`hillshade` of the ``i``-th DEM of ``dems`` (heights in m, grid spacing
     ``spacing_m``), stored as :func:`hillshade_bytes` (1..255, nodata 0, no stretch), the
     band description is its key. Georeferencing as in :func:`write_geotiff`; the light's
-    azimuth and altitude are written as tags.
+    azimuth and altitude are written as tags. ``shades``: :func:`hillshades` of ``dems`` at
+    this light, already made (not made again).
     """
     if not dems:
         raise KaguyaDemError("write_hillshade_geotiff needs at least one DEM", path)
-    shades = [hillshade(z, spacing_m, azimuth_deg, altitude_deg) for z in dems.values()]
-    if len({s.shape for s in shades}) != 1:
-        raise ImageError(f"DEMs of different shapes: {[s.shape for s in shades]}")
+    if shades is None:
+        shades = hillshades(dems, spacing_m, azimuth_deg, altitude_deg)
+    bands = [shades[k] for k in dems]
+    if len({s.shape for s in bands}) != 1:
+        raise ImageError(f"DEMs of different shapes: {[s.shape for s in bands]}")
     write_geotiff(
         path,
-        np.stack([hillshade_bytes(s) for s in shades]),
+        np.stack([hillshade_bytes(s) for s in bands]),
         transform=transform,
         gcps=gcps,
         crs=crs,

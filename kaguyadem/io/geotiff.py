@@ -1,8 +1,9 @@
 """GeoTIFF I/O: Cloud-Optimized GeoTIFFs (GDAL's COG driver) in a lunar CRS.
 
 Every raster of the workflow (disparity, quality, residual and height maps, hillshades) is
-written by :func:`write_geotiff`: a COG (256 px tiles, deflate, IFDs before the data,
-overviews before the full-resolution image), float32 with NaN as nodata (hillshades: Byte
+written by :func:`write_geotiff`: a COG written once by GDAL's COG driver on
+:func:`cog_threads` threads (256 px tiles, deflate, IFDs before the data, overviews before
+the full-resolution image), float32 with NaN as nodata (hillshades: Byte
 with nodata 0), the band unit as GDAL's unit type (``m`` for heights, ``px`` for disparity),
 georeferenced in longitude/latitude degrees on the IAU Moon sphere with longitudes in the
 -180..180 convention. :func:`read_geotiff` gives back float32 with NaN for nodata.
@@ -120,6 +121,13 @@ def gcps_from_corners(corners: Sequence[tuple[float, float]], shape: Sequence[in
 COG_BLOCK_PX: int = 256
 
 
+def cog_threads() -> int:
+    """Threads GDAL's COG driver compresses a GeoTIFF's tiles on: the CPUs this process may
+    run on (its affinity, e.g. a Slurm job's cores; 1 where the platform does not say)."""
+    affinity = getattr(os, "sched_getaffinity", None)
+    return max(1, len(affinity(0))) if affinity is not None else 1
+
+
 def _band_unit(units: str | None, tags: dict[str, Any] | None) -> str | None:
     """``units``, else the value of a ``units``/``unit`` tag (any case), else None."""
     if units is not None:
@@ -170,6 +178,8 @@ def _write_cog(
         "overviews": "AUTO" if overviews else "NONE",
         "overview_resampling": "average",
         "BIGTIFF": "IF_SAFER",
+        # the COG driver compresses tiles (and builds overviews) on this many threads
+        "num_threads": str(cog_threads()),
     }
     if transform is not None:
         profile["transform"] = transform

@@ -361,6 +361,7 @@ def _write_apply_products(
     """The corrected disparity, its DEM and the hillshades of both DEMs; the height info."""
     from ..dem.geometry import disparity_to_height, georef
     from ..dem.plots import plot_hillshades
+    from ..dem.shade import hillshades
     from ..io.geotiff import write_geotiff
 
     height_c, _ = disparity_to_height(disp, l1)
@@ -370,17 +371,19 @@ def _write_apply_products(
     write_geotiff(
         dem, height, **ref, tags={"units": "m", "relative": hinfo["relative"], "method": method}
     )
-    shades = {"compressed": height_c, "corrected": height}
+    dems = {"compressed": height_c, "corrected": height}
+    shades = hillshades(dems, hinfo["spacing_m"])  # once, for the figure and the GeoTIFF
     plot_hillshades(
         hillshade,
-        shades,
+        dems,
         hinfo["spacing_m"],
         suptitle=f"{l1.product_id} ({l1.q_table_id}) corrected with {method}",
+        shades=shades,
     )
     if hillshade_tif:
         from ..dem.shade import write_hillshade_geotiff
 
-        write_hillshade_geotiff(hillshade_tif, shades, hinfo["spacing_m"], **ref)
+        write_hillshade_geotiff(hillshade_tif, dems, hinfo["spacing_m"], **ref, shades=shades)
     return hinfo
 
 

@@ -168,6 +168,7 @@ def dem_compare_stage(
     from ..dem.geometry import label_geometry
     from ..dem.metrics import dem_metrics_by_band, error_maps
     from ..dem.plots import plot_error_maps, plot_hillshades
+    from ..dem.shade import hillshades
     from ..io import pds
 
     dn, label = pds.read_image(tc1)
@@ -198,12 +199,17 @@ def dem_compare_stage(
     panels = {**dems, "uncompressed (reference)": ref}
     if truth_dem:
         panels["truth"] = refs["truth"]
-    plot_hillshades(hillshade, panels, grid_m, suptitle=f"{pair} — {table}: hillshades")
+    shades = hillshades(panels, grid_m)  # once, for the figure and the GeoTIFF
+    plot_hillshades(
+        hillshade, panels, grid_m, suptitle=f"{pair} — {table}: hillshades", shades=shades
+    )
     if hillshade_tif:
         from ..dem.geometry import georef
         from ..dem.shade import write_hillshade_geotiff
 
-        write_hillshade_geotiff(hillshade_tif, panels, grid_m, **georef(label, ref.shape))
+        write_hillshade_geotiff(
+            hillshade_tif, panels, grid_m, **georef(label, ref.shape), shades=shades
+        )
     err_h, err_s = error_maps(dems, ref, spacing, baseline_m=30.0)
     plot_error_maps(
         errors,
