@@ -106,6 +106,23 @@ def test_generator_chain_labels_and_counts(pairs):
     ] == "SHORT"
 
 
+def test_calibration_estimate_in_column_bands_is_the_one_call(pairs, monkeypatch):
+    """The per-column steps run on bands of columns (on threads): each column's gain, dark and
+    the report are exactly those of one call on all columns."""
+    from kaguyadem.compression import recover
+
+    pair = pairs["LONG", "dark"]
+    comp = jpeg.compress(pair.tc1_dn, "SF008S_A", calibration=pair.calibrations["TC1"])
+    k = radiometry_of(pair.tc1_label).dn_per_count
+    monkeypatch.setattr(recover, "BAND_COLUMNS", 48)  # 160 columns: 4 bands, the last of 16
+    banded, rep_banded = estimate_calibration(comp, k, table="SF008S_A")
+    monkeypatch.setattr(recover, "BAND_COLUMNS", 10**6)
+    whole, rep_whole = estimate_calibration(comp, k, table="SF008S_A")
+    np.testing.assert_array_equal(banded.gain_dn_per_count, whole.gain_dn_per_count)
+    np.testing.assert_array_equal(banded.dark_counts, whole.dark_counts)
+    assert rep_banded == rep_whole and rep_whole["columns_found"] >= 0.99
+
+
 def test_auto_exposure_follows_brightness():
     dark = make_pair(5, (48, 48), ground_calibration=True, target_mean_dn=200.0)
     bright = make_pair(5, (48, 48), ground_calibration=True, target_mean_dn=3000.0)

@@ -129,6 +129,44 @@ def _gain_dark(
     return g, -icpt / g
 
 
+#: Columns per band of :func:`estimate_calibration`'s per-column steps (a band's arrays stay
+#: a few MB on a full frame's 4656 lines).
+BAND_COLUMNS: int = 64
+
+
+def _in_column_bands(fit: Any, width: int) -> list[Any]:
+    """``fit(columns)`` for each band of :data:`BAND_COLUMNS` columns of ``width``, in order,
+    on as many threads as this process has CPUs (numpy releases the GIL): each column's
+    result is the same as from one call on all columns."""
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    bands = [slice(c, min(c + BAND_COLUMNS, width)) for c in range(0, width, BAND_COLUMNS)]
+    affinity = getattr(os, "sched_getaffinity", None)
+    workers = min(len(bands), max(1, len(affinity(0))) if affinity is not None else 1)
+    if workers <= 1:
+        return [fit(b) for b in bands]
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(fit, bands))
+
+
+def _column_fit(
+    img: np.ndarray, ok: np.ndarray, k: float, dark0: float, nu: float, search_fraction: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Steps 2 and 4 on some columns of the image: each column's lattice strength, gain and
+    dark (its integer part nearest ``dark0``)."""
+    u = _nominal_counts(img, k, dark0, nu)
+    f, phi, strength = column_lattice(u, ok, search_fraction=search_fraction)
+    ut = np.where(ok, u, 0.0).T
+    w = ok.T.astype(np.float64)
+    counts_t = np.round(f[:, None] * ut + phi[:, None])
+    g, dark = _gain_dark(np.where(ok, img, 0.0).T, counts_t, w, nu)
+    # the integer part of the dark: nearest the nominal dark; then refit with the moved counts
+    shift = np.round(dark0 - np.nan_to_num(dark, nan=dark0))
+    g, dark = _gain_dark(np.where(ok, img, 0.0).T, counts_t + shift[:, None], w, nu)
+    return strength, g, dark
+
+
 def estimate_calibration(
     dn: np.ndarray,
     dn_per_count: float,
@@ -174,15 +212,12 @@ def estimate_calibration(
         u = _nominal_counts(img[:, sub], k, nominal_dark_counts, nu)
         scores.append(float(np.mean(column_lattice(u, ok[:, sub], search_fraction=search_fraction)[2])))
     nu = float(nus[int(np.argmax(scores))])
-    u = _nominal_counts(img, k, nominal_dark_counts, nu)
-    f, phi, strength = column_lattice(u, ok, search_fraction=search_fraction)
-    ut = np.where(ok, u, 0.0).T
-    w = ok.T.astype(np.float64)
-    counts_t = np.round(f[:, None] * ut + phi[:, None])
-    g, dark = _gain_dark(np.where(ok, img, 0.0).T, counts_t, w, nu)
-    # the integer part of the dark: nearest the nominal dark; then refit with the moved counts
-    shift = np.round(nominal_dark_counts - np.nan_to_num(dark, nan=nominal_dark_counts))
-    g, dark = _gain_dark(np.where(ok, img, 0.0).T, counts_t + shift[:, None], w, nu)
+    # steps 2 and 4 are per column: a band of columns at a time, on threads
+    parts = _in_column_bands(
+        lambda c: _column_fit(img[:, c], ok[:, c], k, nominal_dark_counts, nu, search_fraction),
+        img.shape[1],
+    )
+    strength, g, dark = (np.concatenate([part[i] for part in parts]) for i in range(3))
     found = (strength >= MIN_STRENGTH) & np.isfinite(g) & np.isfinite(dark)
     g_fill = float(np.nanmedian(g[found])) if found.any() else k
     g = np.where(found, g, g_fill)
