@@ -10,7 +10,7 @@ Modules and their public names:
   nominal DN per raw count (``Radiometry``, ``radiometry_of``, ``radiometry_keywords``,
   ``calibration_file_names``, ``EXPOSURE_MS``, ``RAD_CNV_COEF``).
 - :mod:`.geotiff`: COG GeoTIFFs in a lunar CRS (``write_geotiff``, ``read_geotiff``,
-  ``lunar_crs``, ``geotransform_from_corners``, ``cog_threads``).
+  ``lunar_crs``, ``geotransform_from_corners``, ``cog_threads``, ``DEFLATE_LEVEL``).
 - :mod:`.preview`: disparity thumbnails and per-pair sheets (``disparity_preview``,
   ``disparity_sheet``).
 - :mod:`.pairs`: scan a catalog folder and pair TC1/TC2 products by footprint overlap, the

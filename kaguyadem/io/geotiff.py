@@ -2,9 +2,9 @@
 
 Every raster of the workflow (disparity, quality, residual and height maps, hillshades) is
 written by :func:`write_geotiff`: a COG written once by GDAL's COG driver on
-:func:`cog_threads` threads (256 px tiles, deflate, IFDs before the data, overviews before
-the full-resolution image), float32 with NaN as nodata (hillshades: Byte
-with nodata 0), the band unit as GDAL's unit type (``m`` for heights, ``px`` for disparity),
+:func:`cog_threads` threads (256 px tiles, deflate at :data:`DEFLATE_LEVEL`, IFDs before the
+data, overviews before the full-resolution image), float32 with NaN as nodata (hillshades:
+Byte with nodata 0), the band unit as GDAL's unit type (``m`` for heights, ``px`` for disparity),
 georeferenced in longitude/latitude degrees on the IAU Moon sphere with longitudes in the
 -180..180 convention. :func:`read_geotiff` gives back float32 with NaN for nodata.
 :mod:`kaguyadem.dem` re-exports these names.
@@ -121,6 +121,10 @@ def gcps_from_corners(corners: Sequence[tuple[float, float]], shape: Sequence[in
 COG_BLOCK_PX: int = 256
 
 
+#: Deflate level of every GeoTIFF written by :func:`write_geotiff`.
+DEFLATE_LEVEL: int = 1
+
+
 def cog_threads() -> int:
     """Threads GDAL's COG driver compresses a GeoTIFF's tiles on: the CPUs this process may
     run on (its affinity, e.g. a Slurm job's cores; 1 where the platform does not say)."""
@@ -173,6 +177,8 @@ def _write_cog(
         "nodata": nodata,
         "blocksize": COG_BLOCK_PX,
         "compress": "deflate",
+        # level 1, not 6: on a full frame's float32 DEM a third faster for a file 1 % larger
+        "level": DEFLATE_LEVEL,
         # 3: floating-point predictor; 2: horizontal differencing for integers
         "predictor": 3 if data.dtype.kind == "f" else 2,
         "overviews": "AUTO" if overviews else "NONE",
@@ -232,8 +238,9 @@ def write_geotiff(
 ) -> None:
     """Write a Cloud-Optimized GeoTIFF atomically (GDAL's COG driver), float32 by default.
 
-    Layout: 256 px tiles, deflate with the floating-point predictor, every IFD before the
-    pixel data and the overviews' data before the full-resolution image (a valid COG).
+    Layout: 256 px tiles, deflate (:data:`DEFLATE_LEVEL`) with the floating-point predictor,
+    compressed on :func:`cog_threads` threads, every IFD before the pixel data and the
+    overviews' data before the full-resolution image (a valid COG).
     ``array`` is 2-D (one band) or ``(bands, H, W)``. ``nodata`` defaults to NaN (NaN pixels
     stay NaN); a finite value replaces NaN with it. Georeferencing is an affine
     ``transform`` or ``gcps`` (not both); ``crs`` defaults to :func:`lunar_crs` when either
