@@ -191,6 +191,12 @@ def test_dequant_in_counts_beats_dequant_on_dn(pairs):
     labels = (pair.tc1_label, pair.tc2_label)
     cals, info = pair_count_calibrations(comp["TC1"], comp["TC2"], labels, jpeg.table("SF008S_A"))
     assert info["tc1"]["calibration"] == "estimated"
+    # the pair's two estimates (made at once, on two threads) are each image's own
+    for i, name in enumerate(views):
+        alone, alone_info = product_calibration(comp[name], labels[i], jpeg.table("SF008S_A"))
+        np.testing.assert_array_equal(cals[i].gain_dn_per_count, alone.gain_dn_per_count)
+        np.testing.assert_array_equal(cals[i].dark_counts, alone.dark_counts)
+        assert info[f"tc{i + 1}"] == alone_info
 
     def sd(cal):
         dq = [dequantize(comp[n], "SF008S_A", calibration=c) for n, c in zip(views, cal, strict=True)]

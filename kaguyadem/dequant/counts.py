@@ -86,13 +86,18 @@ def pair_count_calibrations(
     calibration_dir: str | os.PathLike | None = None,
     phases: tuple[Sequence[int], Sequence[int]] = ((0, 0), (0, 0)),
 ) -> tuple[tuple[Any, Any] | None, dict[str, Any]]:
-    """Both images' calibrations (None when either image stays on DN) and the info of each."""
-    c1, i1 = product_calibration(
-        tc1_dn, labels[0], table_q, chain=chain, calibration_dir=calibration_dir, phase_yx=phases[0]
-    )
-    c2, i2 = product_calibration(
-        tc2_dn, labels[1], table_q, chain=chain, calibration_dir=calibration_dir, phase_yx=phases[1]
-    )
+    """Both images' calibrations (None when either image stays on DN) and the info of each;
+    the two are made at once, on two threads (each image's own: the same as one by one)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def one(i: int) -> tuple[Any, dict[str, Any]]:
+        dn = (tc1_dn, tc2_dn)[i]
+        return product_calibration(
+            dn, labels[i], table_q, chain=chain, calibration_dir=calibration_dir, phase_yx=phases[i]
+        )
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        (c1, i1), (c2, i2) = pool.map(one, (0, 1))
     info = {"tc1": i1, "tc2": i2}
     if c1 is None or c2 is None:
         return None, info
