@@ -1,12 +1,13 @@
 """What correcting an archive costs: seconds and peak memory per full-frame pair and step.
 
 Builds one full TC frame pair (3208 samples x 4656 lines, ``benchmarks/stereo.py``'s textured
-test image at DN 300 shifted by 97 lines, written as PDS3 products and compressed with
-``SF008S_A``), then runs ``apply`` on it as ``apply_all``'s per-pair job does (corrected
+test image at DN 300 shifted by 97 lines, written as PDS3 products whose labels carry a LONG
+exposure's radiometry, and compressed with ``SF008S_A``), then runs ``apply`` on it as ``apply_all``'s per-pair job does (corrected
 disparity, sigma, DEM, hillshades, both dequantized products), each variant in a fresh
 process so that its peak memory (``ru_maxrss``) is its own:
 
-* ``default``: ``dequant``, the conditional-mean rematch (the ``apply_all`` default);
+* ``default``: ``dequant``, the conditional-mean rematch, on the onboard chain with each
+  image's calibration estimated from the image (the ``apply_all`` default);
 * ``estimated``: the same with a ``Q_TABLE_ID`` the registry lacks (the table estimated);
 * ``mc8``: with weights that name 8 Monte Carlo draw pairs and the sensor noise model
   (16 more matches), the option the run's ``dequant_gain`` weights may ask for.
@@ -42,10 +43,12 @@ def make_products(folder: Path, shape: tuple[int, int]) -> tuple[Path, Path]:
     """A full-frame compressed pair as PDS3 products (labels of a small synthetic pair with
     the frame's pixels)."""
     import importlib.util
+    from dataclasses import replace
 
     import numpy as np
 
     from kaguyadem.io import pds
+    from kaguyadem.io.radiometry import radiometry_keywords
     from kaguyadem.scene import products, synth
     from kaguyadem.stages.compress import compress_product
 
@@ -59,6 +62,15 @@ def make_products(folder: Path, shape: tuple[int, int]) -> tuple[Path, Path]:
     out = []
     for key, dn in (("tc1_lbl", image[:-SHIFT]), ("tc2_lbl", image[SHIFT:])):
         _, label = pds.read_image(small[key])
+        # the radiometry a real label carries (LONG exposure, ~3.1 DN per count), so that
+        # ``apply`` takes the default onboard chain and estimates each image's calibration
+        extra, units, objects = radiometry_keywords(label.instrument_id, "LONG", 5000, True)
+        label = replace(
+            label,
+            extra={**label.extra, **extra},
+            units={**label.units, **units},
+            objects={**label.objects, **objects},
+        )
         full = folder / "full" / Path(small[key]).name
         pds.write_product(full, dn, label)
         compressed = folder / "compressed" / full.name
