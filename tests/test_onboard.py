@@ -281,3 +281,35 @@ def test_dequant_calibration_source(tmp_path):
     assert "p.lbl" in str(err.value)
     with pytest.raises(ConfigError):
         calibration_source("p.lbl", label, "guess", None)
+
+
+def test_unregistered_table_calibrations_made_once(pairs, monkeypatch):
+    """Estimating an unregistered table recovers each image's counts; the stage then uses
+    those calibrations instead of estimating them again (the same, as a fresh call shows)."""
+    from dataclasses import replace
+
+    from kaguyadem.compression import recover
+    from kaguyadem.stages._io import apply_table
+
+    pair = pairs["LONG", "bright"]
+    comp = [
+        jpeg.compress(dn, "SF008S_A", calibration=pair.calibrations[n])
+        for n, dn in (("TC1", pair.tc1_dn), ("TC2", pair.tc2_dn))
+    ]
+    labels = tuple(replace(lbl, q_table_id="XQ_UNREG") for lbl in (pair.tc1_label, pair.tc2_label))
+    calls, estimate = [], recover.estimate_calibration
+    monkeypatch.setattr(
+        recover, "estimate_calibration", lambda *a, **k: calls.append(k) or estimate(*a, **k)
+    )
+    _, info, made = apply_table(labels[0], comp[0], comp[1], True, "onboard", labels[1])
+    assert info["source"] == "estimated" and len(calls) == 2
+    cals, cinfo = pair_count_calibrations(comp[0], comp[1], labels, None, made=made)
+    assert len(calls) == 2  # not made again
+    fresh, finfo = pair_count_calibrations(comp[0], comp[1], labels, None)
+    assert len(calls) == 4 and finfo == cinfo and cinfo["tc1"]["calibration"] == "estimated"
+    for a, b in zip(cals, fresh, strict=True):
+        np.testing.assert_array_equal(a.gain_dn_per_count, b.gain_dn_per_count)
+        np.testing.assert_array_equal(a.dark_counts, b.dark_counts)
+    # with a table the estimate asks something else: made anew
+    pair_count_calibrations(comp[0], comp[1], labels, jpeg.table("SF008S_A"), made=made)
+    assert len(calls) == 6 and all(k["table"] is not None for k in calls[4:])

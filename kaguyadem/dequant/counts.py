@@ -40,17 +40,25 @@ def product_calibration(
     chain: str = "onboard",
     calibration_dir: str | os.PathLike | None = None,
     phase_yx: Sequence[int] = (0, 0),
+    made: tuple[Any, dict[str, Any]] | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """The calibration one compressed (or uncompressed: ``table_q`` None) image is mapped
     through, and what was done (``chain``, ``calibration``: files / estimated / none, the
     estimate's report). ``(None, info)`` on the paper chain, and on the onboard chain where
     the label lacks the exposure or ``RAD_CNV_COEF`` (then ``info["chain"]`` says
-    ``"paper (label lacks the radiometry)"``)."""
+    ``"paper (label lacks the radiometry)"``).
+
+    ``made``: this image's result of a call on this chain without a table, a calibration
+    folder or a phase (:func:`kaguyadem.stages._io.apply_table` makes one to estimate an
+    unregistered table): returned as it is when this call asks the same, not made again."""
     from ..compression.calibration import read_calibration_files
     from ..compression.recover import estimate_calibration
     from ..io.radiometry import radiometry_of
 
     check_chain(chain)
+    no_folder = calibration_dir is None or not Path(calibration_dir).is_dir()
+    if made is not None and table_q is None and no_folder and tuple(phase_yx) == (0, 0):
+        return made
     if chain == "paper":
         return None, {"chain": "paper", "calibration": "none"}
     rad = radiometry_of(label)
@@ -85,15 +93,23 @@ def pair_count_calibrations(
     chain: str = "onboard",
     calibration_dir: str | os.PathLike | None = None,
     phases: tuple[Sequence[int], Sequence[int]] = ((0, 0), (0, 0)),
+    made: Sequence[tuple[Any, dict[str, Any]] | None] | None = None,
 ) -> tuple[tuple[Any, Any] | None, dict[str, Any]]:
     """Both images' calibrations (None when either image stays on DN) and the info of each;
-    the two are made at once, on two threads (each image's own: the same as one by one)."""
+    the two are made at once, on two threads (each image's own: the same as one by one).
+    ``made``: both images' results already made (:func:`product_calibration`'s ``made``)."""
     from concurrent.futures import ThreadPoolExecutor
 
     def one(i: int) -> tuple[Any, dict[str, Any]]:
         dn = (tc1_dn, tc2_dn)[i]
         return product_calibration(
-            dn, labels[i], table_q, chain=chain, calibration_dir=calibration_dir, phase_yx=phases[i]
+            dn,
+            labels[i],
+            table_q,
+            chain=chain,
+            calibration_dir=calibration_dir,
+            phase_yx=phases[i],
+            made=None if made is None else made[i],
         )
 
     with ThreadPoolExecutor(max_workers=2) as pool:

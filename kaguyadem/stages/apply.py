@@ -107,10 +107,10 @@ def apply_stage(
     steps.done("read")
     corr = _Correction.load(method, model_dir, dequant_gain, prior, l1.q_table_id, force, tc1)
     chain = chain or str(corr.weights.settings.get("chain") or "onboard")
-    table_q, table_info = apply_table(l1, dn1, dn2, estimate_table, chain, l2)
+    table_q, table_info, made = apply_table(l1, dn1, dn2, estimate_table, chain, l2)
     stereo = corr.matcher_settings(stereo, force)
     registered = table_q if table_info.get("source") == "registry" else None
-    chain_info = corr.count_calibrations(dn1, dn2, (l1, l2), registered, chain, calibration_dir)
+    chain_info = corr.count_calibrations(dn1, dn2, (l1, l2), registered, chain, calibration_dir, made)
     steps.done("table")
     result = match_products(dn1, dn2, tc1, tc2, stereo)
     disp = result.disparity_px
@@ -186,13 +186,14 @@ class _Correction:
         table_q: np.ndarray,
         chain: str,
         calibration_dir: str | None,
+        made: Any = None,
     ) -> dict[str, Any]:
-        """Set :attr:`calibration` for the chain (``table_q``: the registered table, which
-        resolves the per-column count offsets, or None); returns what was done per image."""
+        """Set :attr:`calibration` for the chain (``table_q``: the registered table, or None;
+        ``made``: what the table's estimate made of them); returns what was done per image."""
         from ..dequant.counts import pair_count_calibrations
 
         self.calibration, info = pair_count_calibrations(
-            dn1, dn2, labels, table_q, chain=chain, calibration_dir=calibration_dir
+            dn1, dn2, labels, table_q, chain=chain, calibration_dir=calibration_dir, made=made
         )
         return info
 
@@ -431,14 +432,14 @@ def dequantize_stage(
     else:
         dn1, l1, dn2, l2 = read_compressed_pair(tc1, tc2, table_file, "dequantize")
     steps.done("read")
-    table_q, table_info = apply_table(l1, dn1, dn2, estimate_table, chain, l2)
+    table_q, table_info, made = apply_table(l1, dn1, dn2, estimate_table, chain, l2)
     registered = table_q if table_info.get("source") == "registry" else None
     the_prior = _apply_prior(prior, table_q)
     cals, chains = [], []
-    for dn, lbl in ((dn1, l1), (dn2, l2)):
+    for dn, lbl, done in zip((dn1, dn2), (l1, l2), made or (None, None), strict=True):
         if dn is not None:
             cal, cinfo = product_calibration(
-                dn, lbl, registered, chain=chain, calibration_dir=calibration_dir
+                dn, lbl, registered, chain=chain, calibration_dir=calibration_dir, made=done
             )
             cals.append(cal)
             chains.append(cinfo)
