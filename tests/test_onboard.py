@@ -106,6 +106,23 @@ def test_generator_chain_labels_and_counts(pairs):
     ] == "SHORT"
 
 
+def test_calibration_estimate_in_column_bands_is_the_one_call(pairs, monkeypatch):
+    """The per-column steps run on bands of columns (on threads): each column's gain, dark and
+    the report are exactly those of one call on all columns."""
+    from kaguyadem.compression import recover
+
+    pair = pairs["LONG", "dark"]
+    comp = jpeg.compress(pair.tc1_dn, "SF008S_A", calibration=pair.calibrations["TC1"])
+    k = radiometry_of(pair.tc1_label).dn_per_count
+    monkeypatch.setattr(recover, "BAND_COLUMNS", 48)  # 160 columns: 4 bands, the last of 16
+    banded, rep_banded = estimate_calibration(comp, k, table="SF008S_A")
+    monkeypatch.setattr(recover, "BAND_COLUMNS", 10**6)
+    whole, rep_whole = estimate_calibration(comp, k, table="SF008S_A")
+    np.testing.assert_array_equal(banded.gain_dn_per_count, whole.gain_dn_per_count)
+    np.testing.assert_array_equal(banded.dark_counts, whole.dark_counts)
+    assert rep_banded == rep_whole and rep_whole["columns_found"] >= 0.99
+
+
 def test_auto_exposure_follows_brightness():
     dark = make_pair(5, (48, 48), ground_calibration=True, target_mean_dn=200.0)
     bright = make_pair(5, (48, 48), ground_calibration=True, target_mean_dn=3000.0)
@@ -174,6 +191,12 @@ def test_dequant_in_counts_beats_dequant_on_dn(pairs):
     labels = (pair.tc1_label, pair.tc2_label)
     cals, info = pair_count_calibrations(comp["TC1"], comp["TC2"], labels, jpeg.table("SF008S_A"))
     assert info["tc1"]["calibration"] == "estimated"
+    # the pair's two estimates (made at once, on two threads) are each image's own
+    for i, name in enumerate(views):
+        alone, alone_info = product_calibration(comp[name], labels[i], jpeg.table("SF008S_A"))
+        np.testing.assert_array_equal(cals[i].gain_dn_per_count, alone.gain_dn_per_count)
+        np.testing.assert_array_equal(cals[i].dark_counts, alone.dark_counts)
+        assert info[f"tc{i + 1}"] == alone_info
 
     def sd(cal):
         dq = [dequantize(comp[n], "SF008S_A", calibration=c) for n, c in zip(views, cal, strict=True)]
@@ -258,3 +281,35 @@ def test_dequant_calibration_source(tmp_path):
     assert "p.lbl" in str(err.value)
     with pytest.raises(ConfigError):
         calibration_source("p.lbl", label, "guess", None)
+
+
+def test_unregistered_table_calibrations_made_once(pairs, monkeypatch):
+    """Estimating an unregistered table recovers each image's counts; the stage then uses
+    those calibrations instead of estimating them again (the same, as a fresh call shows)."""
+    from dataclasses import replace
+
+    from kaguyadem.compression import recover
+    from kaguyadem.stages._io import apply_table
+
+    pair = pairs["LONG", "bright"]
+    comp = [
+        jpeg.compress(dn, "SF008S_A", calibration=pair.calibrations[n])
+        for n, dn in (("TC1", pair.tc1_dn), ("TC2", pair.tc2_dn))
+    ]
+    labels = tuple(replace(lbl, q_table_id="XQ_UNREG") for lbl in (pair.tc1_label, pair.tc2_label))
+    calls, estimate = [], recover.estimate_calibration
+    monkeypatch.setattr(
+        recover, "estimate_calibration", lambda *a, **k: calls.append(k) or estimate(*a, **k)
+    )
+    _, info, made = apply_table(labels[0], comp[0], comp[1], True, "onboard", labels[1])
+    assert info["source"] == "estimated" and len(calls) == 2
+    cals, cinfo = pair_count_calibrations(comp[0], comp[1], labels, None, made=made)
+    assert len(calls) == 2  # not made again
+    fresh, finfo = pair_count_calibrations(comp[0], comp[1], labels, None)
+    assert len(calls) == 4 and finfo == cinfo and cinfo["tc1"]["calibration"] == "estimated"
+    for a, b in zip(cals, fresh, strict=True):
+        np.testing.assert_array_equal(a.gain_dn_per_count, b.gain_dn_per_count)
+        np.testing.assert_array_equal(a.dark_counts, b.dark_counts)
+    # with a table the estimate asks something else: made anew
+    pair_count_calibrations(comp[0], comp[1], labels, jpeg.table("SF008S_A"), made=made)
+    assert len(calls) == 6 and all(k["table"] is not None for k in calls[4:])

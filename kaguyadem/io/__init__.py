@@ -13,7 +13,7 @@ Modules and their public names:
   opening and reading (``check_label_syntax``, ``image_file_name``, ``read_bounded``,
   ``MAX_LABEL_BYTES``, ``MAX_IMAGE_PIXELS``, ``MAX_IMAGE_BYTES``).
 - :mod:`.geotiff`: COG GeoTIFFs in a lunar CRS (``write_geotiff``, ``read_geotiff``,
-  ``lunar_crs``, ``geotransform_from_corners``).
+  ``lunar_crs``, ``geotransform_from_corners``, ``cog_threads``, ``DEFLATE_LEVEL``).
 - :mod:`.preview`: disparity thumbnails and per-pair sheets (``disparity_preview``,
   ``disparity_sheet``).
 - :mod:`.pairs`: scan a catalog folder and pair TC1/TC2 products by footprint overlap, the

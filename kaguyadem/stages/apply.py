@@ -105,15 +105,15 @@ def apply_stage(
     steps = _Steps(("read", "table", "match", "residual", "products", "write"), progress)
     dn1, l1, dn2, l2 = read_compressed_pair(tc1, tc2, table_file, "apply")
     steps.done("read")
-    table_q, table_info = apply_table(l1, dn1, dn2, estimate_table, chain or "onboard", l2)
+    table_q, table_info, made = apply_table(l1, dn1, dn2, estimate_table, chain or "onboard", l2)
     corr = _Correction.load(method, model_dir, dequant_gain, prior, l1.q_table_id, force, tc1)
     fitted_chain = str(corr.weights.settings.get("chain") or "onboard")
     if chain is None and fitted_chain != "onboard" and table_info.get("source") != "registry":
-        table_q, table_info = apply_table(l1, dn1, dn2, estimate_table, fitted_chain, l2)
+        table_q, table_info, made = apply_table(l1, dn1, dn2, estimate_table, fitted_chain, l2)
     chain = chain or fitted_chain
     stereo = corr.matcher_settings(stereo, force)
     registered = table_q if table_info.get("source") == "registry" else None
-    chain_info = corr.count_calibrations(dn1, dn2, (l1, l2), registered, chain, calibration_dir)
+    chain_info = corr.count_calibrations(dn1, dn2, (l1, l2), registered, chain, calibration_dir, made)
     steps.done("table")
     result = match_products(dn1, dn2, tc1, tc2, stereo)
     disp = result.disparity_px
@@ -125,17 +125,11 @@ def apply_stage(
     corrected = disp - applied_residual(residual)
     steps.done("residual")
     if products_dir:
+        the_prior = _apply_prior(corr.prior, table_q)
         extra_info["products"] = write_dequantized(
-            (tc1, tc2),
-            (dn1, dn2),
-            table_q,
-            images,
-            _apply_prior(corr.prior, table_q),
-            corr.calibration,
-            stereo,
-            products_dir,
-            float32,
-        )
+            (tc1, tc2), (dn1, dn2), table_q, images, the_prior, corr.calibration, stereo,
+            products_dir, float32,
+        )  # fmt: skip
     steps.done("products")
     hinfo = _write_apply_products(
         l1, disp, corrected, corr.method, disparity, dem, hillshade, hillshade_tif
@@ -189,13 +183,14 @@ class _Correction:
         table_q: np.ndarray,
         chain: str,
         calibration_dir: str | None,
+        made: Any = None,
     ) -> dict[str, Any]:
-        """Set :attr:`calibration` for the chain (``table_q``: the registered table, which
-        resolves the per-column count offsets, or None); returns what was done per image."""
+        """Set :attr:`calibration` for the chain (``table_q``: the registered table, or None;
+        ``made``: what the table's estimate made of them); returns what was done per image."""
         from ..dequant.counts import pair_count_calibrations
 
         self.calibration, info = pair_count_calibrations(
-            dn1, dn2, labels, table_q, chain=chain, calibration_dir=calibration_dir
+            dn1, dn2, labels, table_q, chain=chain, calibration_dir=calibration_dir, made=made
         )
         return info
 
@@ -364,6 +359,7 @@ def _write_apply_products(
     """The corrected disparity, its DEM and the hillshades of both DEMs; the height info."""
     from ..dem.geometry import disparity_to_height, georef
     from ..dem.plots import plot_hillshades
+    from ..dem.shade import hillshades
     from ..io.geotiff import write_geotiff
 
     height_c, _ = disparity_to_height(disp, l1)
@@ -373,17 +369,19 @@ def _write_apply_products(
     write_geotiff(
         dem, height, **ref, tags={"units": "m", "relative": hinfo["relative"], "method": method}
     )
-    shades = {"compressed": height_c, "corrected": height}
+    dems = {"compressed": height_c, "corrected": height}
+    shades = hillshades(dems, hinfo["spacing_m"])  # once, for the figure and the GeoTIFF
     plot_hillshades(
         hillshade,
-        shades,
+        dems,
         hinfo["spacing_m"],
         suptitle=f"{l1.product_id} ({l1.q_table_id}) corrected with {method}",
+        shades=shades,
     )
     if hillshade_tif:
         from ..dem.shade import write_hillshade_geotiff
 
-        write_hillshade_geotiff(hillshade_tif, shades, hinfo["spacing_m"], **ref)
+        write_hillshade_geotiff(hillshade_tif, dems, hinfo["spacing_m"], **ref, shades=shades)
     return hinfo
 
 
@@ -431,14 +429,14 @@ def dequantize_stage(
     else:
         dn1, l1, dn2, l2 = read_compressed_pair(tc1, tc2, table_file, "dequantize")
     steps.done("read")
-    table_q, table_info = apply_table(l1, dn1, dn2, estimate_table, chain, l2)
+    table_q, table_info, made = apply_table(l1, dn1, dn2, estimate_table, chain, l2)
     registered = table_q if table_info.get("source") == "registry" else None
     the_prior = _apply_prior(prior, table_q)
     cals, chains = [], []
-    for dn, lbl in ((dn1, l1), (dn2, l2)):
+    for dn, lbl, done in zip((dn1, dn2), (l1, l2), made or (None, None), strict=True):
         if dn is not None:
             cal, cinfo = product_calibration(
-                dn, lbl, registered, chain=chain, calibration_dir=calibration_dir
+                dn, lbl, registered, chain=chain, calibration_dir=calibration_dir, made=done
             )
             cals.append(cal)
             chains.append(cinfo)
