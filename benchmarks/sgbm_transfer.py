@@ -20,9 +20,8 @@ Cases:
   (DN 1500), and any ``--images`` (PNG, TIFF, ISIS cube, PDS), each scaled to the two
   brightnesses, compressed with ``SF008S_A``; the error is against the truth.
 
-``--readme`` writes the table between the ``SGBM`` markers of docs/apply.md, and its rows of
-the finest and the coarsest table and the known-shift images into README.md (with the
-commit and the machine). Run: ``.venv/bin/python benchmarks/sgbm_transfer.py --results results
+``--readme`` writes the table between the ``SGBM`` markers of docs/apply.md (with the commit
+and the machine); README links to it. Run: ``.venv/bin/python benchmarks/sgbm_transfer.py --results results
 --readme`` (about 2 min on 2 cores for the demo).
 """
 
@@ -158,9 +157,6 @@ def run_shift(paths: list[str]) -> list[dict[str, object]]:
     return rows
 
 
-#: The rows README shows (the finest and the coarsest table, and the known-shift images);
-#: docs/apply.md shows every row.
-README_CASES = ("SF008S_A (", "DRV_S100 (", "shift")
 
 COLUMNS = (
     "case",
@@ -203,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--results", type=Path, default=None, help="a finished run's results/")
     parser.add_argument("--images", nargs="*", default=[], help="more known-shift images")
-    parser.add_argument("--readme", action="store_true", help="write the table into README.md")
+    parser.add_argument("--readme", action="store_true", help="write the table into docs/apply.md")
     args = parser.parse_args(argv)
     print(markdown([]), flush=True)
     rows = run_pairs(args.results) if args.results else []
@@ -213,9 +209,6 @@ def main(argv: list[str] | None = None) -> int:
             ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
         ).stdout.strip()
         where = f"`benchmarks/sgbm_transfer.py` at commit `{commit}` ({platform.machine()}, CPU)."
-        short = [r for r in rows if any(t in str(r["case"]) for t in README_CASES)]
-        more = " Every table: [docs/apply.md](docs/apply.md#does-a-dequantized-product-help-another-matcher)."
-        write_block(ROOT / "README.md", "SGBM", where + more + "\n\n" + markdown(short))
         write_block(ROOT / "docs" / "apply.md", "SGBM", where + "\n\n" + markdown(rows))
     return 0
 
