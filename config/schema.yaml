@@ -112,7 +112,8 @@ properties:
       seed: {type: integer, default: 0}
       holdout_tables: {type: array, items: {type: string}, default: []}
       val_pairs: {type: integer, minimum: 0, default: 0}
-      # texture scenes are split by source: these sources are the test ones ([]: drawn)
+      # texture scenes are split by source: these sources are the test ones ([]: drawn);
+      # each must be a source of catalog.textures (cleared when catalog.textures is empty)
       texture_test_sources: {type: array, items: {type: string}, default: []}
       # ... and these validate (the trainer's held-out pairs of real-image structure)
       texture_val_sources: {type: array, items: {type: string}, default: []}

@@ -123,7 +123,10 @@ def check_stereo_params(stereo: Any, config_path: str) -> None:
 def check_config(config: dict[str, Any], config_path: str | os.PathLike) -> Settings:
     """Check the cross-field rules of a (schema-valid) config; return derived settings.
 
-    Raises :class:`~kaguyadem.errors.ConfigError` naming ``config_path``.
+    Raises :class:`~kaguyadem.errors.ConfigError` naming ``config_path``. With no
+    ``catalog.textures`` the texture split's names (``split.texture_test_sources``,
+    ``texture_val_sources``) say nothing and are cleared in ``config``; with textures, each
+    name must be one of their sources.
     """
     path = str(config_path)
     comp = config.get("compression", {})
@@ -199,7 +202,20 @@ def check_config(config: dict[str, Any], config_path: str | os.PathLike) -> Sett
     textures = list(catalog.get("textures") or [])
     if textures and catalog.get("source") != "synthetic":
         raise ConfigError("catalog.textures needs catalog.source: synthetic", path)
-    _check_textures(textures, path)
+    sources = _check_textures(textures, path)
+    for key in ("texture_test_sources", "texture_val_sources"):
+        if not textures and isinstance(config.get("split"), dict):
+            # no texture scenes, nothing to split by source: an overlay that turns the
+            # textures off (``catalog.textures: []``) need not also clear the defaults' names
+            config["split"][key] = []
+            continue
+        unknown = sorted(set(split.get(key) or []) - set(sources))
+        if unknown:
+            raise ConfigError(
+                f"split.{key} names {', '.join(unknown)}, not a texture source of the run "
+                f"({', '.join(sources) or 'catalog.textures is empty'})",
+                path,
+            )
     n_scenes = n_pairs + len(textures) * int(synthetic.get("texture_pairs", 1))
     scenes = (
         [f"scene{i:02d}" for i in range(n_scenes)] if catalog.get("source") == "synthetic" else []
@@ -221,9 +237,10 @@ def check_config(config: dict[str, Any], config_path: str | os.PathLike) -> Sett
     )
 
 
-def _check_textures(textures: list[str], path: str) -> None:
+def _check_textures(textures: list[str], path: str) -> list[str]:
     """``catalog.textures``: every texture exists (``bundled:<name>`` among the package's),
-    and no two share a source name (the split groups texture scenes by it)."""
+    and no two share a source name (the split groups texture scenes by it); returns the
+    source names."""
     from .errors import KaguyaDemError
     from .scene import texture as _texture
 
@@ -240,6 +257,7 @@ def _check_textures(textures: list[str], path: str) -> None:
                 path,
             )
         seen[name] = t
+    return list(seen)
 
 
 def _check_apply_folder(apply: Mapping[str, Any], path: str) -> None:

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import yaml
 from conftest import ROOT, subprocess_env
 
@@ -70,3 +71,41 @@ def test_the_holder_is_the_last_file_that_sets_the_key(tmp_path):
         "tables",
     ]
     assert config_error_keys("stereo: unknown stereo parameter(s): windw") == ["stereo"]
+
+
+@pytest.mark.parametrize(
+    "overlay",
+    sorted(
+        p.name
+        for p in (ROOT / "config").glob("*.yaml")
+        if p.name not in ("config.yaml", "schema.yaml")
+    ),
+)
+def test_every_shipped_overlay_is_valid_over_the_defaults(overlay):
+    """Each config/*.yaml, merged over config/config.yaml as its header's command does, passes
+    the schema and the cross-field checks (config/reproduce.yaml once stopped after the pair
+    selection: config.yaml's texture test source was not a source of its texture-free run)."""
+    from snakemake.utils import update_config, validate
+
+    from kaguyadem.workflow import check_config
+
+    config = yaml.safe_load(DEFAULTS.read_text())
+    update_config(config, yaml.safe_load((ROOT / "config" / overlay).read_text()))
+    validate(config, schema=str(ROOT / "config" / "schema.yaml"))
+    settings = check_config(config, ROOT / "config" / overlay)
+    assert settings.scenes or config["catalog"]["source"] != "synthetic"
+    if not config["catalog"].get("textures"):
+        assert settings.split_kwargs["texture_test_sources"] == []
+
+
+def test_a_texture_test_source_not_in_the_run_is_refused_up_front(tmp_path):
+    from snakemake.utils import update_config, validate
+
+    from kaguyadem.errors import ConfigError
+    from kaguyadem.workflow import check_config
+
+    config = yaml.safe_load(DEFAULTS.read_text())
+    update_config(config, {"split": {"texture_test_sources": ["no_such_source"]}})
+    validate(config, schema=str(ROOT / "config" / "schema.yaml"))
+    with pytest.raises(ConfigError, match="split.texture_test_sources names no_such_source"):
+        check_config(config, tmp_path / "mine.yaml")
