@@ -1,10 +1,13 @@
 """What correcting an archive costs: seconds and peak memory per full-frame pair and step.
 
 Builds one full TC frame pair (3208 samples x 4656 lines, ``benchmarks/stereo.py``'s textured
-test image at DN 300 shifted by 97 lines, written as PDS3 products whose labels carry a LONG
-exposure's radiometry, and compressed with ``SF008S_A``), then runs ``apply`` on it as ``apply_all``'s per-pair job does (corrected
-disparity, sigma, DEM, hillshades, both dequantized products), each variant in a fresh
-process so that its peak memory (``ru_maxrss``) is its own:
+test image at DN 300 shifted by 97 lines) through the onboard chain: raw counts of a LONG
+exposure, each view's ground calibration drawn as the generator draws it
+(:func:`kaguyadem.scene.sensor.draw_ground_calibration`), the L2B0 DN, written as PDS3
+products whose labels carry the radiometry, compressed with ``SF008S_A`` on their counts.
+Then runs ``apply`` on it as ``apply_all``'s per-pair job does (corrected disparity, sigma,
+DEM, hillshades, both dequantized products), each variant in a fresh process so that its
+peak memory (``ru_maxrss``) is its own:
 
 * ``default``: ``dequant``, the conditional-mean rematch, on the onboard chain with each
   image's calibration estimated from the image (the ``apply_all`` default);
@@ -47,9 +50,12 @@ def make_products(folder: Path, shape: tuple[int, int]) -> tuple[Path, Path]:
 
     import numpy as np
 
+    from kaguyadem.compression.calibration import FILE_KEYS
     from kaguyadem.io import pds
-    from kaguyadem.io.radiometry import radiometry_keywords
+    from kaguyadem.io.radiometry import radiometry_keywords, radiometry_of
     from kaguyadem.scene import products, synth
+    from kaguyadem.scene.products import write_calibration_files
+    from kaguyadem.scene.sensor import draw_ground_calibration
     from kaguyadem.stages.compress import compress_product
 
     spec = importlib.util.spec_from_file_location("bench_stereo", ROOT / "benchmarks/stereo.py")
@@ -57,10 +63,10 @@ def make_products(folder: Path, shape: tuple[int, int]) -> tuple[Path, Path]:
     spec.loader.exec_module(bench)  # type: ignore[union-attr]
     lines, samples = shape
     image = bench.make_test_image((lines + SHIFT, samples), seed=5, mean_dn=300.0)
-    image = np.clip(np.round(image), 0, 1023)
     small = products.write_pair(synth.make_pair(5, (64, 64)), folder / "small")
+    rng = np.random.default_rng(5)
     out = []
-    for key, dn in (("tc1_lbl", image[:-SHIFT]), ("tc2_lbl", image[SHIFT:])):
+    for key, view in (("tc1_lbl", image[:-SHIFT]), ("tc2_lbl", image[SHIFT:])):
         _, label = pds.read_image(small[key])
         # the radiometry a real label carries (LONG exposure, ~3.1 DN per count), so that
         # ``apply`` takes the default onboard chain and estimates each image's calibration
@@ -71,10 +77,25 @@ def make_products(folder: Path, shape: tuple[int, int]) -> tuple[Path, Path]:
             units={**label.units, **units},
             objects={**label.objects, **objects},
         )
+        k = radiometry_of(label).dn_per_count
+        first = int(getattr(label, "first_pixel_number", None) or 1)
+        cal, flat = draw_ground_calibration(rng, samples, first, k)
+        raw = cal.delinearize(view / k * flat[None, :] + cal.dark_counts[None, :])
+        raw = np.clip(np.floor(raw + 0.5), 0.0, 1023.0)
         full = folder / "full" / Path(small[key]).name
-        pds.write_product(full, dn, label)
+        pds.write_product(full, cal.to_dn(raw, rounded=True), label)
+        write_calibration_files(
+            folder / "calibration",
+            {n: extra[n] for n in FILE_KEYS},
+            dark_counts=cal.dark_counts,
+            flat=flat,
+            nonlinearity=cal.nonlinearity,
+            first_pixel=first,
+        )
         compressed = folder / "compressed" / full.name
-        compress_product(full, "SF008S_A", compressed)
+        compress_product(
+            full, "SF008S_A", compressed, chain="onboard", calibration_dir=folder / "calibration"
+        )
         out.append(compressed)
     return out[0], out[1]
 
@@ -130,16 +151,22 @@ def markdown(rows: dict[str, dict[str, float]], shape: tuple[int, int]) -> str:
     head = "| variant | " + " | ".join(f"{c}_s" if c in STEPS else c for c in cols) + " |"
     lines = [head, "|" + "---|" * (len(cols) + 1)]
     for name, r in rows.items():
-        lines.append(f"| {name} | " + " | ".join(f"{r.get(c, float('nan')):.1f}" for c in cols) + " |")
+        lines.append(
+            f"| {name} | " + " | ".join(f"{r.get(c, float('nan')):.1f}" for c in cols) + " |"
+        )
     return f"One {shape[1]} x {shape[0]} pair (samples x lines):\n\n" + "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--size", type=int, nargs=2, default=(4656, 3208), metavar=("LINES", "SAMPLES"))
+    parser.add_argument(
+        "--size", type=int, nargs=2, default=(4656, 3208), metavar=("LINES", "SAMPLES")
+    )
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
     parser.add_argument("--readme", action="store_true", help="write the table into README.md")
-    parser.add_argument("--one", nargs=4, metavar=("VARIANT", "TC1", "TC2", "OUT"), help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--one", nargs=4, metavar=("VARIANT", "TC1", "TC2", "OUT"), help=argparse.SUPPRESS
+    )
     args = parser.parse_args(argv)
     if args.one:
         variant, tc1, tc2, out = args.one

@@ -64,7 +64,9 @@ class Calibration:
         if not (np.all(np.isfinite(g)) and np.all(g > 0) and np.all(np.isfinite(d))):
             raise ImageError("calibration gains must be finite and positive, darks finite")
         if not (np.isfinite(self.nonlinearity) and abs(self.nonlinearity) < 0.5):
-            raise ImageError(f"calibration nonlinearity must be in (-0.5, 0.5), got {self.nonlinearity}")
+            raise ImageError(
+                f"calibration nonlinearity must be in (-0.5, 0.5), got {self.nonlinearity}"
+            )
         object.__setattr__(self, "gain_dn_per_count", g)
         object.__setattr__(self, "dark_counts", d)
 
@@ -131,10 +133,25 @@ class Calibration:
         if v.ndim != 2:
             raise ImageError(f"calibration maps 2-D images, got shape {v.shape}")
         g, d = self._terms(v.shape[1])
-        c = self.delinearize(v / g[None, :] + d[None, :])
+        # the same operations as ``delinearize(v / g + d)``, on one buffer (a full frame's
+        # temporaries are 120 MB each)
+        y = np.divide(v, g[None, :])
+        y += d[None, :]
+        a = self.nonlinearity / MAX_COUNT
+        if a == 0.0:
+            c = y
+        else:
+            c = np.multiply(y, 4.0 * a)
+            c += 1.0
+            np.maximum(c, 0.0, out=c)
+            np.sqrt(c, out=c)
+            c += 1.0
+            np.divide(np.multiply(y, 2.0, out=y), c, out=c)
         if rounded:
-            c = np.floor(c + 0.5)
-        return np.clip(c, 0.0, MAX_COUNT).astype(np.float32)
+            c += 0.5
+            np.floor(c, out=c)
+        np.clip(c, 0.0, MAX_COUNT, out=c)
+        return c.astype(np.float32)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready terms (lists)."""

@@ -58,45 +58,97 @@ def _nominal_counts(dn: np.ndarray, k: float, dark: float, nu: float) -> np.ndar
 
 
 def _masked_fit(u: np.ndarray, n: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per row, least squares ``n = f u + phi`` with weights ``w`` (0/1)."""
+    """Per row, weighted least squares ``n = f u + phi`` (weights ``w``: how many pixels take
+    each value, 0 for none)."""
     sw = np.maximum(w.sum(axis=1), 1.0)
     mu = (w * u).sum(axis=1) / sw
     mn = (w * n).sum(axis=1) / sw
     du = np.where(w > 0, u - mu[:, None], 0.0)
     dnn = np.where(w > 0, n - mn[:, None], 0.0)
-    var = (du * du).sum(axis=1)
-    f = np.where(var > 0, (du * dnn).sum(axis=1) / np.maximum(var, 1e-12), 1.0)
+    var = (w * du * du).sum(axis=1)
+    f = np.where(var > 0, (w * du * dnn).sum(axis=1) / np.maximum(var, 1e-12), 1.0)
     return f, mn - f * mu
+
+
+#: Lines the grid search of :func:`column_lattice` samples per column (every ``H // 256``-th).
+SAMPLE_LINES: int = 256
+
+
+def column_levels(dn: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per column of an integer DN image (H, W; ``ok`` marks usable pixels) its distinct
+    usable values, ascending, and how many pixels take each: two (W, L) arrays, padded with
+    DN 0 and a count of 0 (L: the most levels of a column). A column of L2B0 DN takes one
+    value per raw count, so L is at most 1024 however long the image: the per-column fits
+    work on L values, not H pixels."""
+    img = np.asarray(dn)
+    h, w = img.shape
+    valid = np.asarray(ok, dtype=bool)
+    if not valid.any():
+        return np.zeros((w, 1)), np.zeros((w, 1))
+    lo = float(np.min(img[valid]))
+    span = int(np.max(img[valid]) - lo) + 1
+    # bin 0 of every column: the unusable pixels; bin r + 1: DN lo + r
+    shifted = np.where(valid, img - lo + 1.0, 0.0).astype(np.int64)
+    key = shifted * w + np.arange(w, dtype=np.int64)[None, :]
+    hist = np.bincount(key.ravel(), minlength=(span + 1) * w).reshape(span + 1, w)[1:].T
+    col, level = np.nonzero(hist)  # column-major: each column's levels ascending
+    per_col = np.bincount(col, minlength=w)
+    first = np.cumsum(per_col) - per_col
+    rank = np.arange(col.size) - first[col]
+    values = np.zeros((w, max(1, int(per_col.max()))))
+    counts = np.zeros_like(values)
+    values[col, rank] = lo + level
+    counts[col, rank] = hist[col, level]
+    return values, counts
+
+
+def _weighted_median(values: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Per row, the median of the multiset ``values`` (ascending) taken ``counts`` times, as
+    ``np.median`` gives it (the mean of the two middle values of an even count); 0 for none."""
+    n = counts.sum(axis=1).astype(np.int64)
+    cum = np.cumsum(counts, axis=1)
+    rows = np.arange(values.shape[0])
+    last = values.shape[1] - 1
+    lo = np.minimum((cum <= ((n - 1) // 2)[:, None]).sum(axis=1), last)
+    hi = np.minimum((cum <= (n // 2)[:, None]).sum(axis=1), last)
+    med = (values[rows, lo] + values[rows, hi]) / 2
+    return np.where(n > 0, med, 0.0)
 
 
 def column_lattice(
     u: np.ndarray,
-    ok: np.ndarray,
+    counts: np.ndarray,
+    u_sample: np.ndarray,
     *,
     search_fraction: float = 0.1,
     grid_step: float = 0.005,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per column of nominal counts ``u`` (H, W; ``ok`` marks usable pixels), the lattice
-    ``c = f u + phi`` with integer ``c``: returns ``f``, ``phi`` and the circular resultant
-    (1: every pixel on the lattice). Columns are handled together (rows of ``u.T``)."""
-    ut = np.where(ok, u, np.nan).T.astype(np.float64)  # (W, H)
-    w = np.isfinite(ut).astype(np.float64)
-    ut0 = np.where(w > 0, ut, 0.0)
-    nvalid = w.sum(axis=1)
-    med = np.nanmedian(np.where(w > 0, ut, np.nan), axis=1) if ut.size else np.zeros(0)
-    med = np.where(np.isfinite(med), med, 0.0)
-    # 1. grid search on values near the median (a few dozen counts: the slope is not yet known)
-    near = (w > 0) & (np.abs(ut0 - med[:, None]) <= 24.0)
-    rel = np.where(near, ut0 - med[:, None], 0.0)
+    """Per column, the lattice ``c = f u + phi`` with integer ``c`` of its nominal counts:
+    returns ``f``, ``phi`` and the circular resultant (1: every pixel on the lattice).
+
+    ``u`` (W, L): the nominal counts of each column's distinct values, ``counts`` (W, L) how
+    many pixels take each (:func:`column_levels`); ``u_sample`` (W, S): the nominal counts
+    of :data:`SAMPLE_LINES` lines of each column (NaN unusable), where the slope is searched.
+    Columns are handled together (rows of the arrays).
+    """
+    u = np.asarray(u, dtype=np.float64)
+    m = np.asarray(counts, dtype=np.float64)
+    nvalid = m.sum(axis=1)
+    med = _weighted_median(u, m)
+    # 1. grid search on the sampled values near the median (a few dozen counts: the slope is
+    # not yet known)
+    ok_s = np.isfinite(u_sample)
+    us0 = np.where(ok_s, u_sample, 0.0)
+    near_s = ok_s & (np.abs(us0 - med[:, None]) <= 24.0)
+    rel_s = np.where(near_s, us0 - med[:, None], 0.0)
+    near_s = near_s.astype(np.float64)
     grid = np.arange(1.0 - search_fraction, 1.0 + search_fraction + 1e-12, grid_step)
-    rows = slice(None, None, max(1, ut.shape[1] // 256))  # <= ~256 lines are plenty here
-    rel_s, near_s = rel[:, rows], near[:, rows].astype(np.float64)
     cnt = np.maximum(near_s.sum(axis=1), 1.0)
     # the grid's phasors by recurrence: exp(2 pi i (f0 + j df) x) = exp(2 pi i f0 x) step^j
     phasor = np.exp(2j * np.pi * grid[0] * rel_s) * near_s
     step = np.exp(2j * np.pi * grid_step * rel_s)
-    best_r = np.full(ut.shape[0], -1.0)
-    best_f = np.ones(ut.shape[0])
+    best_r = np.full(u.shape[0], -1.0)
+    best_f = np.ones(u.shape[0])
     for f_j in grid:
         r = np.abs(phasor.sum(axis=1)) / cnt
         better = r > best_r
@@ -104,17 +156,19 @@ def column_lattice(
         best_f = np.where(better, f_j, best_f)
         phasor *= step
     f = best_f
-    z = (np.exp(2j * np.pi * f[:, None] * rel) * near).sum(axis=1)
+    near = (m > 0) & (np.abs(u - med[:, None]) <= 24.0)
+    rel = np.where(near, u - med[:, None], 0.0)
+    z = (np.exp(2j * np.pi * f[:, None] * rel) * (near * m)).sum(axis=1)
     phi = -np.angle(z) / (2 * np.pi) - f * med  # c = f u + phi near the median
-    # 2. least-squares refits on widening windows
+    # 2. weighted least-squares refits on widening windows
     for half in (24.0, 64.0, 160.0, 400.0, np.inf):
-        win = (w > 0) & (np.abs(ut0 - med[:, None]) <= half)
-        n = np.round(f[:, None] * ut0 + phi[:, None])
-        f_new, phi_new = _masked_fit(ut0, n, win.astype(np.float64))
+        win = np.where((m > 0) & (np.abs(u - med[:, None]) <= half), m, 0.0)
+        n = np.round(f[:, None] * u + phi[:, None])
+        f_new, phi_new = _masked_fit(u, n, win)
         enough = win.sum(axis=1) >= 8
         f, phi = np.where(enough, f_new, f), np.where(enough, phi_new, phi)
-    resid = f[:, None] * ut0 + phi[:, None]
-    strength = np.abs((np.exp(2j * np.pi * resid) * w).sum(axis=1)) / np.maximum(nvalid, 1)
+    resid = f[:, None] * u + phi[:, None]
+    strength = np.abs((np.exp(2j * np.pi * resid) * m).sum(axis=1)) / np.maximum(nvalid, 1)
     strength = np.where(nvalid >= 8, strength, 0.0)
     return f, phi, strength
 
@@ -122,7 +176,7 @@ def column_lattice(
 def _gain_dark(
     dn_t: np.ndarray, counts_t: np.ndarray, w: np.ndarray, nu: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Per row, least squares ``dn = g NL(c) - g D``: returns ``g`` and ``D``."""
+    """Per row, weighted least squares ``dn = g NL(c) - g D``: returns ``g`` and ``D``."""
     lin = counts_t * (1.0 + nu * counts_t / MAX_COUNT)
     g, icpt = _masked_fit(lin, dn_t, w)
     g = np.where(g > 0, g, np.nan)
@@ -150,20 +204,47 @@ def _in_column_bands(fit: Any, width: int) -> list[Any]:
         return list(pool.map(fit, bands))
 
 
+class _Columns:
+    """Some columns of the image as :func:`column_lattice` reads them: each column's distinct
+    values and their counts (:func:`column_levels`, padded to ``width``), and the sampled
+    lines (NaN unusable)."""
+
+    def __init__(self, img: np.ndarray, ok: np.ndarray) -> None:
+        self.values, self.counts = column_levels(img, ok)
+        rows = slice(None, None, max(1, img.shape[0] // SAMPLE_LINES))
+        self.sample = np.where(ok[rows], img[rows], np.nan).T
+
+    def padded(self, width: int) -> _Columns:
+        """These columns with their levels padded to ``width`` (DN 0, count 0)."""
+        extra = ((0, 0), (0, max(0, width - self.values.shape[1])))
+        self.values, self.counts = np.pad(self.values, extra), np.pad(self.counts, extra)
+        return self
+
+    def lattice(
+        self, k: float, dark0: float, nu: float, search_fraction: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The nominal counts of the levels and the lattice ``f``, ``phi``, strength."""
+        u = _nominal_counts(self.values, k, dark0, nu)
+        f, phi, strength = column_lattice(
+            u,
+            self.counts,
+            _nominal_counts(self.sample, k, dark0, nu),
+            search_fraction=search_fraction,
+        )
+        return u, f, phi, strength
+
+
 def _column_fit(
-    img: np.ndarray, ok: np.ndarray, k: float, dark0: float, nu: float, search_fraction: float
+    cols: _Columns, k: float, dark0: float, nu: float, search_fraction: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Steps 2 and 4 on some columns of the image: each column's lattice strength, gain and
     dark (its integer part nearest ``dark0``)."""
-    u = _nominal_counts(img, k, dark0, nu)
-    f, phi, strength = column_lattice(u, ok, search_fraction=search_fraction)
-    ut = np.where(ok, u, 0.0).T
-    w = ok.T.astype(np.float64)
-    counts_t = np.round(f[:, None] * ut + phi[:, None])
-    g, dark = _gain_dark(np.where(ok, img, 0.0).T, counts_t, w, nu)
+    u, f, phi, strength = cols.lattice(k, dark0, nu, search_fraction)
+    counts = np.round(f[:, None] * u + phi[:, None])
+    g, dark = _gain_dark(cols.values, counts, cols.counts, nu)
     # the integer part of the dark: nearest the nominal dark; then refit with the moved counts
     shift = np.round(dark0 - np.nan_to_num(dark, nan=dark0))
-    g, dark = _gain_dark(np.where(ok, img, 0.0).T, counts_t + shift[:, None], w, nu)
+    g, dark = _gain_dark(cols.values, counts + shift[:, None], cols.counts, nu)
     return strength, g, dark
 
 
@@ -204,17 +285,30 @@ def estimate_calibration(
         ok &= img < np.nanmax(np.where(ok, img, -np.inf))  # the top value: saturation
     if ok.sum() < 64:
         raise ImageError("too few valid pixels to estimate the calibration")
+    if not np.array_equal(img[ok], np.round(img[ok])):
+        raise ImageError("the calibration estimate needs integer DN, as L2B0 stores them")
     cols = np.arange(img.shape[1])
     sub = cols[:: max(1, img.shape[1] // 48)]  # columns that choose the nonlinearity
     nus = (float(nonlinearity),) if nonlinearity is not None else NU_GRID
+    chosen = _Columns(img[:, sub], ok[:, sub])
     scores = []
     for nu in nus:
-        u = _nominal_counts(img[:, sub], k, nominal_dark_counts, nu)
-        scores.append(float(np.mean(column_lattice(u, ok[:, sub], search_fraction=search_fraction)[2])))
+        strength = chosen.lattice(k, nominal_dark_counts, nu, search_fraction)[3]
+        scores.append(float(np.mean(strength)))
     nu = float(nus[int(np.argmax(scores))])
     # steps 2 and 4 are per column: a band of columns at a time, on threads
+    # every band's levels padded alike (to the most of any column), so that a column's
+    # sums, and so its result, do not depend on the band it is in
+    bands = _in_column_bands(lambda c: _Columns(img[:, c], ok[:, c]), img.shape[1])
+    width = max(b.values.shape[1] for b in bands)
     parts = _in_column_bands(
-        lambda c: _column_fit(img[:, c], ok[:, c], k, nominal_dark_counts, nu, search_fraction),
+        lambda c: _column_fit(
+            bands[c.start // BAND_COLUMNS].padded(width),
+            k,
+            nominal_dark_counts,
+            nu,
+            search_fraction,
+        ),  # fmt: skip
         img.shape[1],
     )
     strength, g, dark = (np.concatenate([part[i] for part in parts]) for i in range(3))
@@ -225,7 +319,9 @@ def estimate_calibration(
     cal = Calibration(g, dark, nu, "estimated")
     moved = 0
     if table is not None:
-        offsets = column_offsets(cal.to_counts(np.where(np.isfinite(img), img, np.nan)), table, phase_yx)
+        offsets = column_offsets(
+            cal.to_counts(np.where(np.isfinite(img), img, np.nan)), table, phase_yx
+        )
         moved = int(np.count_nonzero(offsets))
         cal = Calibration(g, dark + offsets, nu, "estimated")
     report = {
@@ -286,4 +382,3 @@ def column_offsets(
         delta += step
     out[px : px + 8 * nbx] = delta.reshape(-1)
     return out
-

@@ -174,14 +174,28 @@ def _looks_like_label(head: bytes) -> bool:
     return text.startswith(b"PDS_VERSION_ID") or text.startswith(b"CCSD") or b"PDS3" in text
 
 
+#: Label texts already parsed in this process, and what pvl made of them: a stage reads one
+#: product's label several times (the image, the label, the rewrite), and pvl takes about
+#: 0.1 s a label. Keyed by the text itself, so a changed label is parsed again.
+_PARSED: dict[str, Any] = {}
+_PARSED_MAX = 32
+
+
 def _parse_pvl(text: str, path: Path) -> Any:
+    import copy
+
     import pvl
 
-    try:
-        return pvl.loads(text)
-    except Exception as exc:  # pvl raises several exception types
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise LabelError(f"garbled label: {msg}", path) from exc
+    if text not in _PARSED:
+        try:
+            module = pvl.loads(text)
+        except Exception as exc:  # pvl raises several exception types
+            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise LabelError(f"garbled label: {msg}", path) from exc
+        if len(_PARSED) >= _PARSED_MAX:
+            _PARSED.pop(next(iter(_PARSED)))
+        _PARSED[text] = module
+    return copy.deepcopy(_PARSED[text])  # a copy: callers may change what they are given
 
 
 def _plain(value: Any) -> Any:
@@ -375,7 +389,9 @@ def locate(path: str | os.PathLike) -> ProductLocation:
     raw_pointer = module.get("^IMAGE") if "^IMAGE" in module else flat.get("^IMAGE")
     pointer = _plain(raw_pointer)
     record_bytes = _as_int(flat.get("RECORD_BYTES"), "RECORD_BYTES", path)
-    last = raw_pointer[-1] if isinstance(raw_pointer, (list, tuple)) and raw_pointer else raw_pointer
+    last = (
+        raw_pointer[-1] if isinstance(raw_pointer, (list, tuple)) and raw_pointer else raw_pointer
+    )
     units_bytes = str(_unit(last) or "").upper() == "BYTES"
     if pointer is None:
         raise LabelError("label has no ^IMAGE pointer", path)
@@ -521,8 +537,10 @@ def format_label(label: TCLabel, image_name: str) -> str:
         line("SAMPLE_BITS", label.sample_bits, indent=2),
         line("SCALING_FACTOR", float(label.scaling_factor), indent=2),
         line("OFFSET", float(label.offset), indent=2),
-        *(line(f"SCENE_{k}_DN", getattr(label, f"scene_{k.lower()}_dn"), indent=2) for k in
-          ("MAXIMUM", "MINIMUM", "AVERAGE", "STDEV")),  # fmt: skip
+        *(
+            line(f"SCENE_{k}_DN", getattr(label, f"scene_{k.lower()}_dn"), indent=2)
+            for k in ("MAXIMUM", "MINIMUM", "AVERAGE", "STDEV")
+        ),  # fmt: skip
         line("INVALID_VALUE", [int(v) for v in label.invalid_values] or None, indent=2),
         *extras("IMAGE", 2),
         "END_OBJECT                       = IMAGE",

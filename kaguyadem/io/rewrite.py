@@ -97,13 +97,19 @@ def _statistics(counts: np.ndarray, valid: np.ndarray) -> dict[str, object]:
     v = counts[valid].astype(np.float64)
     if v.size == 0:
         return {}
-    values, n = np.unique(np.round(v), return_counts=True)
+    r = np.round(v)
+    lo, span = r.min(), r.max() - r.min()
+    if span < 1 << 20:  # integer DN: a histogram (the mode: its lowest most frequent value)
+        mode = lo + float(np.argmax(np.bincount((r - lo).astype(np.int64))))
+    else:
+        values, n = np.unique(r, return_counts=True)
+        mode = float(values[np.argmax(n)])
     return {
         "SCENE_MAXIMUM_DN": float(v.max()),
         "SCENE_MINIMUM_DN": float(v.min()),
         "SCENE_AVERAGE_DN": float(v.mean()),
         "SCENE_STDEV_DN": float(v.std()),
-        "SCENE_MODE_DN": float(values[np.argmax(n)]),
+        "SCENE_MODE_DN": float(mode),
     }
 
 
@@ -121,9 +127,12 @@ def _note_statement(text: str, note: str) -> str:
     """The note as a statement aligned like the label's other top-level keywords."""
     m = re.search(r"(?m)^([A-Z][A-Z0-9_^]*)([ \t]*)=", text)
     width = len(m.group(1)) + len(m.group(2)) if m else len(NOTE_KEYWORD) + 1
-    return f"{NOTE_KEYWORD:<{max(width, len(NOTE_KEYWORD) + 1)}}= " + '"' + note.replace(
-        '"', "'"
-    ) + '"'
+    return (
+        f"{NOTE_KEYWORD:<{max(width, len(NOTE_KEYWORD) + 1)}}= "
+        + '"'
+        + note.replace('"', "'")
+        + '"'
+    )
 
 
 def _insert_note(text: str, note: str, newline: str) -> str:
@@ -226,8 +235,10 @@ def rewrite_product(
         info = np.iinfo(stored.dtype) if stored.dtype.kind in "iu" else np.iinfo(np.int16)
         low = min(invalid) + 1 if min(invalid) < 0 else info.min
         counts = np.where(finite, np.clip(np.round(dn), max(low, info.min), info.max), fill)
-        dtype = stored.dtype.newbyteorder(order) if stored.dtype.kind in "iu" else np.dtype(
-            order + "i2"
+        dtype = (
+            stored.dtype.newbyteorder(order)
+            if stored.dtype.kind in "iu"
+            else np.dtype(order + "i2")
         )
     valid = finite & ~np.isin(counts, invalid)
     pixels = counts.astype(dtype).tobytes()
