@@ -110,8 +110,12 @@ def _unregistered(src: Path, folder: Path) -> Path:
 
 
 def run_variant(variant: str, tc1: Path, tc2: Path, out: Path) -> dict[str, float]:
-    """One ``apply`` in this process; the step times and the peak memory (GB)."""
+    """One ``apply`` in this process, set up as a workflow job is (:func:`kaguyadem.runner.run`
+    lets malloc reuse freed memory); the step times and the peak memory (GB)."""
+    from kaguyadem.runner import reuse_freed_memory
     from kaguyadem.stages.apply import apply_stage
+
+    reuse_freed_memory()
 
     weights = None
     if variant == "estimated":

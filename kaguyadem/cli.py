@@ -431,9 +431,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``kaguyadem`` console script."""
-    from .runner import setup_logging
+    from .runner import reuse_freed_memory, setup_logging
 
     args = build_parser().parse_args(argv)
+    reuse_freed_memory()
     setup_logging()
     try:
         args.func(args)

@@ -3,7 +3,7 @@
 Every ``workflow/scripts/*.py`` is a ``main(...)`` of plain arguments, called as
 ``run(main, snakemake, ...)`` under ``if "snakemake" in globals():``. :func:`run` sends
 everything the job prints and logs to the rule's ``log:`` file, limits the thread pools to
-the rule's ``threads:``, and turns a :class:`~kaguyadem.errors.KaguyaDemError` into a
+the rule's ``threads:``, lets malloc reuse freed memory (:func:`reuse_freed_memory`), and turns a :class:`~kaguyadem.errors.KaguyaDemError` into a
 one-line message ``error: <path>: <problem>`` on stderr (and in the log) with exit status 1.
 Outputs are written atomically by the library, so a failed job leaves nothing partial behind.
 
@@ -48,6 +48,39 @@ def set_threads(threads: int | None) -> None:
         sys.modules["cv2"].setNumThreads(threads)
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(threads)
+
+
+#: glibc's ``mallopt`` parameters (malloc.h) and the values :func:`reuse_freed_memory` sets.
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_MMAP_THRESHOLD_BYTES = 1 << 30
+_TRIM_THRESHOLD_BYTES = (1 << 31) - 1
+
+
+def reuse_freed_memory() -> bool:
+    """Let glibc's malloc keep freed blocks for the next allocation instead of returning
+    them to the kernel; returns whether it was set.
+
+    By default every array over a threshold (128 kB, rising to 32 MB as the process goes) is
+    mapped afresh and unmapped when freed, and the kernel zeroes each of its pages on first
+    touch again: on a full TC frame (4656 x 3208, 120 MB a float64 array) an ``apply`` spent
+    a third of its CPU time there (``benchmarks/archive_cost.py``; docs/apply.md). Arrays
+    under 1 GB now come from the heap, which is trimmed only past 2 GB free. Numbers are
+    unchanged; the peak memory is a few percent higher. Not on other C libraries, nor with
+    ``KAGUYADEM_MALLOC=system`` in the environment (the malloc's own defaults)."""
+    if os.environ.get("KAGUYADEM_MALLOC", "") == "system" or not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # not glibc (musl, ...)
+        return False
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    return bool(
+        mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_BYTES)
+        and mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD_BYTES)
+    )
 
 
 class _Tee:
@@ -125,6 +158,7 @@ def run(main: Callable[..., Any], snakemake: Any | None = None, /, **kwargs: Any
         log_path = snakemake.log[0] if len(snakemake.log) else None
         threads = getattr(snakemake, "threads", None)
     set_threads(threads)
+    reuse_freed_memory()
     setup_logging(log_path)
     try:
         return main(**kwargs)
