@@ -87,6 +87,32 @@ class BlockGrid:
         out[self._window()] = blocks.transpose(0, 2, 1, 3).reshape(8 * nby, 8 * nbx)
         return out
 
+    def dct(self, image: np.ndarray, level_shift: float) -> np.ndarray:
+        """:func:`block_dct` of an image already checked (:func:`as_dn_image`) in this grid."""
+        return _dct2(self.blocks(image) - float(level_shift))
+
+    def levels(
+        self,
+        image: np.ndarray,
+        q: np.ndarray,
+        *,
+        max_dn: float | None = None,
+        level_shift: float | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`quantization_levels` (levels, usable) of an image already checked
+        (:func:`as_dn_image`) with a table already checked (:func:`as_qtable`) in this grid."""
+        shift = level_shift_for(max_dn, level_shift)
+        hi = jpeg.DEFAULT_MAX_DN if max_dn is None else float(max_dn)
+        blocks = self.blocks(image)
+        finite = np.isfinite(blocks).all(axis=(2, 3))
+        with np.errstate(invalid="ignore"):
+            clipped = ((blocks <= 0.0) | (blocks >= hi)).any(axis=(2, 3))
+        usable = finite & ~clipped
+        coeff = _dct2(np.where(usable[..., None, None], blocks - shift, 0.0))
+        ratio = coeff / q
+        levels = (np.sign(ratio) * np.floor(np.abs(ratio) + 0.5)).astype(np.int64)
+        return levels, usable
+
 
 def block_grid(image: np.ndarray, phase_yx: Sequence[int]) -> BlockGrid:
     """The :class:`BlockGrid` of a 2-D image for ``phase_yx`` (ImageError if invalid)."""
@@ -164,9 +190,7 @@ def block_dct(
         float64 ``(nby, nbx, 8, 8)``: ``coeff[i, j, u, v]``, ``u`` vertical frequency.
     """
     image = as_dn_image(dn)
-    grid = block_grid(image, phase_yx)
-    shift = level_shift_for(None, level_shift)
-    return _dct2(grid.blocks(image) - shift)
+    return block_grid(image, phase_yx).dct(image, level_shift_for(None, level_shift))
 
 
 def block_idct(coeff: np.ndarray, *, level_shift: float | None = None) -> np.ndarray:
@@ -197,16 +221,7 @@ def quantization_levels(
     image = as_dn_image(dn)
     q = as_qtable(table)
     grid = block_grid(image, phase_yx)
-    shift = level_shift_for(max_dn, level_shift)
-    hi = jpeg.DEFAULT_MAX_DN if max_dn is None else float(max_dn)
-    blocks = grid.blocks(image)
-    finite = np.isfinite(blocks).all(axis=(2, 3))
-    with np.errstate(invalid="ignore"):
-        clipped = ((blocks <= 0.0) | (blocks >= hi)).any(axis=(2, 3))
-    usable = finite & ~clipped
-    coeff = _dct2(np.where(usable[..., None, None], blocks - shift, 0.0))
-    ratio = coeff / q
-    levels = (np.sign(ratio) * np.floor(np.abs(ratio) + 0.5)).astype(np.int64)
+    levels, usable = grid.levels(image, q, max_dn=max_dn, level_shift=level_shift)
     return levels, usable, grid
 
 
@@ -230,7 +245,9 @@ def count_calibration(calibration: Any = None, dn_per_count: float | None = None
     return as_calibration(calibration if calibration is not None else dn_per_count)
 
 
-def pair_calibrations(calibration: Any = None, dn_per_count: float | None = None) -> tuple[Any, Any]:
+def pair_calibrations(
+    calibration: Any = None, dn_per_count: float | None = None
+) -> tuple[Any, Any]:
     """Each view's calibration: ``calibration`` is one for both or a ``(tc1, tc2)`` pair."""
     if isinstance(calibration, (tuple, list)):
         if len(calibration) != 2:

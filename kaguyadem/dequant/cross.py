@@ -44,20 +44,10 @@ import cv2
 import numpy as np
 from scipy.special import log_ndtr
 
-from ..compression import jpeg
 from ..errors import ImageError
 from ..stereo.transfer import to_left_geometry, to_right_geometry
-from .blocks import (
-    MIN_STEP,
-    as_dn_image,
-    as_qtable,
-    block_dct,
-    block_idct,
-    count_level_shift,
-    level_shift_for,
-    pair_calibrations,
-    quantization_levels,
-)
+from .blocks import MIN_STEP, as_dn_image, block_idct
+from .image import CompressedImage, compressed_image, compressed_pair
 
 __all__ = [
     "GAIN_WINDOW_PX",
@@ -120,7 +110,7 @@ def _truncated_normal_mean(
 
 
 def observed_posterior_mean(
-    dn: np.ndarray,
+    dn: np.ndarray | CompressedImage,
     table: str | np.ndarray,
     observed_dn: np.ndarray,
     *,
@@ -133,8 +123,10 @@ def observed_posterior_mean(
 
     Parameters
     ----------
-    dn : numpy.ndarray
-        2-D decompressed DN image in its own compression geometry (NaN invalid).
+    dn : numpy.ndarray or CompressedImage
+        2-D decompressed DN image in its own compression geometry (NaN invalid), or the image
+        decoded once (:func:`kaguyadem.dequant.image.compressed_image`: then in the image the
+        coder quantized, its raw counts where it has a calibration, ``observed_dn`` too).
     table : str or numpy.ndarray
         Its quantization table.
     observed_dn : numpy.ndarray
@@ -152,20 +144,31 @@ def observed_posterior_mean(
     tau : numpy.ndarray
         float64 ``(8, 8)``: the observation error used per frequency (coefficient DN).
     """
-    image = as_dn_image(dn, "dn")
+    img = compressed_image(dn, table, phase_yx=phase_yx, max_dn=max_dn, level_shift=level_shift)
     obs = as_dn_image(observed_dn, "observed_dn")
-    if obs.shape != image.shape:
-        raise ImageError(f"the observation {obs.shape} must have the image's shape {image.shape}")
+    if obs.shape != img.dn.shape:
+        raise ImageError(f"the observation {obs.shape} must have the image's shape {img.dn.shape}")
+    return _observed_mean(img, obs, _checked_tau(tau_scale))
+
+
+def _checked_tau(tau_scale: float) -> float:
+    """``tau_scale`` as a float (ImageError unless > 0)."""
     if not (float(tau_scale) > 0):
         raise ImageError(f"tau_scale must be > 0, got {tau_scale!r}")
-    q = as_qtable(table)
-    levels, usable, grid = quantization_levels(
-        image, q, phase_yx, max_dn=max_dn, level_shift=level_shift
-    )
-    shift = level_shift_for(max_dn, level_shift)
+    return float(tau_scale)
+
+
+def _observed_mean(
+    img: CompressedImage, obs: np.ndarray, tau_scale: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`observed_posterior_mean` of an image already decoded, in its coded image
+    (``obs`` on that scale: its raw counts on the onboard chain)."""
+    image, q, grid = img.coded, img.table_q, img.grid
+    levels, usable = img.levels, img.usable
+    shift = img.shift
     obs = np.where(np.isfinite(obs), obs, image)
     obs = np.where(np.isfinite(obs), obs, np.float32(shift))
-    f_obs = block_dct(obs, phase_yx, level_shift=shift)
+    f_obs = grid.dct(obs, shift)
     k = levels.astype(np.float64)
     lattice = k * q
     nonzero = (levels != 0) & usable[..., None, None]
@@ -184,8 +187,7 @@ def observed_posterior_mean(
     keep = keep | np.zeros(levels.shape, bool)
     keep[..., 0, 0] = True
     coeff = np.where(keep, lattice, mean)
-    hi = jpeg.DEFAULT_MAX_DN if max_dn is None else float(max_dn)
-    recon = np.clip(block_idct(coeff, level_shift=shift), 0.0, hi)
+    recon = np.clip(block_idct(coeff, level_shift=shift), 0.0, img.hi)
     recon = np.where(usable[..., None, None], recon, grid.blocks(image))
     out = grid.paste(image, recon)
     out[np.isnan(image)] = np.nan
@@ -193,8 +195,8 @@ def observed_posterior_mean(
 
 
 def cross_view_dequantize(
-    tc1_c_dn: np.ndarray,
-    tc2_c_dn: np.ndarray,
+    tc1_c_dn: np.ndarray | CompressedImage,
+    tc2_c_dn: np.ndarray | CompressedImage,
     table: str | np.ndarray,
     tc1_est_dn: np.ndarray,
     tc2_est_dn: np.ndarray,
@@ -216,43 +218,68 @@ def cross_view_dequantize(
     (e.g. :func:`kaguyadem.dequant.rematch.dequantize`'s), each in its own geometry;
     ``disparity_px`` (TC1 geometry) and ``cross_track_px`` relate the two as the matcher
     returns them. Returns ``(tc1_x, tc2_x, info)``, ``info["tau_over_q"]`` the median
-    observation error per step of each image.
+    observation error per step of each image. The compressed images may be decoded already
+    (:func:`kaguyadem.dequant.image.compressed_pair`; the per-image arguments must agree).
     """
-    c1, c2 = as_dn_image(tc1_c_dn, "tc1_c_dn"), as_dn_image(tc2_c_dn, "tc2_c_dn")
+    img1, img2 = compressed_pair(
+        tc1_c_dn,
+        tc2_c_dn,
+        table,
+        phases=(phase1_yx, phase2_yx),
+        calibration=calibration,
+        dn_per_count=dn_per_count,
+        max_dn=max_dn,
+        level_shift=level_shift,
+    )
     e1, e2 = as_dn_image(tc1_est_dn, "tc1_est_dn"), as_dn_image(tc2_est_dn, "tc2_est_dn")
-    if e1.shape != c1.shape or e2.shape != c2.shape:
+    if e1.shape != img1.dn.shape or e2.shape != img2.dn.shape:
         raise ImageError("each estimate must have its compressed image's shape")
     d = as_dn_image(disparity_px, "disparity_px")
-    if d.shape != c1.shape:
-        raise ImageError(f"the disparity {d.shape} must have TC1's shape {c1.shape}")
-    q = as_qtable(table)
+    if d.shape != img1.dn.shape:
+        raise ImageError(f"the disparity {d.shape} must have TC1's shape {img1.dn.shape}")
+    tau = _checked_tau(tau_scale)
+    return _cross_round((img1, img2), (e1, e2), d, float(cross_track_px), tau, gain_window)
+
+
+def _cross_round(
+    images: tuple[CompressedImage, CompressedImage],
+    estimates: tuple[np.ndarray, np.ndarray],
+    d: np.ndarray,
+    cross_track_px: float,
+    tau_scale: float,
+    gain_window: int,
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """:func:`cross_view_dequantize` of a pair already decoded, with checked float32
+    estimates and disparity: each image in its coded image (its raw counts on the onboard
+    chain, the observation taken there, the result mapped back to DN)."""
+    (img1, img2), (e1, e2) = images, estimates
+    q = img1.table_q
     obs1 = local_gain_match(to_left_geometry(e2, d, cross_track_px), e1, gain_window)
-    obs2 = local_gain_match(to_right_geometry(e1, d, c2.shape, cross_track_px), e2, gain_window)
-    kw: dict[str, Any] = {"tau_scale": tau_scale, "max_dn": max_dn, "level_shift": level_shift}
-    cal1, cal2 = pair_calibrations(calibration, dn_per_count)
-    if cal1 is not None:
-        kw.update(max_dn=float(jpeg.MAX_COUNT), level_shift=count_level_shift(level_shift))
-        c1, c2 = cal1.to_counts(c1), cal2.to_counts(c2)
-        obs1, obs2 = cal1.to_counts(obs1, rounded=False), cal2.to_counts(obs2, rounded=False)
-    x1, tau1 = observed_posterior_mean(c1, q, obs1, phase_yx=phase1_yx, **kw)
-    x2, tau2 = observed_posterior_mean(c2, q, obs2, phase_yx=phase2_yx, **kw)
-    if cal1 is not None:
-        hi = jpeg.DEFAULT_MAX_DN if max_dn is None else float(max_dn)
-        x1 = np.clip(cal1.to_dn(x1), 0.0, hi).astype(np.float32)
-        x2 = np.clip(cal2.to_dn(x2), 0.0, hi).astype(np.float32)
+    obs2 = local_gain_match(
+        to_right_geometry(e1, d, img2.dn.shape, cross_track_px), e2, gain_window
+    )
+    out, taus = [], []
+    for img, obs in ((img1, obs1), (img2, obs2)):
+        cal = img.calibration
+        if cal is not None:
+            obs = cal.to_counts(obs, rounded=False)
+        x, tau = _observed_mean(img, obs, tau_scale)
+        if cal is not None:
+            x = np.clip(cal.to_dn(x), 0.0, img.hi_dn).astype(np.float32)
+        out.append(x)
+        taus.append(tau)
     coarse = q >= MIN_STEP
     info = {
         "tau_over_q": [
-            float(np.median((t / q)[coarse])) if coarse.any() else float("nan")
-            for t in (tau1, tau2)
+            float(np.median((t / q)[coarse])) if coarse.any() else float("nan") for t in taus
         ]
     }
-    return x1, x2, info
+    return out[0], out[1], info
 
 
 def cross_view_disparity(
-    tc1_c_dn: np.ndarray,
-    tc2_c_dn: np.ndarray,
+    tc1_c_dn: np.ndarray | CompressedImage,
+    tc2_c_dn: np.ndarray | CompressedImage,
     table: str | np.ndarray,
     *,
     tc1_start_dn: np.ndarray,
@@ -277,28 +304,39 @@ def cross_view_disparity(
     (:func:`cross_view_dequantize`) and rematches them (``match_params`` as for ``d_c``).
     Returns ``(d_x, extra)``: float32 TC1 geometry (NaN invalid); ``extra`` holds
     ``tc1_x_dn`` / ``tc2_x_dn``, ``quality``, ``sigma_px``, ``n_matches``, ``tau_over_q``
-    and the last match's ``info``.
+    and the last match's ``info``. Both compressed images are decoded once (or given so:
+    :func:`kaguyadem.dequant.image.compressed_pair`) for every round.
     """
     from .. import stereo
 
     if isinstance(iterations, bool) or int(iterations) != iterations or iterations < 1:
         raise ImageError(f"iterations must be an integer >= 1, got {iterations!r}")
+    images = compressed_pair(
+        tc1_c_dn,
+        tc2_c_dn,
+        table,
+        phases=(phase1_yx, phase2_yx),
+        calibration=calibration,
+        dn_per_count=dn_per_count,
+        max_dn=max_dn,
+        level_shift=level_shift,
+    )
     x1, x2 = as_dn_image(tc1_start_dn, "tc1_start_dn"), as_dn_image(tc2_start_dn, "tc2_start_dn")
     d, ct = as_dn_image(disparity_px, "disparity_px"), float(cross_track_px)
-    coder = {"phase1_yx": phase1_yx, "phase2_yx": phase2_yx, "max_dn": max_dn}
-    coder.update(level_shift=level_shift, dn_per_count=dn_per_count, tau_scale=tau_scale)
-    coder["calibration"] = calibration
+    if x1.shape != images[0].dn.shape or x2.shape != images[1].dn.shape:
+        raise ImageError("each estimate must have its compressed image's shape")
+    if d.shape != images[0].dn.shape:
+        raise ImageError(f"the disparity {d.shape} must have TC1's shape {images[0].dn.shape}")
+    tau, res = _checked_tau(tau_scale), None
     taus: list[list[float]] = []
-    res = None
     for _ in range(int(iterations)):
-        x1, x2, info = cross_view_dequantize(
-            tc1_c_dn, tc2_c_dn, table, x1, x2, d, cross_track_px=ct, **coder
-        )
+        x1, x2, info = _cross_round(images, (x1, x2), d, ct, tau, GAIN_WINDOW_PX)
         taus.append(info["tau_over_q"])
         res = stereo.match_pair(x1, x2, match_params)
         if not np.isfinite(res.disparity_px).any():
             raise ImageError("the cross-view dequantized pair did not match (no valid pixel)")
-        d, ct = res.disparity_px, float(res.info.get("cross_track_px", 0.0))
+        d = np.asarray(res.disparity_px, np.float32)  # as the next round checks it
+        ct = float(res.info.get("cross_track_px", 0.0))
     assert res is not None
     extra = {
         "tc1_x_dn": x1,

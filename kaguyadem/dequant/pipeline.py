@@ -11,6 +11,10 @@
 3. :func:`dequantized_images`: the images themselves, for products that other tools read
    (``kaguyadem dequantize``): each image's conditional mean, or optionally the cross view
    of a pair; :func:`dequantized_of` takes them from a rematch that made them.
+
+Each takes the compressed images as arrays or decoded once (:func:`decoded_pair`,
+:class:`~kaguyadem.dequant.image.CompressedImage`): ``apply`` decodes a pair once and passes
+it to the rematch and the products.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from .image import CompressedImage, compressed_pair
 from .rematch import dequant_disparity
 from .sample import sensor_noise_var
 from .weights import DequantWeights, calibrated_dq
@@ -36,7 +41,6 @@ def cross_view_kwargs(cross_view: Mapping[str, Any] | None) -> dict[str, Any]:
     if cv.get("iterations") is not None:
         out["cross_iterations"] = int(cv["iterations"])
     return out
-
 
 
 def count_noise_var(calibration: Any, noise: Mapping[str, float]) -> tuple[float, float]:
@@ -84,13 +88,36 @@ class DequantSettings:
         )
 
 
+def decoded_pair(
+    tc1_c_dn: np.ndarray | CompressedImage,
+    tc2_c_dn: np.ndarray | CompressedImage,
+    table_q: np.ndarray | str,
+    *,
+    prior: Any = None,
+    settings: DequantSettings | None = None,
+    calibration: Any = None,
+) -> tuple[CompressedImage, CompressedImage]:
+    """Both compressed images decoded once (:func:`kaguyadem.dequant.image.compressed_pair`),
+    as a rematch with ``settings`` reads them: with ``prior``, in raw counts through
+    ``calibration`` (one, or ``(tc1, tc2)``), else the settings' scalar ``dn_per_count``."""
+    dn_per_count = None if calibration is not None or settings is None else settings.dn_per_count
+    return compressed_pair(
+        tc1_c_dn,
+        tc2_c_dn,
+        table_q,
+        priors=(prior, prior),
+        calibration=calibration,
+        dn_per_count=dn_per_count,
+    )
+
+
 def rematch_pair(
-    tc1_c_dn: np.ndarray,
-    tc2_c_dn: np.ndarray,
+    tc1_c_dn: np.ndarray | CompressedImage,
+    tc2_c_dn: np.ndarray | CompressedImage,
     table_q: np.ndarray | str,
     *,
     stereo: Any,
-    prior: Any,
+    prior: Any = None,
     settings: DequantSettings,
     calibration: Any = None,
 ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -98,41 +125,43 @@ def rematch_pair(
     :func:`~kaguyadem.dequant.rematch.dequant_disparity`'s extras, with ``settings``.
     ``calibration``: the onboard chain, ``(tc1, tc2)`` ground calibrations
     (:func:`kaguyadem.dequant.counts.pair_count_calibrations`); it replaces the settings'
-    scalar ``dn_per_count``."""
+    scalar ``dn_per_count``. The images may come decoded (:func:`decoded_pair`, with the same
+    prior, settings and calibration); else they are decoded here, once for the whole rematch."""
+    img1, img2 = decoded_pair(
+        tc1_c_dn, tc2_c_dn, table_q, prior=prior, settings=settings, calibration=calibration
+    )
     noise = settings.noise
     counts_var = None
     if calibration is not None and noise:
         counts_var = count_noise_var(calibration, noise)
     return dequant_disparity(
-        tc1_c_dn,
-        tc2_c_dn,
+        img1,
+        img2,
         table_q,
         match_params=stereo,
-        prior=prior,
         n_samples=int(settings.n_samples),
         seed=int(settings.seed),
         noise_var_dn=sensor_noise_var(**dict(noise)) if noise else None,
         noise_var_counts=counts_var,
-        dn_per_count=None if calibration is not None else settings.dn_per_count,
-        calibration=calibration,
         **cross_view_kwargs(settings.cross_view),
     )
 
 
 def corrected_disparity(
-    tc1_c_dn: np.ndarray,
-    tc2_c_dn: np.ndarray,
+    tc1_c_dn: np.ndarray | CompressedImage,
+    tc2_c_dn: np.ndarray | CompressedImage,
     table_q: np.ndarray,
     disp_c_px: np.ndarray,
     *,
     stereo: Any,
-    prior: Any,
+    prior: Any = None,
     weights: DequantWeights,
     calibration: Any = None,
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """The calibrated dequantized disparity of a compressed pair whose own disparity is
     ``disp_c_px``, rematched with the settings ``weights`` name (and the pair's ground
-    ``calibration`` on the onboard chain); and the rematch's extras."""
+    ``calibration`` on the onboard chain; the images as :func:`rematch_pair` takes them);
+    and the rematch's extras."""
     d_dq, extra = rematch_pair(
         tc1_c_dn,
         tc2_c_dn,
@@ -148,12 +177,14 @@ def corrected_disparity(
         weights,
         extra["disparity_mean_px"],
         extra.get("disparity_cross_px"),
-        tc1_c_dn,
+        tc1_c_dn.dn if isinstance(tc1_c_dn, CompressedImage) else tc1_c_dn,
     )
     return calibrated, extra
 
 
-def dequantized_of(extra: Mapping[str, Any], cross_view: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def dequantized_of(
+    extra: Mapping[str, Any], cross_view: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """The dequantized images a rematch's extras hold: the conditional means, or with
     ``cross_view`` the cross view's (which the rematch must have run); each in its own
     geometry, float32 DN."""
@@ -163,11 +194,11 @@ def dequantized_of(extra: Mapping[str, Any], cross_view: bool = False) -> tuple[
 
 
 def dequantized_images(
-    tc1_c_dn: np.ndarray,
-    tc2_c_dn: np.ndarray | None,
+    tc1_c_dn: np.ndarray | CompressedImage,
+    tc2_c_dn: np.ndarray | CompressedImage | None,
     table_q: np.ndarray,
     *,
-    prior: Any,
+    prior: Any = None,
     stereo: Any = None,
     cross_view: Mapping[str, Any] | None = None,
     calibration: Any = None,
@@ -175,7 +206,9 @@ def dequantized_images(
     """The dequantized images of one compressed product or of a pair.
 
     ``calibration``: the onboard chain, each image's ground calibration (one, or ``(tc1,
-    tc2)`` for a pair); the images are dequantized in raw counts and returned as DN.
+    tc2)`` for a pair); the images are dequantized in raw counts and returned as DN. Each
+    image may come decoded (:func:`kaguyadem.dequant.image.compressed_image`; ``prior`` and
+    ``calibration`` None, or its own).
 
     By default each image is its own conditional mean within its quantization bins
     (:func:`kaguyadem.dequant.rematch.dequantize` with ``prior``): no match is needed, and the
@@ -196,7 +229,11 @@ def dequantized_images(
             if x is not None
         ]
         tc2 = np.asarray(images[1], np.float32) if len(images) > 1 else None
-        return np.asarray(images[0], np.float32), tc2, {"method": "conditional mean", "n_matches": 0}
+        return (
+            np.asarray(images[0], np.float32),
+            tc2,
+            {"method": "conditional mean", "n_matches": 0},
+        )
     cross = {**dict(cross_view), "enabled": True}
     _, extra = rematch_pair(
         tc1_c_dn,

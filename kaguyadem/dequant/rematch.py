@@ -55,9 +55,9 @@ from .blocks import (
     count_calibration,
     count_level_shift,
     level_shift_for,
-    pair_calibrations,
     quantization_levels,
 )
+from .image import CompressedImage, compressed_image, compressed_pair
 from .prior import (
     DequantPrior,
     activity_class,
@@ -69,7 +69,7 @@ from .prior import (
     laplace_prior,
     quantile_edges,
 )
-from .sample import posterior_pair
+from .sample import posterior_draw
 
 __all__ = [
     "MIN_STEP",
@@ -77,6 +77,7 @@ __all__ = [
     "block_dct",
     "block_idct",
     "coefficient_offsets",
+    "conditional_mean",
     "dequant_disparity",
     "dequantize",
     "fit_prior",
@@ -112,7 +113,7 @@ def coefficient_offsets(
 
 
 def dequantize(
-    dn: np.ndarray,
+    dn: np.ndarray | CompressedImage,
     table: str | np.ndarray,
     *,
     phase_yx: Sequence[int] = (0, 0),
@@ -126,8 +127,10 @@ def dequantize(
 
     Parameters
     ----------
-    dn : numpy.ndarray
-        2-D decompressed DN image in its own compression geometry (NaN invalid).
+    dn : numpy.ndarray or CompressedImage
+        2-D decompressed DN image in its own compression geometry (NaN invalid), or the image
+        decoded once (:func:`kaguyadem.dequant.image.compressed_image`: its own table, phase,
+        prior and calibration are used; the arguments that follow must agree with them).
     table : str or numpy.ndarray
         The quantization table it was compressed with (registry name or 8x8 array).
     phase_yx : (int, int)
@@ -148,34 +151,34 @@ def dequantize(
         float32 image of the same shape; unusable blocks (NaN, clipped) and partial edge
         blocks unchanged, NaN where ``dn`` is NaN.
     """
-    image = as_dn_image(dn, "dn")
-    if prior is not None and not isinstance(prior, DequantPrior):
-        raise ImageError(f"prior must be a DequantPrior or None, got {type(prior).__name__}")
-    q = as_qtable(table)
-    cal = count_calibration(calibration, dn_per_count)
-    if cal is not None:
-        counts = dequantize(
-            cal.to_counts(image),
-            q,
+    return conditional_mean(
+        compressed_image(
+            dn,
+            table,
             phase_yx=phase_yx,
             prior=prior,
-            max_dn=float(jpeg.MAX_COUNT),
-            level_shift=count_level_shift(level_shift),
+            max_dn=max_dn,
+            level_shift=level_shift,
+            dn_per_count=dn_per_count,
+            calibration=calibration,
         )
-        hi_dn = jpeg.DEFAULT_MAX_DN if max_dn is None else float(max_dn)
-        return np.clip(cal.to_dn(counts), 0.0, hi_dn).astype(np.float32)
-    levels, usable, grid = quantization_levels(
-        image, q, phase_yx, max_dn=max_dn, level_shift=level_shift
     )
-    off = coefficient_offsets(levels, usable, q, prior)
+
+
+def conditional_mean(image: CompressedImage) -> np.ndarray:
+    """:func:`dequantize` of an image already decoded: in its coded image (its raw counts on
+    the onboard chain, then mapped back to DN and clipped to ``[0, max_dn]``), float32."""
+    levels, usable, grid, q = image.levels, image.usable, image.grid, image.table_q
+    coded = image.coded
+    off = coefficient_offsets(levels, usable, q, image.prior)
     coeff = q * (levels + np.sign(levels) * off)
-    shift = level_shift_for(max_dn, level_shift)
-    hi = jpeg.DEFAULT_MAX_DN if max_dn is None else float(max_dn)
-    recon = np.clip(block_idct(coeff, level_shift=shift), 0.0, hi)
-    recon = np.where(usable[..., None, None], recon, grid.blocks(image))
-    out = grid.paste(image, recon)
-    out[np.isnan(image)] = np.nan
-    return out
+    recon = np.clip(block_idct(coeff, level_shift=image.shift), 0.0, image.hi)
+    recon = np.where(usable[..., None, None], recon, grid.blocks(coded))
+    out = grid.paste(coded, recon)
+    out[np.isnan(coded)] = np.nan
+    if image.calibration is None:
+        return out
+    return np.clip(image.calibration.to_dn(out), 0.0, image.hi_dn).astype(np.float32)
 
 
 def fit_prior(
@@ -287,8 +290,8 @@ def fit_prior(
 
 
 def dequant_disparity(
-    tc1_c_dn: np.ndarray,
-    tc2_c_dn: np.ndarray,
+    tc1_c_dn: np.ndarray | CompressedImage,
+    tc2_c_dn: np.ndarray | CompressedImage,
     table: str | np.ndarray,
     *,
     match_params: Any = None,
@@ -319,8 +322,11 @@ def dequant_disparity(
 
     Parameters
     ----------
-    tc1_c_dn, tc2_c_dn : numpy.ndarray
-        The decompressed TC1 and TC2 DN images, each in its own compression geometry.
+    tc1_c_dn, tc2_c_dn : numpy.ndarray or CompressedImage
+        The decompressed TC1 and TC2 DN images, each in its own compression geometry, or
+        each decoded once (:func:`kaguyadem.dequant.image.compressed_pair`; the per-image
+        arguments below must then agree with them). Each image is decoded once here and
+        passed down to every dequantization, draw and cross-view round.
     table : str or numpy.ndarray
         Their quantization table.
     match_params : MatchParams or mapping, optional
@@ -374,21 +380,24 @@ def dequant_disparity(
     if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 0:
         raise ImageError(f"n_samples must be an integer >= 0, got {n_samples!r}")
     p2 = prior if prior_tc2 is None else prior_tc2
-    cal1, cal2 = pair_calibrations(calibration, dn_per_count)
-    kw = {"max_dn": max_dn, "level_shift": level_shift}
-    kw1, kw2 = {**kw, "calibration": cal1}, {**kw, "calibration": cal2}
+    img1, img2 = compressed_pair(
+        tc1_c_dn,
+        tc2_c_dn,
+        table,
+        phases=(phase1_yx, phase2_yx),
+        priors=(prior, p2),
+        calibration=calibration,
+        dn_per_count=dn_per_count,
+        max_dn=max_dn,
+        level_shift=level_shift,
+    )
     cross_kw = {
-        **kw,
-        "calibration": (cal1, cal2),
         "match_params": match_params,
         "iterations": cross_iterations,
         "tau_scale": cross_tau_scale,
-        "phase1_yx": phase1_yx,
-        "phase2_yx": phase2_yx,
     }
     if n_samples == 0:
-        tc1_dq = dequantize(tc1_c_dn, table, phase_yx=phase1_yx, prior=prior, **kw1)
-        tc2_dq = dequantize(tc2_c_dn, table, phase_yx=phase2_yx, prior=p2, **kw2)
+        tc1_dq, tc2_dq = conditional_mean(img1), conditional_mean(img2)
         res = stereo.match_pair(tc1_dq, tc2_dq, match_params)
         extra = {
             "quality": res.quality,
@@ -400,34 +409,14 @@ def dequant_disparity(
             "info": res.info,
         }
         if cross_view:
-            extra.update(_cross(tc1_c_dn, tc2_c_dn, table, (tc1_dq, tc2_dq), res, extra, cross_kw))
+            extra.update(_cross((img1, img2), (tc1_dq, tc2_dq), res, extra, cross_kw))
         return res.disparity_px, extra
 
     rng = np.random.default_rng(seed)
     total = sq = qual = count = None
     for _ in range(int(n_samples)):
-        m1, e1 = posterior_pair(
-            tc1_c_dn,
-            table,
-            rng,
-            phase_yx=phase1_yx,
-            prior=prior,
-            zero_bins=zero_bins,
-            noise_var_dn=noise_var_dn,
-            noise_var_counts=noise_var_counts,
-            **kw1,
-        )
-        m2, e2 = posterior_pair(
-            tc2_c_dn,
-            table,
-            rng,
-            phase_yx=phase2_yx,
-            prior=p2,
-            zero_bins=zero_bins,
-            noise_var_dn=noise_var_dn,
-            noise_var_counts=noise_var_counts,
-            **kw2,
-        )
+        m1, e1 = posterior_draw(img1, rng, zero_bins, noise_var_dn, noise_var_counts)
+        m2, e2 = posterior_draw(img2, rng, zero_bins, noise_var_dn, noise_var_counts)
         for sign in (1.0, -1.0):
             res = stereo.match_pair(m1 + sign * e1, m2 + sign * e2, match_params)
             d = res.disparity_px.astype(np.float64)
@@ -458,14 +447,12 @@ def dequant_disparity(
         "info": res.info,
     }
     if cross_view:
-        extra.update(_cross(tc1_c_dn, tc2_c_dn, table, (m1, m2), res_mean, extra, cross_kw))
+        extra.update(_cross((img1, img2), (m1, m2), res_mean, extra, cross_kw))
     return mean, extra
 
 
 def _cross(
-    tc1_c_dn: np.ndarray,
-    tc2_c_dn: np.ndarray,
-    table: str | np.ndarray,
+    images: tuple[CompressedImage, CompressedImage],
     start: tuple[np.ndarray, np.ndarray],
     res_mean: Any,
     extra: dict[str, Any],
@@ -478,9 +465,9 @@ def _cross(
     kw = dict(cross_kw)
     kw["tau_scale"] = TAU_SCALE if kw["tau_scale"] is None else float(kw["tau_scale"])
     d_x, x = cross_view_disparity(
-        tc1_c_dn,
-        tc2_c_dn,
-        table,
+        images[0],
+        images[1],
+        images[0].table_q,
         tc1_start_dn=start[0],
         tc2_start_dn=start[1],
         disparity_px=res_mean.disparity_px,

@@ -33,18 +33,12 @@ from typing import Any
 import numpy as np
 from scipy.special import ndtr, ndtri
 
-from ..compression import jpeg
 from ..errors import ConfigError
 from .blocks import (
     MIN_STEP,
-    as_dn_image,
-    as_qtable,
     block_idct,
-    count_calibration,
-    count_level_shift,
-    level_shift_for,
-    quantization_levels,
 )
+from .image import CompressedImage, compressed_image
 from .prior import (
     DequantPrior,
     block_activity,
@@ -55,7 +49,13 @@ from .prior import (
     laplace_prior,
 )
 
-__all__ = ["coefficient_lambdas", "lambda_from_offset", "posterior_pair", "sensor_noise_var"]
+__all__ = [
+    "coefficient_lambdas",
+    "lambda_from_offset",
+    "posterior_draw",
+    "posterior_pair",
+    "sensor_noise_var",
+]
 
 
 def lambda_from_offset(offset: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -128,7 +128,7 @@ def _mean_abs(lo: np.ndarray, width: np.ndarray, lam: np.ndarray) -> np.ndarray:
 
 
 def posterior_pair(
-    dn: np.ndarray,
+    dn: np.ndarray | CompressedImage,
     table: str | np.ndarray,
     rng: np.random.Generator,
     *,
@@ -146,8 +146,10 @@ def posterior_pair(
 
     Parameters
     ----------
-    dn : numpy.ndarray
-        2-D decompressed DN image in its own compression geometry (NaN invalid).
+    dn : numpy.ndarray or CompressedImage
+        2-D decompressed DN image in its own compression geometry (NaN invalid), or the image
+        decoded once (:func:`kaguyadem.dequant.image.compressed_image`; what follows must
+        agree with it).
     table : str or numpy.ndarray
         Its quantization table.
     rng : numpy.random.Generator
@@ -178,30 +180,49 @@ def posterior_pair(
         the mean), and averaging a function over both cancels its part linear in the
         deviation.
     """
-    image = as_dn_image(dn, "dn")
-    q = as_qtable(table)
-    cal = count_calibration(calibration, dn_per_count)
-    if cal is not None:
-        dpc = cal.mean_gain_dn_per_count
-        noise = noise_var_counts
-        if noise is None and noise_var_dn is not None:  # the DN model on the count scale
-            noise = (noise_var_dn[0] / dpc, noise_var_dn[1] / dpc**2)
-        mean, dev = posterior_pair(
-            cal.to_counts(image),
-            q,
-            rng,
-            phase_yx=phase_yx,
-            prior=prior,
-            max_dn=float(jpeg.MAX_COUNT),
-            level_shift=count_level_shift(level_shift),
-            zero_bins=zero_bins,
-            noise_var_dn=noise,
-        )
-        mean_dn = cal.to_dn(mean)
-        return mean_dn, (cal.to_dn(mean + dev) - mean_dn).astype(np.float32)
-    levels, usable, grid = quantization_levels(
-        image, q, phase_yx, max_dn=max_dn, level_shift=level_shift
+    image = compressed_image(
+        dn,
+        table,
+        phase_yx=phase_yx,
+        prior=prior,
+        max_dn=max_dn,
+        level_shift=level_shift,
+        dn_per_count=dn_per_count,
+        calibration=calibration,
     )
+    return posterior_draw(image, rng, zero_bins, noise_var_dn, noise_var_counts)
+
+
+def posterior_draw(
+    image: CompressedImage,
+    rng: np.random.Generator,
+    zero_bins: bool = True,
+    noise_var_dn: tuple[float, float] | None = None,
+    noise_var_counts: tuple[float, float] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`posterior_pair` of an image already decoded (in its raw counts on the onboard
+    chain, the noise model taken there, then mapped back to DN)."""
+    cal = image.calibration
+    if cal is None:
+        return _coded_draw(image, rng, zero_bins, noise_var_dn)
+    dpc = cal.mean_gain_dn_per_count
+    noise = noise_var_counts
+    if noise is None and noise_var_dn is not None:  # the DN model on the count scale
+        noise = (noise_var_dn[0] / dpc, noise_var_dn[1] / dpc**2)
+    mean, dev = _coded_draw(image, rng, zero_bins, noise)
+    mean_dn = cal.to_dn(mean)
+    return mean_dn, (cal.to_dn(mean + dev) - mean_dn).astype(np.float32)
+
+
+def _coded_draw(
+    img: CompressedImage,
+    rng: np.random.Generator,
+    zero_bins: bool,
+    noise_var_dn: tuple[float, float] | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The mean and one deviation in the coded image (counts or DN; ``noise_var_dn`` there)."""
+    image, q, prior = img.coded, img.table_q, img.prior
+    levels, usable, grid = img.levels, img.usable, img.grid
     p = laplace_prior() if prior is None else prior
     check_prior_table(p, q)
     classes = block_classes(p, block_activity(levels), usable)
@@ -228,9 +249,7 @@ def posterior_pair(
     keep = (q < MIN_STEP) | ~usable[..., None, None]
     mean_f = np.where(keep, lattice, mean_f)
     draw_f = np.where(keep, lattice, draw_f)
-    shift = level_shift_for(max_dn, level_shift)
-    hi = jpeg.DEFAULT_MAX_DN if max_dn is None else float(max_dn)
-    mean_px = np.clip(block_idct(mean_f, level_shift=shift), 0.0, hi)
+    mean_px = np.clip(block_idct(mean_f, level_shift=img.shift), 0.0, img.hi)
     mean_px = np.where(usable[..., None, None], mean_px, grid.blocks(image))
     dev_px = np.where(usable[..., None, None], block_idct(draw_f - mean_f, level_shift=0.0), 0.0)
     mean = grid.paste(image, mean_px)
