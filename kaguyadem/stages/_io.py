@@ -118,14 +118,16 @@ def write_dequantized(
         )
         images = (tc1, tc2)  # type: ignore[assignment]
     return [
-        str(rewrite_dequantized(path, image, table_q, float32, out_dir, "conditional mean"))
+        str(rewrite_dequantized(path, image, float32, out_dir, "conditional mean"))
         for path, image in zip(paths, images, strict=True)
     ]
 
 
 def rewrite_dequantized(
-    path: str, image: np.ndarray, table_q: np.ndarray, float32: bool, out_dir: str, how: str
+    path: str, image: np.ndarray, float32: bool, out_dir: str, how: str
 ) -> Path:
+    """``image`` written into ``out_dir`` as the product ``path`` dequantized (``how``: the note's
+    words), its label's text kept (:func:`kaguyadem.io.rewrite.rewrite_product`)."""
     from .. import __version__
     from ..io.pds import read_label
     from ..io.rewrite import rewrite_product

@@ -453,9 +453,9 @@ def dequantize_stage(
     )
     steps.done("dequantize")
     how_note = f"{how['method']}, {'raw counts' if calibration is not None else 'DN'}"
-    written = [rewrite_dequantized(tc1, im1, table_q, float32, out_dir, how_note)]
+    written = [rewrite_dequantized(tc1, im1, float32, out_dir, how_note)]
     if tc2 is not None and im2 is not None:
-        written.append(rewrite_dequantized(tc2, im2, table_q, float32, out_dir, how_note))
+        written.append(rewrite_dequantized(tc2, im2, float32, out_dir, how_note))
     steps.done("write")
     meta = {
         "inputs": [str(p) for p in (tc1, tc2) if p],
