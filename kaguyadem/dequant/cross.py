@@ -20,7 +20,8 @@ other view says where in the bin ``F`` lay:
    inside the bin: the Laplacian prior of :mod:`kaguyadem.dequant.prior`, multiplied in,
    made the coarse tables worse: it is fitted to levels that are mostly 0).
 
-:func:`cross_view_disparity` alternates this with rematching: from the conditional-mean
+:func:`cross_view_disparity` (:func:`cross_view_images` on a pair already decoded,
+:mod:`kaguyadem.dequant.image`) alternates this with rematching: from the conditional-mean
 pair and its disparity, both images are dequantized against each other, the pair is
 rematched, and (``iterations = 2``, the default) both are dequantized again against the new
 estimates and matched once more. Its prediction of the compression residual is
@@ -54,6 +55,7 @@ __all__ = [
     "TAU_SCALE",
     "cross_view_dequantize",
     "cross_view_disparity",
+    "cross_view_images",
     "local_gain_match",
     "observed_posterior_mean",
 ]
@@ -305,12 +307,9 @@ def cross_view_disparity(
     Returns ``(d_x, extra)``: float32 TC1 geometry (NaN invalid); ``extra`` holds
     ``tc1_x_dn`` / ``tc2_x_dn``, ``quality``, ``sigma_px``, ``n_matches``, ``tau_over_q``
     and the last match's ``info``. Both compressed images are decoded once (or given so:
-    :func:`kaguyadem.dequant.image.compressed_pair`) for every round.
+    :func:`kaguyadem.dequant.image.compressed_pair`) for every round
+    (:func:`cross_view_images`).
     """
-    from .. import stereo
-
-    if isinstance(iterations, bool) or int(iterations) != iterations or iterations < 1:
-        raise ImageError(f"iterations must be an integer >= 1, got {iterations!r}")
     images = compressed_pair(
         tc1_c_dn,
         tc2_c_dn,
@@ -322,11 +321,41 @@ def cross_view_disparity(
         level_shift=level_shift,
     )
     x1, x2 = as_dn_image(tc1_start_dn, "tc1_start_dn"), as_dn_image(tc2_start_dn, "tc2_start_dn")
-    d, ct = as_dn_image(disparity_px, "disparity_px"), float(cross_track_px)
+    d = as_dn_image(disparity_px, "disparity_px")
     if x1.shape != images[0].dn.shape or x2.shape != images[1].dn.shape:
         raise ImageError("each estimate must have its compressed image's shape")
     if d.shape != images[0].dn.shape:
         raise ImageError(f"the disparity {d.shape} must have TC1's shape {images[0].dn.shape}")
+    return cross_view_images(
+        images,
+        (x1, x2),
+        d,
+        float(cross_track_px),
+        match_params=match_params,
+        iterations=iterations,
+        tau_scale=tau_scale,
+    )
+
+
+def cross_view_images(
+    images: tuple[CompressedImage, CompressedImage],
+    start: tuple[np.ndarray, np.ndarray],
+    disparity_px: np.ndarray,
+    cross_track_px: float = 0.0,
+    *,
+    match_params: Mapping[str, Any] | Any = None,
+    iterations: int = 2,
+    tau_scale: float = TAU_SCALE,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """:func:`cross_view_disparity` of a pair already decoded
+    (:func:`kaguyadem.dequant.image.compressed_pair`), from the start pair and its disparity
+    in their shapes (float32 DN, px)."""
+    from .. import stereo
+
+    if isinstance(iterations, bool) or int(iterations) != iterations or iterations < 1:
+        raise ImageError(f"iterations must be an integer >= 1, got {iterations!r}")
+    x1, x2 = (np.asarray(x, np.float32) for x in start)
+    d, ct = np.asarray(disparity_px, np.float32), float(cross_track_px)
     tau, res = _checked_tau(tau_scale), None
     taus: list[list[float]] = []
     for _ in range(int(iterations)):

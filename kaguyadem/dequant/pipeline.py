@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from .image import CompressedImage, compressed_pair
-from .rematch import dequant_disparity
+from .rematch import rematch_images
 from .sample import sensor_noise_var
 from .weights import DequantWeights, calibrated_dq
 
@@ -127,17 +127,15 @@ def rematch_pair(
     (:func:`kaguyadem.dequant.counts.pair_count_calibrations`); it replaces the settings'
     scalar ``dn_per_count``. The images may come decoded (:func:`decoded_pair`, with the same
     prior, settings and calibration); else they are decoded here, once for the whole rematch."""
-    img1, img2 = decoded_pair(
+    images = decoded_pair(
         tc1_c_dn, tc2_c_dn, table_q, prior=prior, settings=settings, calibration=calibration
     )
     noise = settings.noise
     counts_var = None
     if calibration is not None and noise:
         counts_var = count_noise_var(calibration, noise)
-    return dequant_disparity(
-        img1,
-        img2,
-        table_q,
+    return rematch_images(
+        images,
         match_params=stereo,
         n_samples=int(settings.n_samples),
         seed=int(settings.seed),

@@ -84,6 +84,7 @@ __all__ = [
     "fit_residual_weights",
     "level_shift_for",
     "quantization_levels",
+    "rematch_images",
 ]
 
 
@@ -326,7 +327,8 @@ def dequant_disparity(
         The decompressed TC1 and TC2 DN images, each in its own compression geometry, or
         each decoded once (:func:`kaguyadem.dequant.image.compressed_pair`; the per-image
         arguments below must then agree with them). Each image is decoded once here and
-        passed down to every dequantization, draw and cross-view round.
+        passed down to every dequantization, draw and cross-view round
+        (:func:`rematch_images`).
     table : str or numpy.ndarray
         Their quantization table.
     match_params : MatchParams or mapping, optional
@@ -375,22 +377,52 @@ def dequant_disparity(
         cross-view dequantized images) and ``cross_view`` (its settings and
         the observation errors ``tau_over_q``).
     """
-    from .. import stereo
-
-    if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 0:
-        raise ImageError(f"n_samples must be an integer >= 0, got {n_samples!r}")
-    p2 = prior if prior_tc2 is None else prior_tc2
-    img1, img2 = compressed_pair(
+    images = compressed_pair(
         tc1_c_dn,
         tc2_c_dn,
         table,
         phases=(phase1_yx, phase2_yx),
-        priors=(prior, p2),
+        priors=(prior, prior if prior_tc2 is None else prior_tc2),
         calibration=calibration,
         dn_per_count=dn_per_count,
         max_dn=max_dn,
         level_shift=level_shift,
     )
+    return rematch_images(
+        images,
+        match_params=match_params,
+        n_samples=n_samples,
+        seed=seed,
+        zero_bins=zero_bins,
+        noise_var_dn=noise_var_dn,
+        noise_var_counts=noise_var_counts,
+        cross_view=cross_view,
+        cross_tau_scale=cross_tau_scale,
+        cross_iterations=cross_iterations,
+    )
+
+
+def rematch_images(
+    images: tuple[CompressedImage, CompressedImage],
+    *,
+    match_params: Any = None,
+    n_samples: int = 0,
+    seed: int = 0,
+    zero_bins: bool = True,
+    noise_var_dn: tuple[float, float] | None = None,
+    noise_var_counts: tuple[float, float] | None = None,
+    cross_view: bool = False,
+    cross_tau_scale: float | None = None,
+    cross_iterations: int = 2,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """:func:`dequant_disparity` of a pair already decoded
+    (:func:`kaguyadem.dequant.image.compressed_pair`: each image's table, phase, prior and
+    calibration its own); the same returns."""
+    from .. import stereo
+
+    if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 0:
+        raise ImageError(f"n_samples must be an integer >= 0, got {n_samples!r}")
+    img1, img2 = images
     cross_kw = {
         "match_params": match_params,
         "iterations": cross_iterations,
@@ -460,18 +492,15 @@ def _cross(
 ) -> dict[str, Any]:
     """The cross-view entries of :func:`dequant_disparity`'s ``extra``: ``d_x`` from the
     conditional-mean pair ``start`` and its match ``res_mean``."""
-    from .cross import TAU_SCALE, cross_view_disparity
+    from .cross import TAU_SCALE, cross_view_images
 
     kw = dict(cross_kw)
     kw["tau_scale"] = TAU_SCALE if kw["tau_scale"] is None else float(kw["tau_scale"])
-    d_x, x = cross_view_disparity(
-        images[0],
-        images[1],
-        images[0].table_q,
-        tc1_start_dn=start[0],
-        tc2_start_dn=start[1],
-        disparity_px=res_mean.disparity_px,
-        cross_track_px=float(res_mean.info.get("cross_track_px", 0.0)),
+    d_x, x = cross_view_images(
+        images,
+        start,
+        res_mean.disparity_px,
+        float(res_mean.info.get("cross_track_px", 0.0)),
         **kw,
     )
     return {
