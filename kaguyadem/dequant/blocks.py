@@ -57,7 +57,8 @@ class BlockGrid:
     Block ``(i, j)`` covers lines ``y0 + 8 i .. y0 + 8 i + 7`` and samples
     ``x0 + 8 j .. x0 + 8 j + 7`` (``y0, x0`` = the phase); only blocks wholly inside the image
     are listed (partial blocks at any edge are not: their unseen pixels, or the coder's
-    padding of them, are unknown).
+    padding of them, are unknown). :meth:`dct` and :meth:`levels` transform an image already
+    checked in this grid (what :mod:`kaguyadem.dequant.image` decodes once).
     """
 
     height: int
