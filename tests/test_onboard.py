@@ -83,13 +83,21 @@ def test_radiometry_of_real_label_templates(tmp_path, dialect, mode, coef):
     assert rad.rad_cnv_coef == pytest.approx(coef) and rad.scaling_factor == 0.013
     # MIDDLE: 1 / (0.013 x 3.790009 x 3.25) = 6.245 DN per raw count; LONG (TC2): 3.100
     assert rad.dn_per_count == pytest.approx(1 / (0.013 * coef * EXPOSURE_MS[mode]))
-    assert set(rad.files) == {"DARK_FILE_NAME", "FLAT_FILE_NAME", "EFFIC_FILE_NAME", "NONLIN_FILE_NAME"}
+    assert set(rad.files) == {
+        "DARK_FILE_NAME",
+        "FLAT_FILE_NAME",
+        "EFFIC_FILE_NAME",
+        "NONLIN_FILE_NAME",
+    }
     assert rad.l2a_saturation_threshold == 1023
 
 
 def test_generator_chain_labels_and_counts(pairs):
     pair = pairs["LONG", "dark"]
-    for name, img, label in (("TC1", pair.tc1_dn, pair.tc1_label), ("TC2", pair.tc2_dn, pair.tc2_label)):
+    for name, img, label in (
+        ("TC1", pair.tc1_dn, pair.tc1_label),
+        ("TC2", pair.tc2_dn, pair.tc2_label),
+    ):
         rad = radiometry_of(label)
         assert rad.exposure_mode == "LONG" and rad.known
         assert np.array_equal(img, np.round(img))
@@ -97,13 +105,18 @@ def test_generator_chain_labels_and_counts(pairs):
         # the true calibration gives back the generator's own counts, every pixel
         assert np.array_equal(cal.to_counts(img), pair.counts[name])
         assert cal.mean_gain_dn_per_count == pytest.approx(rad.dn_per_count, rel=0.05)
-    assert not np.array_equal(pair.calibrations["TC1"].dark_counts, pair.calibrations["TC2"].dark_counts)
+    assert not np.array_equal(
+        pair.calibrations["TC1"].dark_counts, pair.calibrations["TC2"].dark_counts
+    )
     # the paper's sensor is unchanged: DN = 4 x integer counts, no radiometry keywords
     plain = make_pair(4, (64, 64), target_mean_dn=200.0)
     assert np.all(plain.tc1_dn % 4 == 0) and not radiometry_of(plain.tc1_label).known
-    assert make_pair(4, (64, 64), exposure_mode="SHORT", ground_calibration=True).params[
-        "exposure_mode"
-    ] == "SHORT"
+    assert (
+        make_pair(4, (64, 64), exposure_mode="SHORT", ground_calibration=True).params[
+            "exposure_mode"
+        ]
+        == "SHORT"
+    )
 
 
 def test_calibration_estimate_in_column_bands_is_the_one_call(pairs, monkeypatch):
@@ -185,7 +198,9 @@ def test_dequant_in_counts_beats_dequant_on_dn(pairs):
     pair = pairs["LONG", "bright"]
     views = {"TC1": pair.tc1_dn, "TC2": pair.tc2_dn}
     params = stereo.MatchParams(threads=1)
-    comp = {n: jpeg.compress(v, "SF008S_A", calibration=pair.calibrations[n]) for n, v in views.items()}
+    comp = {
+        n: jpeg.compress(v, "SF008S_A", calibration=pair.calibrations[n]) for n, v in views.items()
+    }
     d_u = stereo.match_pair(views["TC1"], views["TC2"], params).disparity_px
     d_c = stereo.match_pair(comp["TC1"], comp["TC2"], params).disparity_px
     labels = (pair.tc1_label, pair.tc2_label)
@@ -199,7 +214,9 @@ def test_dequant_in_counts_beats_dequant_on_dn(pairs):
         assert info[f"tc{i + 1}"] == alone_info
 
     def sd(cal):
-        dq = [dequantize(comp[n], "SF008S_A", calibration=c) for n, c in zip(views, cal, strict=True)]
+        dq = [
+            dequantize(comp[n], "SF008S_A", calibration=c) for n, c in zip(views, cal, strict=True)
+        ]
         d = stereo.match_pair(dq[0], dq[1], params).disparity_px
         m = np.isfinite(d) & np.isfinite(d_c) & np.isfinite(d_u)
         return np.std((d - d_u)[m]) / np.std((d_c - d_u)[m])
@@ -313,3 +330,33 @@ def test_unregistered_table_calibrations_made_once(pairs, monkeypatch):
     # with a table the estimate asks something else: made anew
     pair_count_calibrations(comp[0], comp[1], labels, jpeg.table("SF008S_A"), made=made)
     assert len(calls) == 6 and all(k["table"] is not None for k in calls[4:])
+
+
+def test_column_levels_hold_every_pixel_once():
+    """Each column's distinct DN (ascending) and their counts add up to its usable pixels,
+    and a column's median from them is ``np.median`` of its pixels (the lattice fits start
+    there)."""
+    from kaguyadem.compression import recover
+
+    rng = np.random.default_rng(3)
+    dn = np.round(rng.normal(300, 40, (301, 37))).astype(np.float64)
+    ok = rng.random(dn.shape) > 0.1
+    ok[:, 5] = False  # a column with nothing usable
+    values, counts = recover.column_levels(dn, ok)
+    assert values.shape[0] == 37
+    np.testing.assert_array_equal(counts.sum(axis=1), ok.sum(axis=0))
+    med = recover._weighted_median(values, counts)
+    for x in range(37):
+        have = counts[x] > 0
+        assert np.all(np.diff(values[x, have]) > 0)
+        np.testing.assert_array_equal(
+            np.repeat(values[x, have], counts[x, have].astype(int)), np.sort(dn[ok[:, x], x])
+        )
+        assert med[x] == (np.median(dn[ok[:, x], x]) if ok[:, x].any() else 0.0)
+
+
+def test_calibration_estimate_refuses_non_integer_dn():
+    """The lattice is one of integer DN: a float image (not L2B0) is refused, not misread."""
+    pair = make_pair(2, (64, 64), exposure_mode="LONG", ground_calibration=True)
+    with pytest.raises(ImageError, match="integer DN"):
+        estimate_calibration(pair.tc1_dn + 0.25, radiometry_of(pair.tc1_label).dn_per_count)

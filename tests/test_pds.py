@@ -526,3 +526,25 @@ def test_l2b0_keywords_the_pipeline_uses(tmp_path, dialect):
         assert TC_IFOV_RAD == pytest.approx(7e-3 / focal_mm, rel=3e-3)
     assert TC_LOOK_ANGLE_DEG == 15.0
     assert label.extra["L2A_SATURATION_THRESHOLD"] == 2**TC_ADC_BITS - 1
+
+
+def test_a_label_is_parsed_once_and_a_changed_one_again(tmp_path, monkeypatch):
+    """A stage reads one label several times: pvl parses its text once per process, every
+    reader gets its own copy, and a label changed in place (same size, same name) is read
+    as it now is."""
+    import pvl
+
+    path = _attached(tmp_path / "TC1W2B0_01_02936N034E0938.img", _counts())
+    calls = []
+    real = pvl.loads
+    monkeypatch.setattr(pvl, "loads", lambda text: calls.append(1) or real(text))
+    pds._PARSED.clear()
+    first = pds.read_label(path)
+    again = pds.read_stored(path)[1]
+    assert len(calls) == 1 and again == first and again is not first
+    first.extra["SENSOR_ON_OFF"].append("changed by a caller")
+    assert pds.read_label(path).extra["SENSOR_ON_OFF"] == ["TC1:ON", "TC2:ON"]
+    raw = path.read_bytes()
+    path.write_bytes(raw.replace(b"101.2", b"101.7"))  # the altitude, in place
+    assert pds.read_label(path).spacecraft_altitude_km == pytest.approx(101.7)
+    assert len(calls) == 2

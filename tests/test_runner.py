@@ -67,3 +67,17 @@ def test_errors_reach_the_console_and_the_log(tmp_path):
     # an unexpected failure: its traceback on the console and in the log
     assert "ZeroDivisionError: boom" in out.stderr and "ZeroDivisionError: boom" in log
     assert "unexpected failure" in out.stderr
+
+
+def test_malloc_reuses_freed_memory_unless_asked_not_to(monkeypatch):
+    """glibc's malloc is told to keep freed blocks (a full frame's arrays are 120 MB each);
+    ``KAGUYADEM_MALLOC=system`` leaves its defaults."""
+    from kaguyadem.runner import reuse_freed_memory
+
+    monkeypatch.setenv("KAGUYADEM_MALLOC", "system")
+    assert reuse_freed_memory() is False
+    monkeypatch.delenv("KAGUYADEM_MALLOC")
+    import platform
+
+    glibc = sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc"
+    assert reuse_freed_memory() is glibc

@@ -10,7 +10,7 @@ Modules and their public names:
   per column (``Calibration``, ``as_calibration``, ``read_calibration_files``, ``FILE_KEYS``,
   ``MAX_COUNT``).
 - :mod:`.recover`: an image's calibration, and so its raw counts, from the image alone
-  (``estimate_calibration``, ``column_lattice``, ``column_offsets``).
+  (``estimate_calibration``, ``column_levels``, ``column_lattice``, ``column_offsets``).
 - :mod:`.lattice`: the lattice search behind the estimate (one quantization step per
   frequency from the decoded coefficients: ``frequency_evidence``, ``dc_offset_gain``).
 

@@ -26,6 +26,10 @@ products):
    over 8) are chosen to put those coefficients back on the table's lattice
    (:func:`column_offsets`).
 
+Steps 2 and 4 are sums over a column's pixels of functions of its DN: they run on each
+column's distinct DN weighted by how many pixels take each (:func:`column_levels`; at most
+1024 values, one per count, however long the column), on bands of columns on threads.
+
 The result is a :class:`~kaguyadem.compression.calibration.Calibration` (``source =
 "estimated"``) and a report: the lattice strength, the fraction of columns whose lattice was
 found, the chosen ``nu``. Measured recovery per exposure mode: ``docs/onboard.md``.
