@@ -92,3 +92,21 @@ def tc_products(tmp_path_factory) -> dict[str, tuple[Path, Path]]:
         paths = products.write_pair(pair, root / name)
         out[name] = (paths["tc1_lbl"], paths["tc2_lbl"])
     return out
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under pytest-xdist (``make test`` runs ``-n 2 --dist loadgroup``), the tests that share
+    an expensive fixture run on one worker, so that it is made once: every user of the
+    session's workflow run (``e2e_run``) in one group, the users of a module-scoped fixture
+    (e.g. test_apply_all's archive run) in their module's group. Without xdist the marks do
+    nothing."""
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        if info is None:
+            continue
+        if "e2e_run" in info.names_closure:
+            item.add_marker(pytest.mark.xdist_group("e2e_run"))
+            continue
+        defs = info.name2fixturedefs
+        if any(d[-1].scope == "module" for d in defs.values() if d):
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))

@@ -6,8 +6,10 @@
 * The workflow killed in the disparity stage (SIGINT to the process group) and in the train
   stage (the process group frozen once a partial checkpoint exists, then SIGKILLed) recovers
   with the documented commands; the recovered training continued from the checkpoint, and
-  the outputs equal an uninterrupted run's (compared by content with the Slurm test's
-  ``tests/slurm/compare_outputs.py``): the same config and seed give identical results.
+  every output of the recovered run equals the uninterrupted run's (compared by content with
+  the Slurm test's ``tests/slurm/compare_outputs.py``): the same config and seed give
+  identical results. The interrupted runs go to ``train_all`` (both interrupts fall before
+  it; the stages after it are the session's uninterrupted run's alone).
 """
 
 from __future__ import annotations
@@ -166,9 +168,14 @@ def test_killed_training_continues_from_its_checkpoint(tmp_path):
 # ------------------------------------------------------------------------ the workflow (slow)
 
 
-def _start(workdir: Path) -> subprocess.Popen:
+#: The target the interrupted runs go to: every trained model (the stages up to training,
+#: where both interrupts fall); what they make is compared with the uninterrupted run's.
+TARGET = "train_all"
+
+
+def _start(workdir: Path, *args: str) -> subprocess.Popen:
     return subprocess.Popen(
-        snakemake_cmd(workdir, "--cores", "2"),
+        snakemake_cmd(workdir, TARGET, "--cores", "2", *args),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         env=subprocess_env(),
@@ -257,14 +264,7 @@ def test_interrupted_runs_recover_to_identical_outputs(e2e_run, tmp_path):
     # 2. recover, then kill the whole run while a model trains
     unlock = run_snakemake(work, "--unlock")
     assert unlock.returncode == 0, unlock.stderr[-2000:]
-    proc = subprocess.Popen(
-        snakemake_cmd(work, "--cores", "2", "--rerun-incomplete"),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        env=subprocess_env(),
-        start_new_session=True,
-        preexec_fn=_default_sigint,
-    )
+    proc = _start(work, "--rerun-incomplete")
     # freeze the whole run as soon as a checkpoint exists, then kill it: the checkpoint is
     # of an unfinished training (1 of 2 epochs in config/test.yaml)
     _wait_for(lambda: any((work / "results" / "models").glob("*/checkpoints/last.json")), proc)
@@ -277,7 +277,7 @@ def test_interrupted_runs_recover_to_identical_outputs(e2e_run, tmp_path):
 
     # 3. the documented recovery
     assert run_snakemake(work, "--unlock").returncode == 0
-    done = run_snakemake(work, "--cores", "2", "--rerun-incomplete")
+    done = run_snakemake(work, TARGET, "--cores", "2", "--rerun-incomplete")
     assert done.returncode == 0, (done.stdout + done.stderr)[-4000:]
     assert not _no_temp_files(work)
 
@@ -291,5 +291,12 @@ def test_interrupted_runs_recover_to_identical_outputs(e2e_run, tmp_path):
             got = {k: row[k] for k in LOG_COLUMNS}
             assert got == pytest.approx(saved, rel=1e-12, nan_ok=True), method
 
+    # every file the recovered run made equals the uninterrupted run's (which went on to
+    # the end: the files of the later stages are its only)
     equal, problems = compare_trees(e2e_run / "results", work / "results")
-    assert equal and not problems, problems[:20]
+    later = f"only in {e2e_run / 'results'}: "
+    assert not [p for p in problems if not p.startswith(later)], problems[:20]
+    models = {str(p.relative_to(e2e_run / "results")) for p in
+              (e2e_run / "results" / "models").glob("*/model.safetensors")}  # fmt: skip
+    assert models and models <= set(equal), sorted(models - set(equal))
+    assert any(p.startswith("disparity/") for p in equal)
