@@ -38,13 +38,18 @@ demo: setup
 	@echo "Done. Start with results/summary.md and results/report.html"
 	@cat results/summary.md
 
+# The suite runs on pytest-xdist workers, one per CPU this process may use (TEST_WORKERS=1:
+# one process); tests sharing an expensive fixture stay on one worker (tests/conftest.py).
+TEST_WORKERS ?= $(shell $(PYTHON) -c 'import os; print(len(os.sched_getaffinity(0)))' 2>/dev/null || echo 2)
+PYTEST_XDIST := -n $(TEST_WORKERS) --dist loadgroup
+
 ## test: the whole test suite, the slow end-to-end tests included (creates .venv if missing)
 test: setup
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q $(PYTEST_XDIST)
 
 ## test-fast: the test suite without the tests marked `slow` (those that run Snakemake)
 test-fast: setup
-	$(BIN)/pytest -q -m "not slow"
+	$(BIN)/pytest -q -m "not slow" $(PYTEST_XDIST)
 
 ## lint: ruff and snakemake --lint
 lint: setup

@@ -12,7 +12,7 @@ import pytest
 
 from kaguyadem.cli import main as cli_main
 from kaguyadem.errors import ImageError, LabelError
-from kaguyadem.io import pds
+from kaguyadem.io import pds, pvl_text
 
 JAXA_LABEL = """PDS_VERSION_ID = "PDS3"
 /* JAXA product-search style label (attached) */
@@ -538,7 +538,7 @@ def test_a_label_is_parsed_once_and_a_changed_one_again(tmp_path, monkeypatch):
     calls = []
     real = pvl.loads
     monkeypatch.setattr(pvl, "loads", lambda text: calls.append(1) or real(text))
-    pds._PARSED.clear()
+    pvl_text.PARSED.clear()
     first = pds.read_label(path)
     again = pds.read_stored(path)[1]
     assert len(calls) == 1 and again == first and again is not first

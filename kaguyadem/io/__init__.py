@@ -6,6 +6,9 @@ Modules and their public names:
   ``write_text``, ``write_json``, ``write_csv``, ``save_figure``, ``save_npz``).
 - :mod:`.pds`: TC Level-2B0 labels and images in stored DN (``read_label``, ``read_image``,
   ``write_product``, ``TCLabel``, ``to_radiance``).
+- :mod:`.pvl_text`: PDS3 label text cut from a file, parsed by pvl once per text in a
+  process, flattened (``parse_label_text``, ``label_text_from_bytes``, ``looks_like_label``,
+  ``flatten``, ``plain``, ``unit_of``).
 - :mod:`.radiometry`: the radiometric chain a label describes: exposure, calibration files,
   nominal DN per raw count (``Radiometry``, ``radiometry_of``, ``radiometry_keywords``,
   ``calibration_file_names``, ``EXPOSURE_MS``, ``RAD_CNV_COEF``).

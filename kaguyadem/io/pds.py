@@ -20,7 +20,6 @@ given and keeps SCALING_FACTOR and OFFSET as read. Keywords, units, sources: ``d
 
 from __future__ import annotations
 
-import datetime as _dt
 import gzip
 import os
 import re
@@ -32,6 +31,15 @@ import numpy as np
 
 from ..errors import ImageError, LabelError
 from . import atomic, safety
+from .pvl_text import (
+    END_RE,
+    flatten,
+    label_text_from_bytes,
+    looks_like_label,
+    parse_label_text,
+    plain,
+    unit_of,
+)
 
 #: Invalid-value codes written by default (L2B0 convention).
 DEFAULT_INVALID_VALUES: tuple[float, ...] = (-20000.0, -21000.0, -22000.0, -23000.0)
@@ -147,17 +155,6 @@ class TCLabel:
 
 
 # --- label parsing ---------------------------------------------------------------------
-_END_RE = re.compile(rb"(?mi)^[ \t]*END[ \t]*\r?$")
-
-
-def _label_text_from_bytes(raw: bytes, path: Path) -> str:
-    """Cut the label off the head of an attached-label file (up to the END statement)."""
-    match = _END_RE.search(raw)
-    if match is None:
-        raise LabelError("no END statement: label is truncated or not a PDS3 label", path)
-    return raw[: match.end()].decode("latin-1")  # latin-1 decodes any byte
-
-
 def _open_bytes(path: Path, limit: int | None = None) -> bytes:
     opener = gzip.open if path.suffix.lower() == ".gz" else open
     try:
@@ -169,79 +166,6 @@ def _open_bytes(path: Path, limit: int | None = None) -> bytes:
         raise ImageError(f"cannot read file ({exc})", path) from exc
 
 
-def _looks_like_label(head: bytes) -> bool:
-    text = head.lstrip()[:64].upper()
-    return text.startswith(b"PDS_VERSION_ID") or text.startswith(b"CCSD") or b"PDS3" in text
-
-
-#: Label texts already parsed in this process, and what pvl made of them: a stage reads one
-#: product's label several times (the image, the label, the rewrite), and pvl takes about
-#: 0.1 s a label. Keyed by the text itself, so a changed label is parsed again.
-_PARSED: dict[str, Any] = {}
-_PARSED_MAX = 32
-
-
-def _parse_pvl(text: str, path: Path) -> Any:
-    import copy
-
-    import pvl
-
-    if text not in _PARSED:
-        try:
-            module = pvl.loads(text)
-        except Exception as exc:  # pvl raises several exception types
-            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise LabelError(f"garbled label: {msg}", path) from exc
-        if len(_PARSED) >= _PARSED_MAX:
-            _PARSED.pop(next(iter(_PARSED)))
-        _PARSED[text] = module
-    return copy.deepcopy(_PARSED[text])  # a copy: callers may change what they are given
-
-
-def _plain(value: Any) -> Any:
-    """Strip pvl units and one-element lists; turn dates into ISO strings."""
-    if hasattr(value, "value") and hasattr(value, "units"):
-        value = value.value
-    if isinstance(value, (list, tuple)) and len(value) == 1:
-        return _plain(value[0])
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, (set, frozenset)):
-        return sorted(_plain(v) for v in value)
-    if isinstance(value, (_dt.datetime, _dt.date, _dt.time)):
-        return value.isoformat().replace("+00:00", "")
-    return value
-
-
-def _flatten(module: Any) -> tuple[dict[str, Any], dict[str, str]]:
-    """Top-level keywords, then those of nested objects/groups (IMAGE wins for its keys).
-
-    Also returns, for each keyword taken from a nested object, the (outermost) object's name.
-    """
-    flat: dict[str, Any] = {}
-    where: dict[str, str] = {}
-    nested: list[tuple[str, Any]] = []
-    for key, value in module.items():
-        if hasattr(value, "items") and not isinstance(value, (str, bytes)):
-            nested.append((str(key).upper(), value))
-        else:
-            flat.setdefault(str(key).upper(), value)
-    for name, obj in nested:
-        for key, value in _flatten(obj)[0].items():
-            if name == "IMAGE" or key not in flat:
-                flat[key] = value
-                where[key] = name
-    return flat, where
-
-
-def _unit(value: Any) -> str | None:
-    """The unit of a pvl quantity (or of a one-element list of one), else None."""
-    if isinstance(value, (list, tuple)) and len(value) == 1:
-        value = value[0]
-    units = getattr(value, "units", None)
-    return None if units is None else str(units)
-
-
 def _na(value: Any) -> bool:
     return value is None or (
         isinstance(value, str) and value.strip().upper() in {"N/A", "NULL", "UNK", "NONE", ""}
@@ -249,7 +173,7 @@ def _na(value: Any) -> bool:
 
 
 def _as_float(value: Any, key: str, path: Path) -> float | None:
-    value = _plain(value)
+    value = plain(value)
     if _na(value):
         return None
     try:
@@ -264,7 +188,7 @@ def _as_int(value: Any, key: str, path: Path) -> int | None:
 
 
 def _as_str(value: Any) -> str | None:
-    value = _plain(value)
+    value = plain(value)
     if _na(value):
         return None
     if isinstance(value, list):
@@ -287,7 +211,7 @@ def _label_from_flat(flat: dict[str, Any], where: dict[str, str], path: Path) ->
     if (sample_type, sample_bits) not in _SAMPLE_DTYPES:
         raise LabelError(f"unknown SAMPLE_TYPE {sample_type} with SAMPLE_BITS {sample_bits}", path)
 
-    invalid = _plain(get("INVALID_VALUE"))
+    invalid = plain(get("INVALID_VALUE"))
     if invalid is None or _na(invalid):
         invalid_values: tuple[float, ...] = ()
     else:
@@ -309,8 +233,8 @@ def _label_from_flat(flat: dict[str, Any], where: dict[str, str], path: Path) ->
     instrument = (_as_str(get("INSTRUMENT_ID")) or product_id[:3]).upper()
     moving = _as_int(get("SATELLITE_MOVING_DIRECTION"), "SATELLITE_MOVING_DIRECTION", path)
 
-    extra = {k: _plain(v) for k, v in flat.items() if k not in _KNOWN_KEYS and k[0] != "^"}
-    units = {k: u for k in extra if (u := _unit(flat[k])) is not None}
+    extra = {k: plain(v) for k, v in flat.items() if k not in _KNOWN_KEYS and k[0] != "^"}
+    units = {k: u for k in extra if (u := unit_of(flat[k])) is not None}
     objects = {k: where[k] for k in extra if k in where}
     scaling = _as_float(get("SCALING_FACTOR"), "SCALING_FACTOR", path)
     offset = _as_float(get("OFFSET"), "OFFSET", path)
@@ -368,7 +292,7 @@ def locate(path: str | os.PathLike) -> ProductLocation:
     if not path.exists():
         raise LabelError("file not found", path)
     head = _open_bytes(path, 1 << 16)
-    if not _looks_like_label(head):
+    if not looks_like_label(head):
         if path.suffix.lower() == ".lbl":
             raise LabelError("not a PDS3 label (no PDS_VERSION_ID at the start)", path)
         label_path = _find_detached_label(path)
@@ -377,22 +301,22 @@ def locate(path: str | os.PathLike) -> ProductLocation:
         return locate(label_path)
 
     raw = head
-    if _END_RE.search(raw) is None:  # a long attached label: read more
+    if END_RE.search(raw) is None:  # a long attached label: read more
         raw = _open_bytes(path, 1 << 22)
-    text = _label_text_from_bytes(raw, path)
+    text = label_text_from_bytes(raw, path)
     safety.check_label(text, path)  # its size, and what pvl could loop on
-    module = _parse_pvl(text, path)
-    flat, where = _flatten(module)
+    module = parse_label_text(text, path)
+    flat, where = flatten(module)
     label = _label_from_flat(flat, where, path)
     safety.check_image_size(label.lines, label.line_samples, path)
 
     raw_pointer = module.get("^IMAGE") if "^IMAGE" in module else flat.get("^IMAGE")
-    pointer = _plain(raw_pointer)
+    pointer = plain(raw_pointer)
     record_bytes = _as_int(flat.get("RECORD_BYTES"), "RECORD_BYTES", path)
     last = (
         raw_pointer[-1] if isinstance(raw_pointer, (list, tuple)) and raw_pointer else raw_pointer
     )
-    units_bytes = str(_unit(last) or "").upper() == "BYTES"
+    units_bytes = str(unit_of(last) or "").upper() == "BYTES"
     if pointer is None:
         raise LabelError("label has no ^IMAGE pointer", path)
     name, start = safety.image_pointer(pointer, path)  # (FILE, start), FILE or start

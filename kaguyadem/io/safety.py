@@ -178,7 +178,9 @@ def check_label_syntax(text: str, path: str | os.PathLike) -> None:
         if token is None or token[0] != "word" or token[2] == tokens[at - 1][2]:
             return False
         upper = token[1].upper()
-        return upper in _AGGREGATION_END or upper == "END" or (after is not None and after[1] == "=")
+        return (
+            upper in _AGGREGATION_END or upper == "END" or (after is not None and after[1] == "=")
+        )
 
     def value(at: int, depth: int) -> int:
         token = peek(at)
