@@ -120,9 +120,17 @@ class Calibration:
         if c.ndim != 2:
             raise ImageError(f"calibration maps 2-D images, got shape {c.shape}")
         g, d = self._terms(c.shape[1])
-        dn = g[None, :] * (self.linearize(c) - d[None, :])
+        # the same operations as ``g (linearize(c) - d)``, on one buffer
+        dn = np.multiply(c, self.nonlinearity)
+        dn /= MAX_COUNT
+        dn += 1.0
+        dn *= c
+        dn -= d[None, :]
+        dn *= g[None, :]
         if rounded:
-            dn = np.maximum(np.floor(dn + 0.5), 0.0)
+            dn += 0.5
+            np.floor(dn, out=dn)
+            np.maximum(dn, 0.0, out=dn)
         return dn.astype(np.float32)
 
     def to_counts(self, dn: np.ndarray, *, rounded: bool = True) -> np.ndarray:
