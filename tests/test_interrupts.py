@@ -175,7 +175,9 @@ TARGET = "train_all"
 
 def _start(workdir: Path, *args: str) -> subprocess.Popen:
     return subprocess.Popen(
-        snakemake_cmd(workdir, TARGET, "--cores", "2", *args),
+        snakemake_cmd(
+            workdir, "--cores", "2", *args, TARGET
+        ),  # the target after --configfile's files
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         env=subprocess_env(),
@@ -277,7 +279,7 @@ def test_interrupted_runs_recover_to_identical_outputs(e2e_run, tmp_path):
 
     # 3. the documented recovery
     assert run_snakemake(work, "--unlock").returncode == 0
-    done = run_snakemake(work, TARGET, "--cores", "2", "--rerun-incomplete")
+    done = run_snakemake(work, "--cores", "2", "--rerun-incomplete", TARGET)
     assert done.returncode == 0, (done.stdout + done.stderr)[-4000:]
     assert not _no_temp_files(work)
 
