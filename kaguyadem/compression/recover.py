@@ -210,19 +210,17 @@ def _in_column_bands(fit: Any, width: int) -> list[Any]:
 
 class _Columns:
     """Some columns of the image as :func:`column_lattice` reads them: each column's distinct
-    values and their counts (:func:`column_levels`, padded to ``width``), and the sampled
-    lines (NaN unusable)."""
+    values and their counts (:func:`column_levels`), and the sampled lines (NaN unusable)."""
 
     def __init__(self, img: np.ndarray, ok: np.ndarray) -> None:
         self.values, self.counts = column_levels(img, ok)
         rows = slice(None, None, max(1, img.shape[0] // SAMPLE_LINES))
         self.sample = np.where(ok[rows], img[rows], np.nan).T
 
-    def padded(self, width: int) -> _Columns:
-        """These columns with their levels padded to ``width`` (DN 0, count 0)."""
+    def pad_to(self, width: int) -> None:
+        """Pad the levels to ``width`` (DN 0, count 0: they add nothing to a sum)."""
         extra = ((0, 0), (0, max(0, width - self.values.shape[1])))
         self.values, self.counts = np.pad(self.values, extra), np.pad(self.counts, extra)
-        return self
 
     def lattice(
         self, k: float, dark0: float, nu: float, search_fraction: float
@@ -300,20 +298,20 @@ def estimate_calibration(
         strength = chosen.lattice(k, nominal_dark_counts, nu, search_fraction)[3]
         scores.append(float(np.mean(strength)))
     nu = float(nus[int(np.argmax(scores))])
-    # steps 2 and 4 are per column: a band of columns at a time, on threads
-    # every band's levels padded alike (to the most of any column), so that a column's
-    # sums, and so its result, do not depend on the band it is in
+    # steps 2 and 4 are per column: a band of columns at a time, on threads; every band's
+    # levels padded alike (to the most of any column), so that a column's sums, and so its
+    # result, do not depend on the band it is in
     bands = _in_column_bands(lambda c: _Columns(img[:, c], ok[:, c]), img.shape[1])
     width = max(b.values.shape[1] for b in bands)
-    parts = _in_column_bands(
-        lambda c: _column_fit(
-            bands[c.start // BAND_COLUMNS].padded(width),
-            k,
-            nominal_dark_counts,
-            nu,
-            search_fraction,
-        ),  # fmt: skip
-        img.shape[1],
+    for band in bands:
+        band.pad_to(width)
+    parts = (
+        _in_column_bands(  # the same bands, in order: band i holds columns from i * BAND_COLUMNS
+            lambda c: _column_fit(
+                bands[c.start // BAND_COLUMNS], k, nominal_dark_counts, nu, search_fraction
+            ),
+            img.shape[1],
+        )
     )
     strength, g, dark = (np.concatenate([part[i] for part in parts]) for i in range(3))
     found = (strength >= MIN_STRENGTH) & np.isfinite(g) & np.isfinite(dark)
